@@ -542,3 +542,34 @@ def split_objects(ids: Sequence[str], split: SplitConfig, seed: int) -> dict[str
     n_train = max(n - n_val - n_test, 0)
     names = ["train"] * n_train + ["val"] * n_val + ["test"] * n_test
     return {i: s for i, s in zip(order, names[:n])}
+
+
+def object_to_arrays(obj: GraspableObject) -> dict[str, np.ndarray]:
+    """Arrays that rebuild ``obj`` with :func:`object_from_arrays` (keys ``mesh/*`` and ``object/*``)."""
+    return {
+        "mesh/vertices": np.asarray(obj.mesh.vertices, dtype=np.float64),
+        "mesh/faces": np.asarray(obj.mesh.faces, dtype=np.int64),
+        "object/mass": np.float64(obj.mass),
+        "object/center_mass": np.asarray(obj.center_mass, dtype=np.float64),
+        "object/inertia": np.asarray(obj.inertia, dtype=np.float64),
+        "object/stable_poses": np.asarray(obj.stable_poses, dtype=np.float64),
+        "object/stable_probs": np.asarray(obj.stable_probs, dtype=np.float64),
+        "object/scale": np.float64(obj.scale),
+    }
+
+
+def object_from_arrays(arrays: dict[str, np.ndarray], object_id: str, source_path: str | None = None,
+                       repair: str = "none") -> GraspableObject:
+    """Rebuild a GraspableObject stored by :func:`object_to_arrays` (e.g. from a dataset's object file)."""
+    try:
+        mesh = trimesh.Trimesh(vertices=arrays["mesh/vertices"], faces=arrays["mesh/faces"], process=False)
+        return GraspableObject(
+            id=object_id, mesh=mesh, mass=float(arrays["object/mass"]),
+            center_mass=np.asarray(arrays["object/center_mass"], dtype=float),
+            inertia=np.asarray(arrays["object/inertia"], dtype=float),
+            stable_poses=np.asarray(arrays["object/stable_poses"], dtype=float),
+            stable_probs=np.asarray(arrays["object/stable_probs"], dtype=float),
+            scale=float(arrays.get("object/scale", 1.0)), source_path=source_path, repair=repair,
+        )
+    except KeyError as exc:
+        raise ObjectLoadError(f"object {object_id}: stored arrays lack {exc}") from None

@@ -192,3 +192,13 @@ def test_split_is_deterministic_and_object_wise():
     assert split_objects(ids, SplitConfig(), seed=4) != a
     small = split_objects(["a", "b", "c"], SplitConfig(), seed=0)
     assert sorted(small.values()) == ["test", "train", "val"]
+
+
+def test_object_array_round_trip(box_object):
+    from dataset_gen.objects import object_from_arrays, object_to_arrays
+
+    back = object_from_arrays(object_to_arrays(box_object), box_object.id)
+    assert np.array_equal(back.mesh.vertices, box_object.mesh.vertices)
+    assert np.array_equal(back.mesh.faces, box_object.mesh.faces)
+    assert back.mass == box_object.mass and back.rho == pytest.approx(box_object.rho)
+    assert np.array_equal(back.stable_poses, box_object.stable_poses)
