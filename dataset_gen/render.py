@@ -1,0 +1,658 @@
+"""Cameras on a view sphere, CPU depth rendering with segmentation, and depth sensor noise.
+
+Camera frame (DESIGN.md): OpenCV convention, x right, y down, z forward (optical axis). Pixel (row i, column j)
+has its centre at image coordinates (u, v) = (j, i): the ray of pixel (i, j) is ``K^-1 @ [j, i, 1]``.
+Depth images are float32 metres along camera z, shape (H, W); 0 means no reading.
+
+Segmentation ids (int32, same shape): ``BACKGROUND_ID`` = 0 (nothing hit), ``TABLE_ID`` = 1 (the table plane,
+z = 0 in the world), objects use ids >= ``OBJECT_ID_START`` = 2 given by the caller.
+
+Backends (``render_depth(..., backend=...)``), all on the CPU:
+    ``raster``   numpy z-buffer rasteriser: perspective-correct depth at each pixel centre (exact for planar
+                 triangles), the table intersected analytically per pixel. The default (fastest; see
+                 docs/observations.md for the measured figures).
+    ``tiny``     pybullet's TinyRenderer in a DIRECT client; its OpenGL depth buffer is converted to metric
+                 depth along camera z with the near/far planes.
+    ``raycast``  one trimesh ray per pixel inside each mesh's projected bounding box (embree if installed,
+                 else rtree), the table intersected analytically. Slow; a reference.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import trimesh
+
+__all__ = [
+    "BACKGROUND_ID",
+    "TABLE_ID",
+    "OBJECT_ID_START",
+    "RenderError",
+    "CameraConfig",
+    "Camera",
+    "look_at",
+    "sphere_view",
+    "sample_views",
+    "render_depth",
+    "RENDER_BACKENDS",
+    "DEFAULT_BACKEND",
+    "NoiseConfig",
+    "apply_depth_noise",
+    "depth_edges",
+]
+
+BACKGROUND_ID = 0
+TABLE_ID = 1
+OBJECT_ID_START = 2
+
+Backend = Literal["raster", "tiny", "raycast"]
+
+
+class RenderError(ValueError):
+    """Invalid camera, scene or noise parameters (the message names the argument and what was expected)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Cameras
+# ---------------------------------------------------------------------------------------------
+
+
+def _check_range(name: str, rng: tuple[float, float], lo: float = -math.inf, hi: float = math.inf) -> None:
+    a, b = rng
+    if not (lo <= a <= b <= hi):
+        raise RenderError(f"camera.{name}: expected lo <= hi within [{lo}, {hi}], got {list(rng)}")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Pinhole intrinsics and the view sphere cameras are sampled on (angles in radians, lengths in metres).
+
+    Defaults follow Dex-Net 2.0: a 640 x 480 Kinect-like camera (fx = fy = 525) 0.65 to 0.75 m from the target,
+    looking down within 10 degrees of vertical.
+
+    Attributes:
+        width: Image width, px.
+        height: Image height, px.
+        fx: Focal length along u, px.
+        fy: Focal length along v, px.
+        cx: Principal point u, px (None: the image centre (width - 1) / 2).
+        cy: Principal point v, px (None: the image centre (height - 1) / 2).
+        radius_range: Distance from the camera centre to the target, m.
+        elevation_range: Angle between the viewing direction (target -> camera) and the world +z axis.
+        azimuth_range: Angle of the camera position about world z, from +x towards +y.
+        roll_range: Rotation of the camera about its optical axis (0: image "up" points up the sphere).
+        views_per_pose: How many views the dataset job renders per stable pose.
+    """
+
+    width: int = 640
+    height: int = 480
+    fx: float = 525.0
+    fy: float = 525.0
+    cx: float | None = None
+    cy: float | None = None
+    radius_range: tuple[float, float] = (0.65, 0.75)
+    elevation_range: tuple[float, float] = (0.0, math.radians(10.0))
+    azimuth_range: tuple[float, float] = (0.0, 2.0 * math.pi)
+    roll_range: tuple[float, float] = (-math.pi, math.pi)
+    views_per_pose: int = 4
+
+    def __post_init__(self) -> None:
+        if self.width < 1 or self.height < 1:
+            raise RenderError(f"camera.width/height: expected >= 1, got {self.width} x {self.height}")
+        if not (self.fx > 0 and self.fy > 0):
+            raise RenderError(f"camera.fx/fy: expected > 0, got {self.fx}, {self.fy}")
+        if self.views_per_pose < 1:
+            raise RenderError(f"camera.views_per_pose: expected >= 1, got {self.views_per_pose}")
+        _check_range("radius_range", self.radius_range, 1e-6)
+        _check_range("elevation_range", self.elevation_range, 0.0, math.pi)
+        _check_range("azimuth_range", self.azimuth_range)
+        _check_range("roll_range", self.roll_range)
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) float64 intrinsics matrix."""
+        cx = (self.width - 1) / 2.0 if self.cx is None else self.cx
+        cy = (self.height - 1) / 2.0 if self.cy is None else self.cy
+        return np.array([[self.fx, 0.0, cx], [0.0, self.fy, cy], [0.0, 0.0, 1.0]])
+
+    def camera(self, T_world_cam: np.ndarray) -> Camera:
+        """A :class:`Camera` with these intrinsics at pose ``T_world_cam`` (4, 4)."""
+        return Camera(K=self.K, width=self.width, height=self.height, T_world_cam=T_world_cam)
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """A posed pinhole camera.
+
+    Attributes:
+        K: (3, 3) intrinsics, px.
+        width: Image width, px.
+        height: Image height, px.
+        T_world_cam: (4, 4) camera pose (OpenCV camera frame) in the world frame.
+    """
+
+    K: np.ndarray
+    width: int
+    height: int
+    T_world_cam: np.ndarray
+
+    def __post_init__(self) -> None:
+        K = np.asarray(self.K, dtype=float)
+        T = np.asarray(self.T_world_cam, dtype=float)
+        if K.shape != (3, 3) or not (K[0, 0] > 0 and K[1, 1] > 0):
+            raise RenderError(f"camera.K: expected a (3, 3) intrinsics matrix with fx, fy > 0, got {K.tolist()}")
+        if T.shape != (4, 4) or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
+            raise RenderError(f"camera.T_world_cam: expected a (4, 4) rigid transform, got {T.tolist()}")
+        if int(self.width) < 1 or int(self.height) < 1:
+            raise RenderError(f"camera.width/height: expected >= 1, got {self.width} x {self.height}")
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "T_world_cam", T)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) of the images this camera renders."""
+        return int(self.height), int(self.width)
+
+    @property
+    def T_cam_world(self) -> np.ndarray:
+        """(4, 4) inverse of ``T_world_cam``."""
+        return _inv_rigid(self.T_world_cam)
+
+    def pixel_rays(self) -> np.ndarray:
+        """(H, W, 3) camera-frame ray directions ``K^-1 [u, v, 1]`` of the pixel centres (z = 1)."""
+        K = self.K
+        u = (np.arange(self.width) - K[0, 2]) / K[0, 0]
+        v = (np.arange(self.height) - K[1, 2]) / K[1, 1]
+        rays = np.empty((self.height, self.width, 3))
+        rays[..., 0] = u[None, :] - K[0, 1] / K[0, 0] * v[:, None]
+        rays[..., 1] = v[:, None]
+        rays[..., 2] = 1.0
+        return rays
+
+
+def _inv_rigid(T: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def look_at(eye: Sequence[float], target: Sequence[float], up: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """OpenCV-convention camera pose at ``eye`` looking at ``target``, image "up" (-y) towards ``up``.
+
+    Args:
+        eye: (3,) camera centre, world frame, m.
+        target: (3,) point the optical axis (+z) passes through, world frame, m.
+        up: (3,) world direction that points up in the image (must not be parallel to the view direction).
+
+    Returns:
+        (4, 4) ``T_world_cam``: columns x (right), y (down), z (forward) and the eye position.
+
+    Raises:
+        RenderError: eye == target, or ``up`` parallel to the viewing direction.
+    """
+    eye, target, up = (np.asarray(a, dtype=float).reshape(3) for a in (eye, target, up))
+    z = target - eye
+    dist = np.linalg.norm(z)
+    if dist < 1e-12:
+        raise RenderError(f"look_at: eye and target coincide at {eye.tolist()}")
+    z /= dist
+    y = -(up - np.dot(up, z) * z)
+    ny = np.linalg.norm(y)
+    if ny < 1e-9 * max(np.linalg.norm(up), 1e-300):
+        raise RenderError(f"look_at: up {up.tolist()} is parallel to the viewing direction {z.tolist()}")
+    y /= ny
+    x = np.cross(y, z)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def sphere_view(radius: float, elevation: float, azimuth: float, roll: float = 0.0,
+                target: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Camera pose on a view sphere around ``target``, looking at it.
+
+    The camera sits at ``target + radius * (sin(el) cos(az), sin(el) sin(az), cos(el))``. At roll 0 the image
+    "down" axis (+y) points along increasing elevation, which equals ``look_at(eye, target, up=+z)`` for el > 0 and
+    stays well defined straight above the target (el = 0). Roll turns the camera about its optical axis (+z).
+
+    Returns:
+        (4, 4) ``T_world_cam``.
+    """
+    se, ce, sa, ca = math.sin(elevation), math.cos(elevation), math.sin(azimuth), math.cos(azimuth)
+    d = np.array([se * ca, se * sa, ce])  # target -> camera
+    z = -d
+    y = np.array([ce * ca, ce * sa, -se])  # d(d)/d(el), unit, perpendicular to d
+    x = np.cross(y, z)
+    cr, sr = math.cos(roll), math.sin(roll)
+    T = np.eye(4)
+    T[:3, 0] = cr * x + sr * y
+    T[:3, 1] = -sr * x + cr * y
+    T[:3, 2] = z
+    T[:3, 3] = np.asarray(target, dtype=float) + radius * d
+    return T
+
+
+def sample_views(cfg: CameraConfig, n: int, rng: np.random.Generator,
+                 target: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Sample ``n`` camera poses on the view sphere of ``cfg`` looking at ``target``.
+
+    Radius, elevation, azimuth and roll are drawn uniformly from their ranges (elevation uniformly in angle).
+
+    Returns:
+        (n, 4, 4) ``T_world_cam``.
+    """
+    if n < 0:
+        raise RenderError(f"sample_views: n must be >= 0, got {n}")
+    r = rng.uniform(*cfg.radius_range, size=n)
+    el = rng.uniform(*cfg.elevation_range, size=n)
+    az = rng.uniform(*cfg.azimuth_range, size=n)
+    roll = rng.uniform(*cfg.roll_range, size=n)
+    out = np.empty((n, 4, 4))
+    for i in range(n):
+        out[i] = sphere_view(r[i], el[i], az[i], roll[i], target)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Rendering
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """Triangles of all meshes in the world frame with one segment id per triangle."""
+
+    triangles: np.ndarray  # (F, 3, 3) world
+    ids: np.ndarray  # (F,) int32
+    meshes: tuple[tuple[trimesh.Trimesh, int], ...]
+
+
+def _make_scene(meshes_with_ids: Sequence[tuple[trimesh.Trimesh, int]], table_id: int | None) -> _Scene:
+    tris, ids, pairs = [], [], []
+    for k, item in enumerate(meshes_with_ids):
+        try:
+            mesh, seg = item
+        except (TypeError, ValueError):
+            raise RenderError(f"meshes_with_ids[{k}]: expected a (trimesh.Trimesh, int) pair, got {item!r}") from None
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise RenderError(f"meshes_with_ids[{k}]: expected a trimesh.Trimesh, got {type(mesh).__name__}")
+        seg = int(seg)
+        if seg < OBJECT_ID_START:
+            raise RenderError(f"meshes_with_ids[{k}]: object segment ids must be >= {OBJECT_ID_START}, got {seg}")
+        if table_id is not None and seg == table_id:
+            raise RenderError(f"meshes_with_ids[{k}]: segment id {seg} is the table id")
+        t = np.asarray(mesh.triangles, dtype=float)
+        tris.append(t)
+        ids.append(np.full(len(t), seg, dtype=np.int32))
+        pairs.append((mesh, seg))
+    if table_id is not None and int(table_id) < 1:
+        raise RenderError(f"table_id: expected >= 1 (0 is the background) or None, got {table_id}")
+    if tris:
+        return _Scene(np.concatenate(tris), np.concatenate(ids), tuple(pairs))
+    return _Scene(np.zeros((0, 3, 3)), np.zeros(0, np.int32), ())
+
+
+def _table_depth(camera: Camera, half_extent: float, near: float, far: float) -> np.ndarray:
+    """(H, W) depth along camera z of the square table z = 0, |x|, |y| <= half_extent (0 where missed)."""
+    R, t = camera.T_world_cam[:3, :3], camera.T_world_cam[:3, 3]
+    rays_w = camera.pixel_rays() @ R.T  # world directions with camera-z component 1
+    dz = rays_w[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -t[2] / dz  # ray parameter == depth along camera z
+    hit = np.isfinite(s) & (s >= near) & (s <= far)
+    px = t[0] + s * rays_w[..., 0]
+    py = t[1] + s * rays_w[..., 1]
+    hit &= (np.abs(px) <= half_extent) & (np.abs(py) <= half_extent)
+    return np.where(hit, s, 0.0)
+
+
+def _composite(depth: np.ndarray, seg: np.ndarray, table: np.ndarray | None,
+               table_id: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """Merge an object z-buffer (inf = empty) with the table depth (0 = empty) into the output images."""
+    if table is not None:
+        use_table = (table > 0) & (table < depth)
+        depth = np.where(use_table, table, depth)
+        seg = np.where(use_table, np.int32(table_id), seg)
+    empty = ~np.isfinite(depth)
+    return np.where(empty, 0.0, depth).astype(np.float32), np.where(empty, BACKGROUND_ID, seg).astype(np.int32)
+
+
+def _render_raster(scene: _Scene, camera: Camera, near: float, far: float,
+                   chunk: int = 1 << 21) -> tuple[np.ndarray, np.ndarray]:
+    """Numpy z-buffer: (H, W) depth (inf = nothing) and ids of the nearest triangle at each pixel centre."""
+    H, W = camera.shape
+    zbuf = np.full(H * W, np.inf)
+    sbuf = np.zeros(H * W, dtype=np.int32)
+    if len(scene.triangles) == 0:
+        return zbuf.reshape(H, W), sbuf.reshape(H, W)
+    T = camera.T_cam_world
+    pc = scene.triangles @ T[:3, :3].T + T[:3, 3]  # (F, 3, 3) camera frame
+    z = pc[..., 2]
+    # Triangles reaching in front of the near plane are dropped whole (the scene is far from the camera).
+    keep = np.all(z > near, axis=1) & np.any(z < far, axis=1)
+    pc, z, ids = pc[keep], z[keep], scene.ids[keep]
+    K = camera.K
+    uv = pc[..., :2] / z[..., None]
+    u = K[0, 0] * uv[..., 0] + K[0, 1] * uv[..., 1] + K[0, 2]
+    v = K[1, 1] * uv[..., 1] + K[1, 2]
+    # Screen-space barycentrics: lambda_1,2 = M @ (p - p0) with M the inverse of [[u1-u0, u2-u0], [v1-v0, v2-v0]].
+    a, b = u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]
+    c, d = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+    det = a * d - b * c
+    umin = np.maximum(np.ceil(u.min(1)), 0).astype(np.int64)
+    umax = np.minimum(np.floor(u.max(1)), W - 1).astype(np.int64)
+    vmin = np.maximum(np.ceil(v.min(1)), 0).astype(np.int64)
+    vmax = np.minimum(np.floor(v.max(1)), H - 1).astype(np.int64)
+    nu, nv = umax - umin + 1, vmax - vmin + 1
+    ok = (nu > 0) & (nv > 0) & (np.abs(det) > 1e-12)
+    sel = np.nonzero(ok)[0]
+    with np.errstate(divide="ignore"):
+        inv_det = 1.0 / det
+        iz = 1.0 / z
+    counts = (nu * nv)[sel]
+    # Process the triangles in chunks of at most ~`chunk` candidate (pixel, triangle) pairs.
+    csum = np.cumsum(counts)
+    start = 0
+    while start < len(sel):
+        base = csum[start - 1] if start else 0
+        stop = max(int(np.searchsorted(csum, base + chunk, side="right")), start + 1)
+        f, cnt = sel[start:stop], counts[start:stop]
+        start = stop
+        tri = np.repeat(np.arange(len(f)), cnt)
+        local = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        fw = f[tri]
+        pu = umin[fw] + local % nu[fw]
+        pv = vmin[fw] + local // nu[fw]
+        du = pu - u[fw, 0]
+        dv = pv - v[fw, 0]
+        l1 = (d[fw] * du - b[fw] * dv) * inv_det[fw]
+        l2 = (-c[fw] * du + a[fw] * dv) * inv_det[fw]
+        l0 = 1.0 - l1 - l2
+        eps = -1e-9
+        inside = (l0 >= eps) & (l1 >= eps) & (l2 >= eps)
+        fw, pu, pv, l0, l1, l2 = fw[inside], pu[inside], pv[inside], l0[inside], l1[inside], l2[inside]
+        depth = 1.0 / (l0 * iz[fw, 0] + l1 * iz[fw, 1] + l2 * iz[fw, 2])  # perspective-correct
+        front = depth <= far
+        pix = pv[front] * W + pu[front]
+        depth, fw = depth[front], fw[front]
+        np.minimum.at(zbuf, pix, depth)
+        win = depth <= zbuf[pix]
+        sbuf[pix[win]] = ids[fw[win]]
+    return zbuf.reshape(H, W), sbuf.reshape(H, W)
+
+
+def _backend_raster(scene: _Scene, camera: Camera, table_id: int | None, table_half_extent: float,
+                    near: float, far: float) -> tuple[np.ndarray, np.ndarray]:
+    zbuf, seg = _render_raster(scene, camera, near, far)
+    table = _table_depth(camera, table_half_extent, near, far) if table_id is not None else None
+    return _composite(zbuf, seg, table, table_id)
+
+
+def _backend_raycast(scene: _Scene, camera: Camera, table_id: int | None, table_half_extent: float,
+                     near: float, far: float) -> tuple[np.ndarray, np.ndarray]:
+    H, W = camera.shape
+    zbuf = np.full((H, W), np.inf)
+    seg = np.zeros((H, W), dtype=np.int32)
+    R, t = camera.T_world_cam[:3, :3], camera.T_world_cam[:3, 3]
+    T = camera.T_cam_world
+    K = camera.K
+    rays = camera.pixel_rays()
+    for mesh, sid in scene.meshes:
+        pc = np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3]
+        if np.any(pc[:, 2] <= near):
+            continue
+        u = K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 1] * pc[:, 1] / pc[:, 2] + K[0, 2]
+        v = K[1, 1] * pc[:, 1] / pc[:, 2] + K[1, 2]
+        u0, u1 = max(int(np.floor(u.min())), 0), min(int(np.ceil(u.max())), W - 1)
+        v0, v1 = max(int(np.floor(v.min())), 0), min(int(np.ceil(v.max())), H - 1)
+        if u1 < u0 or v1 < v0:
+            continue
+        dirs = rays[v0:v1 + 1, u0:u1 + 1].reshape(-1, 3) @ R.T
+        origins = np.broadcast_to(t, dirs.shape)
+        locs, ray_idx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+        if len(ray_idx) == 0:
+            continue
+        depth = (locs - t) @ R[:, 2]
+        rv, ru = np.divmod(ray_idx, u1 - u0 + 1)
+        rv, ru = rv + v0, ru + u0
+        closer = (depth < zbuf[rv, ru]) & (depth >= near) & (depth <= far)
+        zbuf[rv[closer], ru[closer]] = depth[closer]
+        seg[rv[closer], ru[closer]] = sid
+    table = _table_depth(camera, table_half_extent, near, far) if table_id is not None else None
+    return _composite(zbuf, seg, table, table_id)
+
+
+class _TinyRenderer:
+    """A pybullet DIRECT client used only for TinyRenderer images (created lazily, one per process)."""
+
+    def __init__(self) -> None:
+        import pybullet
+
+        self.p = pybullet
+        self.client = pybullet.connect(pybullet.DIRECT)
+
+    def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order varies
+        try:
+            self.p.disconnect(physicsClientId=self.client)
+        except Exception:
+            pass
+
+    def render(self, scene: _Scene, camera: Camera, table_id: int | None, table_half_extent: float,
+               near: float, far: float) -> tuple[np.ndarray, np.ndarray]:
+        p, c = self.p, self.client
+        p.resetSimulation(physicsClientId=c)
+        body_to_id: dict[int, int] = {}
+        items = [(np.asarray(m.vertices, dtype=float), np.asarray(m.faces), sid) for m, sid in scene.meshes]
+        if table_id is not None:
+            h = table_half_extent
+            verts = np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])
+            items.append((verts, np.array([[0, 1, 2], [0, 2, 3]]), int(table_id)))
+        for verts, faces, sid in items:
+            vs = p.createVisualShape(p.GEOM_MESH, vertices=verts.tolist(), indices=faces.reshape(-1).tolist(),
+                                     physicsClientId=c)
+            body = p.createMultiBody(baseMass=0, baseVisualShapeIndex=vs, physicsClientId=c)
+            body_to_id[body] = sid
+        H, W = camera.shape
+        view = _inv_rigid(camera.T_world_cam @ np.diag([1.0, -1.0, -1.0, 1.0]))  # world -> OpenGL camera
+        proj = _gl_projection(camera.K, W, H, near, far)
+        _, _, _, buf, segbuf = p.getCameraImage(
+            W, H, view.T.reshape(-1).tolist(), proj.T.reshape(-1).tolist(), renderer=p.ER_TINY_RENDERER,
+            physicsClientId=c,
+        )
+        buf = np.asarray(buf, dtype=np.float64).reshape(H, W)
+        segbuf = np.asarray(segbuf).reshape(H, W)
+        depth = far * near / (far - (far - near) * buf)
+        hit = (segbuf >= 0) & (buf < 1.0)
+        lut_keys = np.array(list(body_to_id), dtype=np.int64)
+        lut = np.zeros(int(lut_keys.max()) + 1 if len(lut_keys) else 1, dtype=np.int32)
+        lut[lut_keys] = list(body_to_id.values())
+        seg = np.where(hit, lut[np.clip(segbuf, 0, len(lut) - 1)], BACKGROUND_ID)
+        return np.where(hit, depth, 0.0).astype(np.float32), seg.astype(np.int32)
+
+
+def _gl_projection(K: np.ndarray, W: int, H: int, near: float, far: float) -> np.ndarray:
+    """OpenGL projection matrix whose pixel-centre rays match the OpenCV intrinsics ``K``.
+
+    With pixel centres at window coordinates j + 0.5, NDC x = 2 (u + 0.5) / W - 1 for u = fx X / Z + cx, and rows
+    counted from the top (NDC y = 1 - 2 (v + 0.5) / H).
+    """
+    fx, fy, s, cx, cy = K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]
+    return np.array([
+        [2 * fx / W, -2 * s / W, 1 - (2 * cx + 1) / W, 0.0],
+        [0.0, 2 * fy / H, (2 * cy + 1) / H - 1, 0.0],
+        [0.0, 0.0, -(far + near) / (far - near), -2 * far * near / (far - near)],
+        [0.0, 0.0, -1.0, 0.0],
+    ])
+
+
+_TINY: list[_TinyRenderer] = []
+
+
+def _backend_tiny(scene: _Scene, camera: Camera, table_id: int | None, table_half_extent: float,
+                  near: float, far: float) -> tuple[np.ndarray, np.ndarray]:
+    if not _TINY:
+        _TINY.append(_TinyRenderer())
+    return _TINY[0].render(scene, camera, table_id, table_half_extent, near, far)
+
+
+RENDER_BACKENDS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {
+    "raster": _backend_raster,
+    "tiny": _backend_tiny,
+    "raycast": _backend_raycast,
+}
+DEFAULT_BACKEND: Backend = "raster"
+
+
+def render_depth(
+    meshes_with_ids: Sequence[tuple[trimesh.Trimesh, int]],
+    camera: Camera,
+    *,
+    table_id: int | None = TABLE_ID,
+    table_half_extent: float = 2.0,
+    near: float = 0.05,
+    far: float = 10.0,
+    backend: Backend = DEFAULT_BACKEND,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Render a metric depth image and a segmentation mask of meshes (and a table) on the CPU.
+
+    Args:
+        meshes_with_ids: (mesh in the world frame, segment id >= ``OBJECT_ID_START``) pairs.
+        camera: The posed camera.
+        table_id: Segment id of the table, the square ``z = 0, |x|, |y| <= table_half_extent`` in the world;
+            None renders no table.
+        table_half_extent: Half the side of the table square, m.
+        near: Near clipping distance along camera z, m (triangles reaching closer are dropped by ``raster``).
+        far: Far clipping distance along camera z, m.
+        backend: One of ``RENDER_BACKENDS`` (see the module docstring).
+
+    Returns:
+        depth: (H, W) float32 metres along camera z, 0 where nothing was hit.
+        segmentation: (H, W) int32 segment ids, ``BACKGROUND_ID`` (0) where nothing was hit.
+
+    Raises:
+        RenderError: Unknown backend, bad ids or clipping planes.
+    """
+    if backend not in RENDER_BACKENDS:
+        raise RenderError(f"render_depth: unknown backend {backend!r}; expected one of {sorted(RENDER_BACKENDS)}")
+    if not (0 < near < far):
+        raise RenderError(f"render_depth: expected 0 < near < far, got near={near}, far={far}")
+    if table_half_extent <= 0:
+        raise RenderError(f"render_depth: table_half_extent must be > 0, got {table_half_extent}")
+    scene = _make_scene(meshes_with_ids, table_id)
+    return RENDER_BACKENDS[backend](scene, camera, table_id, float(table_half_extent), float(near), float(far))
+
+
+# ---------------------------------------------------------------------------------------------
+# Sensor noise
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Depth sensor noise (every term off by default: clean data).
+
+    Applied in this order to the valid (> 0) pixels: multiplicative gamma noise, additive correlated Gaussian
+    noise, then missing pixels. Missing pixels are set to 0.
+
+    Attributes:
+        gamma_shape: Shape k of the multiplicative gamma noise (mean 1, variance 1 / k), Dex-Net 2.0 uses
+            k = 1000; None disables it.
+        gaussian_sigma: Root mean square over the image of the additive correlated Gaussian noise, m
+            (Dex-Net 2.0: 0.005); 0 disables it.
+        gaussian_corr_length: Correlation length of that noise, px: i.i.d. samples on a grid with this spacing,
+            bicubically upsampled to the image.
+        dropout_prob: Probability that any valid pixel reads 0.
+        edge_dropout_prob: Probability that a pixel at a depth discontinuity reads 0.
+        edge_threshold: Depth jump to a 4-neighbour that makes a pixel a discontinuity, m.
+    """
+
+    gamma_shape: float | None = None
+    gaussian_sigma: float = 0.0
+    gaussian_corr_length: float = 8.0
+    dropout_prob: float = 0.0
+    edge_dropout_prob: float = 0.0
+    edge_threshold: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.gamma_shape is not None and not self.gamma_shape > 0:
+            raise RenderError(f"noise.gamma_shape: expected > 0 or None, got {self.gamma_shape}")
+        if not self.gaussian_sigma >= 0:
+            raise RenderError(f"noise.gaussian_sigma: expected >= 0, got {self.gaussian_sigma}")
+        if not self.gaussian_corr_length >= 1:
+            raise RenderError(f"noise.gaussian_corr_length: expected >= 1 px, got {self.gaussian_corr_length}")
+        for name in ("dropout_prob", "edge_dropout_prob"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise RenderError(f"noise.{name}: expected a probability in [0, 1], got {getattr(self, name)}")
+        if not self.edge_threshold > 0:
+            raise RenderError(f"noise.edge_threshold: expected > 0, got {self.edge_threshold}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any noise term is on."""
+        return (self.gamma_shape is not None or self.gaussian_sigma > 0 or self.dropout_prob > 0
+                or self.edge_dropout_prob > 0)
+
+
+def _correlated_field(shape: tuple[int, int], corr: float, rng: np.random.Generator) -> np.ndarray:
+    """(H, W) zero-mean Gaussian field with unit RMS over the image and correlation length ``corr`` px.
+
+    i.i.d. N(0, 1) values on a grid spaced ``corr`` px, bicubically upsampled, scaled to unit root mean square
+    (interpolation lowers the variance between grid nodes).
+    """
+    import cv2
+
+    H, W = shape
+    gh, gw = int(math.ceil(H / corr)) + 1, int(math.ceil(W / corr)) + 1
+    low = rng.standard_normal((gh, gw)).astype(np.float32)
+    big = cv2.resize(low, (int(round(gw * corr)), int(round(gh * corr))), interpolation=cv2.INTER_CUBIC)
+    field = big[:H, :W].astype(np.float64)
+    return field / max(float(np.sqrt(np.mean(field**2))), 1e-12)
+
+
+def depth_edges(depth: np.ndarray, threshold: float) -> np.ndarray:
+    """(H, W) bool: pixels whose depth differs from a 4-neighbour's by more than ``threshold`` (0s count)."""
+    d = np.asarray(depth, dtype=np.float64)
+    edge = np.zeros(d.shape, dtype=bool)
+    jump_v = np.abs(np.diff(d, axis=0)) > threshold
+    jump_h = np.abs(np.diff(d, axis=1)) > threshold
+    edge[:-1] |= jump_v
+    edge[1:] |= jump_v
+    edge[:, :-1] |= jump_h
+    edge[:, 1:] |= jump_h
+    return edge
+
+
+def apply_depth_noise(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+    """A noisy copy of a depth image (the input is not modified).
+
+    Args:
+        depth: (H, W) depth, m; 0 or NaN means no reading (kept as 0).
+        cfg: The noise model.
+        rng: Source of randomness; the same generator state gives the same image.
+
+    Returns:
+        (H, W) float32 depth, m, 0 where there is no reading.
+    """
+    d = np.asarray(depth, dtype=np.float64)
+    if d.ndim != 2:
+        raise RenderError(f"apply_depth_noise: depth must be (H, W), got shape {d.shape}")
+    valid = np.isfinite(d) & (d > 0)
+    out = np.where(valid, d, 0.0)
+    if cfg.gamma_shape is not None:
+        k = cfg.gamma_shape
+        out = out * rng.gamma(k, 1.0 / k, size=d.shape)
+    if cfg.gaussian_sigma > 0:
+        out = out + cfg.gaussian_sigma * _correlated_field(d.shape, cfg.gaussian_corr_length, rng)
+    drop = np.zeros(d.shape, dtype=bool)
+    if cfg.dropout_prob > 0:
+        drop |= rng.random(d.shape) < cfg.dropout_prob
+    if cfg.edge_dropout_prob > 0:
+        drop |= depth_edges(np.where(valid, d, 0.0), cfg.edge_threshold) & (rng.random(d.shape) < cfg.edge_dropout_prob)
+    keep = valid & ~drop & (out > 0)
+    return np.where(keep, out, 0.0).astype(np.float32)
