@@ -299,16 +299,37 @@ def _make_scene(meshes_with_ids: Sequence[tuple[trimesh.Trimesh, int]], table_id
 
 
 def _table_depth(camera: Camera, half_extent: float, near: float, far: float) -> np.ndarray:
-    """(H, W) depth along camera z of the square table z = 0, |x|, |y| <= half_extent (0 where missed)."""
+    """(H, W) depth along camera z of the square table z = 0, |x|, |y| <= half_extent (0 where missed).
+
+    The pixel ray ``r = K^-1 [u, v, 1]`` (camera z = 1) meets the plane at depth ``s = -t_z / (R[2] . r)``; every
+    world coordinate along the ray is affine in (u, v), so the image is built from separable row/column terms.
+    """
     R, t = camera.T_world_cam[:3, :3], camera.T_world_cam[:3, 3]
-    rays_w = camera.pixel_rays() @ R.T  # world directions with camera-z component 1
-    dz = rays_w[..., 2]
+    K = camera.K
+    H, W = camera.shape
+    # r = (x(u, v), y(v), 1): x = (u - cx - s y) / fx, y = (v - cy) / fy.
+    y = (np.arange(H) - K[1, 2]) / K[1, 1]
+    xu = (np.arange(W) - K[0, 2]) / K[0, 0]
+    xv = -K[0, 1] / K[0, 0] * y
+
+    def world_dir(row: np.ndarray) -> np.ndarray:  # (H, W) world component R[row] . r
+        return row[0] * xu[None, :] + (row[0] * xv + row[1] * y + row[2])[:, None]
+
+    # Fast path: 1 / s is affine in (u, v), so if the four corner rays hit the square within [near, far], every
+    # pixel does (the image footprint on the plane is the convex hull of the corner hits; the square is convex).
+    cu, cv = np.array([0, W - 1, 0, W - 1]), np.array([0, 0, H - 1, H - 1])
+    corner_rays = np.stack([xu[cu] + xv[cv], y[cv], np.ones(4)])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sc = -t[2] / (R[2] @ corner_rays)
+        pc = t[:2, None] + sc * (R[:2] @ corner_rays)
+    dz = world_dir(R[2])
     with np.errstate(divide="ignore", invalid="ignore"):
         s = -t[2] / dz  # ray parameter == depth along camera z
-    hit = np.isfinite(s) & (s >= near) & (s <= far)
-    px = t[0] + s * rays_w[..., 0]
-    py = t[1] + s * rays_w[..., 1]
-    hit &= (np.abs(px) <= half_extent) & (np.abs(py) <= half_extent)
+    if np.all((sc >= near) & (sc <= far)) and np.all(np.abs(pc) <= half_extent):
+        return s
+    hit = (s >= near) & (s <= far)  # False for NaN / inf
+    hit &= np.abs(t[0] + s * world_dir(R[0])) <= half_extent
+    hit &= np.abs(t[1] + s * world_dir(R[1])) <= half_extent
     return np.where(hit, s, 0.0)
 
 

@@ -202,6 +202,17 @@ def test_two_objects_occlude_and_keep_their_ids():
     assert seg[60, 159] == TABLE_ID and depth[60, 159] == pytest.approx(0.7, abs=1e-6)
 
 
+@pytest.mark.parametrize("backend", ["raster", "tiny"])
+def test_finite_table_edges(backend):
+    cam = BIG.camera(look_at((0.0, 0.0, 0.7), (0.0, 0.0, 0.0), up=(0, 1, 0)))
+    depth, seg = render_depth([], cam, table_half_extent=0.1, backend=backend)
+    rows, cols = np.nonzero(seg == TABLE_ID)
+    half_px = 0.1 * 525 / 0.7  # 75 px around the principal point (319.5, 239.5)
+    for px, c in ((cols, 319.5), (rows, 239.5)):
+        assert px.min() == pytest.approx(c - half_px, abs=1.01) and px.max() == pytest.approx(c + half_px, abs=1.01)
+    assert np.allclose(depth[seg == TABLE_ID], 0.7, atol=1e-4) and np.all(depth[seg == BACKGROUND_ID] == 0)
+
+
 def test_render_rejects_bad_input():
     cam = SMALL.camera(look_at((0.0, 0.0, 0.7), (0.0, 0.0, 0.0), up=(0, 1, 0)))
     with pytest.raises(RenderError, match="unknown backend"):
