@@ -1,0 +1,561 @@
+"""Planar antipodal grasp candidates from a depth image (Dex-Net 2.0 style), and the geometry they need.
+
+Pipeline, all pure numpy/OpenCV on one depth image (float32 metres, HxW, 0/NaN = no reading) and its 3x3 K:
+
+1. :func:`fit_table_plane` - RANSAC + least squares plane through back-projected depth points;
+   :func:`segment_object` - the largest connected blob of pixels higher than ``height_threshold`` above it
+   (or a given mask).
+2. :func:`depth_edges` - object pixels on a depth discontinuity or on the mask outline, with the outward
+   image-plane normal (direction of increasing depth / leaving the object).
+3. :func:`sample_antipodal_grasps` - pairs of edge pixels whose normals oppose within the friction cone and whose
+   metric separation fits the gripper; centre = midpoint, angle = pair direction, depth = top of the object
+   under the axis + a sampled offset, capped so the fingertips stay above the table.
+4. :func:`jaw_check` - walks the closing line at the grasp depth: the contact width is the extent of the
+   surface the open jaws would close on, and a grasp whose fingers would land on the object is infeasible.
+
+Image grasp convention (DESIGN.md): centre (u, v) px, angle of the closing axis from +u towards +v in
+[-pi/2, pi/2), depth of the grasp centre along camera z (m), width = jaw opening needed (m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from dataset_gen.gripper import GripperSpec
+
+__all__ = [
+    "ImageSamplerConfig",
+    "SegmentationConfig",
+    "Plane",
+    "Segmentation",
+    "ImageGrasps",
+    "EdgePixels",
+    "pixel_rays",
+    "fit_table_plane",
+    "plane_depth",
+    "plane_heights",
+    "segment_object",
+    "depth_edges",
+    "sample_antipodal_grasps",
+    "jaw_check",
+    "fingertip_depth_cap",
+    "wrap_angle",
+]
+
+
+@dataclass(frozen=True)
+class SegmentationConfig:
+    """How the object is separated from the table.
+
+    Attributes:
+        plane_points: Valid pixels (randomly chosen) used to fit the table plane.
+        ransac_iters: RANSAC plane hypotheses.
+        ransac_threshold: Inlier distance to the plane, m.
+        height_threshold: Pixels higher than this above the plane belong to the object, m.
+        min_object_pixels: A blob smaller than this is no object.
+        min_plane_inliers: Fraction of the sampled points the plane must explain to count as a table.
+    """
+
+    plane_points: int = 3000
+    ransac_iters: int = 64
+    ransac_threshold: float = 0.004
+    height_threshold: float = 0.006
+    min_object_pixels: int = 40
+    min_plane_inliers: float = 0.2
+
+
+@dataclass(frozen=True)
+class ImageSamplerConfig:
+    """Antipodal depth-image sampler settings (defaults follow Dex-Net 2.0's image sampler).
+
+    Attributes:
+        friction: Friction coefficient defining the cone the contact normals must fall into.
+        pairing: ``ray``: each edge pixel pairs with the partner best aligned with its inward normal (near
+            perpendicular grasps, like a mesh antipodal sampler's ray cast); ``uniform``: any pair in the cone.
+        depth_grad_threshold: Depth change per pixel that makes an edge, m/px.
+        smooth_sigma: Gaussian sigma (px) applied before differentiating.
+        max_edge_pixels: Edge pixels kept (random subset) for the pair search.
+        num_pairs: Antipodal pairs kept (random subset of the valid ones).
+        depth_samples_per_pair: Grasp depths sampled per pair.
+        min_depth_offset: Smallest grasp depth below the top of the object under the axis, m.
+        max_depth_offset: Largest grasp depth below the top of the object, m.
+        table_clearance: Fingertips must stay this far above the table plane, m.
+        min_width: Smallest contact separation, m.
+        width_margin: Contact separation must be at most ``max_opening - width_margin``, m.
+        jaw_samples: Samples along the closing line in :func:`jaw_check`.
+        jaw_clearance: Extra opening on each side beyond the contacts when the jaws close, m.
+        roi_margin: Pixels around the object's bounding box searched for edges.
+    """
+
+    friction: float = 0.8
+    pairing: Literal["ray", "uniform"] = "ray"
+    depth_grad_threshold: float = 0.0025
+    smooth_sigma: float = 1.0
+    max_edge_pixels: int = 300
+    num_pairs: int = 100
+    depth_samples_per_pair: int = 2
+    min_depth_offset: float = 0.008
+    max_depth_offset: float = 0.035
+    table_clearance: float = 0.003
+    min_width: float = 0.004
+    width_margin: float = 0.004
+    jaw_samples: int = 64
+    jaw_clearance: float = 0.01
+    roi_margin: int = 6
+
+
+@dataclass(frozen=True)
+class Plane:
+    """Plane ``normal . p + offset = 0`` in the camera frame; the camera lies on the positive side.
+
+    Attributes:
+        normal: (3,) unit normal pointing towards the camera.
+        offset: Signed distance of the camera centre from the plane, m (> 0).
+        inlier_fraction: Fraction of the fitted points within the RANSAC threshold.
+    """
+
+    normal: np.ndarray
+    offset: float
+    inlier_fraction: float
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Signed height of (..., 3) camera-frame points above the plane, m."""
+        return points @ self.normal + self.offset
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """The object's pixels and the table plane (None when no plane could be fitted)."""
+
+    mask: np.ndarray
+    plane: Plane | None
+
+
+@dataclass(frozen=True)
+class EdgePixels:
+    """Edge pixels of the object with their outward image-plane unit normals.
+
+    Attributes:
+        uv: (E, 2) pixel coordinates (u, v).
+        normal: (E, 2) outward normal (du, dv), unit length.
+        depth: (E,) depth at the pixel, m.
+    """
+
+    uv: np.ndarray
+    normal: np.ndarray
+    depth: np.ndarray
+
+
+@dataclass(frozen=True)
+class ImageGrasps:
+    """Planar image grasps as a struct of arrays (all (N,)): centre px, angle rad, depth m, width m."""
+
+    u: np.ndarray
+    v: np.ndarray
+    angle: np.ndarray
+    depth: np.ndarray
+    width: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.u)
+
+    def take(self, idx: np.ndarray) -> ImageGrasps:
+        return ImageGrasps(self.u[idx], self.v[idx], self.angle[idx], self.depth[idx], self.width[idx])
+
+    @property
+    def centers(self) -> np.ndarray:
+        """(N, 2) float32 (u, v)."""
+        return np.stack([self.u, self.v], axis=1).astype(np.float32)
+
+    @staticmethod
+    def concat(parts: list[ImageGrasps]) -> ImageGrasps:
+        return ImageGrasps(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("u", "v", "angle", "depth",
+                                                                                       "width")))
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Planar grasp angles modulo pi, into [-pi/2, pi/2) (a parallel-jaw grasp is symmetric under pi)."""
+    return (np.asarray(angle, dtype=float) + np.pi / 2) % np.pi - np.pi / 2
+
+
+def pixel_rays(shape: tuple[int, int], K: np.ndarray) -> np.ndarray:
+    """(H, W, 3) camera-frame rays (x/z, y/z, 1) through every pixel centre of an HxW image."""
+    h, w = shape
+    u = (np.arange(w) - K[0, 2]) / K[0, 0]
+    v = (np.arange(h) - K[1, 2]) / K[1, 1]
+    rays = np.empty((h, w, 3))
+    rays[..., 0] = u[None, :]
+    rays[..., 1] = v[:, None]
+    rays[..., 2] = 1.0
+    return rays
+
+
+def _plane_from_points(p: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane (unit normal, offset) through (P, 3) points."""
+    c = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+    n = vt[2]
+    return n, float(-n @ c)
+
+
+def fit_table_plane(points: np.ndarray, rng: np.random.Generator, cfg: SegmentationConfig = SegmentationConfig()
+                    ) -> Plane | None:
+    """The dominant plane through camera-frame points: vectorised RANSAC, then least squares on the inliers.
+
+    Args:
+        points: (P, 3) camera-frame points, m (P >= 3).
+        rng: Random generator for the hypotheses.
+        cfg: RANSAC settings.
+
+    Returns:
+        The plane with its normal towards the camera, or None if no plane explains
+        ``cfg.min_plane_inliers`` of the points.
+    """
+    p = np.asarray(points, dtype=float)
+    if len(p) < 3:
+        return None
+    idx = rng.integers(0, len(p), size=(cfg.ransac_iters, 3))
+    a, b, c = p[idx[:, 0]], p[idx[:, 1]], p[idx[:, 2]]
+    n = np.cross(b - a, c - a)
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-12
+    if not np.any(ok):
+        return None
+    n = n[ok] / norm[ok, None]
+    d = -np.einsum("ij,ij->i", n, a[ok])
+    # (P, hypotheses) residuals by broadcasting (a tall-skinny BLAS matmul is slower when threads contend)
+    inliers = np.abs(p[:, :1] * n[:, 0] + p[:, 1:2] * n[:, 1] + p[:, 2:] * n[:, 2] + d) < cfg.ransac_threshold
+    best = int(np.argmax(inliers.sum(axis=0)))
+    mask = inliers[:, best]
+    for _ in range(2):  # refine: least squares on the inliers, then re-select the inliers
+        if mask.sum() < 3:
+            return None
+        normal, offset = _plane_from_points(p[mask])
+        mask = np.abs(p @ normal + offset) < cfg.ransac_threshold
+    frac = float(mask.mean())
+    if frac < cfg.min_plane_inliers:
+        return None
+    if offset < 0:
+        normal, offset = -normal, -offset
+    return Plane(normal=normal, offset=float(offset), inlier_fraction=frac)
+
+
+def plane_depth(plane: Plane, rays: np.ndarray) -> np.ndarray:
+    """Depth (camera z, m) where rays (..., 3) of the form (x/z, y/z, 1) meet the plane (inf if never)."""
+    denom = rays @ plane.normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = -plane.offset / denom
+    return np.where((denom < 0) & np.isfinite(z), z, np.inf)
+
+
+def _largest_component(mask: np.ndarray) -> np.ndarray:
+    """The largest 8-connected blob of a uint8/bool mask (labelling only its bounding box, for speed)."""
+    m = mask.astype(np.uint8)
+    x, y, w, h = cv2.boundingRect(m)
+    out = np.zeros(mask.shape, dtype=bool)
+    if w == 0 or h == 0:
+        return out
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(m[y:y + h, x:x + w], connectivity=8)
+    if n > 1:
+        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        out[y:y + h, x:x + w] = labels == best
+    return out
+
+
+def plane_heights(depth: np.ndarray, K: np.ndarray, plane: Plane) -> np.ndarray:
+    """(H, W) float32 height of every pixel's surface point above the plane, m (NaN where no reading)."""
+    h, w = depth.shape
+    n = plane.normal.astype(np.float32)
+    cu = ((np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0]) * n[0])[None, :]
+    cv = ((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]) * n[1] + n[2])[:, None]
+    d = np.asarray(depth, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        out = d * (cu + cv) + np.float32(plane.offset)
+    return np.where(d > 0, out, np.float32(np.nan))
+
+
+def segment_object(depth: np.ndarray, K: np.ndarray, rng: np.random.Generator, *, mask: np.ndarray | None = None,
+                   cfg: SegmentationConfig = SegmentationConfig()) -> Segmentation:
+    """Find the object's pixels and the table plane.
+
+    Args:
+        depth: (H, W) float depth, m; 0 or NaN = no reading.
+        K: (3, 3) intrinsics.
+        rng: Random generator (plane hypotheses, point subset).
+        mask: Optional (H, W) bool object mask; the plane is then fitted to the pixels outside it.
+        cfg: Segmentation settings.
+
+    Returns:
+        The object mask (valid-depth pixels only; empty when nothing rises above the table) and the plane.
+    """
+    d = np.nan_to_num(np.asarray(depth, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    valid = d > 0
+    pts_mask = valid if mask is None else valid & ~mask
+    # a random subset of the candidate pixels (with replacement: drawing is O(subset), not O(image))
+    flat = np.flatnonzero(pts_mask[::2, ::2])
+    plane = None
+    if len(flat) >= 3:
+        pick = flat[rng.integers(0, len(flat), size=min(cfg.plane_points, len(flat)))]
+        vv, uu = np.divmod(pick, (d.shape[1] + 1) // 2)
+        vv, uu = 2 * vv, 2 * uu
+        z = d[vv, uu].astype(float)
+        pts = np.stack([(uu - K[0, 2]) / K[0, 0] * z, (vv - K[1, 2]) / K[1, 1] * z, z], axis=1)
+        plane = fit_table_plane(pts, rng, cfg)
+    if mask is not None:
+        return Segmentation(mask=np.asarray(mask, dtype=bool) & valid, plane=plane)
+    if plane is None:
+        return Segmentation(mask=np.zeros(d.shape, dtype=bool), plane=None)
+    with np.errstate(invalid="ignore"):
+        above = (plane_heights(d, K, plane) > cfg.height_threshold).astype(np.uint8)
+    above = cv2.morphologyEx(above, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    obj = _largest_component(above)
+    if obj.sum() < cfg.min_object_pixels:
+        obj[:] = False
+    return Segmentation(mask=obj, plane=plane)
+
+
+def _roi(mask: np.ndarray, margin: int) -> tuple[slice, slice]:
+    x, y, bw, bh = cv2.boundingRect(mask.astype(np.uint8))
+    h, w = mask.shape
+    return (slice(max(y - margin, 0), min(y + bh + margin, h)), slice(max(x - margin, 0), min(x + bw + margin, w)))
+
+
+def depth_edges(depth: np.ndarray, mask: np.ndarray, cfg: ImageSamplerConfig = ImageSamplerConfig(),
+                background_depth: float | None = None) -> EdgePixels:
+    """Object pixels on a depth edge or on the mask outline, with outward normals.
+
+    The normal is the direction of increasing smoothed depth where the depth gradient exceeds
+    ``cfg.depth_grad_threshold`` (a silhouette: the background lies farther away), else the outward normal of the
+    smoothed mask (an object meeting the table without a depth step).
+
+    Args:
+        depth: (H, W) depth, m (0/NaN = no reading, filled with ``background_depth`` before differentiating).
+        mask: (H, W) bool object mask (non-empty).
+        cfg: Sampler settings.
+        background_depth: Depth given to missing readings (default: the largest valid depth near the object).
+
+    Returns:
+        Edge pixels in full-image coordinates.
+    """
+    rs, cs = _roi(mask, cfg.roi_margin + 3)
+    d = np.asarray(depth[rs, cs], dtype=np.float32)
+    m = mask[rs, cs]
+    valid = np.isfinite(d) & (d > 0)
+    fill = background_depth if background_depth is not None else (float(d[valid].max()) if valid.any() else 1.0)
+    d = np.where(valid, d, np.float32(fill))
+    if cfg.smooth_sigma > 0:
+        d = cv2.GaussianBlur(d, (0, 0), cfg.smooth_sigma)
+    gu = cv2.Sobel(d, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gv = cv2.Sobel(d, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    mf = cv2.GaussianBlur(m.astype(np.float32), (0, 0), 1.0)
+    mu = -cv2.Sobel(mf, cv2.CV_32F, 1, 0, ksize=3)
+    mv = -cv2.Sobel(mf, cv2.CV_32F, 0, 1, ksize=3)
+    gmag = np.hypot(gu, gv)
+    interior = cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8), borderValue=0).astype(bool)
+    outline = m & ~interior
+    steep = gmag > cfg.depth_grad_threshold
+    edge = m & (steep | outline)
+    use_depth = steep & edge
+    nu = np.where(use_depth, gu, mu)
+    nv = np.where(use_depth, gv, mv)
+    nn = np.hypot(nu, nv)
+    edge &= nn > 1e-9
+    vv, uu = np.nonzero(edge)
+    normal = np.stack([nu[vv, uu], nv[vv, uu]], axis=1) / nn[vv, uu, None]
+    return EdgePixels(uv=np.stack([uu + cs.start, vv + rs.start], axis=1).astype(float), normal=normal.astype(float),
+                      depth=np.asarray(depth[vv + rs.start, uu + cs.start], dtype=float))
+
+
+def _sample_line(img: np.ndarray, u: np.ndarray, v: np.ndarray, fill: float) -> np.ndarray:
+    """Nearest-pixel lookup of ``img`` at float coordinates (any shape); ``fill`` outside the image."""
+    h, w = img.shape
+    ui = np.rint(u).astype(np.int64)
+    vi = np.rint(v).astype(np.int64)
+    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    out = np.full(u.shape, fill, dtype=float)
+    out[inside] = img[vi[inside], ui[inside]]
+    return out
+
+
+def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: GripperSpec,
+              cfg: ImageSamplerConfig = ImageSamplerConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """Contact width and feasibility of planar grasps by walking the closing line at the grasp depth.
+
+    A pixel is *occupied* when its surface lies closer to the camera than the fingertips
+    (``depth_img < depth + gripper.tip_z``). Along three lines (the centre line and the two finger edges, ``+-
+    finger_width/2``) across the full open span plus a finger thickness, the occupied extent must lie inside the
+    open jaws (else a finger lands on the object) and the centre line must meet the surface.
+
+    Args:
+        depth: (H, W) depth image, m (0/NaN = no reading, treated as free).
+        K: (3, 3) intrinsics.
+        grasps: N planar grasps.
+        gripper: Gripper (max_opening, tip_z, finger_width, finger_thickness).
+        cfg: ``jaw_samples``, ``width_margin``.
+
+    Returns:
+        width: (N,) extent of the occupied centre line, m (NaN where infeasible).
+        feasible: (N,) bool.
+    """
+    n = len(grasps)
+    if n == 0:
+        return np.zeros(0), np.zeros(0, dtype=bool)
+    img = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
+    half = gripper.max_opening / 2 + gripper.finger_thickness
+    s = np.linspace(-half, half, cfg.jaw_samples)  # (S,) along the closing axis, m
+    t = np.array([0.0, -gripper.finger_width / 2, gripper.finger_width / 2])  # (L,) across it, m
+    z = grasps.depth[:, None, None]
+    ca, sa = np.cos(grasps.angle)[:, None, None], np.sin(grasps.angle)[:, None, None]
+    # metric offsets at the grasp depth -> pixels
+    du = (s[None, None, :] * ca - t[None, :, None] * sa) * K[0, 0] / z
+    dv = (s[None, None, :] * sa + t[None, :, None] * ca) * K[1, 1] / z
+    look = _sample_line(img, grasps.u[:, None, None] + du, grasps.v[:, None, None] + dv, np.inf)
+    occupied = look < (z + gripper.tip_z)  # (N, L, S)
+    s_b = np.broadcast_to(s, occupied.shape)
+    lo = np.where(occupied, s_b, np.inf).min(axis=(1, 2))
+    hi = np.where(occupied, s_b, -np.inf).max(axis=(1, 2))
+    centre_hit = occupied[:, 0, :].any(axis=1)
+    open_half = gripper.max_opening / 2 - cfg.width_margin / 2
+    feasible = centre_hit & (lo > -open_half) & (hi < open_half)
+    c_lo = np.where(occupied[:, 0], s_b[:, 0], np.inf).min(axis=1)
+    c_hi = np.where(occupied[:, 0], s_b[:, 0], -np.inf).max(axis=1)
+    step = s[1] - s[0]
+    width = np.where(feasible, 2 * np.maximum(np.abs(c_lo), np.abs(c_hi)) + step, np.nan)
+    return np.minimum(width, gripper.max_opening), feasible
+
+
+def _pair_matrix(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: ImageSamplerConfig
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(E, E) alignment ``-n_i . a_ij`` (-inf where (i, j) is no antipodal pair), axes (E, E, 2), widths (E, E) m.
+
+    (i, j) is a pair when both normals lie in the friction cone about the axis ``a_ij`` from i to j
+    (``-n_i . a >= cos(atan(mu))`` and ``n_j . a >= cos(atan(mu))``, normals outward) and the metric separation
+    (at the contacts' mean depth) lies in ``[min_width, max_opening - width_margin]``.
+    """
+    duv = edges.uv[None, :, :] - edges.uv[:, None, :]  # (E, E, 2): from i to j
+    dist = np.hypot(duv[..., 0], duv[..., 1])
+    axis = duv / np.maximum(dist, 1e-9)[..., None]
+    cos_cone = np.cos(np.arctan(cfg.friction))
+    align_i = -(axis[..., 0] * edges.normal[:, None, 0] + axis[..., 1] * edges.normal[:, None, 1])
+    align_j = axis[..., 0] * edges.normal[None, :, 0] + axis[..., 1] * edges.normal[None, :, 1]
+    zc = 0.5 * (edges.depth[:, None] + edges.depth[None, :])
+    width = np.hypot(duv[..., 0] / K[0, 0], duv[..., 1] / K[1, 1]) * zc
+    ok = (align_i >= cos_cone) & (align_j >= cos_cone) & (dist > 1.0)
+    ok &= (width >= cfg.min_width) & (width <= gripper.max_opening - cfg.width_margin)
+    return np.where(ok, align_i, -np.inf), axis, width
+
+
+def _pairs_ray(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: ImageSamplerConfig
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For each edge pixel, the antipodal partner best aligned with its inward normal (a ray cast across the
+    object, as mesh antipodal samplers do); each unordered pair once."""
+    score, axis, width = _pair_matrix(edges, K, gripper, cfg)
+    j = np.argmax(score, axis=1)
+    i = np.flatnonzero(np.isfinite(score[np.arange(len(j)), j]))
+    j = j[i]
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    _, first = np.unique(lo * len(edges.uv) + hi, return_index=True)
+    i, j = lo[first], hi[first]
+    return i, j, axis[i, j], width[i, j]
+
+
+def _pairs_uniform(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: ImageSamplerConfig
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every antipodal pair (i < j), as Dex-Net 2.0's image sampler draws them uniformly."""
+    score, axis, width = _pair_matrix(edges, K, gripper, cfg)
+    i, j = np.nonzero(np.isfinite(np.triu(score, k=1)))
+    return i, j, axis[i, j], width[i, j]
+
+
+_PAIRINGS = {"ray": _pairs_ray, "uniform": _pairs_uniform}
+
+
+def sample_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, gripper: GripperSpec,
+                            rng: np.random.Generator, cfg: ImageSamplerConfig = ImageSamplerConfig(),
+                            plane: Plane | None = None) -> ImageGrasps:
+    """Antipodal planar grasp candidates on the object's depth edges.
+
+    Args:
+        depth: (H, W) depth image, m (0/NaN = no reading).
+        K: (3, 3) intrinsics.
+        mask: (H, W) bool object mask.
+        gripper: Gripper (max_opening bounds the contact separation).
+        rng: Random generator (edge subset, pair subset, depth offsets).
+        cfg: Sampler settings.
+        plane: Table plane; when given, grasp depths are capped so the fingertips stay above it.
+
+    Returns:
+        Candidates that passed the friction-cone, width, table and jaw checks (possibly none).
+    """
+    empty = ImageGrasps(*(np.zeros(0) for _ in range(5)))
+    if not mask.any():
+        return empty
+    bg = None
+    if plane is not None:  # missing readings near the object are treated as table (the deepest bbox corner)
+        x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
+        corners = np.array([[x, y], [x + w, y], [x, y + h], [x + w, y + h]], dtype=float)
+        rays = np.stack([(corners[:, 0] - K[0, 2]) / K[0, 0], (corners[:, 1] - K[1, 2]) / K[1, 1], np.ones(4)], 1)
+        bg = float(np.max(plane_depth(plane, rays)))
+        bg = bg if np.isfinite(bg) else None
+    edges = depth_edges(depth, mask, cfg, background_depth=bg)
+    e = len(edges.uv)
+    if e < 2:
+        return empty
+    if e > cfg.max_edge_pixels:
+        keep = rng.choice(e, size=cfg.max_edge_pixels, replace=False)
+        edges = EdgePixels(edges.uv[keep], edges.normal[keep], edges.depth[keep])
+        e = cfg.max_edge_pixels
+    i, j, axis, width = _PAIRINGS[cfg.pairing](edges, K, gripper, cfg)
+    if len(i) == 0:
+        return empty
+    if len(i) > cfg.num_pairs:
+        keep = rng.choice(len(i), size=cfg.num_pairs, replace=False)
+        i, j, axis, width = i[keep], j[keep], axis[keep], width[keep]
+    p0, p1 = edges.uv[i], edges.uv[j]
+    centre = 0.5 * (p0 + p1)
+    angle = wrap_angle(np.arctan2(axis[:, 1], axis[:, 0]))
+    # top of the object under the closing axis (smallest valid depth along the contact segment)
+    f = np.linspace(0.0, 1.0, 16)
+    lu = p0[:, None, 0] + f[None] * (p1 - p0)[:, None, 0]
+    lv = p0[:, None, 1] + f[None] * (p1 - p0)[:, None, 1]
+    line = _sample_line(np.where(np.isfinite(depth) & (depth > 0), depth, np.inf), lu, lv, np.inf)
+    line = np.where(_sample_line(mask.astype(float), lu, lv, 0.0) > 0, line, np.inf)
+    top = np.minimum(line.min(axis=1), np.minimum(edges.depth[i], edges.depth[j]))
+    k = cfg.depth_samples_per_pair
+    rep = np.repeat(np.arange(len(i)), k)
+    offs = rng.uniform(cfg.min_depth_offset, cfg.max_depth_offset, size=len(rep))
+    g_depth = top[rep] + offs
+    keep = np.isfinite(g_depth)
+    if plane is not None:
+        cap = fingertip_depth_cap(centre[rep], angle[rep], K, plane, gripper, cfg)
+        keep &= cap > top[rep] + cfg.table_clearance
+        g_depth = np.minimum(g_depth, cap)
+    grasps = ImageGrasps(u=centre[rep, 0], v=centre[rep, 1], angle=angle[rep], depth=g_depth, width=width[rep])
+    grasps = grasps.take(np.nonzero(keep)[0])
+    jaw_width, feasible = jaw_check(depth, K, grasps, gripper, cfg)
+    grasps = grasps.take(np.nonzero(feasible)[0])
+    return ImageGrasps(grasps.u, grasps.v, grasps.angle, grasps.depth, jaw_width[feasible])
+
+
+def fingertip_depth_cap(centre: np.ndarray, angle: np.ndarray, K: np.ndarray, plane: Plane,
+                         gripper: GripperSpec, cfg: ImageSamplerConfig) -> np.ndarray:
+    """Largest grasp depth that keeps both fingertips ``table_clearance`` above the plane, (N,) m.
+
+    The grasp centre moves along its pixel ray ``r`` (centre = depth * r); the fingertips sit ``tip_z`` beyond it
+    along camera z (the planar approach) and ``+-max_opening/2`` along the closing axis ``a``. A tip's height
+    ``depth * (n.r) + offset +- (w/2)(n.a) + tip_z n_z`` is linear in depth, so the cap is solved exactly.
+    """
+    ray = np.stack([(centre[:, 0] - K[0, 2]) / K[0, 0], (centre[:, 1] - K[1, 2]) / K[1, 1],
+                    np.ones(len(centre))], axis=1)
+    axis = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
+    n = plane.normal
+    slope = ray @ n  # < 0 when the ray meets the table in front of the camera
+    lateral = np.abs(axis @ n) * gripper.max_opening / 2
+    rest = plane.offset - lateral + gripper.tip_z * n[2] - cfg.table_clearance
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap = rest / -slope
+    return np.where(slope < 0, cap, np.inf)
