@@ -13,7 +13,8 @@ crop's +u axis is the closing axis (image direction (cos a, sin a)), and the cro
 pixels. Shifting ``angle`` by pi rotates the crop by 180 degrees exactly (the parallel-jaw symmetry).
 
 Before sampling, the image is box-averaged over k x k pixels, k the odd integer nearest ``s`` (anti-aliasing,
-so 96 -> 32 averages 3 x 3 blocks); then each sample is bilinearly interpolated. Missing pixels (0 or NaN) and
+so 96 -> 32 averages 3 x 3 blocks); then each sample is bilinearly interpolated (``cv2.remap``, all crops
+of an image in one call). Missing pixels (0 or NaN) and
 samples outside the image never mix into depth values: both averages are normalised by the valid weight, and a
 sample with no valid support reads 0 (missing). With ``inpaint=True`` the missing pixels are first filled once
 per image by :func:`inpaint_depth`.
@@ -106,7 +107,7 @@ def crop_grasps(
     crop_size: int = 96,
     out_size: int = 32,
     inpaint: bool = False,
-    chunk: int = 2048,
+    chunk: int = 512,
 ) -> np.ndarray:
     """Rotated, resized depth crops centred on planar grasps (the GQ-CNN input; see the module docstring).
 
@@ -117,7 +118,7 @@ def crop_grasps(
         crop_size: Side of the square window in source pixels.
         out_size: Side of the output crops, px.
         inpaint: Fill missing pixels once (:func:`inpaint_depth`) before cropping.
-        chunk: Crops sampled per vectorised batch (bounds memory only).
+        chunk: Crops sampled per cv2.remap call (bounds memory only).
 
     Returns:
         (N, out_size, out_size) float32 depth crops, m; 0 where no valid reading supports a sample.
@@ -125,6 +126,8 @@ def crop_grasps(
     Raises:
         CropError: Wrong shapes or sizes.
     """
+    import cv2
+
     d = _check_depth(depth)
     centers = np.asarray(centers, dtype=np.float64)
     angles = np.asarray(angles, dtype=np.float64)
@@ -140,24 +143,17 @@ def crop_grasps(
     if inpaint:
         d = inpaint_depth(d)
     k = max(1, 2 * int(round((float(crop_size) / out_size - 1) / 2)) + 1)
-    img, wimg = _box_filtered(d, k)
-    H, W = img.shape
-    flat_v, flat_w = img.reshape(-1), wimg.reshape(-1)
+    img, weight = _box_filtered(d, k)
+    num = img * weight
     out = np.zeros((len(centers), out_size, out_size), dtype=np.float32)
+    # One cv2.remap call per chunk: the crops' sample maps stacked into a (chunk * out_size, out_size) map (kept
+    # below OpenCV's 32767-row limit). Bilinear weights are renormalised by the valid weight.
+    chunk = max(1, min(int(chunk), 32000 // out_size))
     for s in range(0, len(centers), chunk):
-        pts = crop_sample_points(centers[s:s + chunk], angles[s:s + chunk], crop_size, out_size)
-        u, v = pts[..., 0], pts[..., 1]
-        u0, v0 = np.floor(u), np.floor(v)
-        fu, fv = u - u0, v - v0
-        u0, v0 = u0.astype(np.int64), v0.astype(np.int64)
-        num = np.zeros(u.shape)
-        den = np.zeros(u.shape)
-        for du, dv, w in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)), (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
-            uu, vv = u0 + du, v0 + dv
-            inside = (uu >= 0) & (uu < W) & (vv >= 0) & (vv < H)
-            idx = np.where(inside, vv * W + uu, 0)
-            wv = np.where(inside, w * flat_w[idx], 0.0)
-            num += wv * flat_v[idx]
-            den += wv
-        out[s:s + chunk] = np.divide(num, den, out=np.zeros_like(num), where=den > 1e-6)
+        pts = crop_sample_points(centers[s:s + chunk], angles[s:s + chunk], crop_size, out_size).astype(np.float32)
+        mu, mv = pts[..., 0].reshape(-1, out_size), pts[..., 1].reshape(-1, out_size)
+        n = cv2.remap(num, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        w = cv2.remap(weight, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        vals = np.divide(n, w, out=np.zeros_like(n), where=w > 1e-6)
+        out[s:s + chunk] = vals.reshape(-1, out_size, out_size)
     return out

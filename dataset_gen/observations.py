@@ -245,10 +245,18 @@ def farthest_point_sampling(points: np.ndarray, n: int, rng: np.random.Generator
     if k == 0:
         return np.zeros(0, dtype=np.int64)
     out[0] = rng.integers(M)
+    x, y, z = (np.ascontiguousarray(p[:, j]) for j in range(3))  # struct of arrays: contiguous, cache-friendly
     dist = np.full(M, np.inf)
+    d2, tmp = np.empty(M), np.empty(M)
     for i in range(1, k):
-        diff = p - p[out[i - 1]]
-        np.minimum(dist, np.einsum("ij,ij->i", diff, diff), out=dist)
+        qx, qy, qz = p[out[i - 1]]
+        np.subtract(x, qx, out=d2)
+        np.multiply(d2, d2, out=d2)
+        np.subtract(y, qy, out=tmp)
+        d2 += tmp * tmp
+        np.subtract(z, qz, out=tmp)
+        d2 += tmp * tmp
+        np.minimum(dist, d2, out=dist)
         out[i] = int(np.argmax(dist))
     if k < n:
         out = out[np.arange(n) % k]
