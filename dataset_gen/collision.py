@@ -63,7 +63,7 @@ def surface_points(mesh: trimesh.Trimesh, spacing: float) -> np.ndarray:
     """Deterministic surface samples: the vertices plus a barycentric grid on each face.
 
     Each face is cut into k^2 similar sub-triangles (k = ceil(longest edge / spacing)) and their vertices are
-    kept, so every surface point lies within ``spacing`` of a sample.
+    kept, so every sub-triangle edge is at most ``spacing`` long.
 
     Returns:
         (P, 3) points, object frame, m.

@@ -50,6 +50,7 @@ NUMPY_MAX_FACES = 4000
 """Largest mesh (faces) the "auto" backend casts by brute force; measured break-even with rtree ~4000."""
 
 _CHUNK_ELEMENTS = 1 << 17  # rays x faces per brute-force block (~1 MB per float64 temporary)
+_TIE = 1e-10  # m: hits this close count as simultaneous (back faces win: the ray starts inside)
 
 
 class ContactFailure(enum.IntEnum):
@@ -185,7 +186,8 @@ def _numpy_backend(mesh: trimesh.Trimesh) -> Callable[[np.ndarray, np.ndarray], 
                 v = po[:, 2 * F:] + t * pd[:, 2 * F:]
                 hit = (t >= 0.0) & (u >= -tol) & (v >= -tol) & (u + v <= 1.0 + tol) & ok_face
             t = np.where(hit, t, np.inf)
-            j = np.argmin(t, axis=1)
+            # ties (coincident back-to-back faces of glued shells, edges): prefer the back face
+            j = np.argmin(t - _TIE * (pd[:, :F] > 0), axis=1)
             best = np.take_along_axis(t, j[:, None], axis=1)[:, 0]
             found = np.isfinite(best)
             face[s:s + chunk] = np.where(found, j, -1)
@@ -195,15 +197,25 @@ def _numpy_backend(mesh: trimesh.Trimesh) -> Callable[[np.ndarray, np.ndarray], 
     return first
 
 
-def _trimesh_first(intersector: Any) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+def _trimesh_first(intersector: Any, mesh: trimesh.Trimesh
+                   ) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    normals = np.asarray(mesh.face_normals, dtype=np.float64)
+    vertices = np.asarray(mesh.triangles[:, 0], dtype=np.float64)
+
     def first(o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         face = np.full(len(o), -1, dtype=np.int64)
         dist = np.full(len(o), np.inf)
-        tri, ray, loc = intersector.intersects_id(o, d, multiple_hits=False, return_locations=True)
+        # without return_locations: trimesh would merge hits at one location (coincident faces) into one
+        tri, ray = intersector.intersects_id(o, d, multiple_hits=True, return_locations=False)
         if len(tri):
-            t = np.einsum("ij,ij->i", loc - o[ray], d[ray])
-            # keep the nearest hit per ray (intersectors may report edge hits twice)
-            order = np.lexsort((t, ray))
+            dn = np.einsum("ij,ij->i", normals[tri], d[ray])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.einsum("ij,ij->i", vertices[tri] - o[ray], normals[tri]) / dn
+            back = dn > 0
+            keep = np.isfinite(t) & (t >= -1e-12)
+            tri, ray, t, back = tri[keep], ray[keep], t[keep], back[keep]
+            # nearest hit per ray; ties (coincident back-to-back faces, edges) prefer the back face
+            order = np.lexsort((t - _TIE * back, ray))
             ray, tri, t = ray[order], tri[order], t[order]
             first_of_ray = np.r_[True, ray[1:] != ray[:-1]]
             face[ray[first_of_ray]] = tri[first_of_ray]
@@ -216,13 +228,13 @@ def _trimesh_first(intersector: Any) -> Callable[[np.ndarray, np.ndarray], tuple
 def _rtree_backend(mesh: trimesh.Trimesh):
     from trimesh.ray.ray_triangle import RayMeshIntersector
 
-    return _trimesh_first(RayMeshIntersector(mesh))
+    return _trimesh_first(RayMeshIntersector(mesh), mesh)
 
 
 def _embree_backend(mesh: trimesh.Trimesh):
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-    return _trimesh_first(RayMeshIntersector(mesh))
+    return _trimesh_first(RayMeshIntersector(mesh), mesh)
 
 
 def _has_embree() -> bool:
