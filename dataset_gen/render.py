@@ -152,6 +152,11 @@ class Camera:
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "T_world_cam", T)
 
+    @classmethod
+    def from_config(cls, cfg: CameraConfig, T_world_cam: np.ndarray) -> Camera:
+        """The camera with the intrinsics of ``cfg`` at pose ``T_world_cam`` (4, 4); same as ``cfg.camera(T)``."""
+        return cfg.camera(T_world_cam)
+
     @property
     def shape(self) -> tuple[int, int]:
         """(height, width) of the images this camera renders."""
@@ -270,11 +275,12 @@ class _Scene:
 
     triangles: np.ndarray  # (F, 3, 3) world
     ids: np.ndarray  # (F,) int32
+    closed: np.ndarray  # (F,) bool: the triangle belongs to a closed, outward-wound mesh (back faces hidden)
     meshes: tuple[tuple[trimesh.Trimesh, int], ...]
 
 
 def _make_scene(meshes_with_ids: Sequence[tuple[trimesh.Trimesh, int]], table_id: int | None) -> _Scene:
-    tris, ids, pairs = [], [], []
+    tris, ids, closed, pairs = [], [], [], []
     for k, item in enumerate(meshes_with_ids):
         try:
             mesh, seg = item
@@ -283,19 +289,19 @@ def _make_scene(meshes_with_ids: Sequence[tuple[trimesh.Trimesh, int]], table_id
         if not isinstance(mesh, trimesh.Trimesh):
             raise RenderError(f"meshes_with_ids[{k}]: expected a trimesh.Trimesh, got {type(mesh).__name__}")
         seg = int(seg)
-        if seg < OBJECT_ID_START:
-            raise RenderError(f"meshes_with_ids[{k}]: object segment ids must be >= {OBJECT_ID_START}, got {seg}")
-        if table_id is not None and seg == table_id:
-            raise RenderError(f"meshes_with_ids[{k}]: segment id {seg} is the table id")
+        if seg <= BACKGROUND_ID:
+            raise RenderError(f"meshes_with_ids[{k}]: segment ids must be >= 1 (0 is the background; objects use "
+                              f">= {OBJECT_ID_START}), got {seg}")
         t = np.asarray(mesh.triangles, dtype=float)
         tris.append(t)
         ids.append(np.full(len(t), seg, dtype=np.int32))
+        closed.append(np.full(len(t), bool(mesh.is_volume)))
         pairs.append((mesh, seg))
     if table_id is not None and int(table_id) < 1:
         raise RenderError(f"table_id: expected >= 1 (0 is the background) or None, got {table_id}")
     if tris:
-        return _Scene(np.concatenate(tris), np.concatenate(ids), tuple(pairs))
-    return _Scene(np.zeros((0, 3, 3)), np.zeros(0, np.int32), ())
+        return _Scene(np.concatenate(tris), np.concatenate(ids), np.concatenate(closed), tuple(pairs))
+    return _Scene(np.zeros((0, 3, 3)), np.zeros(0, np.int32), np.zeros(0, bool), ())
 
 
 def _table_depth(camera: Camera, half_extent: float, near: float, far: float) -> np.ndarray:
@@ -345,67 +351,92 @@ def _composite(depth: np.ndarray, seg: np.ndarray, table: np.ndarray | None,
 
 
 def _render_raster(scene: _Scene, camera: Camera, near: float, far: float,
-                   chunk: int = 1 << 21) -> tuple[np.ndarray, np.ndarray]:
-    """Numpy z-buffer: (H, W) depth (inf = nothing) and ids of the nearest triangle at each pixel centre."""
+                   chunk: int = 1 << 20) -> tuple[np.ndarray, np.ndarray]:
+    """Numpy scanline z-buffer: (H, W) depth (inf = nothing) and the id of the nearest triangle at each pixel.
+
+    Per triangle, 1 / z is affine in screen coordinates (exact for a planar triangle); per (triangle, image row)
+    the covered pixel-centre span comes from the three edge half-planes, so only covered pixels are visited.
+    Back faces of closed meshes (``trimesh.Trimesh.is_volume``) are culled; open meshes are two-sided.
+    """
     H, W = camera.shape
-    zbuf = np.full(H * W, np.inf)
+    izbuf = np.zeros(H * W)  # 1 / depth; 0 = nothing
     sbuf = np.zeros(H * W, dtype=np.int32)
-    if len(scene.triangles) == 0:
-        return zbuf.reshape(H, W), sbuf.reshape(H, W)
     T = camera.T_cam_world
     pc = scene.triangles @ T[:3, :3].T + T[:3, 3]  # (F, 3, 3) camera frame
     z = pc[..., 2]
     # Triangles reaching in front of the near plane are dropped whole (the scene is far from the camera).
     keep = np.all(z > near, axis=1) & np.any(z < far, axis=1)
+    normal = np.cross(pc[:, 1] - pc[:, 0], pc[:, 2] - pc[:, 0])
+    keep &= ~(scene.closed & (np.einsum("ij,ij->i", normal, pc[:, 0]) >= 0))  # back faces of closed meshes
     pc, z, ids = pc[keep], z[keep], scene.ids[keep]
     K = camera.K
-    uv = pc[..., :2] / z[..., None]
-    u = K[0, 0] * uv[..., 0] + K[0, 1] * uv[..., 1] + K[0, 2]
-    v = K[1, 1] * uv[..., 1] + K[1, 2]
-    # Screen-space barycentrics: lambda_1,2 = M @ (p - p0) with M the inverse of [[u1-u0, u2-u0], [v1-v0, v2-v0]].
-    a, b = u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]
-    c, d = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
-    det = a * d - b * c
-    umin = np.maximum(np.ceil(u.min(1)), 0).astype(np.int64)
-    umax = np.minimum(np.floor(u.max(1)), W - 1).astype(np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K[0, 0] * pc[..., 0] / z + K[0, 1] * pc[..., 1] / z + K[0, 2]
+        v = K[1, 1] * pc[..., 1] / z + K[1, 2]
+        iz = 1.0 / z
+        a, b = u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]
+        c, d = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+        det = a * d - b * c
+        g1, g2 = iz[:, 1] - iz[:, 0], iz[:, 2] - iz[:, 0]
+        alpha = (g1 * d - g2 * c) / det  # 1/z = alpha u + beta v + gamma
+        beta = (g2 * a - g1 * b) / det
+    gamma = iz[:, 0] - alpha * u[:, 0] - beta * v[:, 0]
+    umin = np.maximum(np.ceil(u.min(1)), 0)
+    umax = np.minimum(np.floor(u.max(1)), W - 1)
     vmin = np.maximum(np.ceil(v.min(1)), 0).astype(np.int64)
     vmax = np.minimum(np.floor(v.max(1)), H - 1).astype(np.int64)
-    nu, nv = umax - umin + 1, vmax - vmin + 1
-    ok = (nu > 0) & (nv > 0) & (np.abs(det) > 1e-12)
-    sel = np.nonzero(ok)[0]
-    with np.errstate(divide="ignore"):
-        inv_det = 1.0 / det
-        iz = 1.0 / z
-    counts = (nu * nv)[sel]
-    # Process the triangles in chunks of at most ~`chunk` candidate (pixel, triangle) pairs.
-    csum = np.cumsum(counts)
+    sel = np.nonzero((umax >= umin) & (vmax >= vmin) & (np.abs(det) > 1e-12))[0]
+    if len(sel) == 0:
+        return np.full((H, W), np.inf), sbuf.reshape(H, W)
+    # Edge i (vertex i -> i+1) as A u + B v + C >= 0 inside (sign fixed by the winding in the image).
+    sgn = np.sign(det[sel])[:, None]
+    us, vs = u[sel], v[sel]
+    un, vn = np.roll(us, -1, axis=1), np.roll(vs, -1, axis=1)
+    A = -(vn - vs) * sgn
+    B = (un - us) * sgn
+    C = ((vn - vs) * us - (un - us) * vs) * sgn
+    # (triangle, row) pairs and each row's span [lo, hi] of covered pixel centres.
+    nv = vmax[sel] - vmin[sel] + 1
+    pair_tri = np.repeat(np.arange(len(sel)), nv)
+    row = vmin[sel][pair_tri] + np.arange(nv.sum()) - np.repeat(np.cumsum(nv) - nv, nv)
+    rhs = -(B[pair_tri] * row[:, None] + C[pair_tri])  # A u >= rhs
+    Ap = A[pair_tri]
+    eps = 1e-7
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = rhs / Ap
+    lo = np.max(np.where(Ap > 0, np.ceil(bound - eps), -np.inf), axis=1)
+    hi = np.min(np.where(Ap < 0, np.floor(bound + eps), np.inf), axis=1)
+    lo = np.maximum(lo, umin[sel][pair_tri])
+    hi = np.minimum(hi, umax[sel][pair_tri])
+    blocked = np.any((Ap == 0) & (rhs > eps), axis=1)
+    n = np.where(blocked | (hi < lo), 0, hi - lo + 1).astype(np.int64)
+    live = n > 0
+    f_pair = sel[pair_tri[live]]
+    lo, row, n = lo[live].astype(np.int64), row[live], n[live]
+    iz0 = alpha[f_pair] * lo + beta[f_pair] * row + gamma[f_pair]
+    pix0 = row * W + lo
+    dz = alpha[f_pair]
+    iz_far = 1.0 / far
+    # Visit the spans in chunks of at most ~`chunk` pixels.
+    csum = np.cumsum(n)
     start = 0
-    while start < len(sel):
+    while start < len(n):
         base = csum[start - 1] if start else 0
         stop = max(int(np.searchsorted(csum, base + chunk, side="right")), start + 1)
-        f, cnt = sel[start:stop], counts[start:stop]
-        start = stop
-        tri = np.repeat(np.arange(len(f)), cnt)
+        cnt = n[start:stop]
+        idx = np.repeat(np.arange(start, stop), cnt)
         local = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        fw = f[tri]
-        pu = umin[fw] + local % nu[fw]
-        pv = vmin[fw] + local // nu[fw]
-        du = pu - u[fw, 0]
-        dv = pv - v[fw, 0]
-        l1 = (d[fw] * du - b[fw] * dv) * inv_det[fw]
-        l2 = (-c[fw] * du + a[fw] * dv) * inv_det[fw]
-        l0 = 1.0 - l1 - l2
-        eps = -1e-9
-        inside = (l0 >= eps) & (l1 >= eps) & (l2 >= eps)
-        fw, pu, pv, l0, l1, l2 = fw[inside], pu[inside], pv[inside], l0[inside], l1[inside], l2[inside]
-        depth = 1.0 / (l0 * iz[fw, 0] + l1 * iz[fw, 1] + l2 * iz[fw, 2])  # perspective-correct
-        front = depth <= far
-        pix = pv[front] * W + pu[front]
-        depth, fw = depth[front], fw[front]
-        np.minimum.at(zbuf, pix, depth)
-        win = depth <= zbuf[pix]
-        sbuf[pix[win]] = ids[fw[win]]
-    return zbuf.reshape(H, W), sbuf.reshape(H, W)
+        start = stop
+        pix = pix0[idx] + local
+        izv = iz0[idx] + dz[idx] * local
+        front = izv >= iz_far
+        pix, izv, idx = pix[front], izv[front], idx[front]
+        np.maximum.at(izbuf, pix, izv)
+        win = izv >= izbuf[pix]
+        sbuf[pix[win]] = ids[f_pair[idx[win]]]
+    with np.errstate(divide="ignore"):
+        depth = np.where(izbuf > 0, 1.0 / izbuf, np.inf)
+    return depth.reshape(H, W), sbuf.reshape(H, W)
 
 
 def _backend_raster(scene: _Scene, camera: Camera, table_id: int | None, table_half_extent: float,
@@ -543,7 +574,8 @@ def render_depth(
     """Render a metric depth image and a segmentation mask of meshes (and a table) on the CPU.
 
     Args:
-        meshes_with_ids: (mesh in the world frame, segment id >= ``OBJECT_ID_START``) pairs.
+        meshes_with_ids: (mesh in the world frame, segment id) pairs; objects use ids >= ``OBJECT_ID_START``; a
+            mesh may also carry ``TABLE_ID`` (e.g. a custom table top), but the table plane is already drawn.
         camera: The posed camera.
         table_id: Segment id of the table, the square ``z = 0, |x|, |y| <= table_half_extent`` in the world;
             None renders no table.

@@ -191,6 +191,26 @@ def test_backends_agree_on_an_object(urdf_object):
     assert d_r[s_r == 3].min() < d_r[s_r == TABLE_ID].max()
 
 
+def test_raster_equals_raycast_on_an_object(urdf_object):
+    mesh = urdf_object.mesh.copy().apply_transform(urdf_object.stable_poses[0])
+    cam = SMALL.camera(sphere_view(0.4, 0.3, 2.0, -0.5))
+    d_r, s_r = render_depth([(mesh, 3)], cam, backend="raster")
+    d_c, s_c = render_depth([(mesh, 3)], cam, backend="raycast")
+    assert (s_r == 3).sum() > 200 and np.mean(s_r == s_c) > 0.999
+    both = (s_r == 3) & (s_c == 3)
+    assert np.max(np.abs(d_r[both] - d_c[both])) < 1e-5
+
+
+def test_open_meshes_are_two_sided_closed_meshes_cull_back_faces():
+    cam = SMALL.camera(look_at((0.0, 0.0, 0.7), (0.0, 0.0, 0.0), up=(0, 1, 0)))
+    flipped = square(0.1, trimesh.transformations.rotation_matrix(math.pi, [1, 0, 0]))  # normal away from camera
+    depth, seg = render_depth([(flipped, 4)], cam, table_id=None)
+    assert seg[60, 80] == 4 and depth[60, 80] == pytest.approx(0.7)
+    box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))  # closed: its far (bottom) face never wins
+    depth, seg = render_depth([(box, 2)], cam, table_id=None)
+    assert depth[60, 80] == pytest.approx(0.65) and seg[60, 80] == 2
+
+
 def test_two_objects_occlude_and_keep_their_ids():
     near = square(0.05, trimesh.transformations.translation_matrix([0.0, 0.0, 0.2]))
     far = square(0.1, trimesh.transformations.translation_matrix([0.0, 0.0, 0.1]))
@@ -213,12 +233,23 @@ def test_finite_table_edges(backend):
     assert np.allclose(depth[seg == TABLE_ID], 0.7, atol=1e-4) and np.all(depth[seg == BACKGROUND_ID] == 0)
 
 
+def test_custom_table_mesh_with_the_table_id():
+    top = trimesh.creation.box(extents=(1.0, 1.0, 0.02), transform=trimesh.transformations.translation_matrix(
+        [0.0, 0.0, -0.01]))
+    box = trimesh.creation.box(extents=(0.05, 0.05, 0.05), transform=trimesh.transformations.translation_matrix(
+        [0.0, 0.0, 0.025]))
+    cam = Camera.from_config(SMALL, look_at((0.0, 0.0, 0.7), (0.0, 0.0, 0.0), up=(0, 1, 0)))
+    depth, seg = render_depth([(top, TABLE_ID), (box, 2)], cam)
+    ref_depth, ref_seg = render_depth([(box, 2)], cam)
+    assert np.array_equal(seg, ref_seg) and np.allclose(depth, ref_depth, atol=1e-6)
+
+
 def test_render_rejects_bad_input():
     cam = SMALL.camera(look_at((0.0, 0.0, 0.7), (0.0, 0.0, 0.0), up=(0, 1, 0)))
     with pytest.raises(RenderError, match="unknown backend"):
         render_depth([], cam, backend="opengl")
-    with pytest.raises(RenderError, match=">= 2"):
-        render_depth([(square(0.1), 1)], cam)
+    with pytest.raises(RenderError, match=">= 1"):
+        render_depth([(square(0.1), 0)], cam)
     with pytest.raises(RenderError, match="near"):
         render_depth([], cam, near=1.0, far=0.5)
     with pytest.raises(RenderError, match="T_world_cam"):
