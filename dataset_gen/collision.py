@@ -157,12 +157,17 @@ class CollisionChecker:
         return hit
 
     def _inside(self, points: np.ndarray) -> np.ndarray:
-        caster = ray_caster(self.mesh, self.cfg.ray_backend)
-        direction = np.broadcast_to(np.array([0.5773502691896258, 0.5773502691896258, 0.5773502691896258]),
-                                    points.shape)
-        face, _ = caster.first_hits(points, direction)
-        facing = np.einsum("ij,ij->i", caster.face_normals[np.maximum(face, 0)], direction)
-        return (face >= 0) & (facing > 0)
+        """(P,) bool: points inside the (watertight) mesh: the first hit of a ray is a back face."""
+        lo, hi = self.mesh.bounds
+        inside = np.zeros(len(points), dtype=bool)
+        todo = np.flatnonzero(np.all((points > lo) & (points < hi), axis=1))  # outside the AABB: outside
+        if len(todo):
+            caster = ray_caster(self.mesh, self.cfg.ray_backend)
+            direction = np.broadcast_to(np.full(3, 1 / np.sqrt(3)), (len(todo), 3))
+            face, _ = caster.first_hits(points[todo], direction)
+            facing = np.einsum("ij,ij->i", caster.face_normals[np.maximum(face, 0)], direction)
+            inside[todo] = (face >= 0) & (facing > 0)
+        return inside
 
     def table_collisions(self, T_obj_grasp: Any, T_table_obj: Any) -> np.ndarray:
         """(N,) bool: a swept-box corner lies below the table plane z = table_margin (table frame)."""

@@ -63,7 +63,7 @@ class SamplerConfig:
     min_contact_spacing: float = 0.003
     max_attempts: int = 10000
     batch_size: int = 512
-    com_sigma: float = 0.1
+    com_sigma: float = 0.2
     com_oversample: int = 4
     contacts: ContactConfig = field(default_factory=ContactConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
@@ -271,23 +271,29 @@ def sample_antipodal_grasps(obj: Any, gripper: GripperSpec, cfg: SamplerConfig |
         starts = rng.random(len(centers)) * (2 * np.pi / cfg.num_approaches)
         if len(centers) == 0:
             continue
-        far = np.array([len(pairs) == 0 or pair_distance(c, pairs).min() >= cfg.min_contact_spacing
-                        for c in contacts], dtype=bool)
-        idx = np.flatnonzero(far)
-        approaches = approach_directions(axes[idx], cfg.num_approaches, starts[idx])
-        chosen = _free_approaches(checker, centers[idx], axes[idx], approaches, cfg.approaches_per_pair,
-                                  T_table_obj)
-        for j, i in enumerate(idx):
-            if len(pairs) >= num_pairs_wanted:
-                break
-            if not chosen[j] or (len(pairs) and pair_distance(contacts[i], pairs).min() < cfg.min_contact_spacing):
-                continue
-            z = np.stack(chosen[j])
-            k = len(z)
-            T = grasp_poses(np.repeat(centers[i:i + 1], k, 0), np.repeat(axes[i:i + 1], k, 0), z)
-            accepted.append(GraspBatch(T, np.repeat(widths[i], k), np.repeat(contacts[i:i + 1], k, 0),
-                                       np.repeat(normals[i:i + 1], k, 0), np.ones(k, bool)))
-            pairs = np.concatenate([pairs, contacts[i:i + 1]])
+        # candidates in order, in blocks sized to what is still missing, so collision tests stop early
+        pos = 0
+        while pos < len(centers) and len(pairs) < num_pairs_wanted:
+            block = np.arange(pos, min(len(centers), pos + max(16, 2 * (num_pairs_wanted - len(pairs)))))
+            pos = block[-1] + 1
+            far = np.array([len(pairs) == 0 or pair_distance(contacts[i], pairs).min() >= cfg.min_contact_spacing
+                            for i in block], dtype=bool)
+            idx = block[far]
+            approaches = approach_directions(axes[idx], cfg.num_approaches, starts[idx])
+            chosen = _free_approaches(checker, centers[idx], axes[idx], approaches, cfg.approaches_per_pair,
+                                      T_table_obj)
+            for j, i in enumerate(idx):
+                if len(pairs) >= num_pairs_wanted:
+                    break
+                if not chosen[j] or (len(pairs) and pair_distance(contacts[i], pairs).min()
+                                     < cfg.min_contact_spacing):
+                    continue
+                z = np.stack(chosen[j])
+                k = len(z)
+                T = grasp_poses(np.repeat(centers[i:i + 1], k, 0), np.repeat(axes[i:i + 1], k, 0), z)
+                accepted.append(GraspBatch(T, np.repeat(widths[i], k), np.repeat(contacts[i:i + 1], k, 0),
+                                           np.repeat(normals[i:i + 1], k, 0), np.ones(k, bool)))
+                pairs = np.concatenate([pairs, contacts[i:i + 1]])
     batch = concatenate(accepted)
     if cfg.contacts.pad_grid > 1 and len(batch):
         batch = _refind(batch, mesh, gripper, cfg)
