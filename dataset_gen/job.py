@@ -109,9 +109,8 @@ class DatasetConfig:
         analytic: Analytic labels (epsilon, robust epsilon, ...).
         physics: pybullet trial protocol.
         physics_labels: Physics label switch and budget.
-        camera: Intrinsics and view sphere.
+        camera: Intrinsics, view sphere and views per stable pose.
         noise: Depth sensor noise (off by default).
-        views_per_pose: Camera views rendered per stable pose.
         max_poses: Stable poses rendered per object (most probable first).
         image: Image dataset options.
         cloud: Cloud dataset options.
@@ -129,7 +128,6 @@ class DatasetConfig:
     physics_labels: PhysicsLabelConfig = field(default_factory=PhysicsLabelConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
-    views_per_pose: int = 2
     max_poses: int = 3
     image: ImageDatasetConfig = field(default_factory=ImageDatasetConfig)
     cloud: CloudDatasetConfig = field(default_factory=CloudDatasetConfig)
@@ -247,7 +245,7 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
         grasps_above_table,
         project_planar_grasps,
     )
-    from .render import Camera, apply_depth_noise, render_depth, sample_views
+    from .render import OBJECT_ID_START, apply_depth_noise, render_depth, sample_views
 
     rng = _stage_rngs(cfg.seed, object_id, ["sample", "analytic", "physics", "render"])["render"]
     timings = {"render": 0.0, "crop": 0.0, "cloud": 0.0}
@@ -267,7 +265,6 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
     preview: dict[str, np.ndarray] = {}
     num_views = 0
     num_poses = min(cfg.max_poses, len(obj.stable_poses))
-    table = _table_mesh()
     for pose_index in range(num_poses):
         T_world_obj = obj.stable_poses[pose_index]
         T_world_grasp = T_world_obj @ T_obj_grasp
@@ -275,11 +272,11 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
         mesh_world = obj.mesh.copy()
         mesh_world.apply_transform(T_world_obj)
         target = trimesh.transformations.transform_points(obj.center_mass[None], T_world_obj)[0]
-        views = sample_views(cfg.camera, cfg.views_per_pose, rng, target=target)
+        views = sample_views(cfg.camera, cfg.camera.views_per_pose, rng, target=target)
         for view_index, T_world_cam in enumerate(views):
             t0 = time.perf_counter()
-            camera = Camera.from_config(cfg.camera, T_world_cam)
-            depth, seg = render_depth([(table, 1), (mesh_world, 2)], camera)
+            camera = cfg.camera.camera(T_world_cam)
+            depth, seg = render_depth([(mesh_world, OBJECT_ID_START)], camera)
             depth = apply_depth_noise(depth, cfg.noise, rng)
             timings["render"] += time.perf_counter() - t0
             num_views += 1
@@ -320,7 +317,7 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
 
             if cfg.cloud.enabled:
                 t0 = time.perf_counter()
-                points = depth_to_points(depth, camera.K, mask=seg == 2)
+                points = depth_to_points(depth, camera.K, mask=seg == OBJECT_ID_START)
                 sel = np.flatnonzero(clear)
                 if len(points) >= 16 and len(sel):
                     idx = farthest_point_sampling(points, cfg.cloud.num_points, rng)
@@ -372,20 +369,6 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
 def _append(store: dict[str, list[np.ndarray]], arrays: dict[str, np.ndarray]) -> None:
     for k, v in arrays.items():
         store.setdefault(k, []).append(np.asarray(v))
-
-
-_TABLE = None
-
-
-def _table_mesh():
-    """A 1 m x 1 m table top (z = 0 is its upper face) for rendering."""
-    global _TABLE
-    if _TABLE is None:
-        import trimesh
-
-        _TABLE = trimesh.creation.box(extents=(1.0, 1.0, 0.02))
-        _TABLE.apply_translation((0.0, 0.0, -0.01))
-    return _TABLE
 
 
 # ---------------------------------------------------------------------------------------------

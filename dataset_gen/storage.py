@@ -84,7 +84,8 @@ def _canonical_npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
             if arr.dtype == object:
                 raise StorageError(f"shard key {key!r}: object arrays are not allowed")
             member = io.BytesIO()
-            np.lib.format.write_array(member, np.ascontiguousarray(arr), allow_pickle=False)
+            arr = arr if arr.flags.c_contiguous else arr.copy(order="C")  # keeps 0-d arrays 0-d
+            np.lib.format.write_array(member, arr, allow_pickle=False)
             info = zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.compress_type = zipfile.ZIP_STORED
             info.external_attr = 0o644 << 16
