@@ -1,0 +1,330 @@
+"""Plan grasps on a depth image: ``python predict.py --depth D.npy|D.png --intrinsics K.json|fx,fy,cx,cy
+--checkpoint CKPT [--evaluator-checkpoint CKPT2] [--mask M.png] [--top-k K] [--json OUT.json] [--overlay OUT.png]``.
+
+Depth is a ``.npy`` of float metres (0/NaN = no reading) or a 16-bit PNG of millimetres (0 = no reading).
+Intrinsics are a JSON file (``{"fx", "fy", "cx", "cy"}`` or ``{"K": 3x3}``) or four numbers ``fx,fy,cx,cy``.
+A ``gqcnn`` checkpoint plans planar grasps; a ``vae`` checkpoint plus ``--evaluator-checkpoint`` plans 6-DoF grasps.
+``--json`` writes ``{"grasps": [{"u", "v", "angle", "depth", "width", "quality", "pose"}, ...]}`` best first, with
+``pose`` the 4x4 gripper pose in the camera frame; ``--overlay`` draws them on the depth image.
+
+Every bad input ends with a one-line ``predict.py: error: ...`` on stderr and exit code 2 (1 for an internal
+error; ``--debug`` shows the traceback instead).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+__all__ = ["make_parser", "main", "InputFileError", "load_depth", "load_intrinsics", "load_mask", "draw_overlay",
+           "grasps_json"]
+
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class InputFileError(ValueError):
+    """An input file is missing, unreadable or not in the expected format (the message names the file)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors raised as exceptions (so main() returns an exit code)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise InputFileError(message)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="predict.py", description=__doc__.split("\n")[0],
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--depth", required=True, help="depth image: .npy float metres or 16-bit .png millimetres")
+    p.add_argument("--intrinsics", required=True, help="K.json ({fx,fy,cx,cy} or {K: 3x3}) or fx,fy,cx,cy")
+    p.add_argument("--checkpoint", required=True, help="gqcnn checkpoint (planar) or vae/evaluator checkpoint (6-DoF)")
+    p.add_argument("--evaluator-checkpoint", help="6-DoF mode: the partner checkpoint (evaluator or vae)")
+    p.add_argument("--mask", help="object mask: .png or .npy, non-zero = object (default: segment the table)")
+    p.add_argument("--top-k", type=_positive_int, default=5, help="grasps to return (default 5)")
+    p.add_argument("--json", help="write the grasps as JSON here")
+    p.add_argument("--overlay", help="write a PNG of the grasps drawn on the depth image here")
+    p.add_argument("--gripper", help="gripper preset (default: the training dataset's gripper)")
+    p.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    p.add_argument("--debug", action="store_true", help="show full tracebacks")
+    return p
+
+
+# ---------------------------------------------------------------------------------------------
+# Input files
+# ---------------------------------------------------------------------------------------------
+
+
+def _read_image(path: Path, what: str) -> np.ndarray:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputFileError(f"{what} {path}: not a readable image")
+    return img
+
+
+def _require_file(path: str | Path, what: str) -> Path:
+    p = Path(path)
+    if not p.is_file():
+        raise InputFileError(f"{what} {p}: file not found")
+    return p
+
+
+def _load_npy(path: Path, what: str) -> np.ndarray:
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as exc:
+        raise InputFileError(f"{what} {path}: not a readable .npy array ({exc})") from None
+    if not isinstance(arr, np.ndarray):
+        raise InputFileError(f"{what} {path}: expected a single array, got an archive")
+    return arr
+
+
+def load_depth(path: str | Path) -> np.ndarray:
+    """A depth image in metres from a ``.npy`` (float metres, returned as stored) or a 16-bit PNG (millimetres).
+
+    Raises:
+        InputFileError: Missing file, unknown suffix, unreadable file, or a PNG that is not single-channel 16-bit.
+    """
+    p = _require_file(path, "--depth")
+    suffix = p.suffix.lower()
+    if suffix == ".npy":
+        return _load_npy(p, "--depth")
+    if suffix == ".png":
+        img = _read_image(p, "--depth")
+        if img.dtype != np.uint16 or img.ndim != 2:
+            bits = img.dtype.itemsize * 8
+            chans = 1 if img.ndim == 2 else img.shape[2]
+            raise InputFileError(f"--depth {p}: expected a single-channel 16-bit PNG of millimetres, got "
+                                 f"{chans}-channel {bits}-bit")
+        return (img.astype(np.float64) / 1000.0).astype(np.float32)
+    raise InputFileError(f"--depth {p}: expected a .npy (metres) or .png (16-bit millimetres) file")
+
+
+def _k_from_values(fx: Any, fy: Any, cx: Any, cy: Any, where: str) -> np.ndarray:
+    try:
+        vals = [float(x) for x in (fx, fy, cx, cy)]
+    except (TypeError, ValueError):
+        raise InputFileError(f"{where}: fx, fy, cx, cy must be numbers, got {[fx, fy, cx, cy]}") from None
+    fx, fy, cx, cy = vals
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def load_intrinsics(spec: str) -> np.ndarray:
+    """(3, 3) K from a JSON file (``{"fx","fy","cx","cy"}`` or ``{"K": 3x3}``) or an inline ``fx,fy,cx,cy``.
+
+    Raises:
+        InputFileError: Missing/unreadable/malformed JSON or inline values that are not four numbers.
+    """
+    if spec.lower().endswith(".json") or Path(spec).is_file():
+        p = _require_file(spec, "--intrinsics")
+        try:
+            data = json.loads(p.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputFileError(f"--intrinsics {p}: not valid JSON ({exc})") from None
+        where = f"--intrinsics {p}"
+        if isinstance(data, dict) and "K" in data:
+            try:
+                K = np.asarray(data["K"], dtype=np.float64)
+            except (TypeError, ValueError):
+                raise InputFileError(f"{where}: 'K' must be a 3x3 list of numbers") from None
+            if K.shape != (3, 3):
+                raise InputFileError(f"{where}: 'K' must be 3x3, got shape {K.shape}")
+            return K
+        if isinstance(data, dict) and all(k in data for k in ("fx", "fy", "cx", "cy")):
+            return _k_from_values(data["fx"], data["fy"], data["cx"], data["cy"], where)
+        raise InputFileError(f"{where}: expected an object with fx, fy, cx, cy or with a 3x3 'K'")
+    parts = [s.strip() for s in spec.split(",")]
+    if len(parts) != 4:
+        raise InputFileError(f"--intrinsics {spec!r}: expected a .json file or four numbers fx,fy,cx,cy")
+    return _k_from_values(*parts, where=f"--intrinsics {spec!r}")
+
+
+def load_mask(path: str | Path) -> np.ndarray:
+    """An object mask (non-zero = object) from a PNG (any bit depth; colour channels are OR-ed) or a ``.npy``.
+
+    Raises:
+        InputFileError: Missing or unreadable file, unknown suffix, or not a 2-D array.
+    """
+    p = _require_file(path, "--mask")
+    suffix = p.suffix.lower()
+    if suffix == ".npy":
+        m = _load_npy(p, "--mask")
+    elif suffix == ".png":
+        m = _read_image(p, "--mask")
+        if m.ndim == 3:
+            m = m[..., :3].max(axis=2)
+    else:
+        raise InputFileError(f"--mask {p}: expected a .png or .npy file")
+    if m.ndim != 2:
+        raise InputFileError(f"--mask {p}: expected a 2-D mask, got shape {m.shape}")
+    if not (m.dtype == bool or np.issubdtype(m.dtype, np.number)):
+        raise InputFileError(f"--mask {p}: expected a numeric or bool mask, got dtype {m.dtype}")
+    return np.asarray(m) != 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Outputs
+# ---------------------------------------------------------------------------------------------
+
+
+def grasps_json(grasps: Any) -> dict:
+    """``{"grasps": [...]}`` (best first) of a :class:`models.planning_types.PlannedGrasps`."""
+    return {"grasps": grasps.to_dicts()}
+
+
+def draw_overlay(depth: np.ndarray, K: np.ndarray, grasps: Any, finger_width_m: float = 0.02) -> np.ndarray:
+    """(H, W, 3) uint8 BGR image: the depth in grey (near = bright) with the grasps drawn on it.
+
+    Each grasp is its closing line between the two jaws (at the grasp depth), a short bar per jaw and a dot at
+    the centre, coloured by quality (red 0 -> green 1, grey when unknown); the best grasp is drawn last and
+    numbered 1.
+    """
+    import cv2
+    from matplotlib import colormaps
+
+    d = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
+    valid = d > 0
+    grey = np.zeros(d.shape, dtype=np.uint8)
+    if valid.any():
+        lo, hi = np.percentile(d[valid], [1, 99])
+        scale = max(hi - lo, 1e-6)
+        grey[valid] = (255 * np.clip((hi - d[valid]) / scale, 0, 1) * 0.8 + 40).astype(np.uint8)
+    img = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    cmap = colormaps["RdYlGn"]
+    thick = max(1, int(round(min(d.shape) / 240)))
+    for rank in range(len(grasps) - 1, -1, -1):
+        q = float(grasps.quality[rank])
+        if np.isnan(q):
+            colour = (160, 160, 160)
+        else:
+            r, g, b, _ = cmap(float(np.clip(q, 0, 1)))
+            colour = (int(255 * b), int(255 * g), int(255 * r))
+        u, v, a, z, w = (float(getattr(grasps, f)[rank]) for f in ("u", "v", "angle", "depth", "width"))
+        axis = np.array([np.cos(a), np.sin(a)])
+        perp = np.array([-axis[1], axis[0]])
+        half = 0.5 * w * K[0, 0] / z
+        bar = 0.5 * finger_width_m * K[0, 0] / z
+        c = np.array([u, v])
+        j0, j1 = c - half * axis, c + half * axis
+
+        def pt(p: np.ndarray) -> tuple[int, int]:
+            return int(round(p[0])), int(round(p[1]))
+
+        cv2.line(img, pt(j0), pt(j1), colour, thick, cv2.LINE_AA)
+        for j in (j0, j1):
+            cv2.line(img, pt(j - bar * perp), pt(j + bar * perp), colour, thick + 1, cv2.LINE_AA)
+        cv2.circle(img, pt(c), thick + 1, colour, -1, cv2.LINE_AA)
+        if rank == 0:
+            cv2.putText(img, "1", pt(j1 + 4 * perp), cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, colour, thick,
+                        cv2.LINE_AA)
+    return img
+
+
+def _write_overlay(path: str, img: np.ndarray) -> None:
+    import cv2
+
+    p = Path(path)
+    if p.suffix.lower() != ".png":
+        raise InputFileError(f"--overlay {p}: expected a .png file name")
+    if not p.parent.is_dir():
+        raise InputFileError(f"--overlay {p}: folder {p.parent} does not exist")
+    if not cv2.imwrite(str(p), img):
+        raise InputFileError(f"--overlay {p}: could not write the image")
+
+
+def _write_json(path: str, data: dict) -> None:
+    p = Path(path)
+    if not p.parent.is_dir():
+        raise InputFileError(f"--json {p}: folder {p.parent} does not exist")
+    try:
+        p.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+    except OSError as exc:
+        raise InputFileError(f"--json {p}: could not write ({exc.strerror})") from None
+
+
+def _summary(grasps: Any) -> str:
+    lines = [f"{len(grasps)} {grasps.mode} grasp(s), best first:"]
+    for i in range(len(grasps)):
+        q = grasps.quality[i]
+        lines.append(f"  {i + 1}: u={grasps.u[i]:.1f} v={grasps.v[i]:.1f} angle={np.degrees(grasps.angle[i]):.1f}deg "
+                     f"depth={grasps.depth[i]:.4f}m width={grasps.width[i]:.4f}m "
+                     f"quality={'n/a' if np.isnan(q) else f'{q:.3f}'}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# Entry point
+# ---------------------------------------------------------------------------------------------
+
+
+def _run(args: argparse.Namespace) -> int:
+    from dataset_gen.gripper import make_gripper
+    from models.policy import GraspPlanner, PlannerConfig
+
+    depth = load_depth(args.depth)
+    K = load_intrinsics(args.intrinsics)
+    mask = load_mask(args.mask) if args.mask else None
+    _require_file(args.checkpoint, "--checkpoint")
+    if args.evaluator_checkpoint:
+        _require_file(args.evaluator_checkpoint, "--evaluator-checkpoint")
+    gripper = make_gripper(args.gripper) if args.gripper else None
+    planner = GraspPlanner.from_checkpoint(args.checkpoint, args.evaluator_checkpoint, gripper=gripper,
+                                           config=PlannerConfig(seed=args.seed, jit=False))
+    grasps = planner.plan(depth, K, mask=mask, top_k=args.top_k)
+    if args.json:
+        _write_json(args.json, grasps_json(grasps))
+    if args.overlay:
+        _write_overlay(args.overlay, draw_overlay(depth, K, grasps, planner.gripper.finger_width))
+    print(_summary(grasps))
+    return EXIT_OK
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (0 ok, 2 bad input, 1 internal error)."""
+    parser = make_parser()
+    try:
+        args = parser.parse_args(argv)
+    except InputFileError as exc:
+        print(f"predict.py: error: {_one_line(exc)} (see --help)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    try:
+        return _run(args)
+    except ValueError as exc:  # PlanningError, InputFileError, GripperError, ...: all bad input
+        if args.debug:
+            raise
+        print(f"predict.py: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - the CLI contract: one line, never a traceback
+        if args.debug:
+            raise
+        print(f"predict.py: internal error: {type(exc).__name__}: {_one_line(exc)} (rerun with --debug)",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

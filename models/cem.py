@@ -80,7 +80,7 @@ def _log_gauss(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def fit_gmm(x: np.ndarray, num_components: int, rng: np.random.Generator, *, reg_covar: float = 1e-2,
             em_iters: int = 10) -> GaussianMixture:
-    """Fit a full-covariance Gaussian mixture by EM (means initialised on distinct random points).
+    """Fit a full-covariance Gaussian mixture by EM (k-means++ seeding).
 
     Args:
         x: (N, D) points (N >= 1).
@@ -93,12 +93,25 @@ def fit_gmm(x: np.ndarray, num_components: int, rng: np.random.Generator, *, reg
     n, d = x.shape
     c = max(1, min(num_components, n))
     reg = reg_covar * np.eye(d)
-    global_cov = np.cov(x, rowvar=False).reshape(d, d) if n > 1 else np.zeros((d, d))
-    means = x[rng.choice(n, size=c, replace=False)]
-    covs = np.repeat((global_cov + reg)[None], c, axis=0)
-    weights = np.full(c, 1.0 / c)
     if c == 1:
-        return GaussianMixture(weights, x.mean(axis=0, keepdims=True), covs)
+        cov = np.cov(x, rowvar=False).reshape(d, d) if n > 1 else np.zeros((d, d))
+        return GaussianMixture(np.ones(1), x.mean(axis=0, keepdims=True), (cov + reg)[None])
+    # k-means++ seeding, then hard-assignment covariances as the EM start
+    means = np.empty((c, d))
+    means[0] = x[rng.integers(n)]
+    d2 = np.sum((x - means[0]) ** 2, axis=1)
+    for k in range(1, c):
+        p = d2 / d2.sum() if d2.sum() > 0 else np.full(n, 1.0 / n)
+        means[k] = x[rng.choice(n, p=p)]
+        d2 = np.minimum(d2, np.sum((x - means[k]) ** 2, axis=1))
+    label = np.argmin(((x[:, None, :] - means[None]) ** 2).sum(axis=2), axis=1)
+    covs = np.empty((c, d, d))
+    weights = np.empty(c)
+    for k in range(c):
+        xk = x[label == k]
+        weights[k] = max(len(xk), 1) / n
+        covs[k] = (np.cov(xk, rowvar=False).reshape(d, d) if len(xk) > 1 else np.zeros((d, d))) + reg
+    weights /= weights.sum()
     for _ in range(em_iters):
         logp = np.stack([np.log(weights[k]) + _log_gauss(x, means[k], covs[k]) for k in range(c)], axis=1)
         logp -= logp.max(axis=1, keepdims=True)
