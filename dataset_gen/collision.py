@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from .contacts import RayBackend, _mesh_of, _poses, ray_caster
+from .contacts import RayBackend, as_poses, mesh_of, ray_caster
 from .grasps import GraspError
 from .gripper import GripperSpec
 
@@ -114,7 +114,7 @@ class CollisionChecker:
 
     def __init__(self, obj: Any, gripper: GripperSpec, cfg: CollisionConfig | None = None) -> None:
         self.cfg = cfg = cfg or CollisionConfig()
-        self.mesh = _mesh_of(obj)
+        self.mesh = mesh_of(obj)
         self.half, self.centers = swept_boxes(gripper, cfg.approach_distance, cfg.margin)
         extents, _ = gripper.collision_boxes()
         spacing = cfg.surface_spacing or float(extents.min()) * np.sqrt(3) / 2
@@ -126,7 +126,7 @@ class CollisionChecker:
 
     def object_collisions(self, T_obj_grasp: Any) -> np.ndarray:
         """(N,) bool: the gripper swept along the approach hits the object."""
-        T = _poses(T_obj_grasp)
+        T = as_poses(T_obj_grasp)
         n = len(T)
         hit = np.zeros(n, dtype=bool)
         if n == 0:
@@ -171,7 +171,7 @@ class CollisionChecker:
 
     def table_collisions(self, T_obj_grasp: Any, T_table_obj: Any) -> np.ndarray:
         """(N,) bool: a swept-box corner lies below the table plane z = table_margin (table frame)."""
-        T = _poses(T_obj_grasp)
+        T = as_poses(T_obj_grasp)
         Tt = np.asarray(T_table_obj, dtype=np.float64)
         if Tt.shape != (4, 4):
             raise GraspError(f"T_table_obj: expected shape (4, 4), got {Tt.shape}")

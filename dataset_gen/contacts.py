@@ -43,6 +43,8 @@ __all__ = [
     "find_contacts",
     "grasps_with_contacts",
     "jaw_rays",
+    "mesh_of",
+    "as_poses",
 ]
 
 RayBackend = Literal["auto", "numpy", "rtree", "embree"]
@@ -264,14 +266,16 @@ def ray_caster(mesh: trimesh.Trimesh, backend: RayBackend = "auto") -> RayCaster
 # ------------------------------------------------------------------------------------------ contacts
 
 
-def _mesh_of(obj: Any) -> trimesh.Trimesh:
+def mesh_of(obj: Any) -> trimesh.Trimesh:
+    """The mesh of a GraspableObject (or the mesh itself); GraspError otherwise."""
     mesh = getattr(obj, "mesh", obj)
     if not isinstance(mesh, trimesh.Trimesh):
         raise GraspError(f"obj: expected a GraspableObject or trimesh.Trimesh, got {type(obj).__name__}")
     return mesh
 
 
-def _poses(T_obj_grasp: Any) -> np.ndarray:
+def as_poses(T_obj_grasp: Any) -> np.ndarray:
+    """(N, 4, 4) float64 poses from (N, 4, 4) or (4, 4) input; GraspError otherwise."""
     T = np.asarray(T_obj_grasp, dtype=np.float64)
     if T.ndim == 2:
         T = T[None]
@@ -331,8 +335,8 @@ def find_contacts(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: Contact
         ContactResult; failed grasps have valid False, NaN geometry and a ``ContactFailure`` reason.
     """
     cfg = cfg or ContactConfig()
-    mesh = _mesh_of(obj)
-    T = _poses(T_obj_grasp)
+    mesh = mesh_of(obj)
+    T = as_poses(T_obj_grasp)
     caster = caster or ray_caster(mesh, cfg.ray_backend)
     w_open = gripper.max_opening if cfg.open_width is None else cfg.open_width
     offsets = _pad_offsets(gripper, cfg.pad_grid)
@@ -373,6 +377,6 @@ def find_contacts(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: Contact
 def grasps_with_contacts(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: ContactConfig | None = None, *,
                          caster: RayCaster | None = None) -> GraspBatch:
     """A :class:`GraspBatch` of the poses with their contacts, widths and validity from :func:`find_contacts`."""
-    T = _poses(T_obj_grasp)
+    T = as_poses(T_obj_grasp)
     res = find_contacts(obj, T, gripper, cfg, caster=caster)
     return GraspBatch(T, res.width, res.points, res.normals, res.valid)

@@ -24,7 +24,7 @@ from typing import Any, Literal
 import numpy as np
 
 from . import quality
-from .contacts import ContactConfig, _mesh_of, find_contacts
+from .contacts import ContactConfig, find_contacts, mesh_of
 from .grasps import GraspBatch
 from .gripper import GripperSpec
 from .robust import RobustConfig, robust_epsilon
@@ -98,7 +98,7 @@ def analytic_labels(obj: Any, grasps: GraspBatch | np.ndarray, gripper: GripperS
         {key: (N,) float32} for the keys selected by ``cfg`` (module docstring), NaN where contacts fail.
     """
     cfg = cfg or AnalyticLabelConfig()
-    mesh = _mesh_of(obj)
+    mesh = mesh_of(obj)
     T = _poses_of(grasps)
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"grasps: expected a GraspBatch or (N, 4, 4) poses, got shape {T.shape}")

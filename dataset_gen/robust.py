@@ -29,7 +29,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import quality
-from .contacts import ContactConfig, _mesh_of, _poses, find_contacts, ray_caster
+from .contacts import ContactConfig, as_poses, find_contacts, mesh_of, ray_caster
 from .gripper import GripperSpec
 
 __all__ = ["RobustConfig", "RobustResult", "robust_epsilon", "perturbed_poses"]
@@ -154,8 +154,8 @@ def robust_epsilon(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: Robust
     cfg = cfg or RobustConfig()
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
-    mesh = _mesh_of(obj)
-    T = _poses(T_obj_grasp)
+    mesh = mesh_of(obj)
+    T = as_poses(T_obj_grasp)
     com = np.asarray(obj.center_mass if center_mass is None else center_mass, dtype=np.float64)
     scale = 1.0 / float(obj.rho) if torque_scale is None else float(torque_scale)
     contacts = contacts or ContactConfig()

@@ -1,0 +1,144 @@
+"""Speed of grasp sampling and analytic labelling on one core.
+
+Run: ``python -m bench.bench_labels`` (or ``python bench/bench_labels.py``); ``--quick`` for a short run.
+Prints, for a ~350-face pybullet_data random_urdfs object: sampling time for N grasps, robust epsilon
+grasps/s (25 samples, contact re-finding included) against a naive per-grasp / per-sample loop in the same
+process, a per-label time breakdown, the end-to-end sampling + labelling time, and peak RSS.
+Thread pools are pinned to one thread before numpy is imported.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import resource  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from dataset_gen import quality  # noqa: E402
+from dataset_gen.contacts import ContactConfig, RayCaster, find_contacts  # noqa: E402
+from dataset_gen.gripper import GripperSpec  # noqa: E402
+from dataset_gen.labels import AnalyticLabelConfig, analytic_labels  # noqa: E402
+from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object  # noqa: E402
+from dataset_gen.robust import RobustConfig, perturbed_poses, robust_epsilon  # noqa: E402
+from dataset_gen.sampling import SamplerConfig, sample_antipodal_grasps  # noqa: E402
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--object-id", type=int, default=2, help="random_urdfs id (002 has 348 faces)")
+    p.add_argument("--grasps", type=int, default=200, help="grasps sampled and labelled")
+    p.add_argument("--samples", type=int, default=25, help="robust epsilon samples per grasp")
+    p.add_argument("--naive-grasps", type=int, default=8, help="grasps timed in the naive loop baseline")
+    p.add_argument("--quick", action="store_true", help="50 grasps, 4 naive grasps")
+    p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def _timed(fn):
+    t = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t
+
+
+def naive_robust(obj, T: np.ndarray, gripper: GripperSpec, cfg: RobustConfig, rng: np.random.Generator,
+                 friction: float) -> np.ndarray:
+    """Baseline: one grasp and one sample at a time (rtree ray casts, scalar epsilon)."""
+    caster = RayCaster(obj.mesh, "rtree")
+    scale = 1.0 / obj.rho
+    out = np.zeros(len(T))
+    for i in range(len(T)):
+        Ts, coms = perturbed_poses(T[i:i + 1], obj.center_mass, cfg, rng)
+        mus = np.maximum(friction + cfg.friction_sigma * rng.standard_normal(cfg.num_samples), 0.0)
+        total = 0.0
+        for j in range(cfg.num_samples):
+            res = find_contacts(obj.mesh, Ts[0, j], gripper, caster=caster)
+            if res.valid[0]:
+                total += quality.epsilon(res.points[0], res.normals[0], float(mus[j]), soft_fingers=True,
+                                         center=coms[0, j], torque_scale=scale)
+        out[i] = total / cfg.num_samples
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    if args.quick:
+        args.grasps, args.naive_grasps = 50, 4
+    gripper = GripperSpec()
+    cfg = ObjectSetConfig(sources=(ObjectSourceConfig(kind="random_urdfs", ids=(args.object_id,)),))
+    obj = load_object(enumerate_objects(cfg)[0], cfg, gripper)
+    print(f"object {obj.id}: {len(obj.mesh.faces)} faces, extents {np.round(obj.extents * 100, 1).tolist()} cm, "
+          f"rho {obj.rho * 100:.1f} cm")
+    rng = np.random.default_rng(args.seed)
+
+    # --- sampling
+    sampler = SamplerConfig(num_grasps=args.grasps)
+    grasps, t_sample = _timed(lambda: sample_antipodal_grasps(obj, gripper, sampler, rng))
+    print(f"sampling       {len(grasps)} grasps in {t_sample:.2f} s ({len(grasps) / t_sample:.0f} grasps/s)")
+
+    # --- robust epsilon: vectorised vs naive loop
+    robust = RobustConfig(num_samples=args.samples)
+    T = grasps.T_obj_grasp
+    n, s = len(T), robust.num_samples
+    res, t_robust = _timed(lambda: robust_epsilon(obj, T, gripper, robust, np.random.default_rng(1)))
+    k = min(args.naive_grasps, n)
+    _, t_naive = _timed(lambda: naive_robust(obj, T[:k], gripper, robust, np.random.default_rng(1), 0.5))
+    rate, naive_rate = n / t_robust, k / t_naive
+    print(f"robust eps     {s} samples: {rate:.1f} grasps/s ({t_robust / n * 1e3:.1f} ms/grasp; target >= 40); "
+          f"naive loop {naive_rate:.2f} grasps/s -> x{rate / naive_rate:.1f}")
+    # where the robust time goes
+    Ts, _ = perturbed_poses(T, obj.center_mass, robust, np.random.default_rng(1))
+    flat = Ts.reshape(-1, 4, 4)
+    c, t_contacts = _timed(lambda: find_contacts(obj, flat, gripper))
+    caster = RayCaster(obj.mesh, "rtree")
+    _, t_rtree = _timed(lambda: find_contacts(obj, flat[:500], gripper, ContactConfig(), caster=caster))
+    _, t_eps = _timed(lambda: quality.epsilon_batch(c.points[c.valid], c.normals[c.valid], 0.5, soft_fingers=True,
+                                                    center=obj.center_mass, torque_scale=1 / obj.rho))
+    print(f"  contacts     {n * s} perturbed grasps in {t_contacts:.3f} s ({t_contacts / (n * s) * 1e6:.0f} us each;"
+          f" rtree backend {t_rtree / 500 * 1e6:.0f} us each -> x{t_rtree / 500 / (t_contacts / (n * s)):.1f})")
+    print(f"  epsilon_batch {int(c.valid.sum())} L1 soft-finger epsilons in {t_eps:.2f} s "
+          f"({t_eps / max(c.valid.sum(), 1) * 1e3:.2f} ms each) = {t_eps / t_robust * 100:.0f}% of robust time")
+
+    # --- label breakdown
+    model = {"soft_fingers": True, "center": obj.center_mass, "torque_scale": 1 / obj.rho}
+    cn = find_contacts(obj, T, gripper)
+    p, nn = cn.points[cn.valid], cn.normals[cn.valid]
+    parts = {
+        "epsilon L1": lambda: quality.epsilon_batch(p, nn, 0.5, **model),
+        "epsilon Linf": lambda: quality.epsilon_batch(p, nn, 0.5, norm="Linf", **model),
+        "volume": lambda: quality.volume_batch(p, nn, 0.5, **model),
+        "min friction": lambda: quality.min_friction_for_closure_batch(p, nn, method="hull", **model),
+    }
+    times = {name: _timed(fn)[1] for name, fn in parts.items()}
+    times["robust epsilon"] = t_robust
+    for name, t in times.items():
+        print(f"  {name:14s} {t:6.2f} s  ({t / n * 1e3:6.1f} ms/grasp)")
+
+    # --- end to end
+    labels, t_labels = _timed(lambda: analytic_labels(obj, grasps, gripper, AnalyticLabelConfig(),
+                                                      np.random.default_rng(2)))
+    total = t_sample + t_labels
+    fc, reps = np.nanmean(labels["analytic/force_closure"]), np.nanmean(labels["analytic/robust_epsilon"])
+    print(f"labelling      {n} grasps, all labels: {t_labels:.2f} s; sampling + labelling {total:.2f} s "
+          f"(target <= 10 s); force closure {fc:.0%}, mean robust eps {reps:.2e}")
+    fast = AnalyticLabelConfig(norms=("L1",))
+    _, t_fast = _timed(lambda: analytic_labels(obj, grasps, gripper, fast, np.random.default_rng(2)))
+    print(f"  without Linf {t_fast:.2f} s; sampling + labelling {t_sample + t_fast:.2f} s")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak RSS       {peak_mb:.0f} MB; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
