@@ -1,0 +1,39 @@
+# Grasp evaluator P(success | cloud, grasp). python train.py --config configs/train/evaluator.yaml
+kind: evaluator
+out: runs/evaluator
+seed: 0
+gripper: panda
+data:
+  root: data/default
+  label:                        # success (same definition as the VAE's positives)
+    rules:
+      analytic/robust_epsilon: {">": 0.002}
+  num_points: 1024
+  grasps_per_cloud: 32
+  repeats: 4
+  augment: z
+  jitter: 0.001
+  positive_fraction: 0.4
+  hard_negative_fraction: 0.3
+  hard_negatives:
+    translation: [0.015, 0.04]
+    rotation_deg: [20.0, 60.0]
+    min_distance: 0.012
+model:
+  backbone:
+    npoints: [128, 32]
+    radii: [0.02, 0.04]
+    nsamples: [16, 16]
+    mlps: [[32, 64], [64, 128]]
+  finger_points: 3
+  gripper_radius: 0.04
+  gripper_nsample: 8
+  global_mlp: [128, 128]
+  head: [128]
+trainer:
+  max_epochs: 60
+  batch_size: 8
+  lr: 0.001
+  early_stopping_patience: 10
+  monitor: val/loss
+  monitor_mode: min

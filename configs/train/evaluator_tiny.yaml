@@ -1,0 +1,30 @@
+# Smoke-test evaluator run. python train.py --config configs/train/evaluator_tiny.yaml data.root=DIR
+kind: evaluator
+out: runs/evaluator_tiny
+seed: 0
+gripper: panda
+data:
+  root: data/tiny
+  label:
+    rules:
+      analytic/robust_epsilon: {">": 0.002}
+  num_points: 256
+  grasps_per_cloud: 8
+  augment: z
+model:
+  backbone:
+    npoints: [64, 16]
+    radii: [0.02, 0.04]
+    nsamples: [8, 8]
+    mlps: [[16, 32], [32, 64]]
+  gripper_nsample: 8
+  global_mlp: [64, 64]
+  head: [64]
+trainer:
+  max_epochs: 2
+  batch_size: 4
+  lr: 0.002
+  early_stopping_patience: 0
+  progress_bar: false
+  threads: 1
+  log_every_n_steps: 1

@@ -1,0 +1,37 @@
+# 6-DoF grasp VAE (6-DoF GraspNet style) on the cloud dataset. python train.py --config configs/train/vae.yaml
+kind: vae
+out: runs/vae
+seed: 0
+gripper: panda
+data:
+  root: data/default            # python -m dataset_gen output
+  label:                        # positives for the VAE = successful grasps
+    rules:
+      analytic/robust_epsilon: {">": 0.002}
+  num_points: 1024
+  grasps_per_cloud: 16
+  repeats: 4
+  augment: z                    # rotate cloud + grasps about the camera axis
+  jitter: 0.001
+model:
+  latent_size: 2
+  backbone:
+    npoints: [128, 32]
+    radii: [0.02, 0.04]
+    nsamples: [16, 16]
+    mlps: [[32, 64], [64, 128]]
+  global_mlp: [128, 128]
+  head: [128]
+  length_scale: 0.1
+kl:
+  weight: 0.01
+  schedule: linear
+  warmup_steps: 2000
+prior_samples: 32
+trainer:
+  max_epochs: 60
+  batch_size: 8                 # clouds per batch (x grasps_per_cloud grasps)
+  lr: 0.001
+  early_stopping_patience: 10
+  monitor: val/loss
+  monitor_mode: min
