@@ -341,13 +341,18 @@ def _table_depth(camera: Camera, half_extent: float, near: float, far: float) ->
 
 def _composite(depth: np.ndarray, seg: np.ndarray, table: np.ndarray | None,
                table_id: int | None) -> tuple[np.ndarray, np.ndarray]:
-    """Merge an object z-buffer (inf = empty) with the table depth (0 = empty) into the output images."""
+    """Merge an object z-buffer (inf = empty) with the table depth (0 = empty) into the output images.
+
+    ``depth`` and ``seg`` are scratch buffers owned by the caller and are overwritten (fewer large temporaries).
+    """
     if table is not None:
         use_table = (table > 0) & (table < depth)
-        depth = np.where(use_table, table, depth)
-        seg = np.where(use_table, np.int32(table_id), seg)
-    empty = ~np.isfinite(depth)
-    return np.where(empty, 0.0, depth).astype(np.float32), np.where(empty, BACKGROUND_ID, seg).astype(np.int32)
+        np.copyto(depth, table, where=use_table)
+        seg[use_table] = table_id
+    empty = np.isinf(depth)
+    depth[empty] = 0.0
+    seg[empty] = BACKGROUND_ID
+    return depth.astype(np.float32), seg.astype(np.int32, copy=False)
 
 
 def _render_raster(scene: _Scene, camera: Camera, near: float, far: float,
