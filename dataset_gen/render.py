@@ -8,11 +8,12 @@ Segmentation ids (int32, same shape): ``BACKGROUND_ID`` = 0 (nothing hit), ``TAB
 z = 0 in the world), objects use ids >= ``OBJECT_ID_START`` = 2 given by the caller.
 
 Backends (``render_depth(..., backend=...)``), all on the CPU:
-    ``raster``   numpy z-buffer rasteriser: perspective-correct depth at each pixel centre (exact for planar
-                 triangles), the table intersected analytically per pixel. The default (fastest; see
-                 docs/observations.md for the measured figures).
-    ``tiny``     pybullet's TinyRenderer in a DIRECT client; its OpenGL depth buffer is converted to metric
-                 depth along camera z with the near/far planes.
+    ``raster``   numpy scanline z-buffer: perspective-correct depth at each pixel centre (exact for planar
+                 triangles), back faces of closed meshes culled, the table intersected analytically per pixel.
+                 The default (fastest and exact; docs/observations.md has the measured figures).
+    ``tiny``     pybullet's TinyRenderer in a DIRECT client (one per process, made on first use); its OpenGL
+                 depth buffer is converted to metric depth along camera z with the near/far planes. Its depth
+                 on sloped faces is off by ~0.1-0.5 mm.
     ``raycast``  one trimesh ray per pixel inside each mesh's projected bounding box (embree if installed,
                  else rtree), the table intersected analytically. Slow; a reference.
 """
