@@ -27,7 +27,9 @@ from typing import Any, Literal
 import numpy as np
 
 from . import __version__
+from .aligned import AlignedGraspConfig, table_aligned_grasps
 from .config import ConfigError, config_hash, save_config, to_dict
+from .grasps import concatenate
 from .gripper import GripperSpec
 from .labels import AnalyticLabelConfig, analytic_labels
 from .objects import (
@@ -105,7 +107,8 @@ class DatasetConfig:
         seed: Global seed; every object's streams derive from (seed, object id).
         objects: Object set and its split.
         gripper: Gripper spec (a preset name or fields).
-        sampling: Antipodal sampler.
+        sampling: Antipodal sampler (6-DoF grasps).
+        aligned: Stable-pose-aligned top-down grasps added per stable pose (the planar grasps of the image set).
         analytic: Analytic labels (epsilon, robust epsilon, ...).
         physics: pybullet trial protocol.
         physics_labels: Physics label switch and budget.
@@ -123,6 +126,7 @@ class DatasetConfig:
     objects: ObjectSetConfig = field(default_factory=ObjectSetConfig)
     gripper: GripperSpec = field(default_factory=GripperSpec)
     sampling: SamplerConfig = field(default_factory=SamplerConfig)
+    aligned: AlignedGraspConfig = field(default_factory=AlignedGraspConfig)
     analytic: AnalyticLabelConfig = field(default_factory=AnalyticLabelConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     physics_labels: PhysicsLabelConfig = field(default_factory=PhysicsLabelConfig)
@@ -144,6 +148,9 @@ def object_seed(seed: int, object_id: str) -> np.random.SeedSequence:
     """Seed sequence of one object: a function of the global seed and the object id only."""
     digest = hashlib.sha256(object_id.encode()).digest()
     return np.random.SeedSequence([int(seed), *np.frombuffer(digest[:16], dtype=np.uint32).tolist()])
+
+
+STREAMS = ("sample", "analytic", "physics", "render", "aligned")  # append only: order fixes each stream
 
 
 def _stage_rngs(seed: int, object_id: str, names: Sequence[str]) -> dict[str, np.random.Generator]:
@@ -169,7 +176,7 @@ def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) ->
     from .physics import physics_labels
 
     timings: dict[str, float] = {}
-    rngs = _stage_rngs(cfg.seed, spec.id, ["sample", "analytic", "physics", "render"])
+    rngs = _stage_rngs(cfg.seed, spec.id, STREAMS)
     t0 = time.perf_counter()
     try:
         obj = load_object(spec, cfg.objects, cfg.gripper)
@@ -181,6 +188,9 @@ def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) ->
 
     t0 = time.perf_counter()
     grasps = sample_antipodal_grasps(obj, cfg.gripper, cfg.sampling, rngs["sample"])
+    aligned, aligned_pose = table_aligned_grasps(obj, cfg.gripper, cfg.aligned, rngs["aligned"])
+    grasps = concatenate([grasps, aligned])
+    aligned_pose = np.concatenate([np.full(len(grasps) - len(aligned), -1, np.int32), aligned_pose])
     timings["sample"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -205,6 +215,7 @@ def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) ->
         timings["physics"] = time.perf_counter() - t0
 
     arrays = dict(grasps.to_arrays())
+    arrays["grasps/aligned_pose"] = aligned_pose  # stable pose a top-down grasp was made for; -1: 6-DoF sampler
     arrays.update(object_to_arrays(obj))
     for key, values in labels.items():
         arrays[f"grasps/qualities/{key}"] = np.asarray(values, dtype=np.float32)
@@ -247,7 +258,7 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
     )
     from .render import OBJECT_ID_START, apply_depth_noise, render_depth, sample_views
 
-    rng = _stage_rngs(cfg.seed, object_id, ["sample", "analytic", "physics", "render"])["render"]
+    rng = _stage_rngs(cfg.seed, object_id, STREAMS)["render"]
     timings = {"render": 0.0, "crop": 0.0, "cloud": 0.0}
     data = read_shard(Path(root) / object_file(index), object_sha)
     obj = object_from_arrays(data, object_id)
