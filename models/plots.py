@@ -1,0 +1,141 @@
+"""PNG figures for evaluation reports (matplotlib, Agg canvas; no pyplot global state).
+
+Each function takes already-computed curves or arrays (see :mod:`models.metrics`) and writes one PNG, returning
+its path. Plotting never computes metrics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from models.metrics import Reliability
+
+__all__ = ["Curve", "CropPanel", "plot_roc", "plot_pr", "plot_reliability", "plot_confusion", "plot_crop_grid"]
+
+
+@dataclass(frozen=True)
+class Curve:
+    """One curve: x (T,), y (T,), legend label (with its summary number)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    label: str
+
+
+@dataclass(frozen=True)
+class CropPanel:
+    """One row of a crop grid: a title and (K,H,W) crops with one caption each."""
+
+    title: str
+    crops: np.ndarray
+    captions: Sequence[str]
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def _empty_note(ax, curves: object) -> None:
+    if not curves:
+        ax.text(0.5, 0.5, "no label available", ha="center", va="center", transform=ax.transAxes)
+
+
+def plot_roc(curves: Sequence[Curve], path: str | Path, title: str = "ROC") -> Path:
+    """ROC curves (x = false positive rate, y = true positive rate) with the chance diagonal."""
+    fig = Figure(figsize=(5, 5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, 1], color="0.7", lw=1, ls="--", label="chance")
+    for c in curves:
+        ax.plot(c.x, c.y, lw=1.5, label=c.label)
+    _empty_note(ax, curves)
+    ax.set(xlabel="false positive rate", ylabel="true positive rate", xlim=(0, 1), ylim=(0, 1.01), title=title)
+    ax.legend(loc="lower right", fontsize=8)
+    return _save(fig, path)
+
+
+def plot_pr(curves: Sequence[Curve], path: str | Path, title: str = "Precision-recall") -> Path:
+    """Precision-recall curves (x = recall, y = precision)."""
+    fig = Figure(figsize=(5, 5), layout="constrained")
+    ax = fig.add_subplot()
+    for c in curves:
+        ax.step(c.x, c.y, where="post", lw=1.5, label=c.label)
+    _empty_note(ax, curves)
+    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.01), title=title)
+    ax.legend(loc="lower left", fontsize=8)
+    return _save(fig, path)
+
+
+def plot_reliability(bins: Mapping[str, Reliability], path: str | Path, title: str = "Reliability") -> Path:
+    """Observed positive fraction against mean predicted probability per bin, with bin counts below."""
+    fig = Figure(figsize=(5, 6), layout="constrained")
+    ax, axn = fig.subplots(2, 1, height_ratios=(3, 1), sharex=True)
+    ax.plot([0, 1], [0, 1], color="0.7", lw=1, ls="--", label="perfect calibration")
+    width = None
+    for name, r in bins.items():
+        ok = r.count > 0
+        ax.plot(r.mean_pred[ok], r.frac_pos[ok], marker="o", lw=1.5, label=f"{name} (ECE {r.ece:.3f})")
+        centres = (r.edges[:-1] + r.edges[1:]) / 2
+        width = (r.edges[1] - r.edges[0]) / max(len(bins), 1)
+        offset = (list(bins).index(name) - (len(bins) - 1) / 2) * width
+        axn.bar(centres + offset, r.count, width=width, label=name)
+    _empty_note(ax, bins)
+    ax.set(ylabel="observed positive fraction", xlim=(0, 1), ylim=(0, 1.01), title=title)
+    ax.legend(loc="upper left", fontsize=8)
+    axn.set(xlabel="predicted probability", ylabel="crops")
+    if width is not None:
+        axn.set_yscale("log")
+    return _save(fig, path)
+
+
+def plot_confusion(matrices: Mapping[str, np.ndarray], path: str | Path, title: str = "Confusion") -> Path:
+    """One panel per (2,2) ``[[tn, fp], [fn, tp]]`` matrix (rows: true class, columns: predicted)."""
+    n = max(len(matrices), 1)
+    fig = Figure(figsize=(3.6 * n, 3.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, n))
+    for ax, (name, m) in zip(axes, matrices.items()):
+        m = np.asarray(m)
+        ax.imshow(m, cmap="Blues")
+        for (i, j), v in np.ndenumerate(m):
+            ax.text(j, i, f"{int(v)}", ha="center", va="center",
+                    color="white" if v > m.max() / 2 else "black")
+        ax.set(xticks=[0, 1], yticks=[0, 1], xticklabels=["pred 0", "pred 1"], yticklabels=["true 0", "true 1"],
+               )
+        ax.set_title(name.replace(" (", "\n("), fontsize=9)
+    if not matrices:
+        _empty_note(axes[0], matrices)
+        axes[0].set_axis_off()
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_crop_grid(panels: Sequence[CropPanel], path: str | Path, title: str = "") -> Path:
+    """Rows of depth crops (each crop scaled to its own range, near = dark), one caption each."""
+    k = max([len(p.crops) for p in panels] + [1])
+    rows = max(len(panels), 1)
+    fig = Figure(figsize=(1.3 * k + 0.4, 1.55 * rows + 0.4), layout="constrained")
+    axes = np.asarray(fig.subplots(rows, k, squeeze=False))
+    for ax in axes.ravel():
+        ax.set_axis_off()
+    for r, panel in enumerate(panels):
+        axes[r, 0].set_title(panel.title, loc="left", fontsize=9, pad=14)
+        for j, (crop, cap) in enumerate(zip(panel.crops, panel.captions)):
+            ax = axes[r, j]
+            valid = crop[np.isfinite(crop) & (crop > 0)]
+            lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
+            ax.imshow(crop, cmap="gray", vmin=lo, vmax=hi if hi > lo else lo + 1e-6)
+            ax.text(0.5, -0.08, cap, ha="center", va="top", fontsize=7, transform=ax.transAxes)
+    if not any(len(p.crops) for p in panels):
+        axes[0, 0].text(0.5, 0.5, "no crops", ha="center", va="center", transform=axes[0, 0].transAxes)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
