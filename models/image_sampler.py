@@ -87,7 +87,9 @@ class ImageSamplerConfig:
         min_width: Smallest contact separation, m.
         width_margin: Contact separation must be at most ``max_opening - width_margin``, m.
         jaw_samples: Samples along the closing line in :func:`jaw_check`.
-        jaw_clearance: Extra opening on each side beyond the contacts when the jaws close, m.
+        open_margin: The jaws open to ``width + open_margin`` before descending (as the physics check does), m.
+        finger_clearance: The open fingers must pass at least this far from every occupied sample, m (covers
+            pixel quantisation and the simulator's convex pieces).
         roi_margin: Pixels around the object's bounding box searched for edges.
     """
 
@@ -104,7 +106,8 @@ class ImageSamplerConfig:
     min_width: float = 0.004
     width_margin: float = 0.004
     jaw_samples: int = 64
-    jaw_clearance: float = 0.01
+    open_margin: float = 0.01
+    finger_clearance: float = 0.003
     roi_margin: int = 6
 
 
@@ -398,7 +401,9 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: Gr
         cfg: ``jaw_samples``, ``width_margin``.
 
     Returns:
-        width: (N,) extent of the occupied centre line, m (NaN where infeasible).
+        width: (N,) jaw width, m (NaN where infeasible): the symmetric contact width on the centre line, raised
+            where needed so that the opening ``width + open_margin`` passes ``finger_clearance`` from every
+            occupied sample of the finger footprint (and infeasible if that opening exceeds ``max_opening``).
         feasible: (N,) bool.
     """
     n = len(grasps)
@@ -421,10 +426,14 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: Gr
     centre_hit = occupied[:, 0, :].any(axis=1)
     open_half = gripper.max_opening / 2 - cfg.width_margin / 2
     feasible = centre_hit & (lo > -open_half) & (hi < open_half)
+    step = s[1] - s[0]
     c_lo = np.where(occupied[:, 0], s_b[:, 0], np.inf).min(axis=1)
     c_hi = np.where(occupied[:, 0], s_b[:, 0], -np.inf).max(axis=1)
-    step = s[1] - s[0]
-    width = np.where(feasible, 2 * np.maximum(np.abs(c_lo), np.abs(c_hi)) + step, np.nan)
+    contact = 2 * np.maximum(np.abs(c_lo), np.abs(c_hi)) + step  # symmetric contact width on the centre line
+    clear = 2 * np.maximum(np.abs(lo), np.abs(hi)) + step  # opening that clears the whole finger footprint
+    width = np.maximum(contact, clear + 2 * cfg.finger_clearance - cfg.open_margin)
+    feasible &= width + cfg.open_margin <= gripper.max_opening + 1e-9
+    width = np.where(feasible, width, np.nan)
     return np.minimum(width, gripper.max_opening), feasible
 
 

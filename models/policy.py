@@ -66,10 +66,11 @@ class PlanarScorer(Protocol):
 
 
 class CloudGraspSampler(Protocol):
-    """6-DoF sampler + evaluator: camera-frame points -> (T_cam_grasp (N,4,4), width (N,), score (N,))."""
+    """6-DoF sampler + evaluator (``models.sampler.GraspSampler6DoF``): camera-frame points (P, 3) ->
+    (T_cam_grasp (N, 4, 4), width (N,), score (N,)); ``rng`` a seed; a bad cloud raises a ValueError."""
 
-    def sample(self, points: np.ndarray, num_samples: int, seed: int, refine_steps: int
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+    def sample(self, points: np.ndarray, num_samples: int = ..., rng: int | None = ...,
+               refine_steps: int | None = ...) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
 
 
 @dataclass(frozen=True)
@@ -405,21 +406,26 @@ class GraspPlanner:
         except (KeyError, RuntimeError, TypeError) as exc:
             raise PlanningError(f"{path}: checkpoint does not rebuild a GQ-CNN ({type(exc).__name__}: {exc})") from None
         dataset_cfg = _dataset_config(meta)
-        crop_size = config.crop_size or _find_key(dataset_cfg, "crop_size") or 96
-        inpaint = config.inpaint if config.inpaint is not None else bool(_find_key(dataset_cfg, "inpaint") or False)
+        train_cfg = meta.get("config", {})
+        crop_size = config.crop_size or _find_key(train_cfg, "crop_size") or _find_key(dataset_cfg, "crop_size") or 96
+        inpaint = config.inpaint if config.inpaint is not None else bool(
+            _find_key(train_cfg, "inpaint") or _find_key(dataset_cfg, "inpaint") or False)
         crop = _CropSpec(crop_size=int(crop_size), out_size=int(model.cfg.im_size), inpaint=inpaint)
 
         scorer = gqcnn_scorer(model, batch_size=config.score_batch, jit=config.jit)
-        return cls("planar", gripper=gripper or _dataset_gripper(dataset_cfg), config=config, scorer=scorer, crop=crop)
+        return cls("planar", gripper=gripper or _checkpoint_gripper(meta, dataset_cfg), config=config, scorer=scorer,
+                   crop=crop)
 
     @classmethod
     def _6dof_from_checkpoints(cls, vae: str | Path, evaluator: str | Path, meta: dict, config: PlannerConfig,
                                gripper: GripperSpec | None) -> GraspPlanner:
-        from .evaluator import GraspSampler6DoF
+        from .sampler import GraspSampler6DoF
 
         sampler = GraspSampler6DoF.from_checkpoints(vae, evaluator)
-        points = getattr(sampler, "num_points", None) or _find_key(_dataset_config(meta), "num_points") or 1024
-        return cls("6dof", gripper=gripper or _dataset_gripper(_dataset_config(meta)), config=config,
+        dataset_cfg = _dataset_config(meta)
+        points = (getattr(sampler, "num_points", None) or _find_key(meta.get("config", {}), "num_points")
+                  or _find_key(dataset_cfg, "num_points") or 1024)
+        return cls("6dof", gripper=gripper or _checkpoint_gripper(meta, dataset_cfg), config=config,
                    cloud_sampler=sampler, cloud_points=int(points))
 
     # ----------------------------------------------------------------- planning
@@ -534,8 +540,12 @@ class GraspPlanner:
             raise PlanningError(f"no graspable object: only {len(points)} object points (need "
                                 f"{cfg.min_cloud_points}); pass a mask or move the camera closer")
         idx = farthest_point_sampling(points, self.cloud_points, rng)
-        T, width, score = self.cloud_sampler.sample(points[idx].astype(np.float32), cfg.num_samples_6dof,
-                                                    int(rng.integers(2**31 - 1)), cfg.refine_steps)
+        try:
+            T, width, score = self.cloud_sampler.sample(points[idx].astype(np.float32), cfg.num_samples_6dof,
+                                                        rng=int(rng.integers(2**31 - 1)),
+                                                        refine_steps=cfg.refine_steps)
+        except ValueError as exc:  # the sampler's CloudError
+            raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})") from None
         T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
         width = np.asarray(width, dtype=float).reshape(-1)
         score = np.asarray(score, dtype=float).reshape(-1)
@@ -609,17 +619,17 @@ def _dataset_config(meta: dict) -> dict:
         return {}
 
 
-def _dataset_gripper(dataset_cfg: dict) -> GripperSpec:
+def _checkpoint_gripper(meta: dict, dataset_cfg: dict) -> GripperSpec:
+    """The gripper of the training config (``gripper:``), else of the training dataset, else the default."""
     from dataset_gen.config import ConfigError, from_dict
 
-    g = dataset_cfg.get("gripper") if isinstance(dataset_cfg, dict) else None
-    if g is None:
-        return GripperSpec()
-    try:
-        if isinstance(g, str):
-            from dataset_gen.gripper import make_gripper
-
-            return make_gripper(g)
-        return from_dict(GripperSpec, g, where="gripper")
-    except (ConfigError, ValueError):
-        return GripperSpec()
+    for source in (meta.get("config", {}), dataset_cfg):
+        g = source.get("gripper") if isinstance(source, dict) else None
+        if g is None:
+            continue
+        try:
+            built = GripperSpec._from_config_value(g, "gripper")
+            return built if built is not None else from_dict(GripperSpec, g, where="gripper")
+        except (ConfigError, ValueError):
+            continue
+    return GripperSpec()

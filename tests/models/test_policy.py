@@ -25,18 +25,46 @@ from models.policy import (
 from tests.models.test_image_sampler import angle_diff, box_scene, image_angle
 
 
+def _save_module_checkpoint(module, path) -> None:
+    """What Lightning writes: the module's state_dict plus the graspq metadata of its on_save_checkpoint."""
+    ckpt = {"state_dict": module.state_dict()}
+    module.on_save_checkpoint(ckpt)
+    torch.save(ckpt, path)
+
+
 def write_gqcnn_checkpoint(path, seed: int = 0):
-    """A randomly initialised GQ-CNN (default layers, narrow heads) saved as Lightning + graspq metadata."""
-    from dataset_gen import __version__
+    """A randomly initialised GQ-CNN (default layers, narrow heads) saved by the real training module."""
+    from dataset_gen.config import to_dict
     from models.gqcnn import GQCNN, GQCNNConfig
+    from models.gqcnn_train import Config, GQCNNLitModule
 
     torch.manual_seed(seed)
     model = GQCNN(dataclasses.replace(GQCNNConfig(), image_fc=32, merge_fc=32))
     model.set_stats({"crop_mean": 0.0, "crop_std": 0.01, "depth_mean": 0.6, "depth_std": 0.05, "n_crops": 1})
-    torch.save({"state_dict": {f"model.{k}": v for k, v in model.state_dict().items()},
-                "graspq": {"kind": "gqcnn", "config": {}, "model_args": model.model_args(), "stats": {},
-                           "version": __version__}}, path)
+    _save_module_checkpoint(GQCNNLitModule(model, config=to_dict(Config(model=model.cfg))), path)
     return model.eval()
+
+
+def write_6dof_checkpoints(root, num_points: int = 128, seed: int = 0):
+    """Randomly initialised tiny VAE and evaluator saved by their real training modules; returns the paths."""
+    from models.cloud_data import CloudDataConfig
+    from models.evaluator import EvaluatorModelConfig
+    from models.evaluator_train import Config as EvaluatorConfig
+    from models.evaluator_train import EvaluatorModule
+    from models.pointnet import PointNetConfig
+    from models.vae import VAEModelConfig
+    from models.vae_train import Config as VAEConfig
+    from models.vae_train import VAEModule
+
+    torch.manual_seed(seed)
+    bb = PointNetConfig(npoints=(32, 8), radii=(0.02, 0.04), nsamples=(8, 8), mlps=((16, 32), (32, 64)))
+    data = CloudDataConfig(num_points=num_points)
+    vae_cfg = VAEModelConfig(backbone=bb, global_mlp=(32, 32), head=(32,))
+    ev_cfg = EvaluatorModelConfig(backbone=bb, global_mlp=(32, 32), head=(32,))
+    vae, ev = root / "vae.ckpt", root / "evaluator.ckpt"
+    _save_module_checkpoint(VAEModule(VAEConfig(data=data, model=vae_cfg), vae_cfg), vae)
+    _save_module_checkpoint(EvaluatorModule(EvaluatorConfig(data=data, model=ev_cfg), ev_cfg), ev)
+    return vae, ev
 
 
 def write_fake_checkpoint(path, kind: str):
@@ -294,9 +322,9 @@ class _StandInCloudSampler:
 
     num_points = 256
 
-    def sample(self, points, num_samples, seed, refine_steps):
+    def sample(self, points, num_samples=200, rng=None, refine_steps=None):
         assert points.shape == (self.num_points, 3) and points.dtype == np.float32
-        r = np.random.default_rng(seed)
+        r = np.random.default_rng(rng)
         pick = points[r.integers(0, len(points), num_samples)].astype(float)
         T = np.repeat(np.eye(4)[None], num_samples, axis=0)
         T[:, :3, 3] = pick + [0, 0, 0.01]
@@ -305,6 +333,22 @@ class _StandInCloudSampler:
         T[:, :3, 1] = np.stack([-np.sin(a), np.cos(a), 0 * a], 1)
         score = 1.0 / (1.0 + np.exp((pick[:, 2] - pick[:, 2].mean()) / 0.005))
         return T, np.full(num_samples, 0.04), score
+
+
+def test_6dof_mode_with_real_checkpoints(tmp_path, scene, gripper):
+    depth, K, seg, T_world_cam, _ = scene
+    vae, ev = write_6dof_checkpoints(tmp_path)
+    cfg = PlannerConfig(num_samples_6dof=64, refine_steps=1, table_clearance=-0.05)  # untrained: allow table contact
+    for a, b in ((vae, ev), (ev, vae)):  # either order
+        planner = GraspPlanner.from_checkpoint(a, b, config=cfg)
+        assert planner.mode == "6dof" and planner.cloud_points == 128
+        g = planner.plan(depth, K, top_k=3)
+        assert 1 <= len(g) <= 3 and g.mode == "6dof" and np.all(np.diff(g.quality) <= 0)
+        assert np.all((g.quality >= 0) & (g.quality <= 1))
+        assert np.allclose(np.einsum("nij,nkj->nik", g.pose[:, :3, :3], g.pose[:, :3, :3]), np.eye(3), atol=1e-6)
+        u, v, _, d = project_poses(g.pose, K)
+        assert np.allclose(g.u, u) and np.allclose(g.v, v) and np.allclose(g.depth, d)
+        assert np.all((g.width >= gripper.min_opening) & (g.width <= gripper.max_opening))
 
 
 def test_6dof_mode_with_a_stand_in_sampler(scene):

@@ -1,0 +1,41 @@
+# Closed-loop grasping benchmark on the default dataset's held-out (test) objects:
+#   python eval.py --config configs/eval/policy.yaml
+# Each trial renders one test object on the table in a random stable pose from a random view; every policy plans
+# on the same scene and its best grasp is executed in pybullet (table mode). Keys: models/policy_eval.py (Config).
+kind: policy
+out: runs/eval_policy
+dataset: ""                     # empty: the dataset the first learned policy's checkpoint was trained on
+split: test
+max_objects: 0                  # 0: every test object (trials cycle through them)
+policies: [gqcnn, vae, random, oracle]
+gqcnn_checkpoint: runs/gqcnn/checkpoints/best.ckpt
+vae_checkpoint: runs/vae/checkpoints/best.ckpt
+evaluator_checkpoint: runs/evaluator/checkpoints/best.ckpt
+trials: 200                     # per policy (>= 200: the 95% Wilson interval is then at most +-7 points)
+seed: 0
+gripper: null                   # null: the dataset's gripper
+camera:                         # Dex-Net 2.0 view sphere: 0.65-0.75 m, within 10 degrees of vertical
+  width: 640
+  height: 480
+  fx: 525.0
+  fy: 525.0
+  radius_range: [0.65, 0.75]
+  elevation_range: [0.0, 0.1745]
+noise:                          # the depth noise of the training renders (off: clean depth)
+  gamma_shape: null
+  gaussian_sigma: 0.0
+physics:
+  mode: table
+perturb_execution: false        # true: execute with the physics noise model (pose, friction, COM)
+use_true_mask: false            # false: the planners segment the object against the table themselves
+planner:
+  top_k: 1
+  use_cem: true
+  cem: {num_iters: 3, num_samples: 50, elite_frac: 0.25, num_components: 3}
+  num_samples_6dof: 200
+  refine_steps: 5
+oracle:
+  sampler: {num_grasps: 60, max_attempts: 4000}
+  robust: {num_samples: 10}
+confidence: 0.95
+threads: 2
