@@ -4,7 +4,8 @@ Run: ``python -m bench.bench_labels`` (or ``python bench/bench_labels.py``); ``-
 Prints, for a ~350-face pybullet_data random_urdfs object: sampling time for N grasps, robust epsilon
 grasps/s (25 samples, contact re-finding included) against a naive per-grasp / per-sample loop in the same
 process, a per-label time breakdown, the end-to-end sampling + labelling time, and peak RSS.
-Thread pools are pinned to one thread before numpy is imported.
+Thread pools are pinned to one thread before numpy is imported; times are process CPU seconds, which equal
+wall seconds on an idle machine and stay meaningful on a shared one.
 """
 
 from __future__ import annotations
@@ -46,10 +47,17 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+_WALL: list[float] = []
+
+
 def _timed(fn):
-    t = time.perf_counter()
+    """Run ``fn``; return its result and the process CPU time it took, s (robust to other processes on a
+    shared machine; equal to the wall time on an idle one, as every thread pool is pinned to one thread).
+    The wall time is appended to ``_WALL``."""
+    t, w = time.process_time(), time.perf_counter()
     out = fn()
-    return out, time.perf_counter() - t
+    _WALL.append(time.perf_counter() - w)
+    return out, time.process_time() - t
 
 
 def naive_robust(obj, T: np.ndarray, gripper: GripperSpec, cfg: RobustConfig, rng: np.random.Generator,
@@ -136,7 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     _, t_fast = _timed(lambda: analytic_labels(obj, grasps, gripper, fast, np.random.default_rng(2)))
     print(f"  without Linf {t_fast:.2f} s; sampling + labelling {t_sample + t_fast:.2f} s")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"peak RSS       {peak_mb:.0f} MB; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(f"peak RSS       {peak_mb:.0f} MB; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
+          f"times are CPU seconds of this process (wall total {sum(_WALL):.1f} s)")
     return 0
 
 

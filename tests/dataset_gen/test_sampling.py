@@ -4,6 +4,7 @@ import trimesh
 
 from dataset_gen.collision import CollisionChecker
 from dataset_gen.config import ConfigError, from_dict
+from dataset_gen.contacts import ContactConfig
 from dataset_gen.grasps import GraspError
 from dataset_gen.objects import GraspableObject
 from dataset_gen.sampling import SamplerConfig, approach_directions, cone_axes, pair_distance, sample_antipodal_grasps
@@ -134,3 +135,18 @@ def test_config_errors(box_object, gripper):
         SamplerConfig(num_grasps=0)
     with pytest.raises(GraspError, match="rng"):
         sample_antipodal_grasps(box_object, gripper, SamplerConfig(), rng=None)
+
+
+def test_several_approaches_per_pair_and_pad_rays(box_object, gripper):
+    cfg = SamplerConfig(num_grasps=10, approaches_per_pair=2)
+    batch = sample_antipodal_grasps(box_object, gripper, cfg, np.random.default_rng(3))
+    assert len(batch) == 10
+    assert np.array_equal(batch.contacts[0::2], batch.contacts[1::2])  # two approaches share each pair
+    assert np.all(np.sum(batch.approaches[0::2] * batch.approaches[1::2], axis=1) < 1 - 1e-6)
+    _check_grasps(box_object, gripper, batch, cfg)
+    pads = SamplerConfig(num_grasps=10, contacts=ContactConfig(pad_grid=3))
+    batch = sample_antipodal_grasps(box_object, gripper, pads, np.random.default_rng(3))
+    assert len(batch) > 0 and batch.valid.all()
+    _, dist, _ = trimesh.proximity.closest_point(box_object.mesh, batch.contacts.reshape(-1, 3))
+    assert dist.max() < 1e-9
+    assert np.allclose(batch.normals[:, 0], -batch.normals[:, 1])
