@@ -1,0 +1,53 @@
+# Large dataset: all ~1000 pybullet_data random_urdfs objects. Hours on 2 cores; spread it with --workers N or --backend ray.
+# Every key is documented in dataset_gen/job.py (DatasetConfig) and the modules it names.
+name: large
+seed: 0
+objects:
+  name: large
+  sources:
+    - kind: random_urdfs
+      range: [0, 1000]   # every usable object; empty meshes (e.g. 168) are skipped with a warning
+    - kind: primitive
+      shape: box
+      size: [0.03, 0.05, 0.08]
+    - kind: primitive
+      shape: cylinder
+      size: [0.02, 0.09]
+    - kind: primitive
+      shape: capsule
+      size: [0.018, 0.06]
+    - kind: primitive
+      shape: box
+      size: [0.045, 0.06, 0.12]
+  size_range: [0.05, 0.15]
+  max_stable_poses: 3
+  split: {train: 0.7, val: 0.15, test: 0.15}
+  skip_bad: true
+gripper: panda
+sampling:
+  num_grasps: 80
+aligned:
+  per_pose: 40
+  max_poses: 3
+analytic:
+  friction: 0.5
+  norms: [L1]
+  robust:
+    num_samples: 10
+physics:
+  mode: floating
+  num_trials: 2
+physics_labels:
+  enabled: true
+camera:
+  width: 640
+  height: 480
+  views_per_pose: 4
+max_poses: 3
+image:
+  crop_size: 96
+  out_size: 32
+  planar_tol_deg: 10.0
+cloud:
+  num_points: 1024
+shard_size: 2000

@@ -1,0 +1,49 @@
+# Tiny dataset: a handful of real pybullet_data meshes and two primitives; < 2 min on 2 cores.
+# Used by the tests and `make demo`. Every key is documented in dataset_gen/job.py (DatasetConfig).
+name: tiny
+seed: 0
+objects:
+  name: tiny
+  sources:
+    - kind: random_urdfs
+      ids: [0, 1, 2, 3, 4, 5, 6, 7]
+    - kind: primitive
+      shape: box
+      size: [0.03, 0.05, 0.08]
+    - kind: primitive
+      shape: cylinder
+      size: [0.02, 0.09]
+  size_range: [0.05, 0.15]
+  max_stable_poses: 3
+  split: {train: 0.6, val: 0.2, test: 0.2}
+  skip_bad: true
+gripper: panda
+sampling:
+  num_grasps: 80       # 6-DoF antipodal grasps per object
+aligned:
+  per_pose: 40         # + top-down planar grasps per stable pose (the GQ-CNN's grasps)
+  max_poses: 3
+  friction: 0.5
+analytic:
+  friction: 0.5
+  norms: [L1]          # L-inf (GWS) epsilon costs ~30x more per grasp; add "Linf" to label it too
+  robust:
+    num_samples: 10
+physics:
+  mode: floating
+  num_trials: 2
+physics_labels:
+  enabled: true
+  max_grasps: 0
+camera:
+  width: 640
+  height: 480
+  views_per_pose: 2
+max_poses: 3
+image:
+  crop_size: 96
+  out_size: 32
+  planar_tol_deg: 10.0
+cloud:
+  num_points: 1024
+shard_size: 2000
