@@ -20,7 +20,8 @@ Metrics:
   (columns scaled to unit length, which leaves their cone unchanged), the grasp is in force closure iff
   ``rank(G) = 6`` and G has a strictly positive null vector (then ``-w = G x`` is solvable with ``x >= 0``
   for every w: take any solution and add a large multiple of the null vector). We solve
-  ``max s  s.t.  G lam = 0, sum(lam) = 1, lam_j >= s >= 0`` with HiGHS and report ``s > LP_MARGIN_TOL``.
+  ``max s  s.t.  G lam = 0, sum(lam) = 1, lam_j >= s >= 0`` with HiGHS (tolerances 1e-10) and report
+  ``s > LP_MARGIN_TOL``; the rank is checked by the same singular-value test as for the hull.
 * ``min_max_contact_force`` - Boyd & Wegbreit grasp-force optimisation: the smallest achievable largest
   normal (squeezing) force that balances an external wrench; exact Coulomb cones by a small log-barrier
   second-order-cone solver (``_socp_solve``), polyhedral cones by an LP.
@@ -32,10 +33,13 @@ epsilon and volume are 0.0 without calling qhull. Cheap exact necessary conditio
 that cannot be in closure (fewer than 7 generators, one contact, two hard fingers whose wrenches have no
 moment about the contact line, and for two soft fingers Nguyen's condition that the contact line lies in
 both friction cones, widened by the angle the small torsion can make up, see ``_soft_pair_may_close``).
-Qhull runs with ``"Qt Qx"`` (triangulated output, exact pre-merges, the 6-D default): we do not joggle
-(``QJ``), because joggling moves the input by ~1e-11 at random and breaks reproducibility and the
-rotation invariance of the result; the merged facets' unit-normal equations are accurate to ~1e-15.
-``scipy.spatial.QhullError`` is caught and treated as a degenerate hull (0.0), and an epsilon below
+Qhull first runs with ``"Qt Q0"`` (no facet merging: 2-3x faster on wrench sets, whose cone edges are
+very structured); if qhull reports a precision or topology error, as it can on symmetric input, or an
+input point lies outside a returned facet by more than 1e-11 (relative), it reruns with ``"Qt Qx"``
+(exact pre-merges, the 6-D default). We do not joggle (``QJ``): it moves the input by ~1e-11 at random,
+which costs reproducibility and the rotation invariance of small epsilons; unit-normal facet equations
+from either run are accurate to ~1e-15. A remaining ``scipy.spatial.QhullError`` is treated as a
+degenerate hull (0.0), and an epsilon below
 ``EPS_TOL`` times the largest generator norm is reported as exactly 0.0 (origin on the boundary).
 The Wright & Fisher trick (adding the origin to the points) is not needed for L1, since the facet offsets
 of the plain hull already say whether the origin is inside; the GWS contains the origin by construction.
@@ -51,6 +55,11 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError
+
+try:  # scipy internals, used only to skip ConvexHull's area/volume pass; the public class is the fallback
+    from scipy.spatial._qhull import _Qhull as _RAW_QHULL
+except ImportError:  # pragma: no cover
+    _RAW_QHULL = None
 
 from dataset_gen.wrench import (
     ContactModel,
@@ -98,10 +107,13 @@ LP_MARGIN_TOL = 1e-9
 DEFAULT_FRICTION_GRID = tuple(round(0.1 * i, 10) for i in range(1, 11))
 """The GraspNet-1Billion friction grid 0.1, 0.2, ..., 1.0."""
 
-_QHULL_OPTIONS = "Qt Qx"
+_QHULL_OPTIONS = ("Qt Q0", "Qt Qx")  # fast (no merging), then robust (exact merges); never joggled
+_HULL_CHECK_TOL = 1e-11  # a point this far (relative) outside a facet means qhull got the hull wrong
 _HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 _GFO_FORCE_BOUND = 1e6  # normal forces above this many times |w_ext| count as infeasible
-_MINKOWSKI_PRUNE = 2000  # prune partial Minkowski sums to their hull vertices above this many points
+_MINKOWSKI_PRUNE = 2000
+_EXPAND_FACETS = 4  # GWS support points added per expansion step (from this many nearest facets)
+_EXPAND_MAX_ITER = 500  # prune partial Minkowski sums to their hull vertices above this many points
 
 
 class WrenchNorm(enum.Enum):
@@ -229,11 +241,63 @@ def _full_rank(flat: np.ndarray) -> np.ndarray:
     return s[:, -1] > RANK_TOL * s[:, 0]
 
 
+def _qhull_equations(points: np.ndarray, options: str) -> np.ndarray:
+    """(F, 7) unit-normal facet equations ``[n, offset]`` (``n . x + offset <= 0`` inside) from qhull.
+
+    Uses scipy's internal ``_Qhull`` when available, which skips the facet areas and volume that
+    ``ConvexHull`` always computes (~17 % of the time on 20 wrench points), else the public class.
+    """
+    if _RAW_QHULL is not None:
+        try:
+            qh = _RAW_QHULL(b"i", points, options.encode(), required_options=b"Qt")
+        except QhullError:
+            raise
+        except Exception:  # noqa: BLE001 - private API changed: use the public class below
+            pass
+        else:
+            try:
+                eq = qh.get_simplex_facet_array()[2]
+            finally:
+                qh.close()
+            if eq.ndim == 2 and eq.shape[1] == points.shape[1] + 1:
+                return eq
+    return ConvexHull(points, qhull_options=options).equations
+
+
+def _accepted(points: np.ndarray, eq: np.ndarray, scale: float) -> bool:
+    return float(np.max(points @ eq[:, :-1].T + eq[:, -1])) <= _HULL_CHECK_TOL * scale
+
+
+def _hull_equations(points: np.ndarray) -> np.ndarray | None:
+    """Facet equations of the hull of (q, 6) points: fast qhull options first, then robust; None if none.
+
+    ``"Qt Q0"`` (no merging) is several times faster on wrench sets, whose cone edges are highly
+    structured, but qhull may report a precision/topology error on symmetric input: then ``"Qt Qx"``
+    (exact pre-merges) is used. A hull is accepted only if no input point lies outside a facet.
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    scale = float(np.max(np.abs(points)))
+    for options in _QHULL_OPTIONS:
+        try:
+            eq = _qhull_equations(points, options)
+        except (QhullError, ValueError):
+            continue
+        if _accepted(points, eq, scale):
+            return eq
+    return None
+
+
 def _hull(points: np.ndarray) -> ConvexHull | None:
-    try:
-        return ConvexHull(points, qhull_options=_QHULL_OPTIONS)
-    except (QhullError, ValueError):
-        return None
+    """``scipy.spatial.ConvexHull`` (for its volume / vertices) with the same option fallback."""
+    scale = float(np.max(np.abs(points)))
+    for options in _QHULL_OPTIONS:
+        try:
+            hull = ConvexHull(points, qhull_options=options)
+        except (QhullError, ValueError):
+            continue
+        if _accepted(points, hull.equations, scale):
+            return hull
+    return None
 
 
 def _minkowski_points(contacts: np.ndarray) -> np.ndarray:
@@ -268,21 +332,96 @@ def _candidates(group: _Group) -> np.ndarray:
     return local[_full_rank(flat)]
 
 
-def _epsilon_of_hull(hull: ConvexHull | None, scale: float) -> float:
-    if hull is None:
+def _epsilon_l1(contacts: np.ndarray, scale: float) -> float:
+    """Distance from the origin to the nearest facet of the GWH; 0.0 unless strictly inside."""
+    eq = _hull_equations(contacts.reshape(-1, 6))
+    if eq is None:
         return 0.0
-    eps = -float(np.max(hull.equations[:, -1]))
+    eps = -float(np.max(eq[:, -1]))
     return eps if eps > EPS_TOL * scale else 0.0
+
+
+def _gws_support(contacts: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Support values (f,) and points (f, 6) of the GWS in unit ``directions`` (f, 6).
+
+    ``h(u) = sum_i max(0, max_j u . w_ij)``: each contact contributes its best generator or nothing.
+    """
+    proj = np.einsum("kwi,fi->fkw", contacts, directions)
+    best = np.argmax(proj, axis=2)  # (f, k)
+    value = np.take_along_axis(proj, best[:, :, None], axis=2)[:, :, 0]
+    used = value > 0.0
+    points = np.einsum("fki,fk->fi", contacts[np.arange(contacts.shape[0])[None, :], best], used)
+    return np.sum(value * used, axis=1), points
+
+
+def _epsilon_linf_expanding(contacts: np.ndarray, incremental: bool) -> float | None:
+    """GWS epsilon by an expanding inner polytope (as in EPA); None if qhull or the iteration gives up.
+
+    Start from the GWH (inside the GWS). Repeatedly take the facets of the inner hull nearest to the
+    origin; if the GWS support in the nearest facet's normal u equals its offset b, that hyperplane
+    supports the GWS too, so ``eps <= h(u) = b <= eps`` and b is the answer. Otherwise add the support
+    points of the few nearest facets (points of the GWS beyond them) and repeat. Each step adds new
+    GWS vertices, so it ends; with ``incremental`` qhull updates the hull instead of rebuilding it.
+    """
+    points = contacts.reshape(-1, 6)
+    scale = float(np.max(np.abs(points)))
+    hull = None
+    try:
+        if incremental:
+            hull = ConvexHull(points, incremental=True, qhull_options=_QHULL_OPTIONS[0])
+        for _ in range(_EXPAND_MAX_ITER):
+            eq = hull.equations if incremental else _hull_equations(points)
+            if eq is None:
+                return None
+            nearest = np.argsort(-eq[:, -1])[:_EXPAND_FACETS]
+            offsets = -eq[nearest, -1]
+            if offsets[0] <= 0.0:
+                return 0.0
+            support, new = _gws_support(contacts, eq[nearest, :-1])
+            if support[0] <= offsets[0] * (1.0 + 1e-12):
+                current = hull.points if incremental else points
+                return float(offsets[0]) if _accepted(current, eq, scale) else None
+            new = np.unique(new[support > offsets * (1.0 + 1e-12)], axis=0)
+            if incremental:
+                hull.add_points(new)
+            else:
+                points = np.vstack((points, new))
+    except (QhullError, ValueError):
+        return None
+    finally:
+        if hull is not None:
+            hull.close()
+    return None
+
+
+def _epsilon_linf(contacts: np.ndarray, scale: float) -> float:
+    """Distance from the origin to the nearest facet of the GWS; 0.0 unless strictly inside."""
+    eps = _epsilon_linf_expanding(contacts, incremental=True)
+    if eps is None:
+        eps = _epsilon_linf_expanding(contacts, incremental=False)
+    if eps is None:  # pragma: no cover - qhull failed twice: build the whole Minkowski sum
+        eq = _hull_equations(_minkowski_points(contacts))
+        eps = 0.0 if eq is None else -float(np.max(eq[:, -1]))
+    return eps if eps > EPS_TOL * scale else 0.0
+
+
+_EPSILON_OF: dict[WrenchNorm, Callable[[np.ndarray, float], float]] = {
+    WrenchNorm.L1: _epsilon_l1,
+    WrenchNorm.LINF: _epsilon_linf,
+}
 
 
 def _epsilon_batch(batch: _Batch, norm: WrenchNorm) -> np.ndarray:
     out = np.zeros(batch.size)
-    to_points = _HULL_POINTS[norm]
+    epsilon_of = _EPSILON_OF[norm]
     for group in batch.groups:
-        for j in _candidates(group):
-            contacts = group.wrenches[j]
-            scale = float(np.sqrt(np.max(np.einsum("...i,...i->...", contacts, contacts))))
-            out[group.index[j]] = _epsilon_of_hull(_hull(to_points(contacts)), scale)
+        rows = _candidates(group)
+        if rows.size == 0:
+            continue
+        flat = group.wrenches[rows].reshape(rows.size, -1, 6)
+        scales = np.sqrt(np.max(np.einsum("nqi,nqi->nq", flat, flat), axis=1))
+        for row, scale in zip(rows, scales):
+            out[group.index[row]] = epsilon_of(group.wrenches[row], float(scale))
     return out
 
 
@@ -303,22 +442,26 @@ def _volume_batch(batch: _Batch, norm: WrenchNorm) -> np.ndarray:
 
 
 def _closure_margin(generators: np.ndarray) -> float:
-    """LP margin of (q, 6) generators: max s with G lam = 0, sum lam = 1, lam >= s >= 0 (NaN if no LP)."""
+    """LP margin of (q, 6) generators: max s with G lam = 0, sum lam = 1, lam >= s (0.0 if infeasible).
+
+    Written with ``lam = s 1 + nu`` (``nu >= 0, s >= 0``) so the LP has only the 7 equality rows
+    ``G nu + s G 1 = 0`` and ``1 . nu + q s = 1``. Columns are scaled to unit length first.
+    """
     g = generators / np.linalg.norm(generators, axis=1, keepdims=True)
     q = g.shape[0]
-    a_eq = np.zeros((7, q + 1))
+    a_eq = np.empty((7, q + 1))
     a_eq[:6, :q] = g.T
+    a_eq[:6, q] = np.sum(g, axis=0)
     a_eq[6, :q] = 1.0
+    a_eq[6, q] = q
     b_eq = np.zeros(7)
     b_eq[6] = 1.0
-    a_ub = np.hstack((-np.eye(q), np.ones((q, 1))))
     cost = np.zeros(q + 1)
-    cost[-1] = -1.0
-    res = linprog(cost, A_ub=a_ub, b_ub=np.zeros(q), A_eq=a_eq, b_eq=b_eq, bounds=(0, None),
-                  method="highs", options=_HIGHS_OPTIONS)
+    cost[q] = -1.0
+    res = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=(0, None), method="highs", options=_HIGHS_OPTIONS)
     if res.status != 0:
         return 0.0
-    return float(res.x[-1])
+    return float(res.x[q])
 
 
 def _closure_lp_batch(batch: _Batch) -> np.ndarray:
