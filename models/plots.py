@@ -52,8 +52,9 @@ def _empty_note(ax, curves: object) -> None:
 
 def plot_roc(curves: Sequence[Curve], path: str | Path, title: str = "ROC") -> Path:
     """ROC curves (x = false positive rate, y = true positive rate) with the chance diagonal."""
-    fig = Figure(figsize=(5, 5), layout="constrained")
+    fig = Figure(figsize=(5, 5))
     ax = fig.add_subplot()
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.1, top=0.93)
     ax.plot([0, 1], [0, 1], color="0.7", lw=1, ls="--", label="chance")
     for c in curves:
         ax.plot(c.x, c.y, lw=1.5, label=c.label)
@@ -65,8 +66,9 @@ def plot_roc(curves: Sequence[Curve], path: str | Path, title: str = "ROC") -> P
 
 def plot_pr(curves: Sequence[Curve], path: str | Path, title: str = "Precision-recall") -> Path:
     """Precision-recall curves (x = recall, y = precision)."""
-    fig = Figure(figsize=(5, 5), layout="constrained")
+    fig = Figure(figsize=(5, 5))
     ax = fig.add_subplot()
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.1, top=0.93)
     for c in curves:
         ax.step(c.x, c.y, where="post", lw=1.5, label=c.label)
     _empty_note(ax, curves)
@@ -77,8 +79,9 @@ def plot_pr(curves: Sequence[Curve], path: str | Path, title: str = "Precision-r
 
 def plot_reliability(bins: Mapping[str, Reliability], path: str | Path, title: str = "Reliability") -> Path:
     """Observed positive fraction against mean predicted probability per bin, with bin counts below."""
-    fig = Figure(figsize=(5, 6), layout="constrained")
+    fig = Figure(figsize=(5, 6))
     ax, axn = fig.subplots(2, 1, height_ratios=(3, 1), sharex=True)
+    fig.subplots_adjust(left=0.14, right=0.97, bottom=0.08, top=0.94, hspace=0.08)
     ax.plot([0, 1], [0, 1], color="0.7", lw=1, ls="--", label="perfect calibration")
     width = None
     for name, r in bins.items():
@@ -92,16 +95,15 @@ def plot_reliability(bins: Mapping[str, Reliability], path: str | Path, title: s
     ax.set(ylabel="observed positive fraction", xlim=(0, 1), ylim=(0, 1.01), title=title)
     ax.legend(loc="upper left", fontsize=8)
     axn.set(xlabel="predicted probability", ylabel="crops")
-    if width is not None:
-        axn.set_yscale("log")
     return _save(fig, path)
 
 
 def plot_confusion(matrices: Mapping[str, np.ndarray], path: str | Path, title: str = "Confusion") -> Path:
     """One panel per (2,2) ``[[tn, fp], [fn, tp]]`` matrix (rows: true class, columns: predicted)."""
     n = max(len(matrices), 1)
-    fig = Figure(figsize=(3.6 * n, 3.6), layout="constrained")
+    fig = Figure(figsize=(3.6 * n, 3.8))
     axes = np.atleast_1d(fig.subplots(1, n))
+    fig.subplots_adjust(left=0.75 / (3.6 * n), right=1 - 0.1 / (3.6 * n), bottom=0.1, top=0.8, wspace=0.45)
     for ax, (name, m) in zip(axes, matrices.items()):
         m = np.asarray(m)
         ax.imshow(m, cmap="Blues")
@@ -119,23 +121,30 @@ def plot_confusion(matrices: Mapping[str, np.ndarray], path: str | Path, title: 
 
 
 def plot_crop_grid(panels: Sequence[CropPanel], path: str | Path, title: str = "") -> Path:
-    """Rows of depth crops (each crop scaled to its own range, near = dark), one caption each."""
+    """Rows of depth crops (each scaled to its own range, near = dark) drawn as one mosaic, one caption each."""
     k = max([len(p.crops) for p in panels] + [1])
     rows = max(len(panels), 1)
-    fig = Figure(figsize=(1.3 * k + 0.4, 1.55 * rows + 0.4), layout="constrained")
-    axes = np.asarray(fig.subplots(rows, k, squeeze=False))
-    for ax in axes.ravel():
-        ax.set_axis_off()
+    side = max([p.crops.shape[1] for p in panels if len(p.crops)] + [32])
+    pad, head, foot = side // 8 + 1, side // 2, side // 3
+    cell_w, cell_h = side + pad, head + side + foot
+    mosaic = np.ones((rows * cell_h, k * cell_w))
+    fig = Figure(figsize=(0.95 * k + 0.3, 1.45 * rows + 0.4))
+    ax = fig.add_axes((0.01, 0.01, 0.98, 0.92 if title else 0.98))
+    ax.set_axis_off()
     for r, panel in enumerate(panels):
-        axes[r, 0].set_title(panel.title, loc="left", fontsize=9, pad=14)
-        for j, (crop, cap) in enumerate(zip(panel.crops, panel.captions)):
-            ax = axes[r, j]
+        for j, crop in enumerate(panel.crops):
             valid = crop[np.isfinite(crop) & (crop > 0)]
             lo, hi = (float(valid.min()), float(valid.max())) if valid.size else (0.0, 1.0)
-            ax.imshow(crop, cmap="gray", vmin=lo, vmax=hi if hi > lo else lo + 1e-6)
-            ax.text(0.5, -0.08, cap, ha="center", va="top", fontsize=7, transform=ax.transAxes)
+            tile = np.clip((np.nan_to_num(crop, nan=hi) - lo) / max(hi - lo, 1e-9), 0, 1)
+            y0, x0 = r * cell_h + head, j * cell_w
+            mosaic[y0:y0 + tile.shape[0], x0:x0 + tile.shape[1]] = tile
+    ax.imshow(mosaic, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+    for r, panel in enumerate(panels):
+        ax.text(0, r * cell_h + head * 0.8, panel.title, fontsize=8, va="bottom")
+        for j, cap in enumerate(panel.captions):
+            ax.text(j * cell_w + side / 2, r * cell_h + head + side + 1, cap, fontsize=6, ha="center", va="top")
     if not any(len(p.crops) for p in panels):
-        axes[0, 0].text(0.5, 0.5, "no crops", ha="center", va="center", transform=axes[0, 0].transAxes)
+        ax.text(0.5, 0.5, "no crops", ha="center", va="center", transform=ax.transAxes)
     if title:
         fig.suptitle(title, fontsize=10)
     return _save(fig, path)
