@@ -62,6 +62,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--overlay", help="write a PNG of the grasps drawn on the depth image here")
     p.add_argument("--gripper", help="gripper preset (default: the training dataset's gripper)")
     p.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    p.add_argument("--threads", type=_positive_int, default=1,
+                   help="torch threads (default 1: fastest for the planner's small batches)")
     p.add_argument("--debug", action="store_true", help="show full tracebacks")
     return p
 
@@ -276,9 +278,12 @@ def _summary(grasps: Any) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
+    import torch
+
     from dataset_gen.gripper import make_gripper
     from models.policy import GraspPlanner, PlannerConfig
 
+    torch.set_num_threads(args.threads)
     depth = load_depth(args.depth)
     K = load_intrinsics(args.intrinsics)
     mask = load_mask(args.mask) if args.mask else None

@@ -70,12 +70,14 @@ class CEMResult:
     best_per_iter: np.ndarray
 
 
-def _log_gauss(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """(N,) log density of N(mean, cov) at (N, D) points."""
+def _log_gauss(x: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """(N, C) log densities of C Gaussians N(means[c], covs[c]) at (N, D) points (batched Cholesky)."""
     d = x.shape[1]
-    chol = np.linalg.cholesky(cov)
-    z = np.linalg.solve(chol, (x - mean).T)
-    return -0.5 * (z * z).sum(axis=0) - np.log(np.diag(chol)).sum() - 0.5 * d * np.log(2 * np.pi)
+    chol = np.linalg.cholesky(covs)  # (C, D, D)
+    diff = x[None, :, :] - means[:, None, :]  # (C, N, D)
+    z = np.linalg.solve(chol, diff.transpose(0, 2, 1))  # (C, D, N)
+    logdet = np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)  # (C,)
+    return (-0.5 * (z * z).sum(axis=1) - logdet[:, None] - 0.5 * d * np.log(2 * np.pi)).T
 
 
 def fit_gmm(x: np.ndarray, num_components: int, rng: np.random.Generator, *, reg_covar: float = 1e-2,
@@ -113,16 +115,15 @@ def fit_gmm(x: np.ndarray, num_components: int, rng: np.random.Generator, *, reg
         covs[k] = (np.cov(xk, rowvar=False).reshape(d, d) if len(xk) > 1 else np.zeros((d, d))) + reg
     weights /= weights.sum()
     for _ in range(em_iters):
-        logp = np.stack([np.log(weights[k]) + _log_gauss(x, means[k], covs[k]) for k in range(c)], axis=1)
+        logp = np.log(weights)[None, :] + _log_gauss(x, means, covs)
         logp -= logp.max(axis=1, keepdims=True)
         resp = np.exp(logp)
         resp /= resp.sum(axis=1, keepdims=True)
         nk = resp.sum(axis=0) + 1e-12
         weights = nk / n
         means = (resp.T @ x) / nk[:, None]
-        for k in range(c):
-            diff = x - means[k]
-            covs[k] = (resp[:, k, None] * diff).T @ diff / nk[k] + reg
+        diff = x[None, :, :] - means[:, None, :]  # (C, N, D)
+        covs = np.einsum("nc,cni,cnj->cij", resp, diff, diff) / nk[:, None, None] + reg
     return GaussianMixture(weights, means, covs)
 
 

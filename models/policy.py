@@ -97,8 +97,9 @@ class PlannerConfig:
             dropped, m (negative: allow that much penetration).
         max_depth: Largest plausible depth reading, m (larger values are reported as probably millimetres).
         score_batch: GQ-CNN batch size.
-        jit: Trace and freeze the GQ-CNN for inference (about 2x faster per call, ~1 s once at load; the
-            outputs match ``GQCNN.predict`` to 1e-5). Worth it when planning more than a few images.
+        jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
+            1e-5). About 2x faster on isolated large batches, but no faster inside the planner (bench_planner), so
+            off by default.
     """
 
     top_k: int = 5
@@ -119,7 +120,7 @@ class PlannerConfig:
     table_clearance: float = -0.002
     max_depth: float = 20.0
     score_batch: int = 1024
-    jit: bool = True
+    jit: bool = False
 
 
 # ---------------------------------------------------------------------------------------------
@@ -465,7 +466,15 @@ class GraspPlanner:
 
     def _score(self, d_crop: np.ndarray, g: ImageGrasps) -> np.ndarray:
         """GQ-CNN P(success) of planar grasps on the (already inpainted, if the model wants it) image."""
-        crops = crop_grasps(d_crop, g.centers, g.angle, crop_size=self.crop.crop_size, out_size=self.crop.out_size)
+        # crop from a window around the centres only: crop_grasps box-filters its whole input, and no sample (nor
+        # its filter support) comes within `margin` of the window's inner edges, so the crops are identical
+        h, w = d_crop.shape
+        margin = int(np.ceil(self.crop.crop_size * np.sqrt(0.5))) + self.crop.crop_size // self.crop.out_size + 4
+        c = g.centers
+        u0, v0 = max(int(np.floor(c[:, 0].min())) - margin, 0), max(int(np.floor(c[:, 1].min())) - margin, 0)
+        u1, v1 = min(int(np.ceil(c[:, 0].max())) + margin + 1, w), min(int(np.ceil(c[:, 1].max())) + margin + 1, h)
+        crops = crop_grasps(d_crop[v0:v1, u0:u1], c - np.array([u0, v0], np.float32), g.angle,
+                            crop_size=self.crop.crop_size, out_size=self.crop.out_size)
         return np.asarray(self.scorer(crops, g.depth.astype(np.float32)), dtype=float)
 
     def _plan_planar(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,

@@ -95,7 +95,7 @@ class Config:
         oracle: The oracle.
         use_true_mask: Give the planners the rendered object mask (else they segment against the table).
         confidence: Confidence level of the Wilson intervals.
-        threads: torch threads.
+        threads: torch threads (1: fastest for the planners' small batches on a busy 2-core machine).
     """
 
     kind: Literal["policy"] = "policy"
@@ -119,7 +119,7 @@ class Config:
     oracle: OracleConfig = field(default_factory=OracleConfig)
     use_true_mask: bool = False
     confidence: float = 0.95
-    threads: int = 2
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.physics.mode != "table":

@@ -38,4 +38,4 @@ oracle:
   sampler: {num_grasps: 60, max_attempts: 4000}
   robust: {num_samples: 10}
 confidence: 0.95
-threads: 2
+threads: 1                      # torch threads: 1 is fastest for the planners' small batches

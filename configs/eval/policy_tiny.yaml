@@ -21,4 +21,4 @@ planner:
 oracle:
   sampler: {num_grasps: 30, max_attempts: 2000}
   robust: {num_samples: 5}
-threads: 2
+threads: 1                      # torch threads: 1 is fastest for the planners' small batches

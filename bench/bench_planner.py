@@ -1,0 +1,171 @@
+"""Planner speed on 640 x 480 images: ``python bench/bench_planner.py [--gqcnn CKPT] [--vae CKPT --evaluator CKPT]``.
+
+Renders scenes of real objects on the table (dataset_gen.render), then times ``GraspPlanner.plan`` per image and
+prints p50 / p95 (ms), plus ratios against baselines run in the same process:
+
+* planar: the shipped planner (antipodal sampling + batched GQ-CNN + CEM) vs the same without CEM, vs scoring each
+  candidate with its own GQ-CNN call (per-candidate scoring), vs a traced GQ-CNN, and at the other thread count;
+* 6-DoF: the shipped planner (VAE + evaluator + refinement) vs no refinement and vs fewer samples / steps.
+
+Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
+Targets on 2 cores: planar <= 0.25 s p95, 6-DoF <= 0.5 s p95.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, load_object_set  # noqa: E402
+from dataset_gen.render import CameraConfig, render_depth, sample_views  # noqa: E402
+from models.planning_types import PlanningError  # noqa: E402
+from models.policy import GraspPlanner, PlannerConfig, gqcnn_scorer  # noqa: E402
+
+
+def scenes(n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``n`` (depth, K) renders: random_urdfs 0-5 and a box, random stable pose and Dex-Net view, 640 x 480."""
+    cfg = ObjectSetConfig(sources=(ObjectSourceConfig(kind="random_urdfs", ids=(0, 1, 2, 3, 4, 5)),
+                                   ObjectSourceConfig(kind="primitive", shape="box", size=(0.03, 0.05, 0.08))))
+    objs = load_object_set(cfg)
+    cam = CameraConfig()
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        obj = objs[i % len(objs)]
+        T = obj.stable_poses[rng.integers(len(obj.stable_poses))]
+        mesh = obj.mesh.copy()
+        mesh.apply_transform(T)
+        view = sample_views(cam, 1, rng, target=(T @ np.append(obj.center_mass, 1))[:3])[0]
+        depth, _ = render_depth([(mesh, 2)], cam.camera(view))
+        out.append((depth, cam.K))
+    return out
+
+
+def time_plans(planner: GraspPlanner, data: list, repeats: int) -> np.ndarray:
+    """Seconds per ``plan`` call (one warm-up call first)."""
+    planner.plan(*data[0], top_k=5)
+    times = []
+    for _ in range(repeats):
+        for depth, K in data:
+            t0 = time.perf_counter()
+            try:
+                planner.plan(depth, K, top_k=5)
+            except PlanningError:
+                pass
+            times.append(time.perf_counter() - t0)
+    return np.array(times)
+
+
+def report(name: str, t: np.ndarray, shipped: np.ndarray | None = None) -> float:
+    p50, p95 = np.percentile(t, [50, 95])
+    ratio = f"  (this / shipped p50 = {p50 / np.percentile(shipped, 50):.2f})" if shipped is not None else ""
+    print(f"  {name:<38} p50 {1000 * p50:7.1f} ms   p95 {1000 * p95:7.1f} ms{ratio}")
+    return p95
+
+
+def per_candidate(scorer):
+    """A scorer that calls the model once per candidate (the naive loop)."""
+    return lambda crops, depths: np.concatenate([scorer(crops[i:i + 1], depths[i:i + 1]) for i in range(len(crops))])
+
+
+def planar(args, data) -> None:
+    from models.gqcnn import GQCNN, GQCNNConfig
+
+    if args.gqcnn:
+        planner = GraspPlanner.from_checkpoint(args.gqcnn, config=PlannerConfig())
+        model = GQCNN.from_checkpoint(args.gqcnn)
+        src = args.gqcnn
+    else:
+        torch.manual_seed(0)
+        model = GQCNN(GQCNNConfig()).eval()
+        planner = GraspPlanner("planar", scorer=gqcnn_scorer(model))
+        src = "random-init GQCNNConfig()"
+    print(f"planar planner ({src}; {planner.config.sampler.num_pairs} pairs x "
+          f"{planner.config.sampler.depth_samples_per_pair} depths, CEM {planner.config.cem.num_iters} x "
+          f"{planner.config.cem.num_samples}):")
+    t = time_plans(planner, data, args.repeats)
+    p95 = report("shipped (GQ-CNN + CEM)", t)
+    nocem = GraspPlanner("planar", scorer=planner.scorer, crop=planner.crop,
+                         config=dataclasses.replace(planner.config, use_cem=False))
+    report("baseline: no CEM", time_plans(nocem, data, args.repeats), t)
+    traced = GraspPlanner("planar", scorer=gqcnn_scorer(model, jit=True), crop=planner.crop, config=planner.config)
+    report("variant: traced GQ-CNN (jit=True)", time_plans(traced, data, args.repeats), t)
+    naive = GraspPlanner("planar", scorer=per_candidate(gqcnn_scorer(model, jit=False)), crop=planner.crop,
+                         config=planner.config)
+    report("baseline: per-candidate scoring", time_plans(naive, data[:3], 1), t)
+    other = 2 if torch.get_num_threads() == 1 else 1
+    threads = torch.get_num_threads()
+    torch.set_num_threads(other)
+    report(f"shipped at {other} torch thread(s)", time_plans(planner, data, args.repeats), t)
+    torch.set_num_threads(threads)
+    print(f"  target p95 <= 250 ms: {'met' if p95 <= 0.25 else 'NOT met'}")
+
+
+def six_dof(args, data) -> None:
+    if args.vae and args.evaluator:
+        planner = GraspPlanner.from_checkpoint(args.vae, args.evaluator)
+        src = f"{args.vae} + {args.evaluator}"
+    else:
+        import tempfile
+
+        from models.evaluator import EvaluatorModelConfig
+        from models.evaluator_train import Config as ECfg
+        from models.evaluator_train import EvaluatorModule
+        from models.vae import VAEModelConfig
+        from models.vae_train import Config as VCfg
+        from models.vae_train import VAEModule
+        from tests.models.test_policy import _save_module_checkpoint
+
+        torch.manual_seed(0)
+        tmp = Path(tempfile.mkdtemp())
+        _save_module_checkpoint(VAEModule(VCfg(), VAEModelConfig()), tmp / "vae.ckpt")
+        _save_module_checkpoint(EvaluatorModule(ECfg(), EvaluatorModelConfig()), tmp / "ev.ckpt")
+        planner = GraspPlanner.from_checkpoint(tmp / "vae.ckpt", tmp / "ev.ckpt",
+                                               config=PlannerConfig(table_clearance=-1.0))
+        src = "random-init default VAE + evaluator"
+    cfg = planner.config
+    print(f"6-DoF planner ({src}; {planner.cloud_points} points, {cfg.num_samples_6dof} samples, "
+          f"{cfg.refine_steps} refinement steps):")
+    t = time_plans(planner, data, args.repeats)
+    p95 = report("shipped (VAE + evaluator + refinement)", t)
+    base = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
+                        gripper=planner.gripper, config=dataclasses.replace(cfg, refine_steps=0))
+    report("baseline: no refinement", time_plans(base, data, args.repeats), t)
+    light = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
+                         gripper=planner.gripper, config=dataclasses.replace(cfg, num_samples_6dof=100, refine_steps=2))
+    report("variant: 100 samples, 2 refinement steps", time_plans(light, data, args.repeats), t)
+    print(f"  target p95 <= 500 ms: {'met' if p95 <= 0.5 else 'NOT met'}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--gqcnn", help="gqcnn checkpoint (default: a random-init default GQ-CNN)")
+    p.add_argument("--vae", help="vae checkpoint (with --evaluator)")
+    p.add_argument("--evaluator", help="evaluator checkpoint (with --vae)")
+    p.add_argument("--scenes", type=int, default=8)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small batches)")
+    p.add_argument("--skip-6dof", action="store_true")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    data = scenes(args.scenes, seed=0)
+    print(f"{len(data)} scenes of 640 x 480, torch threads {torch.get_num_threads()}, "
+          f"{args.repeats} repeats")
+    planar(args, data)
+    if not args.skip_6dof:
+        six_dof(args, data)
+    print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
