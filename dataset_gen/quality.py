@@ -15,7 +15,11 @@ Metrics:
   ``norm="Linf"``: the grasp wrench space (GWS), Minkowski sum over contacts of conv(generators u {0})
   (each contact at most unit normal force). GWH is a subset of GWS, so L-inf >= L1. It is exactly 0.0 when
   the origin is not strictly inside (not in force closure) or the hull is lower-dimensional.
-* ``volume`` - 6-D volume of the same hull (0.0 when degenerate).
+  The GWS epsilon is found without building the whole Minkowski sum (whose hull has ~1e5 facets for
+  three contacts): an inner polytope, starting from the GWH, grows by GWS support points until its
+  nearest facet supports the GWS too, which certifies that facet's distance (``_epsilon_linf_expanding``).
+* ``volume`` - 6-D volume of the same hull (0.0 when degenerate). The L-inf volume needs the whole
+  Minkowski sum, (w + 1)^k points: fine for 2 contacts, slow beyond 3.
 * ``force_closure`` - a linear program that never builds a hull: with G the 6 x n matrix of generators
   (columns scaled to unit length, which leaves their cone unchanged), the grasp is in force closure iff
   ``rank(G) = 6`` and G has a strictly positive null vector (then ``-w = G x`` is solvable with ``x >= 0``
@@ -39,8 +43,8 @@ input point lies outside a returned facet by more than 1e-11 (relative), it reru
 (exact pre-merges, the 6-D default). We do not joggle (``QJ``): it moves the input by ~1e-11 at random,
 which costs reproducibility and the rotation invariance of small epsilons; unit-normal facet equations
 from either run are accurate to ~1e-15. A remaining ``scipy.spatial.QhullError`` is treated as a
-degenerate hull (0.0), and an epsilon below
-``EPS_TOL`` times the largest generator norm is reported as exactly 0.0 (origin on the boundary).
+degenerate hull (0.0), and an epsilon below ``EPS_TOL`` times the largest generator norm is reported as
+exactly 0.0 (origin on the boundary).
 The Wright & Fisher trick (adding the origin to the points) is not needed for L1, since the facet offsets
 of the plain hull already say whether the origin is inside; the GWS contains the origin by construction.
 """
@@ -111,9 +115,9 @@ _QHULL_OPTIONS = ("Qt Q0", "Qt Qx")  # fast (no merging), then robust (exact mer
 _HULL_CHECK_TOL = 1e-11  # a point this far (relative) outside a facet means qhull got the hull wrong
 _HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 _GFO_FORCE_BOUND = 1e6  # normal forces above this many times |w_ext| count as infeasible
-_MINKOWSKI_PRUNE = 2000
+_MINKOWSKI_PRUNE = 2000  # prune partial Minkowski sums to their hull vertices above this many points
 _EXPAND_FACETS = 4  # GWS support points added per expansion step (from this many nearest facets)
-_EXPAND_MAX_ITER = 500  # prune partial Minkowski sums to their hull vertices above this many points
+_EXPAND_MAX_ITER = 500
 
 
 class WrenchNorm(enum.Enum):
@@ -743,33 +747,64 @@ class _ConeProgram:
         """Barrier parameter nu (2 per Lorentz cone, 1 per half-space): the duality gap is nu / T."""
         return 2 * self.soc_b.shape[0] + self.lin_b.shape[0]
 
-    def barrier(self, y: np.ndarray, hessian: bool = True):
-        """``(phi, grad, hess)`` of ``-sum log(z0^2 - |z12|^2) - sum log(l)``, or None outside the domain."""
+    def value(self, y: np.ndarray) -> float | None:
+        """The barrier ``-sum log(z0^2 - |z12|^2) - sum log(l)`` at y, or None outside the domain."""
         z = self.soc_a @ y + self.soc_b
         lin = self.lin_a @ y + self.lin_b
         rad = np.sqrt(z[:, 1] ** 2 + z[:, 2] ** 2)
-        if np.any(z[:, 0] - rad <= 0.0) or np.any(lin <= 0.0):
+        if (z[:, 0] - rad <= 0.0).any() or (lin <= 0.0).any():
             return None
+        return -float(np.sum(np.log((z[:, 0] - rad) * (z[:, 0] + rad)))) - float(np.sum(np.log(lin)))
+
+    def barrier(self, y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """``(phi, grad, hess)`` of the barrier at a strictly feasible y."""
+        z = self.soc_a @ y + self.soc_b
+        lin = self.lin_a @ y + self.lin_b
+        rad = np.sqrt(z[:, 1] ** 2 + z[:, 2] ** 2)
         gap = (z[:, 0] - rad) * (z[:, 0] + rad)
-        phi = -np.sum(np.log(gap)) - np.sum(np.log(lin))
-        jz = z * np.array([1.0, -1.0, -1.0])
+        phi = -float(np.sum(np.log(gap))) - float(np.sum(np.log(lin)))
+        jz = z * _LORENTZ
         grad = np.einsum("sai,sa->i", self.soc_a, -2.0 * jz / gap[:, None]) - self.lin_a.T @ (1.0 / lin)
-        if not hessian:
-            return phi, grad, None
-        hz = (-2.0 * np.diag([1.0, -1.0, -1.0])[None] / gap[:, None, None]
+        hz = (-2.0 * np.diag(_LORENTZ)[None] / gap[:, None, None]
               + 4.0 * jz[:, :, None] * jz[:, None, :] / (gap ** 2)[:, None, None])
-        hess = np.einsum("sai,sab,sbj->ij", self.soc_a, hz, self.soc_a)
-        hess += (self.lin_a / lin[:, None]).T @ (self.lin_a / lin[:, None])
+        r = y.size
+        hess = self.soc_a.reshape(-1, r).T @ np.matmul(hz, self.soc_a).reshape(-1, r)
+        scaled = self.lin_a / lin[:, None]
+        hess += scaled.T @ scaled
         return phi, grad, hess
+
+    def max_step(self, y: np.ndarray, step: np.ndarray) -> float:
+        """Largest alpha with ``y + alpha step`` still strictly inside every cone and half-space (or inf)."""
+        limit = np.inf
+        lin, dlin = self.lin_a @ y + self.lin_b, self.lin_a @ step
+        shrinking = dlin < 0.0
+        if shrinking.any():
+            limit = float(np.min(-lin[shrinking] / dlin[shrinking]))
+        z, dz = self.soc_a @ y + self.soc_b, self.soc_a @ step
+        # (z0 + a dz0)^2 - |z12 + a dz12|^2 = qa a^2 + 2 qb a + qc, qc > 0: first positive root.
+        qa = dz[:, 0] ** 2 - dz[:, 1] ** 2 - dz[:, 2] ** 2
+        qb = z[:, 0] * dz[:, 0] - z[:, 1] * dz[:, 1] - z[:, 2] * dz[:, 2]
+        qc = z[:, 0] ** 2 - z[:, 1] ** 2 - z[:, 2] ** 2
+        disc = qb**2 - qa * qc
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = np.sqrt(np.maximum(disc, 0.0))
+            # Stable roots of qa a^2 + 2 qb a + qc: qc / (-qb -+ root) form avoids cancellation.
+            cands = np.stack((qc / (-qb - root), qc / (-qb + root)), axis=1)
+        cands = np.where((cands > 0.0) & (disc >= 0.0)[:, None], cands, np.inf)
+        return min(limit, float(np.min(cands))) if cands.size else limit
+
+
+_LORENTZ = np.array([1.0, -1.0, -1.0])
 
 
 def _centre(prog: _ConeProgram, y: np.ndarray, weight: float, stop: Callable[[np.ndarray], bool] | None,
             max_iter: int = 50) -> np.ndarray:
     """Newton's method with backtracking on ``weight * cost . y + barrier(y)`` from a strictly feasible y.
 
-    The Newton system is solved after symmetric diagonal (Jacobi) scaling; centring ends when the Newton
-    decrement is below 1e-7 (the objective is then within ~1e-7 / weight of the centre) or when, close to
-    the centre (decrement < 1e-4), the line search needs many halvings: roundoff then hides the decrease.
+    The Newton system is solved after symmetric diagonal (Jacobi) scaling and the line search starts at
+    0.99 of the largest step that stays inside the cones. Centring ends when the Newton decrement is below
+    1e-7 (the objective is then within ~1e-7 / weight of the centre) or when, close to the centre
+    (decrement < 1e-4), the line search needs many halvings: roundoff then hides the decrease.
     """
     for _ in range(max_iter):
         phi, grad, hess = prog.barrier(y)
@@ -784,12 +819,12 @@ def _centre(prog: _ConeProgram, y: np.ndarray, weight: float, stop: Callable[[np
         if not decrement > 1e-7:
             break
         slope = weight * float(prog.cost @ step)
-        size = 1.0
+        size = min(1.0, 0.99 * prog.max_step(y, step))
         for _halving in range(30):
             trial = y + size * step
-            got = prog.barrier(trial, hessian=False)
+            got = prog.value(trial)
             # Change of the objective computed as a difference (no cancellation in weight * cost . y).
-            if got is not None and size * slope + (got[0] - phi) <= -0.25 * size * decrement:
+            if got is not None and size * slope + (got - phi) <= -0.25 * size * decrement:
                 break
             size *= 0.5
         else:
