@@ -1,41 +1,48 @@
-"""Physics check of parallel-jaw grasps in pybullet: approach, close, lift, shake.
+"""Physics check of parallel-jaw grasps in pybullet: approach, close, lift, shake (ACRONYM style, on a CPU).
 
 One :class:`PhysicsWorld` owns one pybullet DIRECT client (one per worker process) and runs trials one after
 another in it. A trial (:meth:`PhysicsWorld.run_trial`):
 
-1. builds the scene: the object (convex pieces from :mod:`dataset_gen.decompose`, base frame at its centre of
-   mass, principal inertia from the object), the hand (:class:`~dataset_gen.sim_gripper.SimGripper`) with its
-   jaws open to ``width + open_margin`` (at most ``max_opening``), and in ``table`` mode a table (the z = 0
-   plane) with the object resting on it in a stable pose ``T_table_obj``;
-2. settle (table mode): the object rests for ``settle_time``; if it moves more than the settle tolerance
-   the trial is ``UNSTABLE`` (a bad stable pose);
-3. approach: the hand starts ``pregrasp_offset`` back along its approach axis (-z of the grasp) and moves to
-   the grasp at ``approach_speed``; touching the object or the table before closing is ``APPROACH_COLLISION``;
-4. close: both fingers close at ``close_speed`` with the force capped at ``max_force`` per finger, until they
-   stall (speed below ``stall_speed`` for ``stall_time``) or meet; then they squeeze for ``squeeze_time``.
-   Not both fingers touching the object is ``NO_CONTACT``. In ``floating`` mode (ACRONYM style: no table)
-   gravity is off until here;
-5. lift: the hand rises ``lift_height`` along world +z (smooth cosine profile, mean speed ``lift_speed``);
-   the object not held by both fingers (or still touching the table) is ``SLIPPED_LIFT``;
-6. shake: ``shake_cycles`` sine cycles of translation along the approach axis, then of rotation about the
-   closing axis (about the grasp centre), then ``hold_time`` at rest; losing the object is ``DROPPED_SHAKE``.
+1. scene: the object (convex pieces from :mod:`dataset_gen.decompose`; base frame at the centre of mass along
+   the principal axes, mass and inertia from the object) and, in ``table`` mode, the z = 0 table with the object
+   resting on it in the stable pose ``T_table_obj`` (the decomposed shape's lowest point at z = 0). The grasp
+   goes into the world as ``T_world_obj @ T_obj_grasp``. ``floating`` mode (ACRONYM): no table, and no gravity
+   until the jaws have closed;
+2. settle (table mode): ``settle_time`` at rest; moving more than ``settle_tolerance`` is ``UNSTABLE``;
+3. approach: the hand (:class:`~dataset_gen.sim_gripper.SimGripper`, jaws open) is swept kinematically from
+   ``pregrasp_offset`` back along the approach axis to the grasp, checked every ``approach_step``; the hand
+   within ``contact_tolerance`` of the object or the table is ``APPROACH_COLLISION``;
+4. close: the fingers close at ``close_speed`` down to ``width + open_margin``, then at ``contact_speed`` (and
+   with the fine ``contact_time_step``) until one touches; from the touch the finger force ramps to exactly
+   ``max_force`` over ``force_ramp_time``; closing ends when the fingers stall (``stall_speed`` for
+   ``stall_time``) or meet, then they squeeze ``squeeze_time`` more. Not both fingers on the object is
+   ``NO_CONTACT``;
+5. lift: the hand rises ``lift_height`` along world +z (cosine profile, mean ``lift_speed``); the object not
+   held by both fingers, or still on the table, is ``SLIPPED_LIFT``;
+6. shake: ``shake_cycles`` sine cycles along the approach axis, then about the closing axis (through the grasp
+   centre), then ``hold_time`` still; the object not held by both fingers at the end is ``DROPPED_SHAKE``.
 
-The object's motion relative to the hand is measured ACRONYM style over the closing (from the start of
-closing to the end of the squeeze) and over the shaking (from the end of the lift to the end), as the
-displacement of its centre of mass in the hand frame (m) and its rotation angle in the hand frame (rad).
-Any step in which the object moves faster than ``max_object_speed`` (or a pose turns NaN) is ``UNSTABLE``.
+The object's motion relative to the hand is reported ACRONYM style over the closing (start of closing to end of
+squeeze) and over the shake (end of lift to the end): displacement of its centre of mass in the hand frame (m)
+and rotation angle in the hand frame (rad), NaN for a phase not reached. The object moving faster than
+``max_object_speed`` (or turning NaN) at any check is ``UNSTABLE`` (all motions NaN).
 
 Friction: Bullet combines lateral friction as the PRODUCT of the two bodies' coefficients, so the object gets
-``mu`` and the pads ``GripperSpec.friction`` (1.0 by default): the effective pad-object friction is
-``mu * gripper.friction``. The table gets ``table_friction`` (1.0: object-table friction is ``mu`` too).
+``mu`` and the pads ``GripperSpec.friction``: the effective pad-object friction is ``mu * gripper.friction``
+(``mu`` for the default pads of 1.0); the table gets ``table_friction`` (object-table: ``mu * table_friction``).
 Spinning friction (the simulator's soft-finger torsion) combines as ``s_obj * mu_pad + s_pad * mu_obj``; the
-pads have none, and the object gets ``spinning_friction`` or, by default, ``2/3 * torsion_radius * mu`` (the
-torsional friction of a uniformly pressed disc of radius ``torsion_radius``).
+pads have none, so the object's ``spinning_friction`` (default ``2/3 * torsion_radius * mu``, the torsional
+friction of a uniformly pressed disc) times the pad friction is what resists spinning about the jaw axis.
 
-Determinism: the same config, object, grasp and noise draw give bit-identical results, independent of what
-ran before in the world: ``reset="rebuild"`` clears the client (``resetSimulation``) and rebuilds the scene
-every trial; ``reset="reuse"`` keeps the hand and table bodies, re-creates the object body from the client's
-cached collision shape and resets every state (overlapping pairs are sorted, so history does not leak in).
+Time steps: contact under a 70 N squeeze on 50 g objects is stiff. Calibrated against a 1 kHz / 2 kHz,
+50-iteration reference on random_urdfs objects (docs/physics.md), the default 240 Hz (free closing) and 480 Hz
+(everything in contact) with 20 solver iterations agree with it on ~98% of the outcomes.
+
+Determinism: the same config, object, grasp and noise draw give bit-identical results whatever ran before in
+the world. ``reset="reuse"`` (default, faster) keeps the hand and table bodies, re-creates the object body from
+the client's cached collision shape and resets every state (Bullet sorts the overlapping pairs, so no history
+leaks in); ``reset="rebuild"`` clears the client (``resetSimulation``) and rebuilds the scene every trial. The
+two give identical results.
 """
 
 from __future__ import annotations
@@ -145,9 +152,9 @@ class PhysicsConfig:
     Attributes:
         mode: "table" (object rests on the z = 0 table in a stable pose) or "floating" (no table, no gravity
             until the jaws are closed, ACRONYM style).
-        time_step: Simulation step of the approach, lift and shake, s.
-        contact_time_step: Simulation step from the start of closing to the end of the squeeze, s (the stiff
-            part: a 70 N squeeze on a 50 g object; see docs/physics.md for the calibration).
+        time_step: Simulation step of the settling and the free closing, s.
+        contact_time_step: Simulation step from the slow closing to the end (everything in contact), s: a 70 N
+            squeeze on a 50 g object is stiff (see docs/physics.md for the calibration).
         solver_iterations: Constraint-solver iterations per step.
         gravity: m/s^2 (pointing along world -z).
         mu: Object lateral friction coefficient (effective pad friction: ``mu * gripper.friction``).
@@ -156,15 +163,22 @@ class PhysicsConfig:
         table_friction: Table lateral friction coefficient (object-table friction: ``mu * table_friction``).
         settle_time: Rest on the table before the approach (table mode), s.
         settle_tolerance: Largest (m, rad) motion while settling; more is UNSTABLE.
-        pregrasp_offset: Start of the approach, back along the approach axis from the grasp, m.
-        approach_speed: m/s.
-        open_margin: Jaws open to ``width + open_margin`` (capped at ``max_opening``), m.
-        close_speed: Closing speed of each finger until it touches, m/s.
+        pregrasp_offset: Start of the approach, back along the approach axis from the grasp, m (the sampler's
+            collision check uses 0.05 too).
+        approach_step: Spacing of the collision checks along the (kinematic) approach sweep, m.
+        opening: Pregrasp jaw opening: "max" (fully open, what the sampler's collision check assumes) or
+            "width" (``width + open_margin``, capped at ``max_opening``).
+        open_margin: Jaw clearance, m: fingers close at ``close_speed`` (time step ``time_step``) until the
+            opening is ``width + open_margin``, then at ``contact_speed`` (time step ``contact_time_step``).
+        close_speed: Free closing speed of each finger, m/s.
+        contact_speed: Closing speed of each finger near the object until it touches, m/s.
+        contact_tolerance: A contact point closer than this counts as touching, m (Bullet reports points a
+            little apart too).
         force_ramp_time: From the first touch the finger force ramps linearly to ``max_force`` over this, s.
         close_timeout: Longest closing phase, s.
         stall_speed: Finger speed below which the jaws count as stalled, m/s.
         stall_time: How long the jaws must be stalled to end the closing, s.
-        squeeze_time: Motors keep pressing after the stall before the lift, s.
+        squeeze_time: The fingers keep pressing after the stall before the lift, s.
         lift_height: m.
         lift_speed: Mean lift speed, m/s (cosine profile: peak speed pi/2 times this).
         shake_translation: Amplitude of the shake along the approach axis, m.
@@ -187,7 +201,7 @@ class PhysicsConfig:
     mode: Literal["table", "floating"] = "floating"
     time_step: float = 1.0 / 240.0
     contact_time_step: float = 1.0 / 480.0
-    solver_iterations: int = 10
+    solver_iterations: int = 20
     gravity: float = 9.81
     mu: float = 0.5
     spinning_friction: float | None = None
@@ -195,23 +209,26 @@ class PhysicsConfig:
     table_friction: float = 1.0
     settle_time: float = 0.05
     settle_tolerance: tuple[float, float] = (0.005, 0.1)
-    pregrasp_offset: float = 0.03
-    approach_speed: float = 0.3
+    pregrasp_offset: float = 0.05
+    approach_step: float = 0.002
+    opening: Literal["max", "width"] = "max"
     open_margin: float = 0.01
-    close_speed: float = 0.1
-    force_ramp_time: float = 0.1
+    close_speed: float = 0.3
+    contact_speed: float = 0.1
+    contact_tolerance: float = 0.0005
+    force_ramp_time: float = 0.05
     close_timeout: float = 0.5
     stall_speed: float = 0.003
     stall_time: float = 0.02
-    squeeze_time: float = 0.05
+    squeeze_time: float = 0.02
     lift_height: float = 0.15
-    lift_speed: float = 0.5
-    shake_translation: float = 0.02
-    shake_translation_freq: float = 2.5
-    shake_rotation: float = 0.25
-    shake_rotation_freq: float = 2.5
+    lift_speed: float = 0.75
+    shake_translation: float = 0.015
+    shake_translation_freq: float = 4.0
+    shake_rotation: float = 0.2
+    shake_rotation_freq: float = 4.0
     shake_cycles: int = 1
-    hold_time: float = 0.1
+    hold_time: float = 0.05
     max_object_speed: float = 5.0
     hand_force: float = 500.0
     gear_force: float = 200.0
@@ -223,16 +240,16 @@ class PhysicsConfig:
     max_cached_shapes: int = 64
 
     def __post_init__(self) -> None:
-        positive = ("time_step", "contact_time_step", "approach_speed", "close_speed", "close_timeout", "lift_speed",
-                    "max_object_speed", "hand_force", "gear_force", "stall_speed")
+        positive = ("time_step", "contact_time_step", "approach_step", "close_speed", "contact_speed",
+                    "close_timeout", "lift_speed", "max_object_speed", "hand_force", "gear_force", "stall_speed")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise PhysicsError(f"physics.{name}: expected a finite number > 0, got {v!r}")
         non_negative = ("gravity", "mu", "torsion_radius", "table_friction", "settle_time", "pregrasp_offset",
-                        "open_margin", "force_ramp_time", "stall_time", "squeeze_time", "lift_height",
-                        "shake_translation", "shake_translation_freq", "shake_rotation", "shake_rotation_freq",
-                        "hold_time")
+                        "open_margin", "contact_tolerance", "force_ramp_time", "stall_time", "squeeze_time",
+                        "lift_height", "shake_translation", "shake_translation_freq", "shake_rotation",
+                        "shake_rotation_freq", "hold_time")
         for name in non_negative:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -274,6 +291,8 @@ class TrialResult:
         shake_motion_lin: Same over the shake and hold, from the end of the lift, m (NaN: not reached).
         shake_motion_ang: Same, rad.
         closed_opening: Jaw opening when the closing ended, m (NaN: not reached).
+        grip_force: Mean over the two fingers of the normal force each presses the object with when the
+            closing ended, N (NaN: not reached); ``max_force`` when the squeeze works as specified.
         sim_steps: Simulation steps run.
         mu: Object friction used (after noise).
         frames: Debug images (H, W, 3) uint8 at the end of each phase reached (``record=True`` only).
@@ -287,6 +306,7 @@ class TrialResult:
     shake_motion_lin: float = math.nan
     shake_motion_ang: float = math.nan
     closed_opening: float = math.nan
+    grip_force: float = math.nan
     sim_steps: int = 0
     mu: float = math.nan
     frames: tuple[np.ndarray, ...] = ()
@@ -543,9 +563,8 @@ class PhysicsWorld:
         T_obj_grasp = _check_pose(T_obj_grasp, "T_obj_grasp")
         if width is not None:
             grip.check_width(width)
-            opening = min(float(width) + cfg.open_margin, grip.max_opening)
-        else:
-            opening = grip.max_opening
+        near = grip.max_opening if width is None else min(float(width) + cfg.open_margin, grip.max_opening)
+        opening = near if cfg.opening == "width" else grip.max_opening
         if T_table_obj is None:
             T_table_obj = obj.stable_poses[0] if cfg.mode == "table" else np.eye(4)
         T_world_obj = _check_pose(T_table_obj, "T_table_obj").copy()
@@ -554,18 +573,19 @@ class PhysicsWorld:
         if cfg.reset == "rebuild":
             self._build_static()
         self.trials_run += 1
-        return _Trial(self, obj, T_obj_grasp, opening, T_world_obj, pert, record, record_size).execute()
+        return _Trial(self, obj, T_obj_grasp, opening, near, T_world_obj, pert, record, record_size).execute()
 
 
 class _Trial:
     """The state of one running trial (kept out of PhysicsWorld so a trial cannot leak into the next)."""
 
     def __init__(self, world: PhysicsWorld, obj: GraspableObject, T_obj_grasp: np.ndarray, opening: float,
-                 T_world_obj: np.ndarray, pert: _Perturbation, record: bool, record_size: tuple[int, int]):
+                 near: float, T_world_obj: np.ndarray, pert: _Perturbation, record: bool,
+                 record_size: tuple[int, int]):
         self.w, self.cfg, self.c = world, world.cfg, world.client
         self.cid = world.client._client
         self.hand = world.hand
-        self.obj, self.T_obj_grasp, self.opening, self.pert = obj, T_obj_grasp, opening, pert
+        self.obj, self.T_obj_grasp, self.opening, self.near, self.pert = obj, T_obj_grasp, opening, near, pert
         self.T_world_obj = T_world_obj
         self.T_world_grasp = T_world_obj @ T_obj_grasp
         self.T_lifted = self.T_world_grasp
@@ -577,6 +597,7 @@ class _Trial:
         self.T_obj_base = np.eye(4)
         self.motion = {"closing": (math.nan, math.nan), "shake": (math.nan, math.nan)}
         self.closed_opening = math.nan
+        self.grip_force = math.nan
         self.camera: tuple[list[float], list[float]] | None = None
 
     # --- helpers -------------------------------------------------------------------------------
@@ -604,7 +625,7 @@ class _Trial:
                     raise _Aborted(FailureReason.UNSTABLE)
 
     def held(self) -> bool:
-        left, right = self.hand.finger_contacts(self.body)
+        left, right = self.hand.finger_contacts(self.body, self.cfg.contact_tolerance)
         return left and right
 
     def snapshot(self, phase: str) -> None:
@@ -665,32 +686,42 @@ class _Trial:
         self.T_world_grasp = T1 @ self.T_obj_grasp
 
     def approach(self) -> None:
+        """Sweep the hand from the pregrasp pose to the grasp (kinematically, every ``approach_step``).
+
+        Any touch before closing fails the trial, so the approach needs no dynamics: sweeping the hand and
+        asking for closest points makes the check exact to ``approach_step`` and independent of the time step.
+        """
         cfg, hand = self.cfg, self.hand
         T_world_grasp = self.T_world_grasp
-        T_start = T_world_grasp @ _translation(z=-cfg.pregrasp_offset)
-        hand.reset(T_start, self.opening)
-        self.snapshot("pregrasp")
         others = [self.body] + ([self.w.table] if self.w.table is not None else [])
-        if any(hand.overlaps(b) for b in others):
-            raise _Aborted(FailureReason.APPROACH_COLLISION)
-        n = cfg.steps(cfg.pregrasp_offset / cfg.approach_speed)
-        for i in range(1, n + 1):
-            self.drive(T_world_grasp @ _translation(z=-cfg.pregrasp_offset * (1.0 - i / n)))
-            if any(hand.touches(b) for b in others):
+        n = max(int(math.ceil(cfg.pregrasp_offset / cfg.approach_step - 1e-9)), 1) if cfg.pregrasp_offset > 0 else 0
+        for i in range(n + 1):
+            hand.reset(T_world_grasp @ _translation(z=-cfg.pregrasp_offset * (1.0 - i / max(n, 1))), self.opening)
+            if i == 0:
+                self.snapshot("pregrasp")
+            if any(hand.overlaps(b, cfg.contact_tolerance) for b in others):
                 raise _Aborted(FailureReason.APPROACH_COLLISION)
         self.snapshot("grasp")
 
     def close(self) -> None:
-        cfg, hand, c = self.cfg, self.hand, self.c
+        cfg, hand, c, tol = self.cfg, self.hand, self.c, self.cfg.contact_tolerance
+        T0 = self.object_in_hand()
+        # Free closing (coarse step) down to the clearance opening, unless a finger touches first.
+        hand.close(cfg.close_speed)
+        free = max(self.opening - self.near, 0.0) / (2.0 * cfg.close_speed)
+        for _ in range(cfg.steps(free)):
+            if any(hand.finger_contacts(self.body, tol)):
+                break
+            self.step()
+        # Contact closing (fine step): slow until a touch, then the force ramps up to max_force.
         dt = cfg.contact_time_step
         c.setPhysicsEngineParameter(fixedTimeStep=dt)
-        T0 = self.object_in_hand()
-        hand.close(cfg.close_speed)
+        hand.close(cfg.contact_speed)
         ramp = max(cfg.steps(cfg.force_ramp_time, dt), 1)
         stall_needed = cfg.steps(cfg.stall_time, dt)
         touched, stalled, met = -1, 0, False
         for k in range(cfg.steps(cfg.close_timeout, dt)):
-            if touched < 0 and any(hand.finger_contacts(self.body)):
+            if touched < 0 and any(hand.finger_contacts(self.body, tol)):
                 touched = k
             if touched >= 0:
                 hand.squeeze(self.w.gripper.max_force * min(1.0, (k - touched + 1) / ramp))
@@ -708,6 +739,7 @@ class _Trial:
             hand.squeeze(self.w.gripper.max_force)
             self.step(cfg.steps(cfg.squeeze_time, dt))
         self.closed_opening = hand.opening()
+        self.grip_force = hand.grip_force(self.body)
         self.motion["closing"] = _relative_motion(T0, self.object_in_hand())
         self.snapshot("closed")
         if not self.held():
@@ -731,7 +763,10 @@ class _Trial:
             self.step(cfg.steps(cfg.squeeze_time, dt))  # let gravity act before the check
         self.snapshot("lifted")
         table = self.w.table
-        if not self.held() or (table is not None and self.c.getContactPoints(self.body, table)):
+        on_table = table is not None and any(
+            p[8] <= cfg.contact_tolerance
+            for p in pybullet.getContactPoints(self.body, table, physicsClientId=self.cid))
+        if not self.held() or on_table:
             raise _Aborted(FailureReason.SLIPPED_LIFT)
 
     def shake(self) -> None:
@@ -773,7 +808,8 @@ class _Trial:
         (cl, ca), (sl, sa) = self.motion["closing"], self.motion["shake"]
         return TrialResult(
             success=reason == FailureReason.SUCCESS, reason=reason, closing_motion_lin=cl, closing_motion_ang=ca,
-            shake_motion_lin=sl, shake_motion_ang=sa, closed_opening=self.closed_opening, sim_steps=self.steps,
+            shake_motion_lin=sl, shake_motion_ang=sa, closed_opening=self.closed_opening, grip_force=self.grip_force,
+            sim_steps=self.steps,
             mu=self.pert.mu, frames=tuple(self.frames), frame_phases=tuple(self.phases),
         )
 

@@ -184,15 +184,23 @@ class SimGripper:
         q, _ = self.finger_state()
         return float(self.spec.max_opening - q.sum())
 
-    def finger_contacts(self, body: int) -> tuple[bool, bool]:
-        """Whether each finger ([-x, +x]) touches ``body`` (after the last step's collision detection)."""
+    def finger_contacts(self, body: int, tolerance: float = 0.0) -> tuple[bool, bool]:
+        """Whether each finger ([-x, +x]) touches ``body``: a contact point of the last step closer than
+        ``tolerance`` (m; Bullet also reports points a little apart, with positive distance)."""
         cid, hand = self.cid, self.body
-        return (bool(pybullet.getContactPoints(hand, body, 0, -1, physicsClientId=cid)),
-                bool(pybullet.getContactPoints(hand, body, 1, -1, physicsClientId=cid)))
+        return (any(p[8] <= tolerance for p in pybullet.getContactPoints(hand, body, 0, -1, physicsClientId=cid)),
+                any(p[8] <= tolerance for p in pybullet.getContactPoints(hand, body, 1, -1, physicsClientId=cid)))
 
-    def touches(self, body: int) -> bool:
-        """Whether any part of the hand touches ``body`` (after the last step's collision detection)."""
-        return bool(pybullet.getContactPoints(self.body, body, physicsClientId=self.cid))
+    def grip_force(self, body: int) -> float:
+        """Mean over the two fingers of the total normal force each exerts on ``body`` (last step), N."""
+        cid, hand = self.cid, self.body
+        forces = [sum(p[9] for p in pybullet.getContactPoints(hand, body, j, -1, physicsClientId=cid))
+                  for j in FINGER_LINKS]
+        return float(np.mean(forces))
+
+    def touches(self, body: int, tolerance: float = 0.0) -> bool:
+        """Whether any part of the hand touches ``body`` (a contact point of the last step within ``tolerance``)."""
+        return any(p[8] <= tolerance for p in pybullet.getContactPoints(self.body, body, physicsClientId=self.cid))
 
     def overlaps(self, body: int, margin: float = 0.0) -> bool:
         """Whether any part of the hand is within ``margin`` of ``body`` right now (no step needed)."""
