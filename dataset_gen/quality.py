@@ -277,16 +277,18 @@ def _hull_equations(points: np.ndarray) -> np.ndarray | None:
 
     ``"Qt Q0"`` (no merging) is several times faster on wrench sets, whose cone edges are highly
     structured, but qhull may report a precision/topology error on symmetric input: then ``"Qt Qx"``
-    (exact pre-merges) is used. A hull is accepted only if no input point lies outside a facet.
+    (exact pre-merges) is used. The fast result is accepted only if no input point lies outside a facet;
+    the robust one is qhull's own answer.
     """
     points = np.ascontiguousarray(points, dtype=np.float64)
     scale = float(np.max(np.abs(points)))
-    for options in _QHULL_OPTIONS:
+    last = len(_QHULL_OPTIONS) - 1
+    for i, options in enumerate(_QHULL_OPTIONS):
         try:
             eq = _qhull_equations(points, options)
         except (QhullError, ValueError):
             continue
-        if _accepted(points, eq, scale):
+        if i == last or _accepted(points, eq, scale):
             return eq
     return None
 
@@ -294,12 +296,13 @@ def _hull_equations(points: np.ndarray) -> np.ndarray | None:
 def _hull(points: np.ndarray) -> ConvexHull | None:
     """``scipy.spatial.ConvexHull`` (for its volume / vertices) with the same option fallback."""
     scale = float(np.max(np.abs(points)))
-    for options in _QHULL_OPTIONS:
+    last = len(_QHULL_OPTIONS) - 1
+    for i, options in enumerate(_QHULL_OPTIONS):
         try:
             hull = ConvexHull(points, qhull_options=options)
         except (QhullError, ValueError):
             continue
-        if _accepted(points, hull.equations, scale):
+        if i == last or _accepted(points, hull.equations, scale):
             return hull
     return None
 
@@ -383,8 +386,10 @@ def _epsilon_linf_expanding(contacts: np.ndarray, incremental: bool) -> float | 
                 return 0.0
             support, new = _gws_support(contacts, eq[nearest, :-1])
             if support[0] <= offsets[0] * (1.0 + 1e-12):
-                current = hull.points if incremental else points
-                return float(offsets[0]) if _accepted(current, eq, scale) else None
+                # The unmerged incremental hull is checked like the fast path of _hull_equations.
+                if incremental and not _accepted(hull.points, eq, scale):
+                    return None
+                return float(offsets[0])
             new = np.unique(new[support > offsets * (1.0 + 1e-12)], axis=0)
             if incremental:
                 hull.add_points(new)
