@@ -172,12 +172,15 @@ def centre_cloud(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def resample_points(points: np.ndarray, num: int, rng: np.random.Generator) -> np.ndarray:
-    """``num`` rows of ``points`` (P, 3): a random subset, or all rows plus random repeats when P < num."""
+    """``num`` rows of ``points`` (P, 3), in their original order: all of them when P == num, a random subset when
+    P > num, all rows followed by random repeats when P < num (no draw at all when P == num)."""
     P = len(points)
-    if P >= num:
-        idx = rng.choice(P, size=num, replace=False)
+    if P == num:
+        return points.copy()
+    if P > num:
+        idx = np.sort(rng.choice(P, size=num, replace=False))
     else:
-        idx = np.concatenate([rng.permutation(P), rng.integers(P, size=num - P)])
+        idx = np.concatenate([np.arange(P), rng.integers(P, size=num - P)])
     return points[idx]
 
 

@@ -135,7 +135,7 @@ class GraspEvaluator(nn.Module):
             xyz, feats = level.xyz, self._with_indicator(level.features, level.xyz.shape[:2], 0.0)
         last = self.levels[-1](xyz, feats)
         last_feats = self._with_indicator(last.features, last.xyz.shape[:2], 0.0)
-        obj_global = self.glob(last.xyz / self.cfg.length_scale, self.glob.first_features(last_feats)).max(dim=1).values
+        obj_global = self.glob(last.xyz / self.cfg.length_scale, self.glob.first_features(last_feats)).amax(dim=1)
         return EvaluatorCloud(xyz=xyz, pre=self.levels[-1].mlp.first_features(feats), obj_global=obj_global)
 
     def logits(self, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -156,9 +156,9 @@ class GraspEvaluator(nn.Module):
         grip_pre = sa.mlp.first_features(grip_feat.to(t.dtype))
         merged_pre = torch.cat([cloud.pre.unsqueeze(1).expand(B, S, M, H), grip_pre.expand(B, S, K, H)], dim=2)
         g_pre = torch.gather(merged_pre, 2, flat.expand(B, S, K * n, H)).reshape(B, S, K, n, H)
-        g = sa.mlp(rel, g_pre).max(dim=3).values  # (B, S, K, C)
+        g = sa.mlp(rel, g_pre).amax(dim=3)  # (B, S, K, C)
         g = self._with_indicator(g, (B, S, K), 1.0)
-        pooled = self.glob(gp / cfg.length_scale, self.glob.first_features(g)).max(dim=2).values  # (B, S, G)
+        pooled = self.glob(gp / cfg.length_scale, self.glob.first_features(g)).amax(dim=2)  # (B, S, G)
         pooled = torch.maximum(pooled, cloud.obj_global.unsqueeze(1))
         return self.head(pooled).squeeze(-1)
 
@@ -188,3 +188,12 @@ def load_evaluator(path: str) -> tuple[GraspEvaluator, dict]:
     except RuntimeError as exc:
         raise CheckpointError(f"{path}: weights do not match the stored model_args ({exc})") from None
     return model.eval(), meta
+
+
+def __getattr__(name: str):
+    """``from models.evaluator import GraspSampler6DoF`` works too (it lives in :mod:`models.sampler`)."""
+    if name == "GraspSampler6DoF":
+        from .sampler import GraspSampler6DoF
+
+        return GraspSampler6DoF
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -146,12 +146,15 @@ def ball_query(xyz: torch.Tensor, centers: torch.Tensor, radius: float, k: int) 
 def ball_query_from_distances(d2: torch.Tensor, radius: float, k: int) -> torch.Tensor:
     """:func:`ball_query` on precomputed squared distances ``d2`` (..., M, N) -> (..., M, k) indices into N."""
     N = d2.shape[-1]
-    inside = d2 <= radius * radius
-    # float keys: topk on float32 is several times faster than on int64 (exact for N < 2**24)
-    order = torch.arange(N, device=d2.device, dtype=torch.float32).expand_as(d2)
-    keyed = torch.where(inside, order, torch.full_like(order, float(N)))
     kk = min(k, N)
-    idx = torch.topk(keyed, kk, dim=-1, largest=False, sorted=True).values.long()
+    inside = d2 <= radius * radius
+    # rank of each inside point among the inside points of its row; the first kk go to their slot, the rest
+    # (and every outside point) to a spare slot kk that is dropped (cheaper than a top-k on CPU)
+    rank = inside.cumsum(-1)
+    slot = torch.where(inside & (rank <= kk), rank - 1, torch.full_like(rank, kk))
+    out = torch.full((*d2.shape[:-1], kk + 1), N, dtype=torch.long, device=d2.device)
+    out.scatter_(-1, slot, torch.arange(N, device=d2.device).expand_as(slot))
+    idx = out[..., :kk]
     first = idx[..., :1]
     nearest = d2.argmin(-1, keepdim=True)
     first = torch.where(first == N, nearest, first)
@@ -224,7 +227,7 @@ class SetAbstraction(nn.Module):
         """Pooled features of the groups ``idx`` (B, M, k) around ``centers`` (B, M, 3): (B, M, C)."""
         rel = (gather_points(xyz, idx) - centers.unsqueeze(2)) / self.radius
         g_pre = gather_points(pre, idx) if pre is not None else None
-        return self.mlp(rel, g_pre).max(dim=2).values
+        return self.mlp(rel, g_pre).amax(dim=2)
 
     def forward(self, xyz: torch.Tensor, features: torch.Tensor | None) -> PointLevel:
         """Abstract ``xyz`` (B, N, 3) with ``features`` (B, N, C) or None into ``npoint`` centroids."""

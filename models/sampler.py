@@ -27,7 +27,7 @@ from .evaluator import GraspEvaluator, load_evaluator
 from .refine import RefineConfig, refine_grasps
 from .vae import GraspVAE, load_vae, matrix_to_rot6d, rot6d_to_matrix
 
-__all__ = ["CloudError", "SampledGrasps", "GraspSampler6DoF", "check_cloud", "as_rng"]
+__all__ = ["CloudError", "SampledGrasps", "SampleDetail", "GraspSampler6DoF", "check_cloud", "as_rng"]
 
 MIN_POINTS = 32
 """Fewest finite points a cloud must have (checkpoints may ask for more through ``stats.min_points``)."""
@@ -43,6 +43,24 @@ class SampledGrasps(NamedTuple):
     T_cam_grasp: np.ndarray
     width: np.ndarray
     score: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class SampleDetail:
+    """One call's samples in sampling order (camera frame).
+
+    Attributes:
+        T_cam_grasp: (N, 4, 4) refined poses; width: (N,) m; score: (N,) P(success) after refinement.
+        T_initial: (N, 4, 4) decoded poses before refinement; score_initial: (N,) their scores.
+        history: (steps + 1, N) scores of the current poses after each refinement step.
+    """
+
+    T_cam_grasp: np.ndarray
+    width: np.ndarray
+    score: np.ndarray
+    T_initial: np.ndarray
+    score_initial: np.ndarray
+    history: np.ndarray
 
 
 def check_cloud(points: object, min_points: int = MIN_POINTS, name: str = "points") -> np.ndarray:
@@ -94,6 +112,11 @@ class GraspSampler6DoF:
         self.min_width = float(min_width)
         self.max_width = float(max_width if max_width is not None else vae.cfg.max_width)
 
+    @property
+    def num_points(self) -> int:
+        """Points per cloud the VAE was trained on (a caller may subsample to this many)."""
+        return self.vae_points
+
     @classmethod
     def from_checkpoints(cls, vae_ckpt: str | Path, evaluator_ckpt: str | Path,
                          refine: RefineConfig | None = None) -> GraspSampler6DoF:
@@ -131,6 +154,15 @@ class GraspSampler6DoF:
         Raises:
             CloudError: Empty cloud, NaN/inf points, wrong shape or too few points.
         """
+        d = self.sample_detailed(points, num_samples, rng, refine_steps)
+        order = np.argsort(-d.score, kind="stable") if sort else np.arange(num_samples)
+        return SampledGrasps(d.T_cam_grasp[order], d.width[order], d.score[order])
+
+    @torch.no_grad()
+    def sample_detailed(self, points: np.ndarray, num_samples: int = 200,
+                        rng: np.random.Generator | int | None = None, refine_steps: int | None = None
+                        ) -> SampleDetail:
+        """Like :meth:`sample` (unsorted) but also returns the grasps before refinement and the score history."""
         if num_samples < 1:
             raise ValueError(f"num_samples: expected >= 1, got {num_samples}")
         pts = check_cloud(points, self.min_points)
@@ -147,10 +179,30 @@ class GraspSampler6DoF:
         cfg = self.refine if refine_steps is None else dataclasses.replace(self.refine, steps=int(refine_steps))
         cloud = self.evaluator.encode_cloud(x_ev)
         res = refine_grasps(self.evaluator, cloud, R, t, cfg, gen)
-        T = np.tile(np.eye(4), (num_samples, 1, 1))
-        T[:, :3, :3] = rot6d_to_matrix(matrix_to_rot6d(res.R[0].double())).numpy()  # re-orthonormalise
-        T[:, :3, 3] = res.t[0].double().numpy() + mean_ev
         w = np.clip(width[0].double().numpy(), self.min_width, self.max_width)
-        score = torch.sigmoid(res.logit[0]).double().numpy()
-        order = np.argsort(-score, kind="stable") if sort else np.arange(num_samples)
-        return SampledGrasps(T[order], w[order], score[order])
+        history = torch.sigmoid(res.history[:, 0]).double().numpy()
+        return SampleDetail(
+            T_cam_grasp=_poses(res.R[0], res.t[0], mean_ev), width=w,
+            score=torch.sigmoid(res.logit[0]).double().numpy(), T_initial=_poses(R[0], t[0], mean_ev),
+            score_initial=history[0], history=history)
+
+    @torch.no_grad()
+    def score(self, points: np.ndarray, T_cam_grasp: np.ndarray, rng: np.random.Generator | int | None = None
+              ) -> np.ndarray:
+        """Evaluator P(success) (N,) of given grasps (N, 4, 4) ``T_cam_grasp`` on a cloud (P, 3), camera frame."""
+        pts = check_cloud(points, self.min_points)
+        T = np.asarray(T_cam_grasp, dtype=np.float64).reshape(-1, 4, 4)
+        if len(T) == 0:
+            return np.zeros(0)
+        x, mean = self._centred(pts, self.evaluator_points, as_rng(rng))
+        R = torch.from_numpy(T[:, :3, :3].astype(np.float32))[None]
+        t = torch.from_numpy((T[:, :3, 3] - mean).astype(np.float32))[None]
+        return torch.sigmoid(self.evaluator(x, R, t)[0]).double().numpy()
+
+
+def _poses(R: torch.Tensor, t: torch.Tensor, mean: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) float64 camera-frame poses from centred-frame rotations (re-orthonormalised) and centres."""
+    T = np.tile(np.eye(4), (len(t), 1, 1))
+    T[:, :3, :3] = rot6d_to_matrix(matrix_to_rot6d(R.double())).numpy()
+    T[:, :3, 3] = t.double().numpy() + mean
+    return T

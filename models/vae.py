@@ -2,8 +2,9 @@
 
 Encoder ``q(z | cloud, grasp)`` and decoder ``p(grasp | cloud, z)`` each own a PointNet++ backbone
 (:class:`models.pointnet.PointNet2Backbone`). The condition (grasp vector for the encoder, latent ``z`` for the
-decoder) is appended to every point of the last set-abstraction level before its shared MLP and max pool, so the
-cloud part is computed once per cloud and reused for any number of grasps or latent samples.
+decoder) is appended to every point of the last set-abstraction level before its shared MLP and max pool, and
+again to the pooled feature before the head; the cloud part is computed once per cloud and reused for any number
+of grasps or latent samples.
 
 Frames and units: the networks see clouds centred on their mean (camera axes, metres); grasps are ``T_c_grasp``
 in that centred frame. A grasp is the 10-vector ``[t / length_scale (3), approach z (3), closing x (3),
@@ -141,23 +142,27 @@ class ConditionedGlobalSA(nn.Module):
     def pool(self, pre: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         """Pooled features (B, S, H_out) for conditions ``cond`` (B, S, D) on prepared points ``pre`` (B, M, H)."""
         h = torch.relu(pre.unsqueeze(1) + self.cond(cond).unsqueeze(2))  # (B, S, M, H)
-        return self.rest(h).max(dim=2).values
+        return self.rest(h).amax(dim=2)
 
 
 class _Branch(nn.Module):
-    """Backbone + conditioned global SA + head: cloud and condition -> output vector."""
+    """Backbone + conditioned global SA + head: cloud and condition -> output vector.
+
+    The condition enters twice: appended to every point before the global pooling, and appended to the pooled
+    feature before the head (a direct path that makes the decoder's dependence on z easy to learn).
+    """
 
     def __init__(self, cfg: VAEModelConfig, cond_dims: int, out_dims: int) -> None:
         super().__init__()
         self.backbone = PointNet2Backbone(cfg.backbone)
         self.glob = ConditionedGlobalSA(self.backbone.out_features, cond_dims, cfg.global_mlp, cfg.length_scale)
-        self.head = mlp([self.glob.out_features, *cfg.head, out_dims])
+        self.head = mlp([self.glob.out_features + cond_dims, *cfg.head, out_dims])
 
     def prepare(self, points: torch.Tensor) -> torch.Tensor:
         return self.glob.prepare(self.backbone(points)[-1])
 
     def forward(self, pre: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        return self.head(self.glob.pool(pre, cond))
+        return self.head(torch.cat([self.glob.pool(pre, cond), cond], dim=-1))
 
 
 class GraspVAE(nn.Module):

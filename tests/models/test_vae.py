@@ -68,7 +68,8 @@ def test_vae_overfits_one_object(synth):
     views = load_views(open_dataset(synth), "train", cfg.label)
     b = {k: v[None] for k, v in VAEGraspDataset(views[:1], cfg, 0, train=False)[0].items()}
     model = GraspVAE(TINY)
-    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    opt = torch.optim.Adam(model.parameters(), lr=5e-3)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, 200)
 
     def recon() -> float:
         model.eval()
@@ -79,13 +80,14 @@ def test_vae_overfits_one_object(synth):
                                       scale=0.1).mean().item()
 
     before = recon()
-    for _ in range(120):
+    for _ in range(200):
         o = model(b["points"], b["R"], b["t"], b["width"])
         loss = grasp_control_point_l1(o["R"], o["t"], b["R"], b["t"], gripper, o["width"], b["width"],
                                       scale=0.1).mean() + 1e-3 * kl_divergence(o["mu"], o["logvar"]).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
+        sched.step()
     after = recon()
     assert after < before / 4, (before, after)
 

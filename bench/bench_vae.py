@@ -1,0 +1,157 @@
+"""6-DoF sampler speed: 200 VAE samples + evaluator scores + 10 refinement steps on a 1024-point cloud.
+
+    python bench/bench_vae.py [--vae CKPT --evaluator CKPT] [--threads 2] [--samples 200] [--steps 10]
+                              [--points 1024] [--repeats 5] [--baseline-samples 10] [--json OUT.json]
+
+Prints the median time of one ``GraspSampler6DoF.sample`` call (target <= 0.5 s on 2 cores), a breakdown
+(cloud encodings, VAE decode, evaluator scoring, refinement), grasps/s, the peak RSS, and the ratio against an
+unbatched baseline run in the same process: the same models used one grasp at a time, re-encoding the cloud for
+every grasp as a per-sample implementation does (timed on ``--baseline-samples`` grasps and scaled to
+``--samples``). Without checkpoints the models of ``configs/train/vae.yaml`` / ``evaluator.yaml`` get random
+weights (speed does not depend on the weights).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from dataset_gen.config import from_dict, load_yaml  # noqa: E402
+from dataset_gen.gripper import GripperSpec  # noqa: E402
+from models.cloud_data import centre_cloud  # noqa: E402
+from models.evaluator import EvaluatorModelConfig, GraspEvaluator  # noqa: E402
+from models.refine import RefineConfig, refine_grasps  # noqa: E402
+from models.sampler import GraspSampler6DoF  # noqa: E402
+from models.vae import GraspVAE, VAEModelConfig  # noqa: E402
+
+TARGET_S = 0.5
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bench_vae.py", description=__doc__.split("\n")[0])
+    p.add_argument("--vae", help="vae checkpoint (default: random weights, configs/train/vae.yaml model)")
+    p.add_argument("--evaluator", help="evaluator checkpoint (default: random weights)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--samples", type=int, default=200)
+    p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--points", type=int, default=1024)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--baseline-samples", type=int, default=10)
+    p.add_argument("--json", help="also write the figures to this JSON file")
+    return p
+
+
+def box_cloud(num: int, rng: np.random.Generator) -> np.ndarray:
+    """Camera-facing faces of a 4 x 6 x 10 cm box 0.5 m in front of the camera, (num, 3) m."""
+    ext = np.array([0.04, 0.06, 0.10])
+    faces = rng.integers(3, size=num)  # the three faces that look towards -z, -x, -y
+    pts = rng.uniform(-0.5, 0.5, (num, 3)) * ext
+    pts[np.arange(num), faces] = -ext[faces] / 2
+    return pts + np.array([0.0, 0.0, 0.5])
+
+
+def _models(args: argparse.Namespace) -> GraspSampler6DoF:
+    if args.vae and args.evaluator:
+        return GraspSampler6DoF.from_checkpoints(args.vae, args.evaluator, RefineConfig(steps=args.steps))
+    torch.manual_seed(0)
+    gripper = GripperSpec()
+    vae_cfg = from_dict(VAEModelConfig, {**load_yaml(ROOT / "configs/train/vae.yaml")["model"],
+                                         "max_width": gripper.max_opening})
+    ev_cfg = from_dict(EvaluatorModelConfig, load_yaml(ROOT / "configs/train/evaluator.yaml")["model"])
+    return GraspSampler6DoF(GraspVAE(vae_cfg), GraspEvaluator(ev_cfg), vae_points=args.points,
+                            evaluator_points=args.points, refine=RefineConfig(steps=args.steps),
+                            max_width=gripper.max_opening)
+
+
+def _median(fn: Callable[[], object], repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+@torch.no_grad()
+def _breakdown(s: GraspSampler6DoF, pts: np.ndarray, n: int, steps: int, repeats: int) -> dict[str, float]:
+    x = torch.from_numpy(centre_cloud(pts)[0].astype(np.float32))[None]
+    gen = torch.Generator().manual_seed(0)
+    z = s.vae.sample_prior(1, n, gen)
+    pre = s.vae.prepare_decoder(x)
+    R, t, _ = s.vae.decode(pre, z)
+    cloud = s.evaluator.encode_cloud(x)
+    cfg = RefineConfig(steps=steps)
+    return {
+        "vae_encode_cloud_s": _median(lambda: s.vae.prepare_decoder(x), repeats),
+        "vae_decode_s": _median(lambda: s.vae.decode(pre, z), repeats),
+        "evaluator_encode_cloud_s": _median(lambda: s.evaluator.encode_cloud(x), repeats),
+        "evaluator_score_s": _median(lambda: s.evaluator.logits(cloud, R, t), repeats),
+        "refine_s": _median(lambda: refine_grasps(s.evaluator, cloud, R, t, cfg, gen), repeats),
+    }
+
+
+@torch.no_grad()
+def _unbatched(s: GraspSampler6DoF, pts: np.ndarray, n: int, steps: int) -> float:
+    """Seconds for ``n`` grasps made one at a time, the cloud re-encoded for each (per-sample baseline)."""
+    x = torch.from_numpy(centre_cloud(pts)[0].astype(np.float32))[None]
+    gen = torch.Generator().manual_seed(0)
+    cfg = RefineConfig(steps=steps)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        R, t, _ = s.vae.decode(s.vae.prepare_decoder(x), s.vae.sample_prior(1, 1, gen))
+        refine_grasps(s.evaluator, s.evaluator.encode_cloud(x), R, t, cfg, gen)
+    return time.perf_counter() - t0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    torch.set_num_threads(args.threads)
+    sampler = _models(args)
+    rng = np.random.default_rng(0)
+    pts = box_cloud(args.points, rng)
+    call = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps), args.repeats)
+    plain = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=0), args.repeats)
+    parts = _breakdown(sampler, pts, args.samples, args.steps, args.repeats)
+    _unbatched(sampler, pts, 1, args.steps)  # warm-up
+    base = _unbatched(sampler, pts, args.baseline_samples, args.steps) * args.samples / args.baseline_samples
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    res = {
+        "threads": args.threads, "samples": args.samples, "refine_steps": args.steps, "points": args.points,
+        "sample_call_s": call, "sample_no_refine_s": plain, "grasps_per_s": args.samples / call,
+        "unbatched_baseline_s": base, "speedup_vs_unbatched": base / call, "peak_rss_mb": peak_mb,
+        "target_s": TARGET_S, "target_met": call <= TARGET_S, **parts,
+        "vae_params": sum(p.numel() for p in sampler.vae.parameters()),
+        "evaluator_params": sum(p.numel() for p in sampler.evaluator.parameters()),
+    }
+    print(f"bench_vae: {args.samples} samples + scores + {args.steps} refinement steps on a {args.points}-point "
+          f"cloud, {args.threads} thread(s)")
+    print(f"  sample() call            {call * 1000:8.1f} ms  ({res['grasps_per_s']:.0f} grasps/s; target "
+          f"<= {TARGET_S * 1000:.0f} ms: {'met' if res['target_met'] else 'NOT met'})")
+    print(f"  without refinement       {plain * 1000:8.1f} ms")
+    for k, v in parts.items():
+        print(f"    {k:<24s}{v * 1000:8.1f} ms")
+    print(f"  unbatched baseline       {base * 1000:8.1f} ms  (x{res['speedup_vs_unbatched']:.1f} slower, measured on "
+          f"{args.baseline_samples} grasps)")
+    print(f"  peak RSS                 {peak_mb:8.1f} MB; params vae {res['vae_params']}, evaluator "
+          f"{res['evaluator_params']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,38 @@
+# 6-DoF VAE sampler + evaluator on held-out objects vs random and antipodal baselines.
+# python eval.py --config configs/eval/sampler.yaml
+kind: sampler
+out: runs/sampler_eval
+seed: 0
+data_root: data/default
+split: test
+vae_checkpoint: runs/vae/checkpoints/best.ckpt
+evaluator_checkpoint: runs/evaluator/checkpoints/best.ckpt
+num_samples: 200
+views_per_object: 2
+methods: [vae, vae_refined, random, antipodal]
+refine:
+  method: gradient
+  steps: 10
+  step_translation: 0.004
+  step_rotation_deg: 4.0
+  decay: 0.85
+label:                          # success of a sampled grasp (labels computed on the true mesh)
+  rules:
+    analytic/robust_epsilon: {">": 0.002}
+analytic:
+  norms: [L1]
+  robust: {num_samples: 10}
+  friction_grid: []
+  volume: false
+table: true
+physics:
+  enabled: true
+  max_grasps: 20                # random subset per set and view
+  min_success_rate: 0.5
+  protocol: {num_trials: 5}
+coverage:
+  max_distance: 0.02
+  max_angle_deg: 30.0
+thresholds: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95]
+targets: [0.4, 0.7]             # physics success >= 0.7 at coverage >= 0.4 (vae_refined)
+figures: 2

@@ -1,0 +1,31 @@
+# Smoke test of the sampler evaluation (seconds): physics off, few samples, nominal analytic labels only.
+# python eval.py --config configs/eval/sampler_tiny.yaml data_root=DIR vae_checkpoint=... evaluator_checkpoint=...
+kind: sampler
+out: runs/sampler_eval_tiny
+seed: 0
+data_root: data/tiny
+split: test
+vae_checkpoint: runs/vae_tiny/checkpoints/best.ckpt
+evaluator_checkpoint: runs/evaluator_tiny/checkpoints/best.ckpt
+num_samples: 24
+max_objects: 1
+views_per_object: 2
+refine:
+  method: gradient
+  steps: 3
+label:
+  rules:
+    analytic/force_closure: {">": 0.5}
+analytic:
+  norms: [L1]
+  robust: null
+  friction_grid: []
+  volume: false
+physics:
+  enabled: false
+antipodal:
+  max_attempts: 2000
+thresholds: [0.0, 0.25, 0.5, 0.75]
+figures: 1
+figure_grasps: 5
+threads: 1
