@@ -902,7 +902,13 @@ def _grasp_frames(points: np.ndarray, normals: np.ndarray, center: np.ndarray):
 
 
 def _gfo_exact(rel: np.ndarray, t1, t2, d, mu: float, gam: float, target: np.ndarray):
-    """Exact cones: returns (forces (k,3), torsion (k,)) in scaled units, or None if infeasible."""
+    """Exact cones (SOCP): returns (forces (k, 3), torsion (k,)) in scaled units, or None if infeasible.
+
+    Variables per contact: ``v_i = (a, b, c[, tau])``, the force ``a t1 + b t2 + c d`` in the contact frame
+    and the torsion about d. The 6 equalities ``G v = target`` are eliminated (``v = v0 + Z y`` with Z a
+    null-space basis; no solution means infeasible), phase I finds a y strictly inside the cones, and the
+    barrier method minimises t over ``(y, t)`` with ``t > c_i``.
+    """
     k = rel.shape[0]
     soft = gam > 0.0
     per = 4 if soft else 3
@@ -920,14 +926,14 @@ def _gfo_exact(rel: np.ndarray, t1, t2, d, mu: float, gam: float, target: np.nda
     rank = int(np.sum(s > 1e-12 * s[0]))
     null = vt[rank:].T  # (q, r)
     ia, ib, ic = (np.arange(k) * per + j for j in range(3))
-    basis = lambda rows: null[rows]  # noqa: E731
-    soc_a = np.stack((mu * basis(ic), basis(ia), basis(ib)), axis=1)
+    # Lorentz cones (mu c_i, a_i, b_i) and, for soft fingers, gamma c_i -+ tau_i > 0, as affine maps of y.
+    soc_a = np.stack((mu * null[ic], null[ia], null[ib]), axis=1)
     soc_b = np.stack((mu * v0[ic], v0[ia], v0[ib]), axis=1)
     lin_a = np.zeros((0, null.shape[1]))
     lin_b = np.zeros(0)
     if soft:
         it = np.arange(k) * per + 3
-        lin_a = np.concatenate((gam * basis(ic) - basis(it), gam * basis(ic) + basis(it)))
+        lin_a = np.concatenate((gam * null[ic] - null[it], gam * null[ic] + null[it]))
         lin_b = np.concatenate((gam * v0[ic] - v0[it], gam * v0[ic] + v0[it]))
     cones = _ConeProgram(np.zeros(null.shape[1]), soc_a, soc_b, lin_a, lin_b)
     if null.shape[1] == 0:
