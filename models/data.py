@@ -10,7 +10,7 @@ Everything here is about the ``image`` shards of a dataset (``OUT/image/obj_*.np
   from RAM, or streamed from shards with a shuffle buffer of ``stream_shards`` shards and a small LRU cache.
   The batch order of an epoch is a pure function of ``(seed, epoch)``, so runs are reproducible, also on resume.
 * Augmentations respect the parallel-jaw symmetry: a 180-degree rotation of the crop is the same grasp with the
-  jaws swapped; optional Gaussian depth noise (metres) is added to every pixel.
+  jaws swapped; optional Gaussian depth noise (metres) is added to every valid pixel.
 * :class:`ImageDataModule` ties it together for Lightning.
 """
 
@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from dataset_gen.storage import DatasetReader, ShardRecord, open_dataset
+from dataset_gen.storage import DatasetReader, ShardRecord, open_dataset, read_shard
 from models.gqcnn import NormStats
 from models.labels import LabelConfig, apply_label
 
@@ -59,7 +59,7 @@ class ImageAugmentConfig:
 
     Attributes:
         rotate_180: Probability of rotating a crop by 180 degrees (the same parallel-jaw grasp, jaws swapped).
-        depth_noise_std: Standard deviation (m) of i.i.d. Gaussian noise added to every crop pixel (0: off).
+        depth_noise_std: Standard deviation (m) of i.i.d. Gaussian noise added to every valid crop pixel (0: off).
     """
 
     rotate_180: float = 0.5
@@ -148,7 +148,7 @@ class ImageSplit:
         offsets: (S+1,) int64 start of each shard's kept rows in the split's global order.
         y: (N,) float32 0/1 labels of the kept rows, in global order.
         n_rows: Rows in the shards before dropping.
-        crops, depths: (N,H,W) / (N,) float32 kept crops and grasp depths when held in RAM, else None.
+        crops, depths: (N,H,W) / (N,) float32 kept crops (as stored) and grasp depths when held in RAM, else None.
         im_size: (H, W) of the crops.
     """
 
@@ -229,13 +229,14 @@ def scan_image_split(reader: DatasetReader, split: str, label: LabelConfig, *, c
         rows.append(keep)
         ys.append(lab.y[keep].astype(np.float32))
         if keep_in_ram or fit_stats is not None:
-            c = filled_crops(arrays["crop"][keep], arrays["grasp_depth"][keep])
+            raw = arrays["crop"][keep].astype(np.float32, copy=False)
             d = arrays["grasp_depth"][keep].astype(np.float32)
-            if fit_stats is not None:
+            if fit_stats is not None:  # statistics of what the model sees: missing readings = grasp depth
+                c = filled_crops(raw, d)
                 crop_m.add(c - d[:, None, None] if fit_stats == "grasp_depth" else c)
                 depth_m.add(d)
             if keep_in_ram:
-                crops.append(c)
+                crops.append(raw)
                 depths.append(d)
     counts = np.array([r.size for r in rows], dtype=np.int64)
     hw = tuple(im_size) if im_size is not None else (0, 0)
@@ -253,11 +254,17 @@ def scan_image_split(reader: DatasetReader, split: str, label: LabelConfig, *, c
 
 
 class _ShardCache:
-    """LRU cache of the ``crop`` / ``grasp_depth`` arrays of recently read shards."""
+    """LRU cache of the ``crop`` / ``grasp_depth`` arrays of recently read shards.
 
-    def __init__(self, reader: DatasetReader, size: int) -> None:
+    The first read of a shard in this process verifies its sha256 (the scan in :func:`scan_image_split` already
+    did); re-reads in later epochs rely on the zip members' CRC-32, which ``np.load`` checks, so corruption is
+    still caught without hashing every shard every epoch.
+    """
+
+    def __init__(self, reader: DatasetReader, size: int, verified: set[str] | None = None) -> None:
         self.reader = reader
         self.size = max(1, size)
+        self.verified = set() if verified is None else verified
         self._lru: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
 
     def get(self, rec: ShardRecord) -> dict[str, np.ndarray]:
@@ -265,7 +272,9 @@ class _ShardCache:
         if hit is not None:
             self._lru.move_to_end(rec.path)
             return hit
-        arrays = self.reader.read(rec, list(IMAGE_KEYS))
+        sha = None if rec.path in self.verified else rec.sha256
+        arrays = read_shard(self.reader.root / rec.path, sha, list(IMAGE_KEYS))
+        self.verified.add(rec.path)
         self._lru[rec.path] = arrays
         while len(self._lru) > self.size:
             self._lru.popitem(last=False)
@@ -289,7 +298,8 @@ class ImageBatchDataset(Dataset):
         self.shuffle, self.balance_sampling = shuffle, balance_sampling
         self.augment = augment or ImageAugmentConfig(rotate_180=0.0)
         self.stream_shards = int(stream_shards)
-        self._cache = None if split.in_memory else _ShardCache(reader, 2 * self.stream_shards)
+        verified = {s.path for s in split.shards}  # checksummed by the scan
+        self._cache = None if split.in_memory else _ShardCache(reader, 2 * self.stream_shards, verified)
         self._plan_epoch: int | None = None
         self._plan = np.arange(split.n)
 
@@ -325,24 +335,29 @@ class ImageBatchDataset(Dataset):
 
     # ----------------------------------------------------------------- gathering
     def gather(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Crops (B,H,W) and depths (B,) of global rows ``g`` (fresh arrays; missing readings filled)."""
+        """Crops (B,H,W) and depths (B,) of SORTED global rows ``g`` (fresh arrays).
+
+        Missing readings (0 / NaN) are left as they are: the model fills them with the grasp depth.
+        """
         sp = self.split
         if sp.in_memory:
-            return sp.crops[g], sp.depths[g]
+            return np.take(sp.crops, g, axis=0), np.take(sp.depths, g)
         sid = np.searchsorted(sp.offsets, g, side="right") - 1
         crop = np.empty((g.size, *sp.im_size), np.float32)
         depth = np.empty(g.size, np.float32)
-        for s in np.unique(sid):
-            m = sid == s
+        cuts = np.r_[0, np.flatnonzero(np.diff(sid)) + 1, g.size]
+        for a, z in zip(cuts[:-1], cuts[1:]):
+            s = int(sid[a])
             arrays = self._cache.get(sp.shards[s])
-            r = sp.rows[s][g[m] - sp.offsets[s]]
-            depth[m] = arrays["grasp_depth"][r]
-            crop[m] = filled_crops(arrays["crop"][r], depth[m])
+            r = sp.rows[s][g[a:z] - sp.offsets[s]]
+            np.take(arrays["crop"], r, axis=0, out=crop[a:z])
+            np.take(arrays["grasp_depth"], r, out=depth[a:z])
         return crop, depth
 
     def __getitem__(self, item: tuple[int, int] | int) -> dict[str, torch.Tensor]:
         epoch, b = item if isinstance(item, tuple) else (0, item)
-        g = self.plan(epoch)[b * self.batch_size:(b + 1) * self.batch_size]
+        # rows of a batch are served in index order (shard by shard): the order within a batch does not matter
+        g = np.sort(self.plan(epoch)[b * self.batch_size:(b + 1) * self.batch_size])
         crop, depth = self.gather(g)
         a = self.augment
         if a.rotate_180 > 0 or a.depth_noise_std > 0:
@@ -350,8 +365,9 @@ class ImageBatchDataset(Dataset):
             if a.rotate_180 > 0:
                 rot = rng.random(g.size) < a.rotate_180
                 crop[rot] = crop[rot, ::-1, ::-1]
-            if a.depth_noise_std > 0:
-                crop += rng.normal(0.0, a.depth_noise_std, crop.shape).astype(np.float32)
+            if a.depth_noise_std > 0:  # only on readings: missing pixels stay missing
+                noise = rng.normal(0.0, a.depth_noise_std, crop.shape).astype(np.float32)
+                crop += np.where(crop > 0, noise, np.float32(0.0))
         return {"crop": torch.from_numpy(crop), "depth": torch.from_numpy(depth),
                 "y": torch.from_numpy(self.split.y[g])}
 
