@@ -6,7 +6,8 @@ embeds the full config, the model arguments and the normalisation statistics (``
 ``GQCNN.from_checkpoint(path)`` rebuilds the model from the file alone.
 
 Outputs under ``out``: ``config.yaml`` (the resolved config), ``checkpoints/{best,last}.ckpt``,
-``logs/metrics.csv`` (CSV logger) and ``metrics.json`` (final metrics, data summary, timing).
+``logs/metrics.csv`` (CSV logger; on resume the earlier rows are kept as ``logs/metrics.<k>.csv``) and
+``metrics.json`` (final metrics, data summary, timing).
 """
 
 from __future__ import annotations
@@ -129,6 +130,14 @@ def _jsonable(x: object) -> object:
     return x
 
 
+def _keep_csv_history(out: Path) -> None:
+    """The CSV logger rewrites ``logs/metrics.csv`` on resume: keep the earlier rows as ``metrics.<k>.csv``."""
+    csv = out / "logs" / "metrics.csv"
+    if csv.is_file():
+        k = len(list(csv.parent.glob("metrics.*.csv")))
+        csv.rename(csv.with_name(f"metrics.{k}.csv"))
+
+
 def train(cfg: Config) -> str:
     """Fit a GQ-CNN as configured; returns the path of the best checkpoint (by ``trainer.monitor``).
 
@@ -153,8 +162,11 @@ def train(cfg: Config) -> str:
     module = GQCNNLitModule(model, lr=cfg.trainer.lr, weight_decay=cfg.trainer.weight_decay,
                             pos_weight=dm.pos_weight, config=to_dict(cfg))
     trainer, ckpt = build_trainer(cfg.trainer, out, extra_callbacks=_timer_callbacks(cfg.max_minutes))
+    resume = resume_path(cfg.trainer, out)
+    if resume:
+        _keep_csv_history(out)
     t_fit = time.perf_counter()
-    trainer.fit(module, datamodule=dm, ckpt_path=resume_path(cfg.trainer, out))
+    trainer.fit(module, datamodule=dm, ckpt_path=resume)
     fit_s = time.perf_counter() - t_fit
     best = ckpt.best_model_path or str(out / "checkpoints" / "last.ckpt")
     metrics = {

@@ -249,6 +249,8 @@ def test_train_cli_override_and_resume(data_root, tmp_path, capsys):
                                        "model.conv_channels=[4,4,8,8]"]) == 0
     last = torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)
     assert last["epoch"] == 2 and last["global_step"] == step2 * 3 // 2
+    first = (out / "logs" / "metrics.0.csv").read_text().splitlines()  # the first run's log rows are kept
+    assert {r.split(",")[0] for r in first[1:]} == {"0", "1"}
     # errors are reported, not raised
     assert train_cli.main(["--config", "configs/train/gqcnn_tiny.yaml", f"data.root={tmp_path / 'none'}",
                            f"out={tmp_path / 'x'}"]) == 2
