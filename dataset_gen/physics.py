@@ -324,11 +324,22 @@ def _translation(z: float = 0.0, x: float = 0.0, y: float = 0.0) -> np.ndarray:
     return T
 
 
-def _rot_x(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    T = np.eye(4)
-    T[1:3, 1:3] = [[c, -s], [s, c]]
-    return T
+def _poses_along(T: np.ndarray, offsets: np.ndarray, *, world_z: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Poses ``T`` shifted by each offset (n,) along its own z axis (or world z): (n, 3) positions, (n, 4) quats."""
+    axis = np.array([0.0, 0.0, 1.0]) if world_z else T[:3, 2]
+    pos = T[:3, 3] + np.asarray(offsets, dtype=float)[:, None] * axis
+    quat = np.repeat(np.asarray(pose_to_pq(T)[1])[None], len(pos), axis=0)
+    return pos, quat
+
+
+def _poses_about_x(T: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses ``T @ Rx(angle)`` for each angle (n,): (n, 3) positions, (n, 4) [x, y, z, w] quaternions."""
+    angles = np.asarray(angles, dtype=float)
+    x, y, z, w = pose_to_pq(T)[1]
+    s, c = np.sin(angles / 2.0), np.cos(angles / 2.0)
+    # q_T * (sin(a/2), 0, 0, cos(a/2))
+    quat = np.stack([w * s + x * c, y * c + z * s, z * c - y * s, w * c - x * s], axis=1)
+    return np.repeat(T[:3, 3][None], len(angles), axis=0), quat
 
 
 def _relative_motion(T_a0: np.ndarray, T_a1: np.ndarray) -> tuple[float, float]:
@@ -539,7 +550,7 @@ class PhysicsWorld:
         T_table_obj: np.ndarray | None = None,
         rng: np.random.Generator | None = None,
         record: bool = False,
-        record_size: tuple[int, int] = (200, 150),
+        record_size: tuple[int, int] = (240, 180),
     ) -> TrialResult:
         """Simulate one grasp.
 
@@ -638,7 +649,7 @@ class _Trial:
             side = T_grasp[:3, 1].copy()
             side[2] = 0.0
             side = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-6 else np.array([0.0, 1.0, 0.0])
-            eye = target + 0.45 * side + np.array([0.0, 0.0, 0.15])
+            eye = target + 0.42 * side + np.array([0.0, 0.0, 0.08])
             self.camera = (eye.tolist(), target.tolist())
         w, h = self.record_size
         view = c.computeViewMatrix(self.camera[0], self.camera[1], [0, 0, 1])
@@ -648,9 +659,12 @@ class _Trial:
         self.frames.append(rgb)
         self.phases.append(phase)
 
-    def drive(self, T_world_hand: np.ndarray) -> None:
-        self.hand.move_to(T_world_hand)
-        self.step()
+    def follow(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        """Drive the hand through the target poses (n, 3) positions, (n, 4) quaternions, one step each."""
+        hand = self.hand
+        for p, q in zip(pos.tolist(), quat.tolist()):
+            hand.move_to_pq(p, q)
+            self.step()
 
     # --- phases --------------------------------------------------------------------------------
     def setup(self) -> None:
@@ -692,15 +706,17 @@ class _Trial:
         asking for closest points makes the check exact to ``approach_step`` and independent of the time step.
         """
         cfg, hand = self.cfg, self.hand
-        T_world_grasp = self.T_world_grasp
         others = [self.body] + ([self.w.table] if self.w.table is not None else [])
-        n = max(int(math.ceil(cfg.pregrasp_offset / cfg.approach_step - 1e-9)), 1) if cfg.pregrasp_offset > 0 else 0
-        for i in range(n + 1):
-            hand.reset(T_world_grasp @ _translation(z=-cfg.pregrasp_offset * (1.0 - i / max(n, 1))), self.opening)
-            if i == 0:
-                self.snapshot("pregrasp")
+        n = int(math.ceil(cfg.pregrasp_offset / cfg.approach_step - 1e-9)) if cfg.pregrasp_offset > 0 else 0
+        back = np.linspace(cfg.pregrasp_offset, 0.0, n + 1) if n else np.zeros(1)
+        pos, quat = _poses_along(self.T_world_grasp, back * -1.0)
+        hand.reset(self.T_world_grasp @ _translation(z=-back[0]), self.opening)
+        self.snapshot("pregrasp")
+        for p, q in zip(pos, quat):
+            hand.teleport_pq(p, q)
             if any(hand.overlaps(b, cfg.contact_tolerance) for b in others):
                 raise _Aborted(FailureReason.APPROACH_COLLISION)
+        hand.reset(self.T_world_grasp, hand.opening())
         self.snapshot("grasp")
 
     def close(self) -> None:
@@ -752,11 +768,8 @@ class _Trial:
         T_grasp = self.T_world_grasp
         dt = cfg.contact_time_step
         n = cfg.steps(cfg.lift_height / cfg.lift_speed, dt) if cfg.lift_height > 0 else 0
-        for i in range(1, n + 1):
-            s = 0.5 * (1.0 - math.cos(math.pi * i / n))
-            T = T_grasp.copy()
-            T[2, 3] += cfg.lift_height * s
-            self.drive(T)
+        rise = cfg.lift_height * 0.5 * (1.0 - np.cos(np.pi * np.arange(1, n + 1) / max(n, 1)))
+        self.follow(*_poses_along(T_grasp, rise, world_z=True))
         self.T_lifted = T_grasp.copy()
         self.T_lifted[2, 3] += cfg.lift_height
         if n == 0:
@@ -773,16 +786,13 @@ class _Trial:
         cfg = self.cfg
         T0 = self.object_in_hand()
         T_lifted = self.T_lifted
-        profiles = (
-            (cfg.shake_translation, cfg.shake_translation_freq, lambda a: _translation(z=a)),
-            (cfg.shake_rotation, cfg.shake_rotation_freq, _rot_x),
-        )
-        for amplitude, freq, motion in profiles:
+        dt = cfg.contact_time_step
+        for amplitude, freq, along in ((cfg.shake_translation, cfg.shake_translation_freq, _poses_along),
+                                       (cfg.shake_rotation, cfg.shake_rotation_freq, _poses_about_x)):
             if amplitude <= 0 or freq <= 0 or cfg.shake_cycles <= 0:
                 continue
-            n = cfg.steps(cfg.shake_cycles / freq, cfg.contact_time_step)
-            for i in range(1, n + 1):
-                self.drive(T_lifted @ motion(amplitude * math.sin(2.0 * math.pi * cfg.shake_cycles * i / n)))
+            n = cfg.steps(cfg.shake_cycles / freq, dt)
+            self.follow(*along(T_lifted, amplitude * np.sin(2.0 * np.pi * cfg.shake_cycles * np.arange(1, n + 1) / n)))
         self.hand.move_to(T_lifted)
         self.step(cfg.steps(cfg.hold_time, cfg.contact_time_step))
         self.motion["shake"] = _relative_motion(T0, self.object_in_hand())
@@ -835,8 +845,10 @@ def physics_labels(
     For each grasp: one nominal trial (``physics/success``, ``physics/failure_reason`` as the
     :class:`FailureReason` code, and the four motions) and ``cfg.num_trials`` trials perturbed by ``cfg.noise``
     (``physics/success_rate``). Grasps that cannot run (non-finite pose or width, width outside the gripper's
-    range) get NaN in every key. Each grasp draws its own seed from ``rng`` up front, so a grasp's labels do not
-    depend on the others.
+    range) get NaN in every key. A simulation that blew up is no grasp outcome: an ``UNSTABLE`` nominal trial
+    has ``physics/success`` NaN (its reason code stays), and ``physics/success_rate`` is over the perturbed
+    trials that were not ``UNSTABLE`` (NaN if none was). Each grasp draws its own seed from ``rng`` up front, so
+    a grasp's labels do not depend on the others.
 
     Args:
         obj: The object.
@@ -871,7 +883,8 @@ def physics_labels(
                 nominal = world.run_trial(obj, T, float(w), T_table_obj=T_table_obj)
             except (GripperError, PhysicsError):
                 continue
-            out["physics/success"][i] = float(nominal.success)
+            unstable = nominal.reason == FailureReason.UNSTABLE
+            out["physics/success"][i] = np.nan if unstable else float(nominal.success)
             out["physics/failure_reason"][i] = float(int(nominal.reason))
             out["physics/closing_motion_lin"][i] = nominal.closing_motion_lin
             out["physics/closing_motion_ang"][i] = nominal.closing_motion_ang
@@ -879,9 +892,11 @@ def physics_labels(
             out["physics/shake_motion_ang"][i] = nominal.shake_motion_ang
             if cfg.num_trials > 0:
                 grasp_rng = np.random.default_rng(int(seeds[i]))
-                wins = sum(world.run_trial(obj, T, float(w), T_table_obj=T_table_obj, rng=grasp_rng).success
-                           for _ in range(cfg.num_trials))
-                out["physics/success_rate"][i] = wins / cfg.num_trials
+                runs = [world.run_trial(obj, T, float(w), T_table_obj=T_table_obj, rng=grasp_rng)
+                        for _ in range(cfg.num_trials)]
+                valid = [r.success for r in runs if r.reason != FailureReason.UNSTABLE]
+                if valid:
+                    out["physics/success_rate"][i] = sum(valid) / len(valid)
     finally:
         if own:
             world.close()

@@ -129,9 +129,16 @@ class SimGripper:
 
     def move_to(self, T_world_grasp: np.ndarray) -> None:
         """Set the target pose of the hand's driving constraint (reached over the next steps)."""
-        pos, quat = pose_to_pq(T_world_grasp)
+        self.move_to_pq(*pose_to_pq(T_world_grasp))
+
+    def move_to_pq(self, pos, quat) -> None:
+        """:meth:`move_to` with the pose as a position and an [x, y, z, w] quaternion."""
         pybullet.changeConstraint(self.drive, jointChildPivot=pos, jointChildFrameOrientation=quat,
                                   maxForce=self.hand_force, physicsClientId=self.cid)
+
+    def teleport_pq(self, pos, quat) -> None:
+        """Put the hand's base at a pose (position, [x, y, z, w] quaternion) at once, fingers unchanged."""
+        pybullet.resetBasePositionAndOrientation(self.body, pos, quat, physicsClientId=self.cid)
 
     def _velocity(self, speed: float) -> None:
         self.squeeze_force = None
