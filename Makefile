@@ -18,7 +18,7 @@ demo: setup
 	$(PY) -m scripts.demo --out $(OUT)
 
 test: setup
-	$(PY) -m pytest tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(PY) -m pytest -q tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 lint: setup
 	$(VENV)/bin/ruff check .
