@@ -40,6 +40,7 @@ __all__ = [
     "default_cache_dir",
     "read_pieces_obj",
     "write_pieces_obj",
+    "snap_outside_vertices",
 ]
 
 
@@ -58,6 +59,8 @@ class DecompositionConfig:
         max_vertices_per_hull: V-HACD limit on vertices per piece (fewer = faster collision checks).
         concavity: V-HACD maximum concavity.
         min_volume_per_hull: V-HACD adaptive-sampling threshold.
+        snap_to_surface: Move piece vertices that V-HACD put outside the mesh onto its surface
+            (:func:`snap_outside_vertices`).
         cache_dir: Folder of the disk cache (None: ``$GRASPQ_CACHE_DIR/vhacd`` or ``~/.cache/graspq/vhacd``).
         memory_cache_size: Decompositions kept in memory per process (LRU).
     """
@@ -67,6 +70,7 @@ class DecompositionConfig:
     max_vertices_per_hull: int = 32
     concavity: float = 0.0025
     min_volume_per_hull: float = 0.0001
+    snap_to_surface: bool = True
     cache_dir: str | None = None
     memory_cache_size: int = 256
 
@@ -153,7 +157,8 @@ def mesh_key(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> str:
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
-    settings = {"convex_threshold": cfg.convex_threshold, **cfg.vhacd_params(), "format": 1}
+    settings = {"convex_threshold": cfg.convex_threshold, "snap": cfg.snap_to_surface, **cfg.vhacd_params(),
+                "format": 1}
     h.update(json.dumps(settings, sort_keys=True).encode())
     return h.hexdigest()
 
@@ -237,6 +242,30 @@ def _solid_piece(verts: np.ndarray) -> bool:
     return bool(np.linalg.matrix_rank(centred, tol=1e-7) == 3)
 
 
+def snap_outside_vertices(vertices: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
+    """Move the vertices that lie outside ``mesh`` onto its surface (closest point); keep the others.
+
+    V-HACD builds its pieces from voxels, so their hulls bulge up to about a voxel (1-2 mm on a 10 cm object at
+    100,000 voxels) beyond the surface; snapping takes that bulge out, so the simulated object is not fatter
+    than the mesh the sampler and the analytic labels see.
+
+    Args:
+        vertices: (k, 3) piece vertices, object frame, m.
+        mesh: The watertight object mesh, same frame.
+
+    Returns:
+        (k, 3) vertices.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    outside = ~mesh.contains(vertices)
+    if not outside.any():
+        return vertices
+    closest, _, _ = trimesh.proximity.closest_point(mesh, vertices[outside])
+    out = vertices.copy()
+    out[outside] = closest
+    return out
+
+
 def _run_vhacd(mesh: trimesh.Trimesh, cfg: DecompositionConfig, where: str) -> tuple[np.ndarray, ...]:
     import pybullet
 
@@ -247,7 +276,10 @@ def _run_vhacd(mesh: trimesh.Trimesh, cfg: DecompositionConfig, where: str) -> t
             pybullet.vhacd(src, out, log, **cfg.vhacd_params())
         if not os.path.isfile(out):
             raise DecompositionError(f"{where}: V-HACD wrote no output")
-        pieces = tuple(p for p in read_pieces_obj(out) if _solid_piece(p))
+        pieces = read_pieces_obj(out)
+    if cfg.snap_to_surface:
+        pieces = tuple(snap_outside_vertices(p, mesh) for p in pieces)
+    pieces = tuple(p for p in pieces if _solid_piece(p))
     if not pieces:
         raise DecompositionError(f"{where}: V-HACD produced no solid convex piece")
     return pieces

@@ -11,7 +11,7 @@ another in it. A trial (:meth:`PhysicsWorld.run_trial`):
 2. settle (table mode): ``settle_time`` at rest; moving more than ``settle_tolerance`` is ``UNSTABLE``;
 3. approach: the hand (:class:`~dataset_gen.sim_gripper.SimGripper`, jaws open) is swept kinematically from
    ``pregrasp_offset`` back along the approach axis to the grasp, checked every ``approach_step``; the hand
-   within ``contact_tolerance`` of the object or the table is ``APPROACH_COLLISION``;
+   touching the object or the table (closest distance <= 0) is ``APPROACH_COLLISION``;
 4. close: the fingers close at ``close_speed`` down to ``width + open_margin``, then at ``contact_speed`` (and
    with the fine ``contact_time_step``) until one touches; from the touch the finger force ramps to exactly
    ``max_force`` over ``force_ramp_time``; closing ends when the fingers stall (``stall_speed`` for
@@ -19,8 +19,9 @@ another in it. A trial (:meth:`PhysicsWorld.run_trial`):
    ``NO_CONTACT``;
 5. lift: the hand rises ``lift_height`` along world +z (cosine profile, mean ``lift_speed``); the object not
    held by both fingers, or still on the table, is ``SLIPPED_LIFT``;
-6. shake: ``shake_cycles`` sine cycles along the approach axis, then about the closing axis (through the grasp
-   centre), then ``hold_time`` still; the object not held by both fingers at the end is ``DROPPED_SHAKE``.
+6. shake: ``shake_cycles`` sine cycles along the approach axis and about the closing axis (through the grasp
+   centre), at once (``shake_mode="combined"``) or one after the other, then ``hold_time`` still; the object
+   not held by both fingers at the end is ``DROPPED_SHAKE``.
 
 The object's motion relative to the hand is reported ACRONYM style over the closing (start of closing to end of
 squeeze) and over the shake (end of lift to the end): displacement of its centre of mass in the hand frame (m)
@@ -172,8 +173,11 @@ class PhysicsConfig:
             opening is ``width + open_margin``, then at ``contact_speed`` (time step ``contact_time_step``).
         close_speed: Free closing speed of each finger, m/s.
         contact_speed: Closing speed of each finger near the object until it touches, m/s.
-        contact_tolerance: A contact point closer than this counts as touching, m (Bullet reports points a
-            little apart too).
+        contact_tolerance: A finger contact point closer than this counts as touching the object (holding
+            checks), m; Bullet reports points a little apart too.
+        collision_margin: Bullet collision margin of the object's convex pieces, m: the simulated surface sits
+            this far outside the pieces (Bullet's default of 1 mm made the jaws close 2 mm wide and turned
+            near-misses of the sampler's exact-mesh collision check into approach collisions).
         force_ramp_time: From the first touch the finger force ramps linearly to ``max_force`` over this, s.
         close_timeout: Longest closing phase, s.
         stall_speed: Finger speed below which the jaws count as stalled, m/s.
@@ -185,7 +189,9 @@ class PhysicsConfig:
         shake_translation_freq: Hz.
         shake_rotation: Amplitude of the shake about the closing axis, rad.
         shake_rotation_freq: Hz.
-        shake_cycles: Sine cycles of each shake (translation, then rotation).
+        shake_cycles: Sine cycles of each shake motion.
+        shake_mode: "combined" (translation and rotation at once, ``shake_cycles`` periods of the slower) or
+            "sequential" (translation, then rotation).
         hold_time: Rest after the shake before the final check, s.
         max_object_speed: Object speed above which the simulation counts as blown up, m/s.
         hand_force: Force cap of the constraint driving the hand, N.
@@ -216,18 +222,20 @@ class PhysicsConfig:
     close_speed: float = 0.3
     contact_speed: float = 0.1
     contact_tolerance: float = 0.0005
+    collision_margin: float = 0.0001
     force_ramp_time: float = 0.05
     close_timeout: float = 0.5
     stall_speed: float = 0.003
     stall_time: float = 0.02
     squeeze_time: float = 0.02
     lift_height: float = 0.15
-    lift_speed: float = 0.75
+    lift_speed: float = 0.6
     shake_translation: float = 0.015
     shake_translation_freq: float = 4.0
     shake_rotation: float = 0.2
     shake_rotation_freq: float = 4.0
     shake_cycles: int = 1
+    shake_mode: Literal["combined", "sequential"] = "combined"
     hold_time: float = 0.05
     max_object_speed: float = 5.0
     hand_force: float = 500.0
@@ -247,9 +255,9 @@ class PhysicsConfig:
             if not (math.isfinite(v) and v > 0):
                 raise PhysicsError(f"physics.{name}: expected a finite number > 0, got {v!r}")
         non_negative = ("gravity", "mu", "torsion_radius", "table_friction", "settle_time", "pregrasp_offset",
-                        "open_margin", "contact_tolerance", "force_ramp_time", "stall_time", "squeeze_time",
-                        "lift_height", "shake_translation", "shake_translation_freq", "shake_rotation",
-                        "shake_rotation_freq", "hold_time")
+                        "open_margin", "contact_tolerance", "collision_margin", "force_ramp_time", "stall_time",
+                        "squeeze_time", "lift_height", "shake_translation", "shake_translation_freq",
+                        "shake_rotation", "shake_rotation_freq", "hold_time")
         for name in non_negative:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -536,7 +544,7 @@ class PhysicsWorld:
         )
         c.changeDynamics(body, -1, lateralFriction=float(mu), spinningFriction=cfg.object_spinning_friction(mu),
                          rollingFriction=0.0, restitution=0.0, linearDamping=0.0, angularDamping=0.0,
-                         localInertiaDiagonal=moments.tolist())
+                         localInertiaDiagonal=moments.tolist(), collisionMargin=cfg.collision_margin)
         self._object_body = body
         return body, T_obj_base
 
@@ -714,7 +722,7 @@ class _Trial:
         self.snapshot("pregrasp")
         for p, q in zip(pos, quat):
             hand.teleport_pq(p, q)
-            if any(hand.overlaps(b, cfg.contact_tolerance) for b in others):
+            if any(hand.overlaps(b, 0.0) for b in others):
                 raise _Aborted(FailureReason.APPROACH_COLLISION)
         hand.reset(self.T_world_grasp, hand.opening())
         self.snapshot("grasp")
@@ -787,12 +795,20 @@ class _Trial:
         T0 = self.object_in_hand()
         T_lifted = self.T_lifted
         dt = cfg.contact_time_step
-        for amplitude, freq, along in ((cfg.shake_translation, cfg.shake_translation_freq, _poses_along),
-                                       (cfg.shake_rotation, cfg.shake_rotation_freq, _poses_about_x)):
-            if amplitude <= 0 or freq <= 0 or cfg.shake_cycles <= 0:
-                continue
-            n = cfg.steps(cfg.shake_cycles / freq, dt)
-            self.follow(*along(T_lifted, amplitude * np.sin(2.0 * np.pi * cfg.shake_cycles * np.arange(1, n + 1) / n)))
+        moves = [(a, f, fn) for a, f, fn in ((cfg.shake_translation, cfg.shake_translation_freq, _poses_along),
+                                             (cfg.shake_rotation, cfg.shake_rotation_freq, _poses_about_x))
+                 if a > 0 and f > 0 and cfg.shake_cycles > 0]
+        if cfg.shake_mode == "sequential":
+            for amplitude, freq, along in moves:
+                t = np.arange(1, cfg.steps(cfg.shake_cycles / freq, dt) + 1) * dt
+                self.follow(*along(T_lifted, amplitude * np.sin(2.0 * np.pi * freq * t)))
+        elif moves:  # combined: both sines at once, for shake_cycles periods of the slower one
+            t = np.arange(1, cfg.steps(cfg.shake_cycles / min(f for _, f, _ in moves), dt) + 1) * dt
+            pos, quat = _poses_along(T_lifted, np.zeros(len(t)))
+            for amplitude, freq, along in moves:
+                p, q = along(T_lifted, amplitude * np.sin(2.0 * np.pi * freq * t))
+                pos, quat = (p, quat) if along is _poses_along else (pos, q)
+            self.follow(pos, quat)
         self.hand.move_to(T_lifted)
         self.step(cfg.steps(cfg.hold_time, cfg.contact_time_step))
         self.motion["shake"] = _relative_motion(T0, self.object_in_hand())
