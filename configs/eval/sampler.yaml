@@ -16,9 +16,14 @@ refine:
   step_translation: 0.004
   step_rotation_deg: 4.0
   decay: 0.85
-label:                          # success of a sampled grasp (labels computed on the true mesh)
+label:                          # analytic success of a sampled grasp (labels computed on the true mesh)
   rules:
-    analytic/robust_epsilon: {">": 0.002}
+    analytic/p_force_closure: {">=": 0.5}   # robust force closure under the label noise model
+reference_label:                # the view's labelled positives (coverage): the training label
+  combine: all
+  rules:
+    physics/success_rate: {">=": 0.5}
+    analytic/force_closure: {">": 0.5}
 analytic:
   norms: [L1]
   robust: {num_samples: 10}

@@ -13,8 +13,13 @@ views_per_object: 2
 refine:
   method: gradient
   steps: 3
-label:
+label:                          # nominal force closure (robust labels off for speed)
   rules:
+    analytic/force_closure: {">": 0.5}
+reference_label:
+  combine: all
+  rules:
+    physics/success_rate: {">=": 0.5}
     analytic/force_closure: {">": 0.5}
 analytic:
   norms: [L1]

@@ -6,8 +6,10 @@ gripper: panda
 data:
   root: data/default
   label:                        # success (same definition as the VAE's positives)
+    combine: all
     rules:
-      analytic/robust_epsilon: {">": 0.002}
+      physics/success_rate: {">=": 0.5}
+      analytic/force_closure: {">": 0.5}
   num_points: 1024
   grasps_per_cloud: 32
   repeats: 4

@@ -6,8 +6,10 @@ gripper: panda
 data:
   root: data/tiny
   label:
+    combine: all
     rules:
-      analytic/robust_epsilon: {">": 0.002}
+      physics/success_rate: {">=": 0.5}
+      analytic/force_closure: {">": 0.5}
   num_points: 256
   grasps_per_cloud: 8
   augment: z

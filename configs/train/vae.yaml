@@ -6,8 +6,10 @@ gripper: panda
 data:
   root: data/default            # python -m dataset_gen output
   label:                        # positives for the VAE = successful grasps
+    combine: all
     rules:
-      analytic/robust_epsilon: {">": 0.002}
+      physics/success_rate: {">=": 0.5}
+      analytic/force_closure: {">": 0.5}
   num_points: 1024
   grasps_per_cloud: 16
   repeats: 4
