@@ -90,6 +90,7 @@ class ImageSamplerConfig:
         open_margin: The jaws open to ``width + open_margin`` before descending (as the physics check does), m.
         finger_clearance: The open fingers must pass at least this far from every occupied sample, m (covers
             pixel quantisation and the simulator's convex pieces).
+        obstacle_dilation: The jaw check sees the nearest surface within this many pixels (a min filter).
         roi_margin: Pixels around the object's bounding box searched for edges.
     """
 
@@ -107,7 +108,8 @@ class ImageSamplerConfig:
     width_margin: float = 0.004
     jaw_samples: int = 64
     open_margin: float = 0.01
-    finger_clearance: float = 0.003
+    finger_clearance: float = 0.004
+    obstacle_dilation: int = 1
     roi_margin: int = 6
 
 
@@ -391,7 +393,8 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: Gr
     A pixel is *occupied* when its surface lies closer to the camera than the fingertips
     (``depth_img < depth + gripper.tip_z``). Along three lines (the centre line and the two finger edges, ``+-
     finger_width/2``) across the full open span plus a finger thickness, the occupied extent must lie inside the
-    open jaws (else a finger lands on the object) and the centre line must meet the surface.
+    open jaws (else a finger lands on the object) and the centre line must meet the surface. Over the palm's
+    footprint no surface may come nearer than the palm face (``depth + palm_z``).
 
     Args:
         depth: (H, W) depth image, m (0/NaN = no reading, treated as free).
@@ -401,15 +404,20 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: Gr
         cfg: ``jaw_samples``, ``width_margin``.
 
     Returns:
-        width: (N,) jaw width, m (NaN where infeasible): the symmetric contact width on the centre line, raised
-            where needed so that the opening ``width + open_margin`` passes ``finger_clearance`` from every
-            occupied sample of the finger footprint (and infeasible if that opening exceeds ``max_opening``).
+        width: (N,) the jaw width the grasp needs, m (NaN where infeasible): the symmetric contact width on the
+            centre line, raised where needed so that the opening ``width + open_margin`` passes
+            ``finger_clearance`` from every (dilated) occupied sample of the finger footprint; infeasible if that
+            opening exceeds ``max_opening``.
         feasible: (N,) bool.
     """
     n = len(grasps)
     if n == 0:
         return np.zeros(0), np.zeros(0, dtype=bool)
-    img = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
+    raw = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf).astype(np.float32)
+    img = raw
+    if cfg.obstacle_dilation > 0:  # nearest surface within r px: obstacles grow by r px in every direction
+        k = 2 * cfg.obstacle_dilation + 1
+        img = cv2.erode(raw, np.ones((k, k), np.uint8), borderType=cv2.BORDER_REPLICATE)
     half = gripper.max_opening / 2 + gripper.finger_thickness
     s = np.linspace(-half, half, cfg.jaw_samples)  # (S,) along the closing axis, m
     t = np.array([0.0, -gripper.finger_width / 2, gripper.finger_width / 2])  # (L,) across it, m
@@ -423,18 +431,36 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: Gr
     s_b = np.broadcast_to(s, occupied.shape)
     lo = np.where(occupied, s_b, np.inf).min(axis=(1, 2))
     hi = np.where(occupied, s_b, -np.inf).max(axis=(1, 2))
-    centre_hit = occupied[:, 0, :].any(axis=1)
+    centre_hit = occupied[:, 0, :].any(axis=1)  # (with hit0 below: the undilated line, same up to the dilation)
     open_half = gripper.max_opening / 2 - cfg.width_margin / 2
     feasible = centre_hit & (lo > -open_half) & (hi < open_half)
     step = s[1] - s[0]
-    c_lo = np.where(occupied[:, 0], s_b[:, 0], np.inf).min(axis=1)
-    c_hi = np.where(occupied[:, 0], s_b[:, 0], -np.inf).max(axis=1)
+    # the contact width from the undilated centre line
+    hit0 = _sample_line(raw, grasps.u[:, None] + du[:, 0], grasps.v[:, None] + dv[:, 0], np.inf) < z[:, 0] + \
+        gripper.tip_z
+    c_lo = np.where(hit0, s_b[:, 0], np.inf).min(axis=1)
+    c_hi = np.where(hit0, s_b[:, 0], -np.inf).max(axis=1)
     contact = 2 * np.maximum(np.abs(c_lo), np.abs(c_hi)) + step  # symmetric contact width on the centre line
     clear = 2 * np.maximum(np.abs(lo), np.abs(hi)) + step  # opening that clears the whole finger footprint
     width = np.maximum(contact, clear + 2 * cfg.finger_clearance - cfg.open_margin)
     feasible &= width + cfg.open_margin <= gripper.max_opening + 1e-9
+    feasible &= ~_palm_hits(img, K, grasps, gripper, cfg)
     width = np.where(feasible, width, np.nan)
     return np.minimum(width, gripper.max_opening), feasible
+
+
+def _palm_hits(img: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: GripperSpec,
+               cfg: ImageSamplerConfig) -> np.ndarray:
+    """(N,) bool: a surface inside the palm's footprint lies nearer than the palm face (+ ``finger_clearance``)."""
+    ext, _ = gripper.collision_boxes()
+    sx = np.linspace(-ext[2, 0] / 2, ext[2, 0] / 2, 13)
+    sy = np.linspace(-ext[2, 1] / 2, ext[2, 1] / 2, 5)
+    z = grasps.depth[:, None, None]
+    ca, sa = np.cos(grasps.angle)[:, None, None], np.sin(grasps.angle)[:, None, None]
+    du = (sx[None, None, :] * ca - sy[None, :, None] * sa) * K[0, 0] / z
+    dv = (sx[None, None, :] * sa + sy[None, :, None] * ca) * K[1, 1] / z
+    look = _sample_line(img, grasps.u[:, None, None] + du, grasps.v[:, None, None] + dv, np.inf)
+    return (look < z + gripper.palm_z + cfg.finger_clearance).any(axis=(1, 2))
 
 
 def _pair_matrix(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: ImageSamplerConfig

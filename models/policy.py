@@ -55,6 +55,7 @@ __all__ = [
     "select_top_k",
     "project_poses",
     "boxes_clear_of_plane",
+    "boxes_clear_of_points",
     "gqcnn_scorer",
 ]
 
@@ -95,6 +96,8 @@ class PlannerConfig:
         min_cloud_points: Fewer object points than this is no object (6-DoF mode).
         table_clearance: 6-DoF grasps whose gripper boxes reach below the table plane by more than this are
             dropped, m (negative: allow that much penetration).
+        cloud_collision: Drop 6-DoF grasps whose gripper boxes (jaws open to ``width + sampler.open_margin``)
+            contain observed object points.
         max_depth: Largest plausible depth reading, m (larger values are reported as probably millimetres).
         score_batch: GQ-CNN batch size.
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
@@ -118,6 +121,7 @@ class PlannerConfig:
     cloud_points: int | None = None
     min_cloud_points: int = 32
     table_clearance: float = -0.002
+    cloud_collision: bool = True
     max_depth: float = 20.0
     score_batch: int = 1024
     jit: bool = False
@@ -277,6 +281,38 @@ def boxes_clear_of_plane(T_cam_grasp: np.ndarray, width: np.ndarray, gripper: Gr
         corners = (cen[:, None] + 0.5 * ext[:, None] * signs[None]).reshape(-1, 3)
         pts = corners @ T_cam_grasp[i, :3, :3].T + T_cam_grasp[i, :3, 3]
         out[i] = bool(np.all(plane.height(pts) >= clearance))
+    return out
+
+
+def boxes_clear_of_points(T_cam_grasp: np.ndarray, width: np.ndarray, gripper: GripperSpec, points: np.ndarray,
+                          *, open_margin: float = 0.01, margin: float = 0.0, max_inside: int = 0) -> np.ndarray:
+    """Which grasps keep the observed points out of the gripper's collision boxes (jaws open to width + margin).
+
+    Args:
+        T_cam_grasp: (N, 4, 4) camera-frame poses.
+        width: (N,) jaw widths, m; the fingers stand at ``min(width + open_margin, max_opening)``.
+        gripper: Gripper (``collision_boxes``).
+        points: (P, 3) camera-frame points of the scene (e.g. the segmented object).
+        open_margin: Opening beyond the width, m (the physics check's ``open_margin``).
+        margin: Boxes are grown by this much on every side, m.
+        max_inside: A grasp collides when more than this many points lie inside its boxes.
+
+    Returns:
+        (N,) bool, True = clear.
+    """
+    T = np.asarray(T_cam_grasp, dtype=float)
+    out = np.ones(len(T), dtype=bool)
+    if len(T) == 0 or len(points) == 0:
+        return out
+    pts = np.asarray(points, dtype=np.float32)
+    opening = np.minimum(np.asarray(width, dtype=float) + open_margin, gripper.max_opening)
+    for i in range(len(T)):
+        ext, cen = gripper.collision_boxes(float(np.clip(opening[i], gripper.min_opening, gripper.max_opening)))
+        local = (pts - T[i, :3, 3].astype(np.float32)) @ T[i, :3, :3].astype(np.float32)  # into the gripper frame
+        inside = np.zeros(len(pts), dtype=bool)
+        for e, c in zip(ext, cen):
+            inside |= np.all(np.abs(local - c.astype(np.float32)) <= e.astype(np.float32) / 2 + margin, axis=1)
+        out[i] = int(inside.sum()) <= max_inside
     return out
 
 
@@ -562,9 +598,13 @@ class GraspPlanner:
         if plane is not None and ok.any():
             sel = np.flatnonzero(ok)
             ok[sel] = boxes_clear_of_plane(T[sel], width[sel], self.gripper, plane, cfg.table_clearance)
+        if cfg.cloud_collision and ok.any():
+            sel = np.flatnonzero(ok)
+            ok[sel] = boxes_clear_of_points(T[sel], width[sel], self.gripper, points[idx],
+                                            open_margin=cfg.sampler.open_margin)
         if not ok.any():
-            raise PlanningError("no graspable object: every 6-DoF grasp sample collides with the table or is "
-                                "behind the camera")
+            raise PlanningError("no graspable object: every 6-DoF grasp sample collides with the table or the "
+                                "observed object, or is behind the camera")
         score = np.where(ok, score, np.nan)
         pick = select_top_k(score, k, centers=T[:, :3, 3], axes=T[:, :3, 0], min_dist=cfg.nms_m,
                             max_axis_angle=cfg.nms_angle)

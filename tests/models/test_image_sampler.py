@@ -107,7 +107,8 @@ def test_antipodal_pair_across_the_box(rng, gripper, yaw):
     normal = np.array([math.cos(expected), math.sin(expected)])
     across = (g.centers - centre_px) @ normal
     assert np.median(np.abs(across)) < 1.5
-    assert np.median(g.width) == pytest.approx(0.03, abs=0.005)
+    # width ~ the box: never narrower than it, at most the finger clearance (2 x 4 mm) and the view's side face wider
+    assert np.all(g.width > 0.03 - 0.002) and 0.03 <= np.median(g.width) <= 0.03 + 0.012
     # grasp depths lie between the box top and the table, fingertips above the table
     top = depth[seg == 2].min()
     assert np.all(g.depth > top) and np.all(g.depth + gripper.tip_z < depth[seg == 1].max())
@@ -124,8 +125,27 @@ def test_jaw_check_width_and_collisions(gripper):
                     width=np.full(3, np.nan))
     width, ok = jaw_check(depth, K, g, gripper)
     assert ok.tolist() == [True, False, False]  # across: fits; along 12 cm: fingers land on the box; above: air
-    assert width[0] == pytest.approx(0.03, abs=0.004)
+    assert 0.03 <= width[0] <= 0.03 + 0.006  # the box plus the fingers' clearance (straight above: no side faces)
     assert np.isnan(width[1]) and np.isnan(width[2])
+
+
+@pytest.mark.parametrize("post_y, feasible", [(0.025, False), (0.06, True)])
+def test_jaw_check_palm_collision(gripper, post_y, feasible):
+    """A 10 cm post beside a low bar: between the fingers' and the palm's footprint it only blocks the palm."""
+    cfg = CameraConfig(width=320, height=240, fx=262.5, fy=262.5)
+    bar = trimesh.creation.box(extents=(0.03, 0.12, 0.02))
+    bar.apply_translation((0, 0, 0.01))
+    post = trimesh.creation.box(extents=(0.02, 0.02, 0.10))
+    post.apply_translation((0.0, post_y + 0.01, 0.05))
+    T_world_cam = sphere_view(0.6, 0.0, 0.0, 0.0)
+    depth, _ = render_depth([(bar, 2), (post, 3)], cfg.camera(T_world_cam))
+    K = cfg.K
+    centre = K @ (T_world_cam[:3, :3].T @ (np.array([0, 0, 0.01]) - T_world_cam[:3, 3]))
+    angle = image_angle([1.0, 0, 0], T_world_cam)  # across the bar's 3 cm side
+    g = ImageGrasps(u=np.array([centre[0] / centre[2]]), v=np.array([centre[1] / centre[2]]),
+                    angle=np.array([angle]), depth=np.array([0.6 - 0.012]), width=np.array([np.nan]))
+    _, ok = jaw_check(depth, K, g, gripper)
+    assert ok[0] == feasible
 
 
 def test_fingertip_cap_keeps_tips_above_the_table(gripper):

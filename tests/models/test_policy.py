@@ -18,6 +18,7 @@ from models.policy import (
     PlannerConfig,
     PlanningError,
     boxes_clear_of_plane,
+    boxes_clear_of_points,
     gqcnn_scorer,
     project_poses,
     select_top_k,
@@ -315,6 +316,17 @@ def test_boxes_clear_of_plane(gripper):
     T[2, 2, 3] = 0.69
     ok = boxes_clear_of_plane(T, np.full(3, 0.04), gripper, plane)
     assert ok.tolist() == [True, False, False]
+
+
+def test_boxes_clear_of_points(gripper):
+    T = np.repeat(np.eye(4)[None], 2, axis=0)
+    T[1, 0, 3] = 0.035  # shifted along the closing axis: the -x finger now stands on the points
+    bar = np.stack(np.meshgrid(np.linspace(-0.015, 0.015, 7), np.linspace(-0.005, 0.005, 3),
+                               np.linspace(-0.005, 0.02, 6)), -1).reshape(-1, 3)  # 3 cm wide, between the jaws
+    ok = boxes_clear_of_points(T, np.full(2, 0.03), gripper, bar, open_margin=0.01)
+    assert ok.tolist() == [True, False]
+    # too narrow an opening: the fingers close on the bar
+    assert not boxes_clear_of_points(T[:1], np.array([0.01]), gripper, bar, open_margin=0.0)[0]
 
 
 class _StandInCloudSampler:
