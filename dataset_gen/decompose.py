@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import logging
 import os
 import tempfile
 from collections import OrderedDict
@@ -27,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "DecompositionConfig",
@@ -134,6 +137,14 @@ class CacheStats:
 
 _MEMORY: OrderedDict[str, ConvexPieces] = OrderedDict()
 _STATS = CacheStats()
+_FALLBACK: list[tempfile.TemporaryDirectory] = []
+
+
+def _fallback_dir() -> Path:
+    """A temporary folder for this process's decompositions when the cache folder is not writable."""
+    if not _FALLBACK:
+        _FALLBACK.append(tempfile.TemporaryDirectory(prefix="graspq_vhacd_"))
+    return Path(_FALLBACK[0].name)
 
 
 def cache_stats() -> CacheStats:
@@ -324,7 +335,12 @@ def convex_pieces(mesh: trimesh.Trimesh, cfg: DecompositionConfig | None = None,
             pieces = None
         if pieces is None:
             pieces = _run_vhacd(mesh, cfg, name)
-            write_pieces_obj(pieces, path)
+            try:
+                write_pieces_obj(pieces, path)
+            except OSError as exc:  # read-only cache: keep the file in a per-process temporary folder
+                path = _fallback_dir() / path.name
+                log.warning("decomposition cache %s not writable (%s); using %s", cache_dir, exc, path.parent)
+                write_pieces_obj(pieces, path)
             pieces = read_pieces_obj(path)  # the hull vertices exactly as the simulator will load them
             source = "computed"
             _STATS.computed += 1

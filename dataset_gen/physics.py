@@ -443,7 +443,10 @@ class PhysicsWorld:
         self.close()
 
     def __del__(self) -> None:
-        self.close()
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may be gone already
+            pass
 
     def _build_static(self) -> None:
         """(Re)build the client's scene: engine parameters, table, hand."""

@@ -175,6 +175,9 @@ def test_physics_labels_keys_nan_rows_and_reproducible(worlds, box, gripper):
         physics_labels(box, grasps, widths, gripper, cfg, np.random.default_rng(0), world=w)
     with pytest.raises(PhysicsError, match="grasps_T"):
         physics_labels(box, grasps[:, :3], widths, gripper, cfg, np.random.default_rng(0), world=world)
+    # Without a world a temporary one is made (and closed): same labels.
+    c = physics_labels(box, grasps[:2], widths[:2], gripper, small, np.random.default_rng(3))
+    np.testing.assert_array_equal(c["physics/success_rate"], a["physics/success_rate"][:2])
 
 
 # --- object model ----------------------------------------------------------------------------------------
