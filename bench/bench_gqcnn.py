@@ -12,7 +12,9 @@ of ``configs/train/gqcnn.yaml`` is built with random weights.
 from __future__ import annotations
 
 import argparse
+import io
 import json
+import os
 import resource
 import sys
 import tempfile
@@ -20,8 +22,10 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import numpy as np
-import torch
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as models/__init__.py does, before torch is imported
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -50,14 +54,27 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+CPU_TIMES: dict[int, float] = {}  # id of the last best_of call -> fastest process CPU time (s)
+
+
 def best_of(fn: Callable[[], object], repeats: int) -> float:
-    """Fastest wall time (s) of ``repeats`` calls."""
-    times = []
+    """Fastest wall time (s) of ``repeats`` calls; the fastest process CPU time goes to ``CPU_TIMES[0]``.
+
+    On a shared machine the wall time includes waiting for other processes; for single-threaded work the CPU
+    time is what the same work costs on an idle core.
+    """
+    walls, cpus = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        walls.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
+    CPU_TIMES[0] = min(cpus)
+    return min(walls)
+
+
+def _nullfile() -> io.StringIO:
+    return io.StringIO("n/a n/a n/a")
 
 
 def peak_rss_mb() -> float:
@@ -100,11 +117,13 @@ def bench_inference(model: GQCNN, args: argparse.Namespace) -> dict:
         torch.set_num_threads(threads)
         model.predict(crops[: args.batch], depth[: args.batch], batch_size=args.batch)  # warm up
         t = best_of(lambda: model.predict(crops, depth, batch_size=args.batch), args.repeats)
-        out[f"threads_{threads}"] = {"crops_per_s": args.crops / t, "ms_per_batch": 1e3 * t / (args.crops / args.batch)}
+        out[f"threads_{threads}"] = {"crops_per_s": args.crops / t, "ms_per_batch": 1e3 * t / (args.crops / args.batch),
+                                     "crops_per_cpu_s": args.crops / CPU_TIMES[0]}
     torch.set_num_threads(1)
     n1 = min(512, args.crops)
     t1 = best_of(lambda: model.predict(crops[:n1], depth[:n1], batch_size=1), max(1, args.repeats - 1))
-    out["batch1_threads_1"] = {"crops_per_s": n1 / t1, "ms_per_batch": 1e3 * t1 / n1}
+    out["batch1_threads_1"] = {"crops_per_s": n1 / t1, "ms_per_batch": 1e3 * t1 / n1,
+                               "crops_per_cpu_s": n1 / CPU_TIMES[0]}
     out["batched_vs_batch1_ratio"] = out["threads_1"]["crops_per_s"] / out["batch1_threads_1"]["crops_per_s"]
     return out
 
@@ -145,10 +164,12 @@ def bench_loading(root: Path, args: argparse.Namespace) -> dict:
         epochs = iter(range(10**6))  # a new epoch (new shuffle) each repeat
         t = best_of(lambda ds=ds, epochs=epochs: epoch(ds, next(epochs)), args.repeats)
         out[f"{name}_crops_per_s"] = sp.n / t
+        out[f"{name}_crops_per_cpu_s"] = sp.n / CPU_TIMES[0]
     naive = _NaiveRows(mem.crops, mem.depths, mem.y)
     loader = torch.utils.data.DataLoader(naive, batch_size=args.train_batch, shuffle=True)
     t = best_of(lambda: sum(int(b[2].shape[0]) for b in loader), 1)
     out["naive_rows_crops_per_s"] = mem.n / t
+    out["naive_rows_crops_per_cpu_s"] = mem.n / CPU_TIMES[0]
     out["stream_vs_naive_ratio"] = out["stream_crops_per_s"] / out["naive_rows_crops_per_s"]
     return out
 
@@ -185,7 +206,13 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"[target >= {TARGET_LOAD:,.0f}: {'met' if load['stream_crops_per_s'] >= TARGET_LOAD else 'NOT met'}], "
           f"from RAM {load['memory_crops_per_s']:,.0f} crops/s; naive per-row Dataset "
           f"{load['naive_rows_crops_per_s']:,.0f} crops/s; streamed / naive = {load['stream_vs_naive_ratio']:.1f}x")
-    print(f"peak RSS {res['peak_rss_mb']:.0f} MB")
+    print(f"per CPU-second (what an idle core would do; wall figures above include waiting on a shared machine): "
+          f"inference 1 thread {i1['crops_per_cpu_s']:,.0f}, batch size 1 {b1['crops_per_cpu_s']:,.0f}; loading "
+          f"streamed {load['stream_crops_per_cpu_s']:,.0f}, RAM {load['memory_crops_per_cpu_s']:,.0f}, naive "
+          f"{load['naive_rows_crops_per_cpu_s']:,.0f} crops/s")
+    with open("/proc/loadavg") if Path("/proc/loadavg").is_file() else _nullfile() as fh:
+        res["loadavg"] = fh.read().split()[:3]
+    print(f"peak RSS {res['peak_rss_mb']:.0f} MB; load average {' '.join(res['loadavg'])} on {os.cpu_count()} CPUs")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
     return 0

@@ -42,7 +42,7 @@ GQCNN_NAME = "gqcnn"
 
 
 def _default_labels() -> dict[str, LabelConfig]:
-    return {"analytic": LabelConfig(rules={"analytic/robust_epsilon": {">": 0.002}}),
+    return {"analytic": LabelConfig(rules={"analytic/robust_epsilon": {">": 0.00025}}),
             "physics": LabelConfig(rules={"physics/success_rate": {">=": 0.5}})}
 
 
@@ -77,7 +77,7 @@ class Config:
     primary_label: str = "analytic"
     threshold: float = 0.5
     analytic_score: str = "analytic/robust_epsilon"
-    analytic_threshold: float = 0.002
+    analytic_threshold: float = 0.00025
     spearman_keys: tuple[str, ...] = ("analytic/robust_epsilon", "physics/success_rate")
     reliability_bins: int = 10
     batch_size: int = 2048

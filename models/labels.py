@@ -6,7 +6,7 @@ computed). A :class:`LabelConfig` turns those columns into one binary label at t
     label:
       combine: all                      # all | any
       rules:
-        analytic/robust_epsilon: {">": 0.002}
+        analytic/robust_epsilon: {">": 0.00025}
         physics/success_rate: {">=": 0.5}
 
 Each ``(key, op, threshold)`` is one condition; conditions are combined with ``all`` (and) or ``any`` (or).
@@ -72,7 +72,7 @@ class LabelConfig:
     """
 
     rules: dict[str, dict[str, float]] = field(
-        default_factory=lambda: {"analytic/robust_epsilon": {">": 0.002}})
+        default_factory=lambda: {"analytic/robust_epsilon": {">": 0.00025}})
     combine: Literal["all", "any"] = "all"
     nan_policy: Literal["strict", "kleene"] = "strict"
 
@@ -163,6 +163,6 @@ def apply_label(columns: Mapping[str, np.ndarray], cfg: LabelConfig, *, where: s
 
 
 def describe_label(cfg: LabelConfig) -> str:
-    """Human-readable form, e.g. ``analytic/robust_epsilon > 0.002 and physics/success_rate >= 0.5``."""
+    """Human-readable form, e.g. ``analytic/robust_epsilon > 0.00025 and physics/success_rate >= 0.5``."""
     joiner = " and " if cfg.combine == "all" else " or "
     return joiner.join(f"{c.removeprefix('label/')} {op} {thr:g}" for c, op, thr in cfg.conditions())

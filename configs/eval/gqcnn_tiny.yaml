@@ -7,14 +7,14 @@ out: runs/gqcnn_tiny_eval
 labels:
   analytic:
     rules:
-      analytic/robust_epsilon: {">": 0.002}
+      analytic/robust_epsilon: {">": 0.00025}
   physics:
     rules:
       physics/success_rate: {">=": 0.5}
 primary_label: analytic
 threshold: 0.5
 analytic_score: analytic/robust_epsilon
-analytic_threshold: 0.002
+analytic_threshold: 0.00025
 spearman_keys: [analytic/robust_epsilon, physics/success_rate]
 reliability_bins: 10
 threads: 2

@@ -9,7 +9,7 @@ data:
   label:
     combine: all
     rules:
-      analytic/robust_epsilon: {">": 0.002}
+      analytic/robust_epsilon: {">": 0.00025}
   balance: pos_weight
   augment:
     rotate_180: 0.5

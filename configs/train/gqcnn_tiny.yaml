@@ -9,7 +9,7 @@ data:
   label:
     combine: all
     rules:
-      analytic/robust_epsilon: {">": 0.002}
+      analytic/robust_epsilon: {">": 0.00025}
   balance: pos_weight
   augment:
     rotate_180: 0.5
@@ -34,7 +34,7 @@ trainer:
   early_stopping_patience: 5
   monitor: val/loss
   monitor_mode: min
-  threads: 2
+  threads: 1
   log_every_n_steps: 5
   progress_bar: true
   resume: true

@@ -67,7 +67,7 @@ def write_synthetic_image_dataset(root: str | Path, *, splits: tuple[str, ...] =
         for k in range(shards_per_object):
             m = crops_per_shard
             crops, depth, pos = synthetic_crops(rng, m, im_size)
-            eps = np.where(pos, rng.uniform(0.003, 0.01, m), rng.uniform(0.0, 0.0015, m)).astype(np.float32)
+            eps = np.where(pos, rng.uniform(0.0003, 0.001, m), rng.uniform(0.0, 0.00015, m)).astype(np.float32)
             agree = rng.random(m) < 0.9
             success = np.where(pos == agree, rng.uniform(0.6, 1.0, m), rng.uniform(0.0, 0.4, m)).astype(np.float32)
             eps[rng.random(m) < nan_fraction] = np.nan

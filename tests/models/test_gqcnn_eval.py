@@ -92,7 +92,7 @@ def setup(tmp_path_factory):
     torch.manual_seed(0)
     model = GQCNN(GQCNNConfig(conv_channels=(4, 4, 8, 8), image_fc=16, pose_fc=4, merge_fc=16))
     model.set_stats(NormStats(crop_mean=0.02, crop_std=0.017, depth_mean=0.65, depth_std=0.09, n_crops=1))
-    label = {"rules": {"analytic/robust_epsilon": {">": 0.002}}, "combine": "all", "nan_policy": "strict"}
+    label = {"rules": {"analytic/robust_epsilon": {">": 0.00025}}, "combine": "all", "nan_policy": "strict"}
     ckpt = write_gqcnn_checkpoint(model, tmp / "m.ckpt", config={"data": {"root": str(root), "label": label}})
     return tmp, root, model, ckpt
 
@@ -114,20 +114,20 @@ def test_eval_report_values_and_files(setup):
     rows = _test_rows(root)
     eps, sr = rows["label/analytic/robust_epsilon"], rows["label/physics/success_rate"]
     assert rep["dataset"] == str(root) and rep["n_crops"] == 128 and rep["n_objects"] == 2
-    assert rep["trained_label"] == "analytic/robust_epsilon > 0.002"
+    assert rep["trained_label"] == "analytic/robust_epsilon > 0.00025"
     lab = rep["labels"]["analytic"]
     assert lab["available"] and lab["defined"] == np.isfinite(eps).sum() and lab["dropped_nan"] == np.isnan(eps).sum()
-    assert lab["positives"] == (eps > 0.002).sum()
+    assert lab["positives"] == (eps > 0.00025).sum()
     # the learned score against the analytic label equals a direct computation
     p = model.predict(rows["crop"], rows["grasp_depth"]).astype(np.float64)
     ok = np.isfinite(eps)
-    direct = metrics.binary_report(eps[ok] > 0.002, p[ok]).to_dict()
+    direct = metrics.binary_report(eps[ok] > 0.00025, p[ok]).to_dict()
     got = rep["predictors"]["gqcnn"]["analytic"]
     for k, v in direct.items():
         assert got[k] == pytest.approx(v), k
     # the analytic score against physics: robust epsilon as a score, thresholded at analytic_threshold, no ECE
     ok = np.isfinite(eps) & np.isfinite(sr)
-    direct = metrics.binary_report(sr[ok] >= 0.5, eps[ok], threshold=0.002, is_probability=False)
+    direct = metrics.binary_report(sr[ok] >= 0.5, eps[ok], threshold=0.00025, is_probability=False)
     got = rep["predictors"]["robust_epsilon"]["physics"]
     assert got["roc_auc"] == pytest.approx(direct.roc_auc) and got["accuracy"] == pytest.approx(direct.accuracy)
     assert got["n"] == ok.sum() and got["ece"] is None

@@ -102,8 +102,8 @@ def test_scan_counts_drops_and_fits_stats(data_root):
     keep = np.isfinite(eps)
     assert sp.n_rows == eps.size == 4 * 2 * 64
     assert sp.n == keep.sum() and sp.summary()["dropped_nan"] == (~keep).sum() > 0
-    assert sp.n_pos == (eps[keep] > 0.002).sum()
-    np.testing.assert_array_equal(sp.y, (eps[keep] > 0.002).astype(np.float32))
+    assert sp.n_pos == (eps[keep] > 0.00025).sum()
+    np.testing.assert_array_equal(sp.y, (eps[keep] > 0.00025).astype(np.float32))
     assert sp.in_memory and sp.summary()["objects"] == 4
     crop, d = rows["crop"][keep], rows["grasp_depth"][keep]
     rel = np.where(crop > 0, crop, d[:, None, None]) - d[:, None, None]
@@ -190,7 +190,7 @@ def test_training_overfits_and_writes_outputs(run, data_root):
     eps = rows["label/analytic/robust_epsilon"]
     keep = np.isfinite(eps)
     p = model.predict(rows["crop"][keep], rows["grasp_depth"][keep])
-    train_acc = np.mean((p >= 0.5) == (eps[keep] > 0.002))
+    train_acc = np.mean((p >= 0.5) == (eps[keep] > 0.00025))
     assert train_acc >= 0.98
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["final"]["val/acc"] >= 0.9 and metrics["epochs"] == 8
@@ -202,7 +202,7 @@ def test_checkpoint_embeds_config_args_and_stats(run):
     ckpt = torch.load(best, map_location="cpu", weights_only=False)
     meta = ckpt["graspq"]
     assert meta["kind"] == "gqcnn" and meta["config"]["seed"] == 7
-    assert meta["config"]["data"]["label"]["rules"] == {"analytic/robust_epsilon": {">": 0.002}}
+    assert meta["config"]["data"]["label"]["rules"] == {"analytic/robust_epsilon": {">": 0.00025}}
     assert meta["model_args"]["conv_channels"] == [8, 8, 16, 16]
     metrics = json.loads((Path(cfg.out) / "metrics.json").read_text())
     assert meta["stats"] == metrics["data"]["stats"]
