@@ -14,6 +14,7 @@ weights (speed does not depend on the weights).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import resource
 import statistics
@@ -50,6 +51,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--points", type=int, default=1024)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--baseline-samples", type=int, default=10)
+    p.add_argument("--top-k", type=int, default=50, help="also time refining only the top-k scored samples")
     p.add_argument("--json", help="also write the figures to this JSON file")
     return p
 
@@ -74,6 +76,13 @@ def _models(args: argparse.Namespace) -> GraspSampler6DoF:
     return GraspSampler6DoF(GraspVAE(vae_cfg), GraspEvaluator(ev_cfg), vae_points=args.points,
                             evaluator_points=args.points, refine=RefineConfig(steps=args.steps),
                             max_width=gripper.max_opening)
+
+
+def reference_gflops(threads: int) -> float:
+    """GFLOP/s of a 512 x 512 float32 matrix product on ``threads`` threads (how fast this machine is right now)."""
+    a, b = torch.randn(512, 512), torch.randn(512, 512)
+    t = _median(lambda: a @ b, 20)
+    return 2 * 512**3 / t / 1e9
 
 
 def _median(fn: Callable[[], object], repeats: int) -> float:
@@ -125,6 +134,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     pts = box_cloud(args.points, rng)
     call = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps), args.repeats)
     plain = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=0), args.repeats)
+    full_refine = sampler.refine
+    sampler.refine = dataclasses.replace(full_refine, top_k=args.top_k)
+    top = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps), args.repeats)
+    sampler.refine = full_refine
     parts = _breakdown(sampler, pts, args.samples, args.steps, args.repeats)
     _unbatched(sampler, pts, 1, args.steps)  # warm-up
     base = _unbatched(sampler, pts, args.baseline_samples, args.steps) * args.samples / args.baseline_samples
@@ -132,6 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     res = {
         "threads": args.threads, "samples": args.samples, "refine_steps": args.steps, "points": args.points,
         "sample_call_s": call, "sample_no_refine_s": plain, "grasps_per_s": args.samples / call,
+        "sample_refine_top_k_s": top, "top_k": args.top_k, "reference_gflops": reference_gflops(args.threads),
         "unbatched_baseline_s": base, "speedup_vs_unbatched": base / call, "peak_rss_mb": peak_mb,
         "target_s": TARGET_S, "target_met": call <= TARGET_S, **parts,
         "vae_params": sum(p.numel() for p in sampler.vae.parameters()),
@@ -141,11 +155,14 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"cloud, {args.threads} thread(s)")
     print(f"  sample() call            {call * 1000:8.1f} ms  ({res['grasps_per_s']:.0f} grasps/s; target "
           f"<= {TARGET_S * 1000:.0f} ms: {'met' if res['target_met'] else 'NOT met'})")
+    print(f"  refining the top {args.top_k:<4d}    {top * 1000:8.1f} ms")
     print(f"  without refinement       {plain * 1000:8.1f} ms")
     for k, v in parts.items():
         print(f"    {k:<24s}{v * 1000:8.1f} ms")
     print(f"  unbatched baseline       {base * 1000:8.1f} ms  (x{res['speedup_vs_unbatched']:.1f} slower, measured on "
           f"{args.baseline_samples} grasps)")
+    print(f"  machine: 512^3 matmul at {res['reference_gflops']:.1f} GFLOP/s on {args.threads} thread(s) "
+          "(compare machines or load with this)")
     print(f"  peak RSS                 {peak_mb:8.1f} MB; params vae {res['vae_params']}, evaluator "
           f"{res['evaluator_params']}")
     if args.json:

@@ -7,9 +7,11 @@ together):
 
 * ``VAEGraspDataset``: positives only (drawn with replacement);
 * ``EvaluatorGraspDataset``: labelled positives, labelled negatives and HARD NEGATIVES made by perturbing
-  positives (:func:`perturb_grasps`) and keeping only perturbations farther than
+  positives (:func:`perturb_grasps`) and keeping a perturbation when it is farther than
   ``hard_negatives.min_distance`` (flip-aware mean control-point distance) from every labelled positive of the
-  view, i.e. beyond the tolerance within which the label may still hold.
+  view, i.e. beyond the tolerance within which the label may still hold, or (``collision_check``) when its
+  gripper collides with the object mesh (object file) or the table on the approach (a certain failure however
+  close it is). Nearby collision-free perturbations are ambiguous and dropped.
 
 Splits are object-wise, from the manifest. Draws use ``numpy.random.default_rng([seed, epoch, index])``: the same
 seed gives the same batches, and each epoch draws fresh grasps and augmentations (the DataModule's ``set_epoch``
@@ -18,7 +20,7 @@ is called by the LightningModules at the start of each training epoch; validatio
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -27,6 +29,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
+from dataset_gen.collision import CollisionChecker, CollisionConfig
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.storage import DatasetReader, open_dataset
 
@@ -44,6 +47,7 @@ __all__ = [
     "perturb_grasps",
     "hard_negatives",
     "load_views",
+    "load_collision_checkers",
     "VAEGraspDataset",
     "EvaluatorGraspDataset",
     "CloudDataModule",
@@ -69,12 +73,15 @@ class HardNegativeConfig:
         min_distance: A perturbed grasp is kept only if its flip-aware mean control-point distance to every
             labelled positive of the view exceeds this, m.
         tries: Perturbation rounds before giving up on a positive.
+        collision_check: Also keep perturbations closer than ``min_distance`` whose gripper collides with the
+            object or the table along the approach (``dataset_gen.collision``; loads the object meshes).
     """
 
-    translation: tuple[float, float] = (0.015, 0.04)
-    rotation_deg: tuple[float, float] = (20.0, 60.0)
+    translation: tuple[float, float] = (0.005, 0.04)
+    rotation_deg: tuple[float, float] = (10.0, 60.0)
     min_distance: float = 0.012
     tries: int = 4
+    collision_check: bool = True
 
     def __post_init__(self) -> None:
         if not (0 <= self.translation[0] <= self.translation[1]) or not (0 <= self.rotation_deg[0]
@@ -141,6 +148,7 @@ class CloudView:
         object_index: Object index in the manifest.
         T_cam_obj: (4, 4) object pose.
         shard: Shard path (for messages) and ``row``: view row inside it.
+        pose_index: Stable pose of the object in this view (``object/stable_poses`` row).
     """
 
     points: np.ndarray
@@ -152,6 +160,7 @@ class CloudView:
     T_cam_obj: np.ndarray
     shard: str
     row: int
+    pose_index: int = 0
 
     @property
     def positives(self) -> np.ndarray:
@@ -245,11 +254,20 @@ def perturb_grasps(T: np.ndarray, cfg: HardNegativeConfig, rng: np.random.Genera
 
 
 def hard_negatives(T_pos: np.ndarray, num: int, cfg: HardNegativeConfig, gripper: GripperSpec,
-                   rng: np.random.Generator) -> np.ndarray:
-    """Up to ``num`` perturbed positives lying farther than ``cfg.min_distance`` from every positive.
+                   rng: np.random.Generator, collides: Callable[[np.ndarray], np.ndarray] | None = None
+                   ) -> np.ndarray:
+    """Up to ``num`` perturbed positives that are certainly failures.
+
+    A perturbation is kept when it lies farther than ``cfg.min_distance`` from every positive, or when
+    ``collides`` (given) says its gripper hits something.
 
     Args:
         T_pos: (G, 4, 4) labelled positives of one view (G >= 1), m.
+        num: Hard negatives wanted.
+        cfg: Perturbation ranges and tolerance.
+        gripper: Gripper (control points).
+        rng: Random source.
+        collides: Optional (N, 4, 4) poses (same frame as ``T_pos``) -> (N,) bool collision test.
 
     Returns:
         (n, 4, 4) with n <= num (fewer only when ``cfg.tries`` rounds did not find enough).
@@ -260,10 +278,13 @@ def hard_negatives(T_pos: np.ndarray, num: int, cfg: HardNegativeConfig, gripper
         if need <= 0:
             break
         cand = perturb_grasps(T_pos[rng.integers(len(T_pos), size=2 * need)], cfg, rng)
-        far = control_point_distance(cand, T_pos, gripper).min(axis=1) > cfg.min_distance
-        keep = cand[far][:need]
-        found.append(keep)
-        need -= len(keep)
+        keep = control_point_distance(cand, T_pos, gripper).min(axis=1) > cfg.min_distance
+        if collides is not None and not keep.all():
+            near = np.flatnonzero(~keep)
+            keep[near] = collides(cand[near])
+        kept = cand[keep][:need]
+        found.append(kept)
+        need -= len(kept)
     return np.concatenate(found) if found else np.zeros((0, 4, 4))
 
 
@@ -296,8 +317,29 @@ def load_views(reader: DatasetReader, split: str, label: LabelConfig, *, min_poi
                 width=data["grasp_width"][sel].astype(np.float64), label=lab.y[sel], defined=lab.defined[sel],
                 object_index=int(data["view_object_index"][row]), T_cam_obj=data["T_cam_obj"][row],
                 shard=shard.path, row=row,
+                pose_index=int(data["view_pose_index"][row]) if "view_pose_index" in data else 0,
             ))
     return views
+
+
+def load_collision_checkers(reader: DatasetReader, object_indices: Sequence[int], gripper: GripperSpec
+                            ) -> dict[int, tuple[CollisionChecker, np.ndarray]]:
+    """Per object index: a collision checker on its mesh and its stable poses (P, 4, 4) ``T_table_obj``.
+
+    Raises:
+        CloudDataError: An object has no object file in the manifest.
+    """
+    from dataset_gen.objects import object_from_arrays
+
+    by_index = {s.object_index: s for s in reader.shards("object")}
+    out = {}
+    for i in sorted(set(object_indices)):
+        if i not in by_index:
+            raise CloudDataError(f"{reader.root}: object {i} has no object file (needed by hard_negatives."
+                                 "collision_check; set it to false to train without meshes)")
+        obj = object_from_arrays(reader.read(by_index[i]), f"object {i}")
+        out[i] = (CollisionChecker(obj, gripper, CollisionConfig()), np.asarray(obj.stable_poses))
+    return out
 
 
 def _centred_item(points: np.ndarray, T: np.ndarray, cfg: CloudDataConfig, rng: np.random.Generator,
@@ -350,9 +392,18 @@ class EvaluatorGraspDataset(_ViewDataset):
     (:data:`KIND_NEGATIVE`, :data:`KIND_POSITIVE`, :data:`KIND_HARD_NEGATIVE`)."""
 
     def __init__(self, views: Sequence[CloudView], cfg: CloudDataConfig, gripper: GripperSpec, seed: int,
-                 train: bool) -> None:
+                 train: bool, checkers: dict[int, tuple[CollisionChecker, np.ndarray]] | None = None) -> None:
         super().__init__([v for v in views if len(v.positives) or len(v.negatives)], cfg, seed, train)
         self.gripper = gripper
+        self.checkers = checkers or {}
+
+    def _collides(self, view: CloudView) -> Callable[[np.ndarray], np.ndarray] | None:
+        if view.object_index not in self.checkers:
+            return None
+        checker, poses = self.checkers[view.object_index]
+        T_obj_cam = np.linalg.inv(view.T_cam_obj)
+        T_table_obj = poses[min(view.pose_index, len(poses) - 1)]
+        return lambda T_cam: checker(T_obj_cam[None] @ T_cam, T_table_obj)
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = self.rng(index)
@@ -364,7 +415,8 @@ class EvaluatorGraspDataset(_ViewDataset):
         if not len(neg):
             n_hard = S - n_pos
         T_pos = view.T_cam_grasp[pos]
-        T_hard = hard_negatives(T_pos, n_hard, cfg.hard_negatives, self.gripper, rng) if n_hard else np.zeros((0, 4, 4))
+        T_hard = (hard_negatives(T_pos, n_hard, cfg.hard_negatives, self.gripper, rng, self._collides(view))
+                  if n_hard else np.zeros((0, 4, 4)))
         n_neg = S - n_pos - len(T_hard)
         if not len(neg):  # no labelled negatives: top up with positives rather than leave the item short
             n_pos, n_neg = S - len(T_hard), 0
@@ -406,7 +458,9 @@ class CloudDataModule:
         if self.mode == "vae":
             ds = VAEGraspDataset(views, self.cfg, self.seed, train)
         else:
-            ds = EvaluatorGraspDataset(views, self.cfg, self.gripper, self.seed, train)
+            checkers = (load_collision_checkers(self.reader, [v.object_index for v in views], self.gripper)
+                        if self.cfg.hard_negatives.collision_check else None)
+            ds = EvaluatorGraspDataset(views, self.cfg, self.gripper, self.seed, train, checkers)
         if len(ds) == 0:
             what = "positive grasps" if self.mode == "vae" else "labelled grasps"
             raise CloudDataError(f"{self.reader.root}: split {split!r} has no cloud view with {what} under the label "

@@ -23,12 +23,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from dataset_gen.gripper import GripperSpec
 
 from .losses import transform_points
-from .pointnet import PointNetConfig, SetAbstraction, SplitMLP, ball_query_from_distances, square_distance
+from .pointnet import (
+    PointNetConfig,
+    SetAbstraction,
+    SplitMLP,
+    ball_query_from_distances,
+    square_distance,
+)
 from .vae import mlp, module_state
 
 __all__ = ["EvaluatorModelConfig", "gripper_points", "EvaluatorCloud", "GraspEvaluator", "load_evaluator"]
@@ -89,12 +96,12 @@ class EvaluatorCloud:
 
     Attributes:
         xyz: (B, M, 3) object centroids of level L-1 (the gripper points' neighbours), m.
-        pre: (B, M, H) their first-layer projection in the level-L MLP.
+        table: (B, M, H) their level-L first-layer term ``W_f f + W_xyz xyz / gripper_radius``.
         obj_global: (B, G) object half of the global pooled feature.
     """
 
     xyz: torch.Tensor
-    pre: torch.Tensor
+    table: torch.Tensor
     obj_global: torch.Tensor
 
 
@@ -136,27 +143,35 @@ class GraspEvaluator(nn.Module):
         last = self.levels[-1](xyz, feats)
         last_feats = self._with_indicator(last.features, last.xyz.shape[:2], 0.0)
         obj_global = self.glob(last.xyz / self.cfg.length_scale, self.glob.first_features(last_feats)).amax(dim=1)
-        return EvaluatorCloud(xyz=xyz, pre=self.levels[-1].mlp.first_features(feats), obj_global=obj_global)
+        sa = self.levels[-1]
+        table = sa.mlp.first_features(feats) + F.linear(xyz / self.cfg.gripper_radius, sa.mlp.xyz.weight)
+        return EvaluatorCloud(xyz=xyz, table=table, obj_global=obj_global)
 
     def logits(self, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """Success logits (B, S) of grasps with rotations (B, S, 3, 3) and centres (B, S, 3) on cached clouds."""
+        """Success logits (B, S) of grasps with rotations (B, S, 3, 3) and centres (B, S, 3) on cached clouds.
+
+        The level-L first layer ``W_xyz (p_j - c_i) / r + b + W_f f_j`` is evaluated as ``table_j - (W_xyz c_i / r
+        - b)``, with ``table_j`` = ``W_f f_j + W_xyz p_j / r`` cached per cloud for object points and computed per
+        grasp for the gripper points, so the per-neighbour work is one row lookup and a subtraction.
+        """
         cfg, sa = self.cfg, self.levels[-1]
         B, S = t.shape[:2]
-        M, K, H = cloud.xyz.shape[1], self.num_gripper_points, cloud.pre.shape[-1]
+        M, K, H = cloud.xyz.shape[1], self.num_gripper_points, cloud.table.shape[-1]
+        r = cfg.gripper_radius
         gp = transform_points(R, t, self.gripper_xyz.to(t.dtype))  # (B, S, K, 3)
         d_obj = square_distance(gp.reshape(B, S * K, 3), cloud.xyz).reshape(B, S, K, M)
         d2 = torch.cat([d_obj, self.gripper_d2.to(t.dtype).expand(B, S, K, K)], dim=-1)
-        idx = ball_query_from_distances(d2, cfg.gripper_radius, cfg.gripper_nsample)  # (B, S, K, n) into M + K
+        idx = ball_query_from_distances(d2, r, cfg.gripper_nsample)  # (B, S, K, n) into [object M | gripper K]
         n = idx.shape[-1]
-        flat = idx.reshape(B, S, K * n, 1)
-        merged_xyz = torch.cat([cloud.xyz.unsqueeze(1).expand(B, S, M, 3), gp], dim=2)
-        neigh = torch.gather(merged_xyz, 2, flat.expand(B, S, K * n, 3)).reshape(B, S, K, n, 3)
-        rel = (neigh - gp.unsqueeze(3)) / cfg.gripper_radius
+        proj = F.linear(gp / r, sa.mlp.xyz.weight)  # (B, S, K, H): W_xyz gp / r
         grip_feat = self._with_indicator(torch.zeros(sa.mlp.feat.in_features - 1), (), 1.0)
-        grip_pre = sa.mlp.first_features(grip_feat.to(t.dtype))
-        merged_pre = torch.cat([cloud.pre.unsqueeze(1).expand(B, S, M, H), grip_pre.expand(B, S, K, H)], dim=2)
-        g_pre = torch.gather(merged_pre, 2, flat.expand(B, S, K * n, H)).reshape(B, S, K, n, H)
-        g = sa.mlp(rel, g_pre).amax(dim=3)  # (B, S, K, C)
+        grip_table = sa.mlp.first_features(grip_feat.to(t.dtype)) + proj  # zero features, indicator 1
+        table = torch.cat([cloud.table.reshape(B * M, H), grip_table.reshape(B * S * K, H)], dim=0)
+        obj_rows = idx + (torch.arange(B) * M).reshape(B, 1, 1, 1)
+        grip_rows = (idx - M) + B * M + (torch.arange(B * S) * K).reshape(B, S, 1, 1)
+        rows = torch.where(idx < M, obj_rows, grip_rows).reshape(-1)
+        h = table.index_select(0, rows).reshape(B, S, K, n, H) - (proj - sa.mlp.xyz.bias).unsqueeze(3)
+        g = sa.mlp.rest(h).amax(dim=3)  # (B, S, K, C)
         g = self._with_indicator(g, (B, S, K), 1.0)
         pooled = self.glob(gp / cfg.length_scale, self.glob.first_features(g)).amax(dim=2)  # (B, S, G)
         pooled = torch.maximum(pooled, cloud.obj_global.unsqueeze(1))

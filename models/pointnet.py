@@ -167,6 +167,9 @@ def ball_query_from_distances(d2: torch.Tensor, radius: float, k: int) -> torch.
 def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """Rows of ``x`` picked per batch element.
 
+    Implemented as one ``index_select`` on the flattened rows (with per-batch offsets), which on a CPU is far
+    faster than ``torch.gather`` with an index expanded over the channels.
+
     Args:
         x: (B, N, C).
         idx: (B, *S) int64 indices into N.
@@ -174,10 +177,10 @@ def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, *S, C).
     """
-    B = x.shape[0]
-    flat = idx.reshape(B, -1)
-    out = torch.gather(x, 1, flat.unsqueeze(-1).expand(-1, -1, x.shape[-1]))
-    return out.reshape(*idx.shape, x.shape[-1])
+    B, N, C = x.shape
+    offset = (torch.arange(B, device=idx.device) * N).reshape(B, *([1] * (idx.dim() - 1)))
+    out = x.reshape(B * N, C).index_select(0, (idx + offset).reshape(-1))
+    return out.reshape(*idx.shape, C)
 
 
 class SplitMLP(nn.Module):

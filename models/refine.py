@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import torch
@@ -44,6 +44,7 @@ class RefineConfig:
         sigma_rotation_deg: Metropolis: proposal std of the rotation angle per axis, degrees.
         temperature: Metropolis: acceptance temperature (1: plain MH on P(success)).
         keep_best: Return the best-scoring pose seen for each grasp.
+        top_k: Refine only the ``top_k`` best-scored grasps of each cloud (0: all); the others keep their pose.
     """
 
     method: Literal["gradient", "metropolis", "none"] = "gradient"
@@ -55,10 +56,13 @@ class RefineConfig:
     sigma_rotation_deg: float = 4.0
     temperature: float = 1.0
     keep_best: bool = True
+    top_k: int = 0
 
     def __post_init__(self) -> None:
         if self.steps < 0 or self.step_translation < 0 or self.step_rotation_deg < 0 or not 0 < self.decay <= 1:
             raise ValueError(f"refine: steps >= 0, step sizes >= 0 and 0 < decay <= 1 expected, got {self}")
+        if self.top_k < 0:
+            raise ValueError(f"refine.top_k: expected >= 0 (0: refine all), got {self.top_k}")
         if self.sigma_translation < 0 or self.sigma_rotation_deg < 0 or self.temperature <= 0:
             raise ValueError(f"refine: sigmas >= 0 and temperature > 0 expected, got {self}")
 
@@ -169,6 +173,9 @@ def refine_grasps(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Ten
         generator: Random source of Metropolis proposals.
     """
     method = "none" if cfg.steps == 0 else cfg.method
+    S = t.shape[1]
+    if method != "none" and 0 < cfg.top_k < S:
+        return _refine_top_k(evaluator, cloud, R, t, cfg, generator)
     history = []
     best_R = best_t = best = None
     for cur_R, cur_t, logit in REFINERS[method](evaluator, cloud, R, t, cfg, generator):
@@ -182,3 +189,19 @@ def refine_grasps(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Ten
         best = torch.maximum(best, logit)
     assert best_R is not None and best_t is not None and best is not None
     return RefineResult(best_R, best_t, best, torch.stack(history))
+
+
+def _refine_top_k(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
+                  cfg: RefineConfig, generator: torch.Generator | None) -> RefineResult:
+    """Refine the ``cfg.top_k`` best-scored grasps of each cloud; the others keep their pose and score."""
+    logit = evaluator.logits(cloud, R, t)
+    top = logit.topk(cfg.top_k, dim=1).indices  # (B, k)
+    pick = lambda x: torch.gather(x, 1, top.reshape(*top.shape, *[1] * (x.dim() - 2)).expand(  # noqa: E731
+        *top.shape, *x.shape[2:]))
+    sub = refine_grasps(evaluator, cloud, pick(R), pick(t), replace(cfg, top_k=0), generator)
+    R_out, t_out, logit_out = R.clone(), t.clone(), logit.clone()
+    rows = torch.arange(R.shape[0]).unsqueeze(1)
+    R_out[rows, top], t_out[rows, top], logit_out[rows, top] = sub.R, sub.t, sub.logit
+    history = logit.unsqueeze(0).repeat(sub.history.shape[0], 1, 1)
+    history[:, rows, top] = sub.history
+    return RefineResult(R_out, t_out, logit_out, history)

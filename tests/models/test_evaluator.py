@@ -133,3 +133,38 @@ def test_evaluator_items_mix_positives_hard_and_plain_negatives(tmp_path):
     assert not torch.equal(ds[0]["t"], item["t"])  # fresh draws each epoch
     with pytest.raises(ValueError, match="positive_fraction"):
         CloudDataConfig(positive_fraction=0.8, hard_negative_fraction=0.5)
+
+
+def test_near_perturbations_are_hard_negatives_only_when_they_collide(gripper, rng):
+    from tests.models.synth_cloud import object_grasps
+
+    T_pos, _ = object_grasps("box", (0.04, 0.06, 0.1), gripper, rng, 40)
+    cfg = HardNegativeConfig(translation=(0.002, 0.01), rotation_deg=(2, 8), min_distance=0.012)
+    always = hard_negatives(T_pos, 20, cfg, gripper, np.random.default_rng(1), collides=lambda T: np.ones(len(T), bool))
+    never = hard_negatives(T_pos, 20, cfg, gripper, np.random.default_rng(1), collides=lambda T: np.zeros(len(T), bool))
+    assert len(always) == 20 and np.all(control_point_distance(always, T_pos, gripper).min(1) <= 0.012)
+    assert len(never) == 0  # every perturbation is near a positive and collision-free: ambiguous, dropped
+
+
+def test_collision_checked_hard_negatives_collide_or_are_far(tmp_path):
+    from dataset_gen.storage import open_dataset
+    from models.cloud_data import load_collision_checkers
+
+    root = make_synthetic_dataset(tmp_path / "d", splits=("train",), num_points=128, views_per_pose=1)
+    # num_points = the cloud size: no resampling, so the item is centred on the view's own mean
+    cfg = CloudDataConfig(root=str(root), num_points=128, grasps_per_cloud=20, augment="none")
+    reader = open_dataset(root)
+    views = load_views(reader, "train", cfg.label)
+    checkers = load_collision_checkers(reader, [0], GripperSpec())
+    ds = EvaluatorGraspDataset(views, cfg, GripperSpec(), seed=0, train=False, checkers=checkers)
+    view, item = ds.views[0], ds[0]
+    hard = item["kind"].numpy() == 2
+    assert hard.sum() == 6
+    T = np.tile(np.eye(4), (int(hard.sum()), 1, 1))
+    T[:, :3, :3] = item["R"].numpy()[hard]
+    T[:, :3, 3] = item["t"].numpy()[hard] + view.points.astype(np.float64).mean(0)  # back to the camera frame
+    far = control_point_distance(T, view.T_cam_grasp[view.positives], GripperSpec()).min(1) > 0.012
+    checker, poses = checkers[0]
+    hit = checker(np.linalg.inv(view.T_cam_obj)[None] @ T, poses[view.pose_index])
+    assert np.all(far | hit)
+    assert (~far).any() or hit.any()  # with 0.5 cm perturbations allowed, some are near-but-colliding

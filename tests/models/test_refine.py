@@ -86,3 +86,20 @@ def test_zero_steps_or_none_only_score():
         assert torch.equal(res.R, R) and torch.equal(res.t, t) and res.history.shape == (1, 1, 4)
     with pytest.raises(ValueError, match="refine"):
         RefineConfig(decay=0.0)
+
+
+def test_top_k_refines_only_the_best_scored_grasps():
+    model = _random_evaluator(2)
+    pts = torch.rand(1, 128, 3) * 0.1 - 0.05
+    R = torch.tensor(Rotation.random(16, random_state=3).as_matrix(), dtype=torch.float32)[None]
+    t = torch.tensor(np.random.default_rng(3).normal(0, 0.02, (1, 16, 3)), dtype=torch.float32)
+    with torch.no_grad():
+        cloud = model.encode_cloud(pts)
+        before = model.logits(cloud, R, t)
+    res = refine_grasps(model, cloud, R, t, RefineConfig(steps=5, top_k=4))
+    top = set(before[0].topk(4).indices.tolist())
+    moved = {i for i in range(16) if not torch.equal(res.t[0, i], t[0, i])}
+    assert moved <= top and len(moved) >= 1
+    rest = [i for i in range(16) if i not in top]
+    assert torch.equal(res.logit[0, rest], before[0, rest]) and res.history.shape == (6, 1, 16)
+    assert torch.all(res.logit >= before - 1e-6)
