@@ -138,7 +138,7 @@ class DatasetConfig:
     shard_size: int = 2000
     summary_thresholds: dict[str, float] = field(default_factory=lambda: {
         "analytic/force_closure": 0.5,
-        "analytic/robust_epsilon": 0.002,
+        "analytic/robust_epsilon": 0.00025,  # ~ the median on pybullet_data objects (docs: epsilon scale)
         "analytic/p_force_closure": 0.5,
         "physics/success_rate": 0.5,
     })

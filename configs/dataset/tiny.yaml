@@ -1,4 +1,4 @@
-# Tiny dataset: a handful of real pybullet_data meshes and two primitives; < 2 min on 2 cores.
+# Tiny dataset: 8 real pybullet_data meshes and two primitives; about 2 min on 2 idle cores (--workers 2).
 # Used by the tests and `make demo`. Every key is documented in dataset_gen/job.py (DatasetConfig).
 name: tiny
 seed: 0
@@ -19,9 +19,9 @@ objects:
   skip_bad: true
 gripper: panda
 sampling:
-  num_grasps: 80       # 6-DoF antipodal grasps per object
+  num_grasps: 60       # 6-DoF antipodal grasps per object
 aligned:
-  per_pose: 40         # + top-down planar grasps per stable pose (the GQ-CNN's grasps)
+  per_pose: 30         # + top-down planar grasps per stable pose (the GQ-CNN's grasps)
   max_poses: 3
   friction: 0.5
 analytic:
@@ -31,7 +31,7 @@ analytic:
     num_samples: 10
 physics:
   mode: floating
-  num_trials: 2
+  num_trials: 1        # perturbed trials per grasp for physics/success_rate (plus the nominal trial)
 physics_labels:
   enabled: true
   max_grasps: 0
