@@ -89,24 +89,26 @@ def plot_grasps_3d(points: np.ndarray, panels: Sequence[tuple[str, np.ndarray, n
         path: PNG file.
     """
     plt = _pyplot()
-    fig = plt.figure(figsize=(5 * len(panels), 5))
+    fig = plt.figure(figsize=(4.5 * len(panels), 4.8))
     centre = points.mean(axis=0)
-    span = float(np.max(np.ptp(points, axis=0))) * 0.5 + 0.06
+    span = float(np.max(np.ptp(points, axis=0))) * 0.5 + 0.05
     for i, (title, T, width, success) in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), i + 1, projection="3d")
-        ax.scatter(points[:, 0], points[:, 1], points[:, 2], s=1, c="tab:blue", alpha=0.5)
+        ax.scatter(points[:, 0], points[:, 1], points[:, 2], s=2, c="tab:blue", alpha=0.4, depthshade=False)
         for Tg, w, ok in zip(T, width, success):
             seg = gripper_lines(gripper, float(w)) @ Tg[:3, :3].T + Tg[:3, 3]
             for a, b in seg:
-                ax.plot(*zip(a, b), color="tab:green" if ok else "tab:red", lw=1.2)
+                ax.plot(*zip(a, b), color="tab:green" if ok else "tab:red", lw=1.6)
         ax.set_xlim(centre[0] - span, centre[0] + span)
         ax.set_ylim(centre[1] - span, centre[1] + span)
         ax.set_zlim(centre[2] - span, centre[2] + span)
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("x")
-        ax.set_ylabel("y")
-        ax.set_zlabel("z")
-        ax.view_init(elev=-60, azim=-90)  # look roughly along the camera's +z (OpenCV: y down)
+        ax.set_box_aspect((1, 1, 1))
+        ax.set_xticklabels([])
+        ax.set_yticklabels([])
+        ax.set_zticklabels([])
+        ax.set_title(f"{title}\ncamera frame, seen from the camera side; green: success, red: failure", fontsize=8,
+                     pad=14)
+        ax.view_init(elev=-60, azim=-90)  # from the camera side, tilted: OpenCV y points down the screen
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
