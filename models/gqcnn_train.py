@@ -102,8 +102,7 @@ class GQCNNLitModule(L.LightningModule):
         y = torch.cat(self._val_y).numpy() > 0.5
         self._val_prob.clear()
         self._val_y.clear()
-        auc = roc_auc(y, prob)
-        self.log("val/auc", float(auc) if np.isfinite(auc) else 0.5, prog_bar=True)
+        self.log("val/auc", roc_auc(y, prob), prog_bar=True)  # NaN (not 0.5) when val holds one class only
         self.log("val/ece", expected_calibration_error(y, prob))
 
     def configure_optimizers(self) -> torch.optim.Optimizer:

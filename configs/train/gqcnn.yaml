@@ -3,7 +3,7 @@
 kind: gqcnn
 out: runs/gqcnn
 seed: 0
-max_minutes: 19.0
+max_minutes: 18.0
 data:
   root: data/default
   label:

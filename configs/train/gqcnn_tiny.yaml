@@ -24,14 +24,14 @@ model:
   image_fc: 64
   pose_fc: 16
   merge_fc: 64
-  dropout: 0.0
+  dropout: 0.2
   normalisation: grasp_depth
 trainer:
-  max_epochs: 15
+  max_epochs: 60
   batch_size: 64
   lr: 0.003
-  weight_decay: 0.0001
-  early_stopping_patience: 5
+  weight_decay: 0.01
+  early_stopping_patience: 15
   monitor: val/loss
   monitor_mode: min
   threads: 1
