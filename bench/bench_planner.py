@@ -50,25 +50,39 @@ def scenes(n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+QUALITY: dict[int, list[float]] = {}
+
+
 def time_plans(planner: GraspPlanner, data: list, repeats: int) -> np.ndarray:
-    """Seconds per ``plan`` call (one warm-up call first)."""
-    planner.plan(*data[0], top_k=5)
-    times = []
+    """Seconds per ``plan`` call (one warm-up call first); a PlanningError (no grasp) counts as a call.
+
+    The best grasp's quality of each call is kept in ``QUALITY[id(result)]`` for :func:`report`.
+    """
+    try:
+        planner.plan(*data[0], top_k=5)
+    except PlanningError:
+        pass
+    times, quality = [], []
     for _ in range(repeats):
         for depth, K in data:
             t0 = time.perf_counter()
             try:
-                planner.plan(depth, K, top_k=5)
+                g = planner.plan(depth, K, top_k=5)
+                quality.append(float(g.quality[0]) if len(g) else np.nan)
             except PlanningError:
-                pass
+                quality.append(np.nan)
             times.append(time.perf_counter() - t0)
-    return np.array(times)
+    out = np.array(times)
+    QUALITY[id(out)] = quality
+    return out
 
 
 def report(name: str, t: np.ndarray, shipped: np.ndarray | None = None) -> float:
     p50, p95 = np.percentile(t, [50, 95])
     ratio = f"  (this / shipped p50 = {p50 / np.percentile(shipped, 50):.2f})" if shipped is not None else ""
-    print(f"  {name:<38} p50 {1000 * p50:7.1f} ms   p95 {1000 * p95:7.1f} ms{ratio}")
+    q = np.array(QUALITY.get(id(t), []), dtype=float)
+    qs = f"  best quality {np.nanmean(q):.3f}" if len(q) and np.isfinite(q).any() else ""
+    print(f"  {name:<40} p50 {1000 * p50:7.1f} ms   p95 {1000 * p95:7.1f} ms{ratio}{qs}")
     return p95
 
 
@@ -101,7 +115,7 @@ def planar(args, data) -> None:
     report("variant: traced GQ-CNN (jit=True)", time_plans(traced, data, args.repeats), t)
     naive = GraspPlanner("planar", scorer=per_candidate(gqcnn_scorer(model, jit=False)), crop=planner.crop,
                          config=planner.config)
-    report("baseline: per-candidate scoring", time_plans(naive, data[:3], 1), t)
+    report("baseline: per-candidate scoring (3 scenes)", time_plans(naive, data[:3], 1), t)
     other = 2 if torch.get_num_threads() == 1 else 1
     threads = torch.get_num_threads()
     torch.set_num_threads(other)
@@ -140,9 +154,9 @@ def six_dof(args, data) -> None:
     base = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
                         gripper=planner.gripper, config=dataclasses.replace(cfg, refine_steps=0))
     report("baseline: no refinement", time_plans(base, data, args.repeats), t)
-    light = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
-                         gripper=planner.gripper, config=dataclasses.replace(cfg, num_samples_6dof=100, refine_steps=2))
-    report("variant: 100 samples, 2 refinement steps", time_plans(light, data, args.repeats), t)
+    heavy = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
+                         gripper=planner.gripper, config=dataclasses.replace(cfg, num_samples_6dof=200, refine_steps=5))
+    report("variant: 200 samples, 5 refinement steps", time_plans(heavy, data, args.repeats), t)
     print(f"  target p95 <= 500 ms: {'met' if p95 <= 0.5 else 'NOT met'}")
 
 

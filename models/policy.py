@@ -42,7 +42,7 @@ from .image_sampler import (
     segment_object,
     wrap_angle,
 )
-from .planning_types import PlannedGrasps, PlanningError, PlanningMode
+from .planning_types import PlannedGrasps, PlanningError, PlanningMode, check_inputs
 
 __all__ = [
     "PlannerConfig",
@@ -90,7 +90,8 @@ class PlannerConfig:
         nms_px: Planar grasps closer than this (centre, px) and ``nms_angle`` to a better one are dropped.
         nms_angle: Angle tolerance of that suppression, rad.
         nms_m: 6-DoF grasps whose centres are closer than this to a better one's are dropped, m.
-        num_samples_6dof: VAE samples per plan.
+        num_samples_6dof: VAE samples per plan (100 with 2 refinement steps keeps 6-DoF planning under 0.5 s on
+            2 cores; 200 x 5 takes ~1.2 s, see bench/bench_planner.py).
         refine_steps: Evaluator refinement steps of the 6-DoF sampler.
         cloud_points: Points fed to the 6-DoF models (None: the model's own size, else 1024).
         min_cloud_points: Fewer object points than this is no object (6-DoF mode).
@@ -116,8 +117,8 @@ class PlannerConfig:
     nms_px: float = 4.0
     nms_angle: float = 0.3
     nms_m: float = 0.01
-    num_samples_6dof: int = 200
-    refine_steps: int = 5
+    num_samples_6dof: int = 100
+    refine_steps: int = 2
     cloud_points: int | None = None
     min_cloud_points: int = 32
     table_clearance: float = -0.002
@@ -125,80 +126,6 @@ class PlannerConfig:
     max_depth: float = 20.0
     score_batch: int = 1024
     jit: bool = False
-
-
-# ---------------------------------------------------------------------------------------------
-# Input contract
-# ---------------------------------------------------------------------------------------------
-
-
-def check_inputs(depth: Any, K: Any, mask: Any = None, top_k: Any = 1, *, max_depth: float = 20.0
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Validate planner inputs and return clean copies.
-
-    Contract (each violation raises :class:`PlanningError` naming the argument):
-        depth: a 2-D float array (H, W >= 8), metres; 0 or NaN = no reading (DESIGN.md); +-inf or negative
-            values are errors, as are integer images (millimetres? divide by 1000), an image with no valid
-            reading, and readings beyond ``max_depth`` (probably millimetres).
-        K: (3, 3) finite, fx, fy > 0, last row (0, 0, 1), principal point inside the image.
-        mask: None or (H, W) bool / integer (non-zero = object) covering at least one valid reading.
-        top_k: integer >= 1.
-
-    Returns:
-        depth (H, W) float32 with missing readings as 0, K (3, 3) float64, mask (H, W) bool or None.
-    """
-    if not isinstance(depth, np.ndarray):
-        raise PlanningError(f"depth: expected a numpy array (H, W) of metres, got {type(depth).__name__}")
-    if depth.ndim != 2:
-        raise PlanningError(f"depth: expected a 2-D (H, W) image, got shape {depth.shape}")
-    if min(depth.shape) < 8:
-        raise PlanningError(f"depth: image too small ({depth.shape[0]} x {depth.shape[1]}), expected >= 8 x 8")
-    if not np.issubdtype(depth.dtype, np.floating):
-        hint = " (millimetres? divide by 1000)" if np.issubdtype(depth.dtype, np.integer) else ""
-        raise PlanningError(f"depth: expected float metres, got dtype {depth.dtype}{hint}")
-    d = depth.astype(np.float32)
-    if np.isinf(d).any():
-        raise PlanningError("depth: contains +-inf (use 0 or NaN for pixels without a reading)")
-    missing = np.isnan(d)
-    d[missing] = 0.0
-    if (d < 0).any():
-        raise PlanningError(f"depth: contains negative values (min {float(d.min()):.4g}); expected metres >= 0")
-    valid = d > 0
-    if not valid.any():
-        raise PlanningError("depth: no valid reading (every pixel is 0 or NaN)")
-    if float(d.max()) > max_depth:
-        raise PlanningError(f"depth: readings up to {float(d.max()):.4g} exceed {max_depth} m; expected metres "
-                            f"(millimetres? divide by 1000)")
-    try:
-        Km = np.asarray(K, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise PlanningError(f"K: expected a (3, 3) numeric intrinsics matrix, got {K!r}") from None
-    if Km.shape != (3, 3):
-        raise PlanningError(f"K: expected a (3, 3) intrinsics matrix, got shape {Km.shape}")
-    if not np.isfinite(Km).all():
-        raise PlanningError("K: contains NaN or inf")
-    if not (Km[0, 0] > 0 and Km[1, 1] > 0):
-        raise PlanningError(f"K: focal lengths must be positive, got fx={Km[0, 0]}, fy={Km[1, 1]}")
-    if not np.allclose(Km[2], [0.0, 0.0, 1.0]):
-        raise PlanningError(f"K: last row must be [0, 0, 1], got {Km[2].tolist()}")
-    h, w = d.shape
-    if not (0 <= Km[0, 2] <= w - 1 and 0 <= Km[1, 2] <= h - 1):
-        raise PlanningError(f"K: principal point ({Km[0, 2]:g}, {Km[1, 2]:g}) lies outside the {w} x {h} image "
-                            f"(intrinsics for another image size?)")
-    m = None
-    if mask is not None:
-        if not isinstance(mask, np.ndarray):
-            raise PlanningError(f"mask: expected a numpy array (H, W), got {type(mask).__name__}")
-        if mask.shape != d.shape:
-            raise PlanningError(f"mask: expected shape {d.shape} matching depth, got {mask.shape}")
-        if not (mask.dtype == bool or np.issubdtype(mask.dtype, np.integer)):
-            raise PlanningError(f"mask: expected bool or integer (non-zero = object), got dtype {mask.dtype}")
-        m = mask.astype(bool)
-        if not (m & valid).any():
-            raise PlanningError("mask: covers no pixel with a valid depth reading")
-    if isinstance(top_k, bool) or not isinstance(top_k, (int, np.integer)) or top_k < 1:
-        raise PlanningError(f"top_k: expected an integer >= 1, got {top_k!r}")
-    return d, Km, m
 
 
 # ---------------------------------------------------------------------------------------------
