@@ -17,10 +17,11 @@ data:
   jitter: 0.001
   positive_fraction: 0.4
   hard_negative_fraction: 0.3
-  hard_negatives:
-    translation: [0.015, 0.04]
-    rotation_deg: [20.0, 60.0]
-    min_distance: 0.012
+  hard_negatives:               # perturbed positives that are certain failures:
+    translation: [0.005, 0.04]  #   offsets, m
+    rotation_deg: [10.0, 60.0]  #   rotations about the grasp centre, deg
+    min_distance: 0.012         #   farther than this from every positive (control points, m) ...
+    collision_check: true       #   ... or colliding with the object mesh / table on the approach
 model:
   backbone:
     npoints: [128, 32]
