@@ -28,3 +28,42 @@ def task_module(table: dict[str, str], kind: object, where: str) -> ModuleType:
     if kind not in table:
         raise ValueError(f"{where}: unknown or missing 'kind' {kind!r}; expected one of {sorted(table)}")
     return importlib.import_module(table[str(kind)])
+
+
+
+def make_task_parser(prog: str, description: str):
+    """Argument parser shared by ``train.py`` and ``eval.py``."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog=prog, description=description)
+    p.add_argument("--config", required=True, help="YAML config (configs/<stage>/*.yaml)")
+    p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. trainer.max_epochs=3 out=runs/x")
+    p.add_argument("--debug", action="store_true", help="show full tracebacks")
+    return p
+
+
+def run_task_cli(table: dict[str, str], func_name: str, parser, argv: list[str] | None = None) -> int:
+    """The shared body of ``train.py`` and ``eval.py``: config + overrides -> task ``Config`` -> ``func_name(cfg)``.
+
+    Returns:
+        0 on success, 2 on a bad config or input (one line on stderr; ``--debug`` shows the traceback).
+    """
+    import logging
+    import sys
+
+    from dataset_gen.config import apply_overrides, from_dict, load_yaml
+
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        data = apply_overrides(load_yaml(args.config), args.overrides)
+        module = task_module(table, data.get("kind"), args.config)
+        cfg = from_dict(module.Config, data, where=args.config)
+        result = getattr(module, func_name)(cfg)
+    except (ValueError, FileNotFoundError) as exc:
+        if args.debug:
+            raise
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{parser.prog}: done: {result}")
+    return 0

@@ -1,0 +1,40 @@
+"""train.py / eval.py: dispatch by kind, one-line errors, non-zero exit codes."""
+
+import eval as eval_cli
+import train as train_cli
+
+
+def test_missing_config_and_unknown_kind(tmp_path, capsys):
+    assert train_cli.main(["--config", str(tmp_path / "nope.yaml")]) == 2
+    assert "config file not found" in capsys.readouterr().err
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("kind: resnet\n")
+    assert train_cli.main(["--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown or missing 'kind' 'resnet'" in err and "evaluator" in err and "gqcnn" in err
+    assert eval_cli.main(["--config", str(cfg)]) == 2
+    assert "policy" in capsys.readouterr().err
+
+
+def test_unknown_keys_and_bad_overrides_name_the_file(capsys):
+    assert eval_cli.main(["--config", "configs/eval/gqcnn_tiny.yaml", "bogus=1"]) == 2
+    err = capsys.readouterr().err
+    assert "configs/eval/gqcnn_tiny.yaml" in err and "unknown key(s) ['bogus']" in err
+    assert train_cli.main(["--config", "configs/train/gqcnn_tiny.yaml", "trainer.max_epochs=many"]) == 2
+    assert "trainer.max_epochs: expected an integer" in capsys.readouterr().err
+
+
+def test_every_shipped_config_parses():
+    """Each config under configs/ builds its typed Config (unknown keys would fail here)."""
+    from pathlib import Path
+
+    from dataset_gen.config import from_dict, load_yaml
+    from dataset_gen.job import DatasetConfig
+    from models.registry import EVAL_TASKS, TRAIN_TASKS, task_module
+
+    for path in sorted(Path("configs/dataset").glob("*.yaml")):
+        from_dict(DatasetConfig, load_yaml(path), where=str(path))
+    for table, folder in ((TRAIN_TASKS, "train"), (EVAL_TASKS, "eval")):
+        for path in sorted(Path(f"configs/{folder}").glob("*.yaml")):
+            data = load_yaml(path)
+            from_dict(task_module(table, data.get("kind"), str(path)).Config, data, where=str(path))
