@@ -84,22 +84,25 @@ def load_jobs(n_objects: int, n_grasps: int, gripper: GripperSpec, seed: int, mo
     return jobs
 
 
-def run(world: PhysicsWorld, jobs, n: int):
-    """Run n trials cycling through jobs; returns (outcomes (n,) int, steps, cpu s, wall s)."""
+def run(world: PhysicsWorld, jobs, n: int, rss_every: int = 0):
+    """Run n trials cycling through jobs; returns (outcomes (n,) int, steps, cpu s, wall s, [(trial, RSS MB)])."""
     out = np.empty(n, dtype=int)
     steps = 0
+    rss = [(0, rss_mb())]
     t, w = time.process_time(), time.perf_counter()
     for k in range(n):
         obj, T, width = jobs[k % len(jobs)]
         r = world.run_trial(obj, T, width)
         out[k] = int(r.reason)
         steps += r.sim_steps
-    return out, steps, time.process_time() - t, time.perf_counter() - w
+        if rss_every and (k + 1) % rss_every == 0:
+            rss.append((k + 1, rss_mb()))
+    return out, steps, time.process_time() - t, time.perf_counter() - w, rss
 
 
-def _line(name: str, n: int, cpu: float, wall: float, default_cpu: float | None = None) -> str:
-    """One timing line; with ``default_cpu`` (same n) also how many times faster the default is."""
-    ratio = "" if default_cpu is None else f"   default is {cpu / default_cpu:.2f}x faster"
+def _line(name: str, n: int, cpu: float, wall: float, default_per_trial: float | None = None) -> str:
+    """One timing line; with ``default_per_trial`` (CPU s) also how many times faster the default is."""
+    ratio = "" if default_per_trial is None else f"   default is {cpu / n / default_per_trial:.2f}x faster"
     return f"  {name:34s} {n / cpu:7.1f} trials/s  {1000 * cpu / n:7.2f} ms/trial (wall {1000 * wall / n:7.2f}){ratio}"
 
 
@@ -128,29 +131,30 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         with PhysicsWorld(cfg, gripper) as world:
             run(world, jobs, min(len(jobs), 20))  # warm-up: collision shapes into the client
-            rss0 = rss_mb()
-            out, steps, cpu, wall = run(world, jobs, args.trials)
-            rss1 = rss_mb()
+            out, steps, cpu, wall, rss = run(world, jobs, args.trials, rss_every=max(args.trials // 5, 1))
         print(f"  main run: {args.trials} consecutive trials in one world")
         print(_line("default (reuse, cached)", args.trials, cpu, wall))
         print(f"    {steps / args.trials:.0f} steps/trial, {steps / cpu:.0f} steps/s; outcomes: {reasons_text(out)}")
+        (_, rss0), (_, rss1) = rss[0], rss[-1]
         print(f"    RSS at start {rss0:.1f} MB, at end {rss1:.1f} MB ({rss1 - rss0:+.1f} MB over {args.trials} "
-              "trials)")
+              "trials); after trial " + ", ".join(f"{k}: {v:.1f}" for k, v in rss[1:]))
 
         nb = args.baseline_trials
         print(f"  baselines (first {nb} trials, same process):")
-        _, _, cpu_d, wall_d = run(world_ := PhysicsWorld(cfg, gripper), jobs, nb)
-        world_.close()
+        with PhysicsWorld(cfg, gripper) as w_d:
+            _, _, cpu_d, wall_d, _ = run(w_d, jobs, nb)
+        per_trial = cpu_d / nb
         print(_line("default", nb, cpu_d, wall_d))
         with PhysicsWorld(dataclasses.replace(cfg, reset="rebuild"), gripper) as w_rb:
-            out_rb, _, cpu, wall = run(w_rb, jobs, nb)
-        print(_line("rebuild (resetSimulation/trial)", nb, cpu, wall, cpu_d))
+            out_rb, _, cpu, wall, _ = run(w_rb, jobs, nb)
+        print(_line("rebuild (resetSimulation/trial)", nb, cpu, wall, per_trial))
         t, w = time.process_time(), time.perf_counter()
         out_rc = np.empty(nb, dtype=int)
         for k in range(nb):
             with PhysicsWorld(cfg, gripper) as w_rc:
                 out_rc[k] = int(w_rc.run_trial(*jobs[k % len(jobs)]).reason)
-        print(_line("reconnect (new client/trial)", nb, time.process_time() - t, time.perf_counter() - w, cpu_d))
+        print(_line("reconnect (new client/trial)", nb, time.process_time() - t, time.perf_counter() - w,
+                    per_trial))
         same = bool(np.array_equal(out_rb, out[:nb]) and np.array_equal(out_rc, out[:nb]))
         print(f"    outcomes identical across reuse / rebuild / reconnect: {same}")
         nc = args.nocache_trials
@@ -164,20 +168,20 @@ def main(argv: Sequence[str] | None = None) -> int:
                     with PhysicsWorld(nocache, gripper) as w_nc:
                         w_nc.run_trial(*jobs[(k * args.grasps) % len(jobs)])
             print(_line("no decomposition cache (V-HACD)", nc, time.process_time() - t, time.perf_counter() - w,
-                        cpu_d))
+                        per_trial))
 
         if args.reference > 0:
             sub = jobs[:: max(len(jobs) // args.reference, 1)][: args.reference]
             ref_cfg = dataclasses.replace(cfg, **REFERENCE)
             with PhysicsWorld(ref_cfg, gripper) as w_ref:
-                ref, _, cpu_ref, _ = run(w_ref, sub, len(sub))
+                ref, _, cpu_ref, _, _ = run(w_ref, sub, len(sub))
             print(f"  fidelity vs reference (1/1000 + 1/2000 s, 50 iterations; {len(sub)} grasps, "
                   f"{1000 * cpu_ref / len(sub):.0f} ms/trial): reference success {np.mean(ref == 0):.3f}")
             variants = [{}] + (json.loads(args.compare) if args.compare else [])
             for over in variants:
                 vcfg = from_dict(PhysicsConfig, {**dataclasses.asdict(cfg), **over})
                 with PhysicsWorld(vcfg, gripper) as w_v:
-                    res, steps_v, cpu_v, _ = run(w_v, sub, len(sub))
+                    res, steps_v, cpu_v, _, _ = run(w_v, sub, len(sub))
                 name = json.dumps(over) if over else "default"
                 print(f"    {name:44s} success {np.mean(res == 0):.3f}  same success/failure "
                       f"{np.mean((res == 0) == (ref == 0)):.3f}  same reason {np.mean(res == ref):.3f}  "

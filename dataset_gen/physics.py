@@ -40,10 +40,11 @@ Time steps: contact under a 70 N squeeze on 50 g objects is stiff. Calibrated ag
 (everything in contact) with 20 solver iterations agree with it on ~98% of the outcomes.
 
 Determinism: the same config, object, grasp and noise draw give bit-identical results whatever ran before in
-the world. ``reset="reuse"`` (default, faster) keeps the hand and table bodies, re-creates the object body from
-the client's cached collision shape and resets every state (Bullet sorts the overlapping pairs, so no history
-leaks in); ``reset="rebuild"`` clears the client (``resetSimulation``) and rebuilds the scene every trial. The
-two give identical results.
+the world. ``reset="reuse"`` (default, ~10% faster) keeps the hand and table bodies, re-creates the object body
+from the client's cached collision shape and resets every state (Bullet sorts the overlapping pairs, so no
+history leaks in), and rebuilds the scene every ``rebuild_every`` trials to give back what pybullet leaks per
+removed body; ``reset="rebuild"`` clears the client (``resetSimulation``) and rebuilds the scene every trial.
+Both give identical results.
 """
 
 from __future__ import annotations
@@ -200,6 +201,9 @@ class PhysicsConfig:
         num_trials: Perturbed trials per grasp for ``physics/success_rate`` (0: NaN rate).
         noise: Perturbations of those trials.
         reset: How the world is reset between trials ("reuse" or "rebuild", see module docstring).
+        rebuild_every: "reuse" mode rebuilds the scene after this many trials anyway (0: never): pybullet leaks
+            ~1 KB per body created and removed, which only ``resetSimulation`` gives back. Results do not change
+            (reuse and rebuild are bit-identical).
         decomposition: Convex decomposition settings (cache folder included).
         max_cached_shapes: Object collision shapes kept in the client ("reuse" mode), LRU.
     """
@@ -244,6 +248,7 @@ class PhysicsConfig:
     num_trials: int = 5
     noise: PhysicsNoiseConfig = field(default_factory=PhysicsNoiseConfig)
     reset: Literal["reuse", "rebuild"] = "reuse"
+    rebuild_every: int = 250
     decomposition: DecompositionConfig = field(default_factory=DecompositionConfig)
     max_cached_shapes: int = 64
 
@@ -265,7 +270,7 @@ class PhysicsConfig:
         for name in ("time_step", "contact_time_step"):
             if getattr(self, name) > 0.02:
                 raise PhysicsError(f"physics.{name}: expected <= 0.02 s for stable contacts, got {getattr(self, name)}")
-        for name in ("solver_iterations", "num_trials", "shake_cycles", "max_cached_shapes"):
+        for name in ("solver_iterations", "num_trials", "shake_cycles", "max_cached_shapes", "rebuild_every"):
             v = getattr(self, name)
             if v < (1 if name in ("solver_iterations", "max_cached_shapes") else 0):
                 raise PhysicsError(f"physics.{name}: expected a non-negative integer, got {v!r}")
@@ -452,6 +457,7 @@ class PhysicsWorld:
         """(Re)build the client's scene: engine parameters, table, hand."""
         c, cfg = self.client, self.cfg
         c.resetSimulation()
+        self._since_rebuild = 0
         self._shapes.clear()
         self._visuals.clear()
         self._object_body = None
@@ -592,9 +598,10 @@ class PhysicsWorld:
         T_world_obj = _check_pose(T_table_obj, "T_table_obj").copy()
         pert = _draw_perturbation(T_obj_grasp, np.asarray(obj.center_mass, dtype=float), cfg.noise, cfg.mu, rng)
         T_obj_grasp = pert.T_obj_grasp
-        if cfg.reset == "rebuild":
+        if cfg.reset == "rebuild" or (cfg.rebuild_every and self._since_rebuild >= cfg.rebuild_every):
             self._build_static()
         self.trials_run += 1
+        self._since_rebuild += 1
         return _Trial(self, obj, T_obj_grasp, opening, near, T_world_obj, pert, record, record_size).execute()
 
 

@@ -152,6 +152,11 @@ def test_reuse_and_rebuild_resets_agree(box, gripper, tmp_path):
             world.run_trial(box, G_BESIDE, 0.03, T_table_obj=T_UPRIGHT)
             results.append(_fields(world.run_trial(box, G_CENTRED, 0.03, T_table_obj=T_UPRIGHT)))
     assert results[0] == results[1]
+    # Periodic rebuilds (which give back pybullet's per-body leak) do not change results either.
+    cfg = PhysicsConfig(mode="table", rebuild_every=1, decomposition=DecompositionConfig(cache_dir=str(tmp_path)))
+    with PhysicsWorld(cfg, gripper) as world:
+        again = [_fields(world.run_trial(box, G_CENTRED, 0.03, T_table_obj=T_UPRIGHT)) for _ in range(2)]
+    assert again == [results[0], results[0]]
 
 
 def test_physics_labels_keys_nan_rows_and_reproducible(worlds, box, gripper):
