@@ -49,9 +49,9 @@ class RefineConfig:
 
     method: Literal["gradient", "metropolis", "none"] = "gradient"
     steps: int = 10
-    step_translation: float = 0.004
-    step_rotation_deg: float = 4.0
-    decay: float = 0.85
+    step_translation: float = 0.002
+    step_rotation_deg: float = 2.0
+    decay: float = 0.9
     sigma_translation: float = 0.004
     sigma_rotation_deg: float = 4.0
     temperature: float = 1.0

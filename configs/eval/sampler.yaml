@@ -13,9 +13,9 @@ methods: [vae, vae_refined, random, antipodal]
 refine:
   method: gradient
   steps: 10
-  step_translation: 0.004
-  step_rotation_deg: 4.0
-  decay: 0.85
+  step_translation: 0.002        # first step, m (normalised gradient steps)
+  step_rotation_deg: 2.0         # first step, deg
+  decay: 0.9                     # step-size factor per step
 label:                          # analytic success of a sampled grasp (labels computed on the true mesh)
   rules:
     analytic/p_force_closure: {">=": 0.5}   # robust force closure under the label noise model
