@@ -7,8 +7,9 @@ indicator feature (0 = object, 1 = gripper), and the merged set goes through Poi
   cloud (their neighbourhoods ignore the gripper, which is what makes one cloud encoding serve many grasps);
 * every gripper point is a level-L centroid whose ball-query neighbourhood is taken in the MERGED set (object
   level L-1 centroids with their features and the other gripper points), through the same level-L shared MLP;
-* a global set abstraction pools object and gripper level-L points (indicator appended) into one vector; its
-  object half is also cached per cloud (max pooling splits over the two halves exactly);
+* a global set abstraction pools object and gripper level-L points (indicator appended); its object half is
+  cached per cloud (max pooling splits over the two halves exactly) and the halves are merged by a max
+  (``merge: max``, one pool over the merged set) or side by side (``merge: concat``, the default);
 * a small head gives the success logit.
 
 Positions are in the centred cloud frame, metres. Gripper points lie on the open gripper (``max_opening``):
@@ -20,6 +21,7 @@ wrist behind the palm and the grasp centre (:func:`gripper_points`). The point s
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import torch
@@ -54,6 +56,9 @@ class EvaluatorModelConfig:
         global_mlp: Widths of the global set abstraction.
         head: Hidden widths of the head.
         length_scale: Length unit for absolute positions, m.
+        merge: How the pooled object and gripper halves of the global set abstraction meet: "max" (one max
+            pool over the merged set, as in 6-DoF GraspNet) or "concat" (both pooled vectors side by side, so the
+            object half cannot mask the gripper half; more robust on small datasets).
     """
 
     backbone: PointNetConfig = field(default_factory=PointNetConfig)
@@ -64,6 +69,7 @@ class EvaluatorModelConfig:
     global_mlp: tuple[int, ...] = (128, 128)
     head: tuple[int, ...] = (128,)
     length_scale: float = 0.1
+    merge: Literal["max", "concat"] = "concat"
 
     def __post_init__(self) -> None:
         if len(self.backbone.npoints) < 2:
@@ -119,7 +125,8 @@ class GraspEvaluator(nn.Module):
             c = widths[-1]
         self.levels = nn.ModuleList(levels)
         self.glob = SplitMLP(c + 1, cfg.global_mlp)
-        self.head = mlp([cfg.global_mlp[-1], *cfg.head, 1])
+        width = cfg.global_mlp[-1] * (2 if cfg.merge == "concat" else 1)
+        self.head = mlp([width, *cfg.head, 1])
         pts = torch.as_tensor(gripper_points(cfg.gripper, cfg.finger_points), dtype=torch.float32)
         self.register_buffer("gripper_xyz", pts, persistent=False)
         self.register_buffer("gripper_d2", torch.cdist(pts, pts) ** 2, persistent=False)
@@ -174,7 +181,8 @@ class GraspEvaluator(nn.Module):
         g = sa.mlp.rest(h).amax(dim=3)  # (B, S, K, C)
         g = self._with_indicator(g, (B, S, K), 1.0)
         pooled = self.glob(gp / cfg.length_scale, self.glob.first_features(g)).amax(dim=2)  # (B, S, G)
-        pooled = torch.maximum(pooled, cloud.obj_global.unsqueeze(1))
+        obj = cloud.obj_global.unsqueeze(1).expand_as(pooled)
+        pooled = torch.maximum(pooled, obj) if cfg.merge == "max" else torch.cat([pooled, obj], dim=-1)
         return self.head(pooled).squeeze(-1)
 
     def forward(self, points: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
