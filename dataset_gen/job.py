@@ -402,15 +402,20 @@ def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
-        futures = [pool.submit(fn, *args) for args in calls]
-        try:
-            for fut in as_completed(futures):
-                yield fut.result()
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
+    futures = [pool.submit(fn, *args) for args in calls]
+    try:
+        for fut in as_completed(futures):
+            yield fut.result()
+    except BaseException:
+        # Ctrl-C / kill / a failed unit: stop at once. Finished units are already in the manifest; units in
+        # flight are redone by --resume (their files are only ever replaced atomically).
+        processes = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in processes:
+            proc.terminate()
+        raise
+    pool.shutdown(wait=True)
 
 
 def _ray_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]:
