@@ -211,7 +211,7 @@ def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) ->
             full = np.full(n, np.nan, dtype=np.float32)
             full[sel] = values
             labels[key] = full
-        physics_trials = int(len(sel) * max(1, cfg.physics.num_trials))
+        physics_trials = int(len(sel) * (1 + cfg.physics.num_trials))  # nominal + perturbed
         timings["physics"] = time.perf_counter() - t0
 
     arrays = dict(grasps.to_arrays())
