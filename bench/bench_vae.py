@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import resource
 import statistics
 import sys
@@ -85,13 +86,17 @@ def reference_gflops(threads: int) -> float:
     return 2 * 512**3 / t / 1e9
 
 
-def _median(fn: Callable[[], object], repeats: int) -> float:
+def _median(fn: Callable[[], object], repeats: int, cpu: list[float] | None = None) -> float:
+    """Median wall time of ``fn`` (after a warm-up); appends the median process CPU time to ``cpu`` if given."""
     fn()  # warm-up
-    times = []
+    times, cpu_times = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
+    if cpu is not None:
+        cpu.append(statistics.median(cpu_times))
     return statistics.median(times)
 
 
@@ -132,7 +137,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     sampler = _models(args)
     rng = np.random.default_rng(0)
     pts = box_cloud(args.points, rng)
-    call = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps), args.repeats)
+    cpu: list[float] = []
+    call = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps), args.repeats, cpu)
     plain = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=0), args.repeats)
     full_refine = sampler.refine
     sampler.refine = dataclasses.replace(full_refine, top_k=args.top_k)
@@ -144,7 +150,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     res = {
         "threads": args.threads, "samples": args.samples, "refine_steps": args.steps, "points": args.points,
-        "sample_call_s": call, "sample_no_refine_s": plain, "grasps_per_s": args.samples / call,
+        "sample_call_s": call, "sample_call_cpu_s": cpu[0], "load_average_1min": os.getloadavg()[0],
+        "sample_no_refine_s": plain, "grasps_per_s": args.samples / call,
         "sample_refine_top_k_s": top, "top_k": args.top_k, "reference_gflops": reference_gflops(args.threads),
         "unbatched_baseline_s": base, "speedup_vs_unbatched": base / call, "peak_rss_mb": peak_mb,
         "target_s": TARGET_S, "target_met": call <= TARGET_S, **parts,
@@ -155,6 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"cloud, {args.threads} thread(s)")
     print(f"  sample() call            {call * 1000:8.1f} ms  ({res['grasps_per_s']:.0f} grasps/s; target "
           f"<= {TARGET_S * 1000:.0f} ms: {'met' if res['target_met'] else 'NOT met'})")
+    print(f"  process CPU time         {cpu[0] * 1000:8.1f} ms  (on a loaded machine the 1-thread CPU time is close to "
+          f"the idle wall time; load average {res['load_average_1min']:.1f})")
     print(f"  refining the top {args.top_k:<4d}    {top * 1000:8.1f} ms")
     print(f"  without refinement       {plain * 1000:8.1f} ms")
     for k, v in parts.items():
