@@ -156,3 +156,30 @@ def read_checkpoint(path: str | Path, expected_kinds: tuple[str, ...] | None = N
     if expected_kinds is not None and meta["kind"] not in expected_kinds:
         raise CheckpointError(f"{path}: checkpoint is a {meta['kind']!r} model, expected one of {list(expected_kinds)}")
     return ckpt
+
+
+def module_state(checkpoint: dict, prefix: str = "model.") -> dict[str, torch.Tensor]:
+    """The ``nn.Module`` weights inside a Lightning checkpoint (keys under ``prefix``, prefix removed)."""
+    state = checkpoint.get("state_dict", {})
+    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+
+
+def load_module(path: str | Path, kind: str, model_cls: type, config_cls: type) -> tuple[torch.nn.Module, dict]:
+    """Rebuild ``model_cls(config_cls(**model_args))`` in eval mode from a checkpoint of ``kind`` alone.
+
+    Returns:
+        (model, graspq metadata dict with ``config``, ``model_args`` and ``stats``).
+
+    Raises:
+        CheckpointError: Missing/unreadable file, another model kind, or weights that do not fit the model args.
+    """
+    from dataset_gen.config import from_dict
+
+    ckpt = read_checkpoint(path, (kind,))
+    meta = ckpt["graspq"]
+    model = model_cls(from_dict(config_cls, meta["model_args"], where=f"{path}: model_args"))
+    try:
+        model.load_state_dict(module_state(ckpt))
+    except RuntimeError as exc:
+        raise CheckpointError(f"{path}: weights do not match the stored model_args ({exc})") from None
+    return model.eval(), meta

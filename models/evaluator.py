@@ -38,7 +38,7 @@ from .pointnet import (
     ball_query_from_distances,
     square_distance,
 )
-from .vae import mlp, module_state
+from .vae import mlp
 
 __all__ = ["EvaluatorModelConfig", "gripper_points", "EvaluatorCloud", "GraspEvaluator", "load_evaluator"]
 
@@ -199,18 +199,9 @@ def load_evaluator(path: str) -> tuple[GraspEvaluator, dict]:
     Raises:
         models.common.CheckpointError: Missing/unreadable file or another model kind.
     """
-    from dataset_gen.config import from_dict
+    from .common import load_module
 
-    from .common import CheckpointError, read_checkpoint
-
-    ckpt = read_checkpoint(path, ("evaluator",))
-    meta = ckpt["graspq"]
-    model = GraspEvaluator(from_dict(EvaluatorModelConfig, meta["model_args"], where=f"{path}: model_args"))
-    try:
-        model.load_state_dict(module_state(ckpt))
-    except RuntimeError as exc:
-        raise CheckpointError(f"{path}: weights do not match the stored model_args ({exc})") from None
-    return model.eval(), meta
+    return load_module(path, "evaluator", GraspEvaluator, EvaluatorModelConfig)
 
 
 def __getattr__(name: str):

@@ -14,19 +14,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-import lightning as L
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from dataset_gen.config import save_config, to_dict
+from dataset_gen.config import save_config
 from dataset_gen.gripper import GripperSpec
 
 from .cloud_data import KIND_HARD_NEGATIVE, CloudDataConfig, CloudDataModule
-from .common import TrainerConfig, attach_metadata, seed_everything, set_threads
+from .cloud_module import CloudTaskModule
+from .common import TrainerConfig, seed_everything, set_threads
 from .evaluator import EvaluatorModelConfig, GraspEvaluator
 from .metrics import roc_auc
-from .vae_train import cloud_stats, run_training
+from .vae_train import run_training
 
 log = logging.getLogger(__name__)
 
@@ -56,14 +56,14 @@ class Config:
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
 
 
-class EvaluatorModule(L.LightningModule):
+class EvaluatorModule(CloudTaskModule):
     """LightningModule around :class:`GraspEvaluator`."""
 
+    KIND = "evaluator"
+
     def __init__(self, cfg: Config, model_cfg: EvaluatorModelConfig) -> None:
-        super().__init__()
-        self.cfg, self.model_cfg = cfg, model_cfg
+        super().__init__(cfg, model_cfg)
         self.model = GraspEvaluator(model_cfg)
-        self.datamodule: CloudDataModule | None = None
         self._val: list[tuple[np.ndarray, np.ndarray]] = []
 
     def _step(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -94,17 +94,6 @@ class EvaluatorModule(L.LightningModule):
             s = np.concatenate([v[1] for v in self._val])
             self.log("val/auc", roc_auc(y, s))
         self._val.clear()
-
-    def on_train_epoch_start(self) -> None:
-        if self.datamodule is not None:
-            self.datamodule.set_epoch(self.current_epoch)
-
-    def configure_optimizers(self):
-        return torch.optim.AdamW(self.parameters(), lr=self.cfg.trainer.lr, weight_decay=self.cfg.trainer.weight_decay)
-
-    def on_save_checkpoint(self, checkpoint: dict) -> None:
-        attach_metadata(checkpoint, kind="evaluator", config=to_dict(self.cfg), model_args=to_dict(self.model_cfg),
-                        stats=cloud_stats(self.cfg.data))
 
 
 def train(cfg: Config) -> str:

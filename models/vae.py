@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
+from .common import module_state  # noqa: F401  (re-exported: models.vae.module_state)
 from .pointnet import PointLevel, PointNet2Backbone, PointNetConfig
 
 __all__ = [
@@ -217,12 +218,6 @@ class GraspVAE(nn.Module):
         return torch.randn((batch, num, self.cfg.latent_size), generator=generator)
 
 
-def module_state(checkpoint: dict, prefix: str = "model.") -> dict[str, torch.Tensor]:
-    """The ``nn.Module`` weights inside a Lightning checkpoint (keys under ``prefix``, prefix removed)."""
-    state = checkpoint.get("state_dict", {})
-    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
-
-
 def load_vae(path: str) -> tuple[GraspVAE, dict]:
     """Rebuild a :class:`GraspVAE` (eval mode) from a ``kind: vae`` checkpoint alone.
 
@@ -232,15 +227,6 @@ def load_vae(path: str) -> tuple[GraspVAE, dict]:
     Raises:
         models.common.CheckpointError: Missing/unreadable file or another model kind.
     """
-    from dataset_gen.config import from_dict
+    from .common import load_module
 
-    from .common import CheckpointError, read_checkpoint
-
-    ckpt = read_checkpoint(path, ("vae",))
-    meta = ckpt["graspq"]
-    model = GraspVAE(from_dict(VAEModelConfig, meta["model_args"], where=f"{path}: model_args"))
-    try:
-        model.load_state_dict(module_state(ckpt))
-    except RuntimeError as exc:
-        raise CheckpointError(f"{path}: weights do not match the stored model_args ({exc})") from None
-    return model.eval(), meta
+    return load_module(path, "vae", GraspVAE, VAEModelConfig)

@@ -17,16 +17,16 @@ import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-import lightning as L
 import torch
 
-from dataset_gen.config import save_config, to_dict
+from dataset_gen.config import save_config
 from dataset_gen.gripper import GripperSpec
 
 from .cloud_data import CloudDataConfig, CloudDataModule
-from .common import TrainerConfig, attach_metadata, build_trainer, resume_path, seed_everything, set_threads
+from .cloud_module import CloudTaskModule, cloud_stats
+from .common import TrainerConfig, build_trainer, resume_path, seed_everything, set_threads
 from .losses import KLSchedule, grasp_control_point_l1, kl_divergence, kl_weight
 from .vae import GraspVAE, VAEModelConfig
 
@@ -63,20 +63,14 @@ class Config:
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
 
 
-def cloud_stats(data: CloudDataConfig) -> dict[str, Any]:
-    """Normalisation stored in checkpoints: clouds centred on their mean, resampled to ``num_points``."""
-    return {"centring": "cloud_mean", "num_points": data.num_points, "min_points": data.min_points,
-            "frame": "camera axes, origin at the cloud mean, metres"}
-
-
-class VAEModule(L.LightningModule):
+class VAEModule(CloudTaskModule):
     """LightningModule around :class:`GraspVAE` (``model_cfg`` already carries the gripper's ``max_width``)."""
 
+    KIND = "vae"
+
     def __init__(self, cfg: Config, model_cfg: VAEModelConfig) -> None:
-        super().__init__()
-        self.cfg, self.model_cfg = cfg, model_cfg
+        super().__init__(cfg, model_cfg)
         self.model = GraspVAE(model_cfg)
-        self.datamodule: CloudDataModule | None = None
 
     def _losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         out = self.model(batch["points"], batch["R"], batch["t"], batch["width"])
@@ -113,17 +107,6 @@ class VAEModule(L.LightningModule):
         self.log_dict({"val/loss": parts["recon"] + self.cfg.kl.weight * parts["kl"], "val/recon": parts["recon"],
                        "val/kl": parts["kl"], "val/prior_min_cp": cover.mean()},
                       batch_size=batch["points"].shape[0], prog_bar=True)
-
-    def on_train_epoch_start(self) -> None:
-        if self.datamodule is not None:
-            self.datamodule.set_epoch(self.current_epoch)
-
-    def configure_optimizers(self):
-        return torch.optim.AdamW(self.parameters(), lr=self.cfg.trainer.lr, weight_decay=self.cfg.trainer.weight_decay)
-
-    def on_save_checkpoint(self, checkpoint: dict) -> None:
-        attach_metadata(checkpoint, kind="vae", config=to_dict(self.cfg), model_args=to_dict(self.model_cfg),
-                        stats=cloud_stats(self.cfg.data))
 
 
 def run_training(module, datamodule: CloudDataModule, trainer_cfg: TrainerConfig, out: Path) -> str:
