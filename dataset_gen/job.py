@@ -45,7 +45,7 @@ from .objects import (
 from .physics import PhysicsConfig
 from .render import CameraConfig, NoiseConfig
 from .sampling import SamplerConfig, sample_antipodal_grasps
-from .storage import Manifest, ShardRecord, StorageError, read_shard, write_shard
+from .storage import Manifest, ShardRecord, StorageError, read_shard, sha256_file, write_shard
 
 log = logging.getLogger(__name__)
 
@@ -482,10 +482,11 @@ def _load_state(out: Path, cfg_hash: str, resume: bool) -> JobState:
     job = m.stats.get("job", {})
     for rec in job.get("labelled", []):
         p = out / rec["shard"]["path"]
-        if p.is_file() and hashlib.sha256(p.read_bytes()).hexdigest() == rec["shard"]["sha256"]:
+        if p.is_file() and sha256_file(p) == rec["shard"]["sha256"]:
             state.labelled[rec["index"]] = rec
     for rec in job.get("rendered", []):
-        ok = all((out / s["path"]).is_file() for s in rec["shards"]) and rec["index"] in state.labelled
+        ok = rec["index"] in state.labelled and all(
+            (out / s["path"]).is_file() and sha256_file(out / s["path"]) == s["sha256"] for s in rec["shards"])
         if ok:
             state.rendered[rec["index"]] = rec
     state.skipped = {int(k): v for k, v in job.get("skipped", {}).items()}
