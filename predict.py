@@ -188,7 +188,7 @@ def load_mask(path: str | Path) -> np.ndarray:
 
 
 def grasps_json(grasps: Any) -> dict:
-    """``{"grasps": [...]}`` (best first) of a :class:`models.planning_types.PlannedGrasps`."""
+    """``{"grasps": [...]}`` (best first) of a :class:`models.planning.types.PlannedGrasps`."""
     return {"grasps": grasps.to_dicts()}
 
 
@@ -281,7 +281,7 @@ def _run(args: argparse.Namespace) -> int:
     import torch
 
     from dataset_gen.gripper import make_gripper
-    from models.policy import GraspPlanner, PlannerConfig
+    from models.planning.planner import GraspPlanner, PlannerConfig
 
     torch.set_num_threads(args.threads)
     depth = load_depth(args.depth)

@@ -32,10 +32,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from dataset_gen.config import from_dict, load_yaml  # noqa: E402
-from dataset_gen.storage import open_dataset  # noqa: E402
-from models.data import ImageAugmentConfig, ImageBatchDataset, scan_image_split  # noqa: E402
-from models.gqcnn import GQCNN, GQCNNConfig, NormStats  # noqa: E402
-from models.labels import LabelConfig  # noqa: E402
+from dataset_gen.job.storage import open_dataset  # noqa: E402
+from models.gqcnn.data import ImageAugmentConfig, ImageBatchDataset, scan_image_split  # noqa: E402
+from models.gqcnn.net import GQCNN, GQCNNConfig, NormStats  # noqa: E402
+from models.label_rules import LabelConfig  # noqa: E402
 
 TARGET_INFER = 5000.0
 TARGET_LOAD = 20000.0
@@ -94,7 +94,7 @@ def checkpoint_mb(model: GQCNN, args: argparse.Namespace, tmp: Path) -> tuple[fl
     """Size of a training checkpoint: the real file, or weights + metadata + AdamW state written like Lightning."""
     if args.checkpoint:
         return Path(args.checkpoint).stat().st_size / 1e6, "file"
-    from models.gqcnn_train import GQCNNLitModule
+    from models.gqcnn.train import GQCNNLitModule
 
     module = GQCNNLitModule(model, config=load_yaml(args.config))
     opt = module.configure_optimizers()

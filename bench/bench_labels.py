@@ -27,13 +27,13 @@ import numpy as np  # noqa: E402
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dataset_gen import quality  # noqa: E402
-from dataset_gen.contacts import ContactConfig, RayCaster, find_contacts  # noqa: E402
+from dataset_gen.analytic import quality  # noqa: E402
+from dataset_gen.analytic.contacts import ContactConfig, RayCaster, find_contacts  # noqa: E402
+from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels  # noqa: E402
+from dataset_gen.analytic.robust import RobustConfig, perturbed_poses, robust_epsilon  # noqa: E402
 from dataset_gen.gripper import GripperSpec  # noqa: E402
-from dataset_gen.labels import AnalyticLabelConfig, analytic_labels  # noqa: E402
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object  # noqa: E402
-from dataset_gen.robust import RobustConfig, perturbed_poses, robust_epsilon  # noqa: E402
-from dataset_gen.sampling import SamplerConfig, sample_antipodal_grasps  # noqa: E402
+from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps  # noqa: E402
 
 
 def make_parser() -> argparse.ArgumentParser:

@@ -33,13 +33,13 @@ import numpy as np  # noqa: E402
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dataset_gen import decompose  # noqa: E402
 from dataset_gen.config import from_dict  # noqa: E402
-from dataset_gen.decompose import DecompositionConfig  # noqa: E402
 from dataset_gen.gripper import GripperSpec  # noqa: E402
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object  # noqa: E402
-from dataset_gen.physics import FailureReason, PhysicsConfig, PhysicsWorld  # noqa: E402
-from dataset_gen.sampling import SamplerConfig, sample_antipodal_grasps  # noqa: E402
+from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps  # noqa: E402
+from dataset_gen.sim import decompose  # noqa: E402
+from dataset_gen.sim.decompose import DecompositionConfig  # noqa: E402
+from dataset_gen.sim.physics import FailureReason, PhysicsConfig, PhysicsWorld  # noqa: E402
 
 REFERENCE = {"time_step": 1 / 1000, "contact_time_step": 1 / 2000, "solver_iterations": 50}
 

@@ -1,6 +1,6 @@
 """Planner speed on 640 x 480 images: ``python bench/bench_planner.py [--gqcnn CKPT] [--vae CKPT --evaluator CKPT]``.
 
-Renders scenes of real objects on the table (dataset_gen.render), then times ``GraspPlanner.plan`` per image and
+Renders scenes of real objects on the table (dataset_gen.observe.render), then times ``GraspPlanner.plan`` per image and
 prints p50 / p95 (ms), plus ratios against baselines run in the same process:
 
 * planar: the shipped planner (antipodal sampling + batched GQ-CNN + CEM) vs the same without CEM, vs scoring each
@@ -26,9 +26,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, load_object_set  # noqa: E402
-from dataset_gen.render import CameraConfig, render_depth, sample_views  # noqa: E402
-from models.planning_types import PlanningError  # noqa: E402
-from models.policy import GraspPlanner, PlannerConfig, gqcnn_scorer  # noqa: E402
+from dataset_gen.observe.render import CameraConfig, render_depth, sample_views  # noqa: E402
+from models.planning.planner import GraspPlanner, PlannerConfig, gqcnn_scorer  # noqa: E402
+from models.planning.types import PlanningError  # noqa: E402
 
 
 def scenes(n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -92,7 +92,7 @@ def per_candidate(scorer):
 
 
 def planar(args, data) -> None:
-    from models.gqcnn import GQCNN, GQCNNConfig
+    from models.gqcnn.net import GQCNN, GQCNNConfig
 
     if args.gqcnn:
         planner = GraspPlanner.from_checkpoint(args.gqcnn, config=PlannerConfig())
@@ -131,13 +131,13 @@ def six_dof(args, data) -> None:
     else:
         import tempfile
 
-        from models.evaluator import EvaluatorModelConfig
-        from models.evaluator_train import Config as ECfg
-        from models.evaluator_train import EvaluatorModule
-        from models.vae import VAEModelConfig
-        from models.vae_train import Config as VCfg
-        from models.vae_train import VAEModule
-        from tests.models.test_policy import _save_module_checkpoint
+        from models.sixdof.evaluator import EvaluatorModelConfig
+        from models.sixdof.train_evaluator import Config as ECfg
+        from models.sixdof.train_evaluator import EvaluatorModule
+        from models.sixdof.train_vae import Config as VCfg
+        from models.sixdof.train_vae import VAEModule
+        from models.sixdof.vae import VAEModelConfig
+        from tests.models.planning.test_planner import _save_module_checkpoint
 
         torch.manual_seed(0)
         tmp = Path(tempfile.mkdtemp())

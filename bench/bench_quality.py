@@ -29,8 +29,8 @@ from scipy.spatial import ConvexHull, QhullError  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dataset_gen import quality  # noqa: E402
-from dataset_gen.wrench import ContactModel, wrench_points_batch  # noqa: E402
+from dataset_gen.analytic import quality  # noqa: E402
+from dataset_gen.analytic.wrench import ContactModel, wrench_points_batch  # noqa: E402
 
 MU = 0.5
 RHO = 0.05  # object size for torque_scale = 1 / rho

@@ -21,14 +21,7 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object  # noqa: E402
-from dataset_gen.observations import (  # noqa: E402
-    crop_grasps,
-    depth_to_points,
-    farthest_point_sampling,
-    planar_grasp_pose,
-    project_planar_grasps,
-)
-from dataset_gen.render import (  # noqa: E402
+from dataset_gen.observe.render import (  # noqa: E402
     DEFAULT_BACKEND,
     OBJECT_ID_START,
     RENDER_BACKENDS,
@@ -37,6 +30,13 @@ from dataset_gen.render import (  # noqa: E402
     apply_depth_noise,
     render_depth,
     sample_views,
+)
+from dataset_gen.observe.views import (  # noqa: E402
+    crop_grasps,
+    depth_to_points,
+    farthest_point_sampling,
+    planar_grasp_pose,
+    project_planar_grasps,
 )
 
 

@@ -2,9 +2,9 @@
 
 Run: ``python -m bench.report_physics`` (or ``python bench/report_physics.py``); ``--objects 4 --grasps 10`` for a
 short run. For ``--objects`` pybullet_data random_urdfs objects x ``--grasps`` antipodal grasps
-(:func:`dataset_gen.sampling.sample_antipodal_grasps`), computes the analytic labels
-(:func:`dataset_gen.labels.analytic_labels`: epsilon, robust epsilon, probability of force closure) and the
-physics labels (:func:`dataset_gen.physics.physics_labels`), then prints the physics success rates, the robust
+(:func:`dataset_gen.sample.antipodal.sample_antipodal_grasps`), computes the analytic labels
+(:func:`dataset_gen.analytic.labels.analytic_labels`: epsilon, robust epsilon, probability of force closure) and the
+physics labels (:func:`dataset_gen.sim.physics.physics_labels`), then prints the physics success rates, the robust
 epsilon distribution, and the ROC-AUC of each analytic label as a predictor of physics success, with a bootstrap
 95% interval over objects. Friction matches: analytic mu = ``PhysicsConfig.mu`` x pad friction (1.0).
 """
@@ -28,11 +28,11 @@ from scipy.stats import rankdata  # noqa: E402
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels  # noqa: E402
 from dataset_gen.gripper import GripperSpec  # noqa: E402
-from dataset_gen.labels import AnalyticLabelConfig, analytic_labels  # noqa: E402
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object  # noqa: E402
-from dataset_gen.physics import FailureReason, PhysicsConfig, PhysicsWorld, physics_labels  # noqa: E402
-from dataset_gen.sampling import SamplerConfig, sample_antipodal_grasps  # noqa: E402
+from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps  # noqa: E402
+from dataset_gen.sim.physics import FailureReason, PhysicsConfig, PhysicsWorld, physics_labels  # noqa: E402
 
 PREDICTORS = ("analytic/robust_epsilon", "analytic/epsilon", "analytic/p_force_closure")
 

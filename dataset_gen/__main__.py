@@ -12,7 +12,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from .config import ConfigError, apply_overrides, from_dict, load_yaml
+from dataset_gen.config import ConfigError, apply_overrides, from_dict, load_yaml
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -43,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if argv[:1] == ["inspect"]:
         args = make_inspect_parser().parse_args(argv[1:])
-        from .inspection import inspect_dataset
+        from dataset_gen.job.inspection import inspect_dataset
 
         try:
             for line in inspect_dataset(args.root, args.out, num_crops=args.num_crops, label=args.label):
@@ -54,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
     args = make_parser().parse_args(argv)
-    from .job import DatasetConfig, run_job, summary_lines
+    from dataset_gen.job.pipeline import DatasetConfig, run_job, summary_lines
 
     def _terminate(signum, frame):  # `kill PID` stops as cleanly as Ctrl-C
         raise KeyboardInterrupt

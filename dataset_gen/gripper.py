@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import ConfigError, from_dict
+from dataset_gen.config import ConfigError, from_dict
 
 __all__ = ["GripperSpec", "GRIPPER_PRESETS", "make_gripper", "GripperError"]
 

@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 import trimesh
 
-from .gripper import GripperSpec
+from dataset_gen.gripper import GripperSpec
 
 log = logging.getLogger(__name__)
 

@@ -11,15 +11,15 @@ import importlib
 from types import ModuleType
 
 TRAIN_TASKS: dict[str, str] = {
-    "gqcnn": "models.gqcnn_train",
-    "vae": "models.vae_train",
-    "evaluator": "models.evaluator_train",
+    "gqcnn": "models.gqcnn.train",
+    "vae": "models.sixdof.train_vae",
+    "evaluator": "models.sixdof.train_evaluator",
 }
 
 EVAL_TASKS: dict[str, str] = {
-    "gqcnn": "models.gqcnn_eval",
-    "sampler": "models.sampler_eval",
-    "policy": "models.policy_eval",
+    "gqcnn": "models.gqcnn.eval",
+    "sampler": "models.benchmark.sampler_eval",
+    "policy": "models.benchmark.policy_eval",
 }
 
 

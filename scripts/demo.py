@@ -33,10 +33,10 @@ def render_scene(dataset: Path, out: Path, seed: int = 0) -> tuple[Path, Path, P
     import cv2
 
     from dataset_gen.config import from_dict
-    from dataset_gen.job import DatasetConfig
+    from dataset_gen.job.pipeline import DatasetConfig
+    from dataset_gen.job.storage import open_dataset
     from dataset_gen.objects import object_from_arrays
-    from dataset_gen.render import OBJECT_ID_START, render_depth, sample_views
-    from dataset_gen.storage import open_dataset
+    from dataset_gen.observe.render import OBJECT_ID_START, render_depth, sample_views
 
     ds = open_dataset(dataset)
     cfg = from_dict(DatasetConfig, ds.manifest.config)

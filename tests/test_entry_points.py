@@ -29,7 +29,7 @@ def test_every_shipped_config_parses():
     from pathlib import Path
 
     from dataset_gen.config import from_dict, load_yaml
-    from dataset_gen.job import DatasetConfig
+    from dataset_gen.job.pipeline import DatasetConfig
     from models.registry import EVAL_TASKS, TRAIN_TASKS, task_module
 
     for path in sorted(Path("configs/dataset").glob("*.yaml")):

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import predict
-from tests.models.test_image_sampler import box_scene
-from tests.models.test_policy import write_fake_checkpoint, write_gqcnn_checkpoint
+from tests.models.planning.test_image_sampler import box_scene
+from tests.models.planning.test_planner import write_fake_checkpoint, write_gqcnn_checkpoint
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,5 @@
 # Default dataset: 60 pybullet_data random_urdfs objects (+ 4 primitives); <= 20 min on 2 cores (--workers 2).
-# Every key is documented in dataset_gen/job.py (DatasetConfig) and the modules it names.
+# Every key is documented in dataset_gen/job/pipeline.py (DatasetConfig) and the modules it names.
 name: default
 seed: 0
 objects:

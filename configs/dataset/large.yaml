@@ -1,5 +1,5 @@
 # Large dataset: all ~1000 pybullet_data random_urdfs objects. Hours on 2 cores; spread it with --workers N or --backend ray.
-# Every key is documented in dataset_gen/job.py (DatasetConfig) and the modules it names.
+# Every key is documented in dataset_gen/job/pipeline.py (DatasetConfig) and the modules it names.
 name: large
 seed: 0
 objects:

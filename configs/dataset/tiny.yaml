@@ -1,5 +1,5 @@
 # Tiny dataset: 8 real pybullet_data meshes and two primitives; about 2 min on 2 idle cores (--workers 2).
-# Used by the tests and `make demo`. Every key is documented in dataset_gen/job.py (DatasetConfig).
+# Used by the tests and `make demo`. Every key is documented in dataset_gen/job/pipeline.py (DatasetConfig).
 name: tiny
 seed: 0
 objects:

@@ -1,7 +1,7 @@
 # Closed-loop grasping benchmark on the default dataset's held-out (test) objects:
 #   python eval.py --config configs/eval/policy.yaml
 # Each trial renders one test object on the table in a random stable pose from a random view; every policy plans
-# on the same scene and its best grasp is executed in pybullet (table mode). Keys: models/policy_eval.py (Config).
+# on the same scene and its best grasp is executed in pybullet (table mode). Keys: models/benchmark/policy_eval.py (Config).
 kind: policy
 out: runs/eval_policy
 dataset: ""                     # empty: the dataset the first learned policy's checkpoint was trained on

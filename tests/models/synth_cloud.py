@@ -26,8 +26,8 @@ import trimesh
 from dataset_gen.config import to_dict
 from dataset_gen.grasps import grasp_poses
 from dataset_gen.gripper import GripperSpec
-from dataset_gen.observations import grasps_above_table
-from dataset_gen.storage import Manifest, ShardRecord, write_shard
+from dataset_gen.job.storage import Manifest, ShardRecord, write_shard
+from dataset_gen.observe.views import grasps_above_table
 
 __all__ = ["SHAPES", "make_synthetic_dataset", "object_grasps", "visible_cloud", "look_at", "one_thread"]
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dataset_gen.storage import Manifest, ShardRecord, write_shard
+from dataset_gen.job.storage import Manifest, ShardRecord, write_shard
 
 __all__ = ["write_synthetic_image_dataset", "synthetic_crops", "write_gqcnn_checkpoint"]
 
@@ -96,11 +96,11 @@ def write_synthetic_image_dataset(root: str | Path, *, splits: tuple[str, ...] =
 
 
 def write_gqcnn_checkpoint(model, path: str | Path, config: dict | None = None) -> Path:
-    """Save ``model`` (a :class:`models.gqcnn.GQCNN`) as a Lightning-style checkpoint through the training module's
+    """Save ``model`` (a :class:`models.gqcnn.net.GQCNN`) as a Lightning-style checkpoint through the training module's
     own ``on_save_checkpoint`` hook, without running a Trainer."""
     import torch
 
-    from models.gqcnn_train import GQCNNLitModule
+    from models.gqcnn.train import GQCNNLitModule
 
     module = GQCNNLitModule(model, config=config or {})
     ckpt = {"state_dict": module.state_dict()}

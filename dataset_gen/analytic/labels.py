@@ -1,0 +1,145 @@
+"""Analytic grasp labels of one object, computed once in its own frame (docs/interfaces.md label keys).
+
+Every label is a float32 array over the grasps, NaN where the grasp's contacts cannot be found (jaws closing on
+nothing, or starting inside the object): a failed grasp never looks like a zero-quality one. Contacts are always
+re-found from the grasp poses (so any pose batch can be labelled, e.g. from a learned sampler). Torques are taken
+about ``obj.center_mass`` and scaled by ``1 / obj.rho`` (rho = largest centre-of-mass to surface distance), so
+epsilon is comparable across object sizes.
+
+Keys:
+    analytic/epsilon          L1 epsilon (grasp wrench hull), soft fingers by default
+    analytic/epsilon_linf     L-inf epsilon (grasp wrench space)
+    analytic/robust_epsilon   Monte-Carlo mean epsilon under pose/friction/COM noise (:mod:`.robust`)
+    analytic/p_force_closure  fraction of the robust samples in force closure
+    analytic/min_friction     smallest mu on the friction grid giving closure (inf: none on the grid)
+    analytic/volume           6-D volume of the L1 wrench hull
+    analytic/force_closure    1.0 / 0.0 (from the L1 epsilon: > 0 iff in force closure)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from dataset_gen.analytic import quality
+from dataset_gen.analytic.contacts import ContactConfig, find_contacts, mesh_of
+from dataset_gen.analytic.robust import RobustConfig, robust_epsilon
+from dataset_gen.grasps import GraspBatch
+from dataset_gen.gripper import GripperSpec
+
+__all__ = ["AnalyticLabelConfig", "analytic_labels", "LABEL_KEYS"]
+
+LABEL_KEYS = (
+    "analytic/epsilon",
+    "analytic/epsilon_linf",
+    "analytic/robust_epsilon",
+    "analytic/p_force_closure",
+    "analytic/min_friction",
+    "analytic/volume",
+    "analytic/force_closure",
+)
+
+_EPSILON_KEYS = {"L1": "analytic/epsilon", "Linf": "analytic/epsilon_linf"}
+
+
+@dataclass(frozen=True)
+class AnalyticLabelConfig:
+    """Which analytic labels to compute and with which contact model.
+
+    Attributes:
+        friction: Coulomb mu of the nominal labels (and the robust mean unless robust.friction_mean is set).
+        soft_fingers: Soft-finger contacts (torsion about the normal), as a parallel jaw needs for closure.
+        num_cone_edges: Edges of the polyhedral friction cone.
+        torsion_radius: Soft contact radius, m.
+        norms: Epsilon norms to label ("L1" -> analytic/epsilon, "Linf" -> analytic/epsilon_linf).
+        robust: Robust epsilon noise model (None: skip analytic/robust_epsilon and analytic/p_force_closure).
+        friction_grid: Friction values of analytic/min_friction (empty: skip the label).
+        volume: Label analytic/volume.
+        contacts: How contacts are found from the poses.
+    """
+
+    friction: float = 0.5
+    soft_fingers: bool = True
+    num_cone_edges: int = 8
+    torsion_radius: float = 0.005
+    norms: tuple[Literal["L1", "Linf"], ...] = ("L1", "Linf")
+    robust: RobustConfig | None = field(default_factory=RobustConfig)
+    friction_grid: tuple[float, ...] = quality.DEFAULT_FRICTION_GRID
+    volume: bool = True
+    contacts: ContactConfig = field(default_factory=ContactConfig)
+
+    def __post_init__(self) -> None:
+        if self.friction < 0:
+            raise ValueError(f"labels.friction: expected >= 0, got {self.friction}")
+        unknown = sorted(set(self.norms) - set(_EPSILON_KEYS))
+        if unknown:
+            raise ValueError(f"labels.norms: unknown {unknown}; expected a subset of {sorted(_EPSILON_KEYS)}")
+
+
+def _poses_of(grasps: Any) -> np.ndarray:
+    return grasps.T_obj_grasp if isinstance(grasps, GraspBatch) else np.asarray(grasps, dtype=np.float64)
+
+
+def analytic_labels(obj: Any, grasps: GraspBatch | np.ndarray, gripper: GripperSpec,
+                    cfg: AnalyticLabelConfig | None = None, rng: np.random.Generator | None = None
+                    ) -> dict[str, np.ndarray]:
+    """Analytic labels of N grasps on one object (object frame).
+
+    Args:
+        obj: GraspableObject (mesh, center_mass, rho).
+        grasps: GraspBatch or (N, 4, 4) ``T_obj_grasp``.
+        gripper: Gripper spec.
+        cfg: AnalyticLabelConfig.
+        rng: Random generator for the robust labels (required when ``cfg.robust`` is set).
+
+    Returns:
+        {key: (N,) float32} for the keys selected by ``cfg`` (module docstring), NaN where contacts fail.
+    """
+    cfg = cfg or AnalyticLabelConfig()
+    mesh = mesh_of(obj)
+    T = _poses_of(grasps)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"grasps: expected a GraspBatch or (N, 4, 4) poses, got shape {T.shape}")
+    n = len(T)
+    com = np.asarray(obj.center_mass, dtype=np.float64)
+    scale = 1.0 / float(obj.rho)
+    model = {"soft_fingers": cfg.soft_fingers, "num_cone_edges": cfg.num_cone_edges,
+             "torsion_radius": cfg.torsion_radius, "center": com, "torque_scale": scale}
+    res = find_contacts(mesh, T, gripper, cfg.contacts)
+    ok = res.valid
+    p, nrm = res.points[ok], res.normals[ok]
+
+    def full(values: np.ndarray) -> np.ndarray:
+        out = np.full(n, np.nan, dtype=np.float32)
+        out[ok] = values
+        return out
+
+    labels: dict[str, np.ndarray] = {}
+    eps_l1 = None
+    for norm in cfg.norms:
+        eps = quality.epsilon_batch(p, nrm, cfg.friction, norm=norm, **model) if ok.any() else np.zeros(0)
+        labels[_EPSILON_KEYS[norm]] = full(eps)
+        if norm == "L1":
+            eps_l1 = eps
+    if eps_l1 is None:
+        closure = quality.force_closure_batch(p, nrm, cfg.friction, **model) if ok.any() else np.zeros(0, bool)
+    else:
+        closure = eps_l1 > 0
+    labels["analytic/force_closure"] = full(closure.astype(np.float32))
+    if cfg.volume:
+        labels["analytic/volume"] = full(quality.volume_batch(p, nrm, cfg.friction, **model) if ok.any()
+                                         else np.zeros(0))
+    if cfg.friction_grid:
+        mf = (quality.min_friction_for_closure_batch(p, nrm, grid=cfg.friction_grid, **model, method="hull")
+              if ok.any() else np.zeros(0))
+        labels["analytic/min_friction"] = full(mf)
+    if cfg.robust is not None:
+        rob = robust_epsilon(obj, T, gripper, cfg.robust, rng, friction=cfg.friction,
+                             soft_fingers=cfg.soft_fingers, num_cone_edges=cfg.num_cone_edges,
+                             torsion_radius=cfg.torsion_radius, center_mass=com, torque_scale=scale,
+                             contacts=cfg.contacts)
+        labels["analytic/robust_epsilon"] = rob.robust_epsilon.astype(np.float32)
+        labels["analytic/p_force_closure"] = rob.p_force_closure.astype(np.float32)
+    return {k: labels[k] for k in LABEL_KEYS if k in labels}

@@ -1,0 +1,666 @@
+"""The dataset generation job: objects -> grasps -> labels -> observations -> sharded datasets.
+
+Two stages, each a set of independent work units (one per object):
+
+1. ``label``: load the object, sample antipodal grasps, compute analytic and physics labels in the object
+   frame, write ``objects/obj_<i>.npz``.
+2. ``render``: for each stable pose and camera view, render depth + segmentation, write GQ-CNN crops
+   (``image/``) and partial clouds with camera-frame 6-DoF grasps (``cloud/``).
+
+Each unit's random stream derives from the global seed and the object id only, so any number of workers
+(or a Ray cluster) produces byte-identical shards. Finished units are recorded in the manifest as soon as
+they finish (atomic writes), so an interrupted job loses nothing already written and ``--resume`` skips it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from dataset_gen import __version__
+from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels
+from dataset_gen.config import ConfigError, config_hash, save_config, to_dict
+from dataset_gen.grasps import concatenate
+from dataset_gen.gripper import GripperSpec
+from dataset_gen.job.storage import Manifest, ShardRecord, StorageError, read_shard, sha256_file, write_shard
+from dataset_gen.objects import (
+    ObjectLoadError,
+    ObjectSetConfig,
+    ObjectSpec,
+    enumerate_objects,
+    load_object,
+    object_from_arrays,
+    object_to_arrays,
+    split_objects,
+)
+from dataset_gen.observe.render import CameraConfig, NoiseConfig
+from dataset_gen.sample.aligned import AlignedGraspConfig, table_aligned_grasps
+from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps
+from dataset_gen.sim.physics import PhysicsConfig
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DatasetConfig", "ImageDatasetConfig", "CloudDatasetConfig", "run_job", "JobError", "object_seed"]
+
+
+class JobError(ValueError):
+    """The job cannot start or continue (bad output folder, config mismatch on resume, ...)."""
+
+
+@dataclass(frozen=True)
+class ImageDatasetConfig:
+    """GQ-CNN image dataset.
+
+    Attributes:
+        enabled: Write the image dataset.
+        crop_size: Side of the square crop around each grasp in the full image, px.
+        out_size: Side of the stored crop after resizing, px.
+        planar_tol_deg: Largest angle between the closing axis and the image plane, degrees.
+        inpaint: Inpaint missing depth pixels before cropping.
+    """
+
+    enabled: bool = True
+    crop_size: int = 96
+    out_size: int = 32
+    planar_tol_deg: float = 10.0
+    inpaint: bool = False
+
+
+@dataclass(frozen=True)
+class CloudDatasetConfig:
+    """Point-cloud dataset (6-DoF grasps in the camera frame).
+
+    Attributes:
+        enabled: Write the cloud dataset.
+        num_points: Points per cloud after farthest point sampling.
+        table_clearance: Grasps whose gripper boxes come closer than this to the table are dropped, m.
+    """
+
+    enabled: bool = True
+    num_points: int = 1024
+    table_clearance: float = 0.0
+
+
+@dataclass(frozen=True)
+class PhysicsLabelConfig:
+    """Whether and how physics labels are computed (the protocol itself is ``physics``)."""
+
+    enabled: bool = True
+    max_grasps: int = 0  # 0: every valid grasp; otherwise the first N valid grasps (the rest get NaN)
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Everything the dataset job needs; saved next to the dataset as config.yaml and in the manifest.
+
+    Attributes:
+        name: Dataset name.
+        seed: Global seed; every object's streams derive from (seed, object id).
+        objects: Object set and its split.
+        gripper: Gripper spec (a preset name or fields).
+        sampling: Antipodal sampler (6-DoF grasps).
+        aligned: Stable-pose-aligned top-down grasps added per stable pose (the planar grasps of the image set).
+        analytic: Analytic labels (epsilon, robust epsilon, ...).
+        physics: pybullet trial protocol.
+        physics_labels: Physics label switch and budget.
+        camera: Intrinsics, view sphere and views per stable pose.
+        noise: Depth sensor noise (off by default).
+        max_poses: Stable poses rendered per object (most probable first).
+        image: Image dataset options.
+        cloud: Cloud dataset options.
+        shard_size: Records per image shard / views per cloud shard.
+        summary_thresholds: Label -> threshold used for the positive rates in the summary.
+    """
+
+    name: str = "tiny"
+    seed: int = 0
+    objects: ObjectSetConfig = field(default_factory=ObjectSetConfig)
+    gripper: GripperSpec = field(default_factory=GripperSpec)
+    sampling: SamplerConfig = field(default_factory=SamplerConfig)
+    aligned: AlignedGraspConfig = field(default_factory=AlignedGraspConfig)
+    analytic: AnalyticLabelConfig = field(default_factory=AnalyticLabelConfig)
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    physics_labels: PhysicsLabelConfig = field(default_factory=PhysicsLabelConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    max_poses: int = 3
+    image: ImageDatasetConfig = field(default_factory=ImageDatasetConfig)
+    cloud: CloudDatasetConfig = field(default_factory=CloudDatasetConfig)
+    shard_size: int = 2000
+    summary_thresholds: dict[str, float] = field(default_factory=lambda: {
+        "analytic/force_closure": 0.5,
+        "analytic/robust_epsilon": 0.00025,  # ~ the median on pybullet_data objects (docs: epsilon scale)
+        "analytic/p_force_closure": 0.5,
+        "physics/success_rate": 0.5,
+    })
+
+
+def object_seed(seed: int, object_id: str) -> np.random.SeedSequence:
+    """Seed sequence of one object: a function of the global seed and the object id only."""
+    digest = hashlib.sha256(object_id.encode()).digest()
+    return np.random.SeedSequence([int(seed), *np.frombuffer(digest[:16], dtype=np.uint32).tolist()])
+
+
+STREAMS = ("sample", "analytic", "physics", "render", "aligned")  # append only: order fixes each stream
+
+
+def _stage_rngs(seed: int, object_id: str, names: Sequence[str]) -> dict[str, np.random.Generator]:
+    children = object_seed(seed, object_id).spawn(len(names))
+    return {n: np.random.default_rng(c) for n, c in zip(names, children)}
+
+
+# ---------------------------------------------------------------------------------------------
+# Stage 1: labels in the object frame
+# ---------------------------------------------------------------------------------------------
+
+
+def object_file(index: int) -> str:
+    return f"objects/obj_{index:05d}.npz"
+
+
+def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) -> dict[str, Any]:
+    """Work unit of stage 1: sample and label one object's grasps; write its object file.
+
+    Returns:
+        A JSON-able result: shard record, object summary, label stats inputs and timings.
+    """
+    from dataset_gen.sim.physics import physics_labels
+
+    timings: dict[str, float] = {}
+    rngs = _stage_rngs(cfg.seed, spec.id, STREAMS)
+    t0 = time.perf_counter()
+    try:
+        obj = load_object(spec, cfg.objects, cfg.gripper)
+    except ObjectLoadError as exc:
+        if not cfg.objects.skip_bad:
+            raise
+        return {"index": index, "status": "skipped", "reason": str(exc)}
+    timings["load"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    grasps = sample_antipodal_grasps(obj, cfg.gripper, cfg.sampling, rngs["sample"])
+    aligned, aligned_pose = table_aligned_grasps(obj, cfg.gripper, cfg.aligned, rngs["aligned"])
+    grasps = concatenate([grasps, aligned])
+    aligned_pose = np.concatenate([np.full(len(grasps) - len(aligned), -1, np.int32), aligned_pose])
+    timings["sample"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    labels = analytic_labels(obj, grasps, cfg.gripper, cfg.analytic, rngs["analytic"])
+    timings["analytic"] = time.perf_counter() - t0
+
+    n = len(grasps)
+    physics_trials = 0
+    if cfg.physics_labels.enabled and n:
+        t0 = time.perf_counter()
+        sel = np.flatnonzero(grasps.valid)
+        if cfg.physics_labels.max_grasps > 0:
+            sel = sel[: cfg.physics_labels.max_grasps]
+        world = _worker_world(cfg)
+        phys = physics_labels(obj, grasps.T_obj_grasp[sel], grasps.width[sel], cfg.gripper, cfg.physics,
+                              rngs["physics"], world=world)
+        for key, values in phys.items():
+            full = np.full(n, np.nan, dtype=np.float32)
+            full[sel] = values
+            labels[key] = full
+        physics_trials = int(len(sel) * (1 + cfg.physics.num_trials))  # nominal + perturbed
+        timings["physics"] = time.perf_counter() - t0
+
+    arrays = dict(grasps.to_arrays())
+    arrays["grasps/aligned_pose"] = aligned_pose  # stable pose a top-down grasp was made for; -1: 6-DoF sampler
+    arrays.update(object_to_arrays(obj))
+    for key, values in labels.items():
+        arrays[f"grasps/qualities/{key}"] = np.asarray(values, dtype=np.float32)
+    rel = object_file(index)
+    sha = write_shard(Path(root) / rel, arrays)
+    return {
+        "index": index, "status": "labelled", "summary": obj.summary(), "num_grasps": n,
+        "physics_trials": physics_trials,
+        "shard": ShardRecord(rel, "object", index, n, sha).to_json(), "timings": timings,
+    }
+
+
+_WORLD: dict[str, Any] = {}
+
+
+def _worker_world(cfg: DatasetConfig):
+    """One pybullet world per worker process, reused across objects."""
+    from dataset_gen.sim.physics import PhysicsWorld
+
+    key = config_hash(cfg.physics) + config_hash(cfg.gripper)
+    if key not in _WORLD:
+        _WORLD.clear()
+        _WORLD[key] = PhysicsWorld(cfg.physics, cfg.gripper)
+    return _WORLD[key]
+
+
+# ---------------------------------------------------------------------------------------------
+# Stage 2: observations
+# ---------------------------------------------------------------------------------------------
+
+
+def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: str, root: str) -> dict[str, Any]:
+    """Work unit of stage 2: render views of one labelled object and write its image and cloud shards."""
+    from dataset_gen.observe.render import OBJECT_ID_START, apply_depth_noise, render_depth, sample_views
+    from dataset_gen.observe.views import (
+        crop_grasps,
+        depth_to_points,
+        farthest_point_sampling,
+        grasps_above_table,
+        project_planar_grasps,
+    )
+
+    rng = _stage_rngs(cfg.seed, object_id, STREAMS)["render"]
+    timings = {"render": 0.0, "crop": 0.0, "cloud": 0.0}
+    data = read_shard(Path(root) / object_file(index), object_sha)
+    obj = object_from_arrays(data, object_id)
+    T_obj_grasp = data["grasps/transforms"]
+    widths = data["grasps/widths"]
+    valid = data["grasps/valid"].astype(bool)
+    label_keys = sorted(k for k in data if k.startswith("grasps/qualities/"))
+    labels = {k[len("grasps/qualities/"):]: data[k] for k in label_keys}
+
+    import trimesh
+
+    image_rows: dict[str, list[np.ndarray]] = {}
+    cloud_views: dict[str, list[np.ndarray]] = {}
+    cloud_grasps: dict[str, list[np.ndarray]] = {}
+    preview: dict[str, np.ndarray] = {}
+    num_views = 0
+    num_poses = min(cfg.max_poses, len(obj.stable_poses))
+    for pose_index in range(num_poses):
+        T_world_obj = obj.stable_poses[pose_index]
+        T_world_grasp = T_world_obj @ T_obj_grasp
+        clear = valid & grasps_above_table(T_world_grasp, cfg.gripper, cfg.cloud.table_clearance)
+        mesh_world = obj.mesh.copy()
+        mesh_world.apply_transform(T_world_obj)
+        target = trimesh.transformations.transform_points(obj.center_mass[None], T_world_obj)[0]
+        views = sample_views(cfg.camera, cfg.camera.views_per_pose, rng, target=target)
+        for view_index, T_world_cam in enumerate(views):
+            t0 = time.perf_counter()
+            camera = cfg.camera.camera(T_world_cam)
+            depth, seg = render_depth([(mesh_world, OBJECT_ID_START)], camera)
+            depth = apply_depth_noise(depth, cfg.noise, rng)
+            timings["render"] += time.perf_counter() - t0
+            num_views += 1
+            T_cam_world = np.linalg.inv(T_world_cam)
+            T_cam_obj = T_cam_world @ T_world_obj
+            T_cam_grasp = T_cam_world @ T_world_grasp
+            ids = {"object_index": index, "pose_index": pose_index, "view_index": view_index}
+
+            if cfg.image.enabled:
+                t0 = time.perf_counter()
+                planar = project_planar_grasps(
+                    T_cam_grasp, widths, camera.K, image_size=(camera.height, camera.width),
+                    planar_tol_rad=np.deg2rad(cfg.image.planar_tol_deg), margin=cfg.image.crop_size // 2,
+                )
+                sel = np.flatnonzero(planar.valid & clear)
+                if len(sel):
+                    centers = np.stack([planar.u[sel], planar.v[sel]], axis=1)
+                    crops = crop_grasps(depth, centers, planar.angle[sel], crop_size=cfg.image.crop_size,
+                                        out_size=cfg.image.out_size, inpaint=cfg.image.inpaint)
+                    _append(image_rows, {
+                        "crop": crops.astype(np.float32),
+                        "grasp_depth": planar.depth[sel].astype(np.float32),
+                        "center": centers.astype(np.float32),
+                        "angle": planar.angle[sel].astype(np.float32),
+                        "width": widths[sel].astype(np.float32),
+                        "grasp_index": sel.astype(np.int32),
+                        **{k: np.full(len(sel), v, dtype=np.int32) for k, v in ids.items()},
+                        **{f"label/{k}": v[sel].astype(np.float32) for k, v in labels.items()},
+                    })
+                    if not preview:
+                        preview = {
+                            "preview/depth": depth.astype(np.float32), "preview/K": camera.K,
+                            "preview/center": centers.astype(np.float32),
+                            "preview/angle": planar.angle[sel].astype(np.float32),
+                            "preview/width": widths[sel].astype(np.float32), "preview/grasp_index": sel,
+                        }
+                timings["crop"] += time.perf_counter() - t0
+
+            if cfg.cloud.enabled:
+                t0 = time.perf_counter()
+                points = depth_to_points(depth, camera.K, mask=seg == OBJECT_ID_START)
+                sel = np.flatnonzero(clear)
+                if len(points) >= 16 and len(sel):
+                    idx = farthest_point_sampling(points, cfg.cloud.num_points, rng)
+                    row = sum(len(a) for a in cloud_views.get("points", []))
+                    _append(cloud_views, {
+                        "points": points[idx][None].astype(np.float32),
+                        "T_cam_obj": T_cam_obj[None], "T_world_cam": T_world_cam[None],
+                        "view_object_index": np.array([index], np.int32),
+                        "view_pose_index": np.array([pose_index], np.int32),
+                        "view_index": np.array([view_index], np.int32),
+                    })
+                    _append(cloud_grasps, {
+                        "grasp_view": np.full(len(sel), row, np.int32), "grasp_index": sel.astype(np.int32),
+                        "grasp_pose": T_cam_grasp[sel].astype(np.float32),
+                        "grasp_width": widths[sel].astype(np.float32),
+                        **{f"label/{k}": v[sel].astype(np.float32) for k, v in labels.items()},
+                    })
+                timings["cloud"] += time.perf_counter() - t0
+
+    shards = []
+    if image_rows:
+        image = {k: np.concatenate(v) for k, v in image_rows.items()}
+        n = len(image["crop"])
+        for k, start in enumerate(range(0, n, cfg.shard_size)):
+            rel = f"image/obj_{index:05d}_{k:03d}.npz"
+            part = {key: arr[start:start + cfg.shard_size] for key, arr in image.items()}
+            sha = write_shard(Path(root) / rel, part)
+            shards.append(ShardRecord(rel, "image", index, len(part["crop"]), sha).to_json())
+    if cloud_views:
+        views_arr = {k: np.concatenate(v) for k, v in cloud_views.items()}
+        grasps_arr = {k: np.concatenate(v) for k, v in cloud_grasps.items()}
+        nv = len(views_arr["points"])
+        for k, start in enumerate(range(0, nv, cfg.shard_size)):
+            stop = start + cfg.shard_size
+            gsel = (grasps_arr["grasp_view"] >= start) & (grasps_arr["grasp_view"] < stop)
+            part = {key: arr[start:stop] for key, arr in views_arr.items()}
+            part.update({key: arr[gsel] for key, arr in grasps_arr.items()})
+            part["grasp_view"] = part["grasp_view"] - start
+            rel = f"cloud/obj_{index:05d}_{k:03d}.npz"
+            sha = write_shard(Path(root) / rel, part)
+            shards.append(ShardRecord(rel, "cloud", index, int(gsel.sum()), sha).to_json())
+    if preview:
+        rel = f"previews/obj_{index:05d}.npz"
+        sha = write_shard(Path(root) / rel, preview)
+        shards.append(ShardRecord(rel, "preview", index, 1, sha).to_json())
+    return {"index": index, "status": "rendered", "shards": shards, "num_views": num_views, "timings": timings}
+
+
+def _append(store: dict[str, list[np.ndarray]], arrays: dict[str, np.ndarray]) -> None:
+    for k, v in arrays.items():
+        store.setdefault(k, []).append(np.asarray(v))
+
+
+# ---------------------------------------------------------------------------------------------
+# Executors
+# ---------------------------------------------------------------------------------------------
+
+
+def _init_worker() -> None:
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    logging.basicConfig(level=logging.WARNING)
+
+
+def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]:
+    if workers <= 1:
+        for args in calls:
+            yield fn(*args)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = mp.get_context("spawn")
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
+    futures = [pool.submit(fn, *args) for args in calls]
+    try:
+        for fut in as_completed(futures):
+            yield fut.result()
+    except BaseException:
+        # Ctrl-C / kill / a failed unit: stop at once. Finished units are already in the manifest; units in
+        # flight are redone by --resume (their files are only ever replaced atomically).
+        processes = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in processes:
+            proc.terminate()
+        raise
+    pool.shutdown(wait=True)
+
+
+def _ray_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise JobError("--backend ray needs the optional dependency: pip install 'graspq[ray]'") from None
+    if not ray.is_initialized():
+        address = os.environ.get("RAY_ADDRESS")
+        ray.init(address=address) if address else ray.init(num_cpus=max(1, workers), include_dashboard=False)
+    remote = ray.remote(num_cpus=1)(fn)
+    pending = [remote.remote(*args) for args in calls]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
+
+
+EXECUTORS: dict[str, Callable[[Callable, list[tuple], int], Iterable[dict]]] = {
+    "local": _local_map,
+    "ray": _ray_map,
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# The job
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class JobState:
+    """What the manifest says has been done (rebuilt from it on resume)."""
+
+    labelled: dict[int, dict] = field(default_factory=dict)
+    rendered: dict[int, dict] = field(default_factory=dict)
+    skipped: dict[int, str] = field(default_factory=dict)
+
+
+def _check_output(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write_probe_{os.getpid()}"
+        probe.write_bytes(b"ok")
+        probe.unlink()
+    except OSError as exc:
+        raise JobError(f"output directory {out} is not writable: {exc.strerror or exc}") from None
+
+
+def _load_state(out: Path, cfg_hash: str, resume: bool) -> JobState:
+    manifest_path = out / "manifest.json"
+    if not manifest_path.exists():
+        return JobState()
+    if not resume:
+        if any(out.iterdir()):
+            raise JobError(f"{out} already holds a dataset; pass --resume to continue it or choose a new --out")
+        return JobState()
+    try:
+        m = Manifest.load(out)
+    except StorageError as exc:
+        raise JobError(f"cannot resume: {exc}") from None
+    if m.config_hash != cfg_hash:
+        raise JobError(f"cannot resume {out}: it was made with another config (hash {m.config_hash[:12]} != "
+                       f"{cfg_hash[:12]}); use a new --out")
+    state = JobState()
+    job = m.stats.get("job", {})
+    for rec in job.get("labelled", []):
+        p = out / rec["shard"]["path"]
+        if p.is_file() and sha256_file(p) == rec["shard"]["sha256"]:
+            state.labelled[rec["index"]] = rec
+    for rec in job.get("rendered", []):
+        ok = rec["index"] in state.labelled and all(
+            (out / s["path"]).is_file() and sha256_file(out / s["path"]) == s["sha256"] for s in rec["shards"])
+        if ok:
+            state.rendered[rec["index"]] = rec
+    state.skipped = {int(k): v for k, v in job.get("skipped", {}).items()}
+    return state
+
+
+def _label_stats(out: Path, state: JobState, thresholds: dict[str, float]) -> dict[str, Any]:
+    values: dict[str, list[np.ndarray]] = {}
+    for rec in state.labelled.values():
+        data = read_shard(out / rec["shard"]["path"], rec["shard"]["sha256"])
+        for k, v in data.items():
+            if k.startswith("grasps/qualities/"):
+                values.setdefault(k[len("grasps/qualities/"):], []).append(np.asarray(v, dtype=np.float64))
+    stats = {}
+    for k, parts in sorted(values.items()):
+        v = np.concatenate(parts) if parts else np.zeros(0)
+        finite = v[np.isfinite(v)]
+        s = {"count": int(v.size), "nan": int(v.size - finite.size)}
+        if finite.size:
+            s.update(mean=float(finite.mean()), std=float(finite.std()), min=float(finite.min()),
+                     max=float(finite.max()), median=float(np.median(finite)))
+        if k in thresholds and finite.size:
+            s["threshold"] = thresholds[k]
+            s["positive_rate"] = float((finite > thresholds[k]).mean() if k != "physics/success_rate"
+                                       else (finite >= thresholds[k]).mean())
+        stats[k] = s
+    return stats
+
+
+def _write_manifest(out: Path, cfg: DatasetConfig, cfg_hash: str, specs: list[ObjectSpec], split: dict[str, str],
+                    state: JobState, timing: dict[str, Any], final: bool) -> Manifest:
+    objects = []
+    for i, spec in enumerate(specs):
+        entry: dict[str, Any] = {"index": i, "id": spec.id, "split": split[spec.id]}
+        if i in state.skipped:
+            entry.update(status="skipped", reason=state.skipped[i])
+        elif i in state.rendered:
+            entry.update(status="done", **state.labelled[i]["summary"])
+        elif i in state.labelled:
+            entry.update(status="labelled", **state.labelled[i]["summary"])
+        else:
+            entry["status"] = "pending"
+        objects.append(entry)
+    shards = [ShardRecord(**state.labelled[i]["shard"]) for i in sorted(state.labelled)]
+    for i in sorted(state.rendered):
+        shards.extend(ShardRecord(**s) for s in state.rendered[i]["shards"])
+    counts = {
+        "objects": len(specs), "objects_done": len(state.rendered), "objects_skipped": len(state.skipped),
+        "grasps": int(sum(r["num_grasps"] for r in state.labelled.values())),
+        "views": int(sum(r["num_views"] for r in state.rendered.values())),
+        "image_records": int(sum(s.count for s in shards if s.kind == "image")),
+        "cloud_grasps": int(sum(s.count for s in shards if s.kind == "cloud")),
+        "physics_trials": int(sum(r.get("physics_trials", 0) for r in state.labelled.values())),
+        "split_objects": {s: sum(1 for o in objects if o["split"] == s and o["status"] == "done")
+                          for s in ("train", "val", "test")},
+    }
+    stats: dict[str, Any] = {
+        "counts": counts,
+        "job": {"labelled": [state.labelled[i] for i in sorted(state.labelled)],
+                "rendered": [state.rendered[i] for i in sorted(state.rendered)],
+                "skipped": {str(k): v for k, v in sorted(state.skipped.items())}},
+    }
+    if final:
+        stats["labels"] = _label_stats(out, state, cfg.summary_thresholds)
+    manifest = Manifest(config=to_dict(cfg), config_hash=cfg_hash, version=__version__, objects=objects,
+                        shards=shards, stats=stats, timing=timing)
+    manifest.save(out)
+    return manifest
+
+
+def _sum_timings(records: Iterable[dict]) -> dict[str, float]:
+    total: dict[str, float] = {}
+    for r in records:
+        for k, v in r.get("timings", {}).items():
+            total[k] = total.get(k, 0.0) + float(v)
+    return total
+
+
+def run_job(cfg: DatasetConfig, out: str | Path, *, workers: int = 1, resume: bool = False,
+            backend: Literal["local", "ray"] = "local", progress: bool = True) -> Manifest:
+    """Run (or resume) the dataset job; returns the final manifest.
+
+    Raises:
+        JobError: Unwritable output folder, an existing dataset without ``--resume``, a config mismatch on resume,
+            or an unknown backend.
+        ObjectLoadError: An object failed to load and ``objects.skip_bad`` is off.
+    """
+    from tqdm import tqdm
+
+    if backend not in EXECUTORS:
+        raise JobError(f"unknown backend {backend!r}; expected one of {sorted(EXECUTORS)}")
+    if workers < 1:
+        raise JobError(f"--workers must be >= 1, got {workers}")
+    out = Path(out)
+    _check_output(out)
+    cfg_hash = config_hash(cfg)
+    specs = enumerate_objects(cfg.objects)
+    if not specs:
+        raise ConfigError("objects: the object set is empty")
+    split = split_objects([s.id for s in specs], cfg.objects.split, cfg.objects.seed)
+    state = _load_state(out, cfg_hash, resume)
+    save_config(cfg, out / "config.yaml")
+    mapper = EXECUTORS[backend]
+    t_start = time.perf_counter()
+    stage_wall: dict[str, float] = {}
+
+    def checkpoint(final: bool = False) -> Manifest:
+        timing = {"stage_wall_s": dict(stage_wall), "worker_s": _sum_timings(
+            list(state.labelled.values()) + list(state.rendered.values())),
+            "total_wall_s": time.perf_counter() - t_start, "workers": workers, "backend": backend}
+        return _write_manifest(out, cfg, cfg_hash, specs, split, state, timing, final)
+
+    todo = [(cfg, i, s, str(out)) for i, s in enumerate(specs) if i not in state.labelled and i not in state.skipped]
+    t0 = time.perf_counter()
+    log.info("stage label: %d objects to label (%d already done)", len(todo), len(state.labelled))
+    with tqdm(total=len(todo), desc="label  (grasps + analytic + physics)", unit="obj", disable=not progress) as bar:
+        for res in mapper(label_object, todo, workers):
+            if res["status"] == "skipped":
+                state.skipped[res["index"]] = res["reason"]
+                log.warning("skipped object %s: %s", specs[res["index"]].id, res["reason"])
+            else:
+                state.labelled[res["index"]] = res
+            checkpoint()
+            bar.update(1)
+    stage_wall["label"] = time.perf_counter() - t0
+
+    todo = [(cfg, i, specs[i].id, state.labelled[i]["shard"]["sha256"], str(out))
+            for i in sorted(state.labelled) if i not in state.rendered]
+    t0 = time.perf_counter()
+    log.info("stage render: %d objects to render", len(todo))
+    with tqdm(total=len(todo), desc="render (views + crops + clouds)", unit="obj", disable=not progress) as bar:
+        for res in mapper(render_object, todo, workers):
+            state.rendered[res["index"]] = res
+            checkpoint()
+            bar.update(1)
+    stage_wall["render"] = time.perf_counter() - t0
+    return checkpoint(final=True)
+
+
+def summary_lines(manifest: Manifest) -> list[str]:
+    """Human-readable closing summary of a manifest."""
+    c = manifest.stats.get("counts", {})
+    t = manifest.timing
+    lines = [
+        f"objects: {c.get('objects_done', 0)} done / {c.get('objects', 0)} ({c.get('objects_skipped', 0)} skipped); "
+        f"split {c.get('split_objects', {})}",
+        f"grasps labelled: {c.get('grasps', 0)}; physics trials: {c.get('physics_trials', 0)}; "
+        f"views: {c.get('views', 0)}; image records: {c.get('image_records', 0)}; "
+        f"cloud grasps: {c.get('cloud_grasps', 0)}",
+    ]
+    for k, s in manifest.stats.get("labels", {}).items():
+        pr = f", positive rate {s['positive_rate']:.3f} (> {s['threshold']:g})" if "positive_rate" in s else ""
+        mean = f"mean {s['mean']:.4g}" if "mean" in s else "no finite values"
+        lines.append(f"  {k}: {mean}, NaN {s['nan']}/{s['count']}{pr}")
+    ws = t.get("worker_s", {})
+    stage = t.get("stage_wall_s", {})
+    lines.append("time per stage (wall s): " + ", ".join(f"{k} {v:.1f}" for k, v in stage.items())
+                 + f"; total {t.get('total_wall_s', 0):.1f} s with {t.get('workers')} worker(s)")
+    if ws:
+        lines.append("worker time (s): " + ", ".join(f"{k} {v:.1f}" for k, v in sorted(ws.items())))
+    rates = []
+    if ws.get("analytic"):
+        rates.append(f"grasps labelled/s {c.get('grasps', 0) / (ws['sample'] + ws['analytic']):.1f}")
+    if ws.get("physics"):
+        rates.append(f"physics trials/s {c.get('physics_trials', 0) / ws['physics']:.1f}")
+    if ws.get("render"):
+        rates.append(f"views rendered/s {c.get('views', 0) / ws['render']:.1f}")
+    if ws.get("crop"):
+        rates.append(f"crops/s {c.get('image_records', 0) / ws['crop']:.0f}")
+    if rates:
+        lines.append("throughput per worker: " + ", ".join(rates))
+    return lines
+
+
+def replace_config(cfg: DatasetConfig, **changes: Any) -> DatasetConfig:
+    """A copy of ``cfg`` with top-level fields replaced."""
+    return dataclasses.replace(cfg, **changes)

@@ -1,0 +1,311 @@
+"""Image and point-cloud views of object-frame grasps: planar image grasps, back-projection, sampling.
+
+Frames (DESIGN.md): camera frame OpenCV (x right, y down, z forward); gripper frame x = closing axis,
+z = approach, origin midway between the pads; ``T_a_b`` maps b-frame points into frame a. Pixel (row i,
+column j) has its centre at (u, v) = (j, i).
+
+Planar image grasp (Dex-Net 2.0): centre pixel (u, v), ``angle`` of the closing axis in the image plane
+(rad, from +u towards +v, in [-pi, pi]), ``depth`` of the grasp centre along camera z (m) and ``width`` (m).
+A 6-DoF grasp ``T_cam_grasp`` is planar for a view when (``x`` the closing axis, ``a`` the approach axis,
+``z`` = (0, 0, 1) the optical axis, all in the camera frame)::
+
+    |x . z| <= sin(planar_tol_rad)          closing axis parallel to the image plane
+    a . z  >= cos(approach_tol_rad)         approach roughly along the optical axis (away from the camera)
+
+and visible when its centre lies in front of the camera and projects at least ``margin`` pixels inside the
+image. ``angle = atan2(x_y, x_x)`` is measured in the camera x-y plane, which is the image-plane angle when
+fx = fy. :func:`planar_grasp_pose` is the inverse used at inference: approach exactly along camera +z, the
+closing axis ``(cos angle, sin angle, 0)``.
+
+The crops of the image dataset come from :func:`dataset_gen.observe.crop.crop_grasps` (re-exported here).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dataset_gen.gripper import GripperSpec
+from dataset_gen.observe.crop import CropError, crop_grasps, inpaint_depth
+
+__all__ = [
+    "ObservationError",
+    "PlanarGrasps",
+    "project_planar_grasps",
+    "planar_grasp_pose",
+    "crop_grasps",
+    "inpaint_depth",
+    "CropError",
+    "depth_to_points",
+    "points_to_pixels",
+    "farthest_point_sampling",
+    "grasps_in_view",
+    "grasps_above_table",
+]
+
+
+class ObservationError(ValueError):
+    """Bad arguments to an observation helper (names the argument and what was expected)."""
+
+
+def _check_K(K: np.ndarray) -> np.ndarray:
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3) or not (K[0, 0] > 0 and K[1, 1] > 0) or not np.allclose(K[2], [0.0, 0.0, 1.0]):
+        raise ObservationError(f"K: expected a (3, 3) intrinsics matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got "
+                               f"{K.tolist()}")
+    return K
+
+
+def _check_poses(T: np.ndarray, name: str) -> np.ndarray:
+    T = np.asarray(T, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ObservationError(f"{name}: expected shape (N, 4, 4), got {T.shape}")
+    return T
+
+
+@dataclass(frozen=True, eq=False)
+class PlanarGrasps:
+    """A batch of planar image grasps (struct of arrays, all (N,)).
+
+    Attributes:
+        u: Centre column, px (float).
+        v: Centre row, px (float).
+        angle: Closing-axis angle in the image, rad, in [-pi, pi], from +u towards +v.
+        depth: Grasp-centre depth along camera z, m.
+        width: Jaw opening, m.
+        valid: Whether the grasp is planar for this view and visible (other fields are still filled).
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    angle: np.ndarray
+    depth: np.ndarray
+    width: np.ndarray
+    valid: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.u)
+
+    @property
+    def centers(self) -> np.ndarray:
+        """(N, 2) centres (u, v), px."""
+        return np.stack([self.u, self.v], axis=-1)
+
+    def select(self, index: np.ndarray) -> PlanarGrasps:
+        """The grasps picked by a boolean mask or an index array."""
+        return PlanarGrasps(*(getattr(self, f)[index] for f in ("u", "v", "angle", "depth", "width", "valid")))
+
+
+def project_planar_grasps(
+    T_cam_grasp: np.ndarray,
+    widths: np.ndarray,
+    K: np.ndarray,
+    *,
+    image_size: tuple[int, int],
+    planar_tol_rad: float,
+    approach_tol_rad: float = math.radians(20.0),
+    margin: float = 0.0,
+) -> PlanarGrasps:
+    """Planar image grasps of 6-DoF camera-frame grasps (the test is in the module docstring).
+
+    Args:
+        T_cam_grasp: (N, 4, 4) gripper poses in the camera frame.
+        widths: (N,) jaw openings, m.
+        K: (3, 3) intrinsics.
+        image_size: (height, width) of the image, px (``depth.shape``).
+        planar_tol_rad: Largest angle between the closing axis and the image plane, rad.
+        approach_tol_rad: Largest angle between the approach axis and the optical axis, rad.
+        margin: The centre must lie at least this many pixels inside the image border (e.g. half the crop).
+
+    Returns:
+        PlanarGrasps with ``valid`` = planar and visible.
+    """
+    T = _check_poses(T_cam_grasp, "T_cam_grasp")
+    K = _check_K(K)
+    widths = np.asarray(widths, dtype=np.float64)
+    if widths.shape != (len(T),):
+        raise ObservationError(f"widths: expected shape ({len(T)},) matching T_cam_grasp, got {widths.shape}")
+    if len(image_size) != 2 or min(image_size) < 1:
+        raise ObservationError(f"image_size: expected (height, width) >= 1, got {image_size}")
+    if not (0 <= planar_tol_rad <= math.pi / 2 and 0 <= approach_tol_rad <= math.pi):
+        raise ObservationError(f"planar_tol_rad/approach_tol_rad: expected in [0, pi/2] / [0, pi], got "
+                               f"{planar_tol_rad}, {approach_tol_rad}")
+    H, W = image_size
+    x_axis, approach, c = T[:, :3, 0], T[:, :3, 2], T[:, :3, 3]
+    z = c[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K[0, 0] * c[:, 0] / z + K[0, 1] * c[:, 1] / z + K[0, 2]
+        v = K[1, 1] * c[:, 1] / z + K[1, 2]
+    angle = np.arctan2(x_axis[:, 1], x_axis[:, 0])
+    planar = np.abs(x_axis[:, 2]) <= math.sin(planar_tol_rad) + 1e-12
+    facing = approach[:, 2] >= math.cos(approach_tol_rad) - 1e-12
+    visible = (z > 0) & (u >= margin) & (u <= W - 1 - margin) & (v >= margin) & (v <= H - 1 - margin)
+    return PlanarGrasps(u=u, v=v, angle=angle, depth=z.copy(), width=widths.copy(),
+                        valid=planar & facing & visible)
+
+
+def planar_grasp_pose(u, v, angle, depth, K: np.ndarray) -> np.ndarray:
+    """Camera-frame gripper pose of planar image grasps (approach along camera +z).
+
+    Args:
+        u, v: Centre pixel(s), px (scalars or (N,)).
+        angle: Closing-axis angle(s) in the image, rad, from +u towards +v.
+        depth: Grasp-centre depth(s) along camera z, m.
+        K: (3, 3) intrinsics.
+
+    Returns:
+        (4, 4) ``T_cam_grasp`` for scalar inputs, (N, 4, 4) for arrays: x = (cos angle, sin angle, 0),
+        z = (0, 0, 1), y = z cross x, origin ``depth * K^-1 [u, v, 1]``.
+    """
+    K = _check_K(K)
+    u, v, angle, depth = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (u, v, angle, depth)))
+    scalar = u.ndim == 0
+    u, v, angle, depth = (np.atleast_1d(a).reshape(-1) for a in (u, v, angle, depth))
+    y = (v - K[1, 2]) / K[1, 1]
+    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    T = np.zeros((len(u), 4, 4))
+    ca, sa = np.cos(angle), np.sin(angle)
+    T[:, 0, 0], T[:, 1, 0] = ca, sa
+    T[:, 0, 1], T[:, 1, 1] = -sa, ca
+    T[:, 2, 2] = 1.0
+    T[:, 0, 3], T[:, 1, 3], T[:, 2, 3] = x * depth, y * depth, depth
+    T[:, 3, 3] = 1.0
+    return T[0] if scalar else T
+
+
+def depth_to_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """Back-project a depth image to camera-frame points.
+
+    Args:
+        depth: (H, W) depth along camera z, m; 0 and NaN are skipped.
+        K: (3, 3) intrinsics.
+        mask: Optional (H, W) bool; only pixels where it is True are used.
+
+    Returns:
+        (M, 3) float32 points, camera frame, m, in row-major pixel order.
+    """
+    d = np.asarray(depth, dtype=np.float64)
+    K = _check_K(K)
+    if d.ndim != 2:
+        raise ObservationError(f"depth: expected an (H, W) image, got shape {d.shape}")
+    keep = np.isfinite(d) & (d > 0)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != d.shape:
+            raise ObservationError(f"mask: expected shape {d.shape} matching depth, got {mask.shape}")
+        keep &= mask
+    vi, ui = np.nonzero(keep)
+    z = d[vi, ui]
+    y = (vi - K[1, 2]) / K[1, 1]
+    x = (ui - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack([x * z, y * z, z], axis=-1).astype(np.float32)
+
+
+def points_to_pixels(points: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Project camera-frame points to pixel coordinates.
+
+    Args:
+        points: (M, 3) camera-frame points, m.
+        K: (3, 3) intrinsics.
+
+    Returns:
+        (M, 2) float64 (u, v), px; NaN for points not in front of the camera (z <= 0).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    K = _check_K(K)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ObservationError(f"points: expected shape (M, 3), got {p.shape}")
+    z = np.where(p[:, 2] > 0, p[:, 2], np.nan)
+    x, y = p[:, 0] / z, p[:, 1] / z
+    return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
+
+
+def farthest_point_sampling(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Greedy farthest point sampling: each pick maximises the distance to the points already picked.
+
+    Args:
+        points: (M, 3) points (M >= 1).
+        n: Number of indices to return.
+        rng: Picks the random first point.
+
+    Returns:
+        (n,) int64 indices into ``points``. If M < n all M points are picked (in FPS order) and the order is
+        repeated cyclically to length n, so some points appear more than once.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise ObservationError(f"points: expected shape (M, 3) with M >= 1, got {p.shape}")
+    if n < 0:
+        raise ObservationError(f"n: expected >= 0, got {n}")
+    M = len(p)
+    k = min(n, M)
+    out = np.empty(k, dtype=np.int64)
+    if k == 0:
+        return np.zeros(0, dtype=np.int64)
+    out[0] = rng.integers(M)
+    x, y, z = (np.ascontiguousarray(p[:, j]) for j in range(3))  # struct of arrays: contiguous, cache-friendly
+    dist = np.full(M, np.inf)
+    d2, tmp = np.empty(M), np.empty(M)
+    for i in range(1, k):
+        qx, qy, qz = p[out[i - 1]]
+        np.subtract(x, qx, out=d2)
+        np.multiply(d2, d2, out=d2)
+        np.subtract(y, qy, out=tmp)
+        d2 += tmp * tmp
+        np.subtract(z, qz, out=tmp)
+        d2 += tmp * tmp
+        np.minimum(dist, d2, out=dist)
+        out[i] = int(np.argmax(dist))
+    if k < n:
+        out = out[np.arange(n) % k]
+    return out
+
+
+def grasps_in_view(T_cam_obj: np.ndarray, T_obj_grasp: np.ndarray) -> np.ndarray:
+    """Object-frame grasps expressed in a camera frame.
+
+    Args:
+        T_cam_obj: (4, 4) object pose in the camera frame.
+        T_obj_grasp: (N, 4, 4) gripper poses in the object frame.
+
+    Returns:
+        (N, 4, 4) ``T_cam_grasp = T_cam_obj @ T_obj_grasp``.
+    """
+    T_cam_obj = np.asarray(T_cam_obj, dtype=np.float64)
+    if T_cam_obj.shape != (4, 4):
+        raise ObservationError(f"T_cam_obj: expected shape (4, 4), got {T_cam_obj.shape}")
+    return T_cam_obj @ _check_poses(T_obj_grasp, "T_obj_grasp")
+
+
+def grasps_above_table(T_table_grasp: np.ndarray, gripper: GripperSpec, clearance: float = 0.0,
+                       widths: np.ndarray | None = None) -> np.ndarray:
+    """Which grasps keep every corner of the gripper's collision boxes above the table plane z = 0.
+
+    Args:
+        T_table_grasp: (N, 4, 4) gripper poses in the table (world) frame, table top at z = 0.
+        gripper: The gripper (``collision_boxes`` gives the fingers and the palm).
+        clearance: A corner lower than this height, m, collides.
+        widths: (N,) jaw openings for the finger positions; None uses the fully open gripper.
+
+    Returns:
+        (N,) bool, True where no corner is below ``clearance`` (no table collision).
+    """
+    T = _check_poses(T_table_grasp, "T_table_grasp")
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+
+    def corners(w: float | None) -> np.ndarray:  # (24, 3) gripper-frame corners of the 3 boxes
+        extents, centers = gripper.collision_boxes(w)
+        return (centers[:, None, :] + 0.5 * extents[:, None, :] * signs[None]).reshape(-1, 3)
+
+    if widths is None:
+        pts = np.broadcast_to(corners(None), (len(T), 24, 3))
+    else:
+        widths = np.asarray(widths, dtype=np.float64)
+        if widths.shape != (len(T),):
+            raise ObservationError(f"widths: expected shape ({len(T)},) matching T_table_grasp, got {widths.shape}")
+        uniq, inv = np.unique(widths, return_inverse=True)
+        pts = np.stack([corners(float(w)) for w in uniq])[inv] if len(uniq) else np.zeros((0, 24, 3))
+    z = np.einsum("nj,nkj->nk", T[:, 2, :3], pts) + T[:, 2, 3:4]
+    return np.all(z >= clearance, axis=1)

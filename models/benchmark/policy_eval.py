@@ -1,0 +1,559 @@
+"""Closed-loop grasping benchmark (``python eval.py --config configs/eval/policy.yaml``, kind ``policy``).
+
+Each trial renders one held-out object resting on the table in a random stable pose (drawn by the stable-pose
+probabilities), seen by a random camera on the view sphere (``camera``, optional depth ``noise``). Every
+policy plans on the SAME scene (a paired comparison), and its best grasp is executed by the pybullet check in
+table mode (:class:`dataset_gen.sim.physics.PhysicsWorld`, the camera-frame pose mapped to the object frame with the
+known ``T_cam_obj``):
+
+``gqcnn``    the planar GQ-CNN policy (:class:`models.planning.planner.GraspPlanner`, CEM refinement);
+``vae``      the 6-DoF VAE + evaluator policy;
+``random``   a uniformly random antipodal image candidate;
+``oracle``   the best robust epsilon (true mesh) among mesh-sampled antipodal grasps collision-free with the table
+             in that stable pose; it does not look at the image (an upper reference, not a planner).
+
+A scene where a policy returns no grasp (``PlanningError``) counts as a failed trial with reason ``NO_PLAN``,
+never as a missing one. Outputs in ``out``: ``report.json`` (summary, per-trial rows, config), ``report.md`` and
+``success.png`` (success rates with Wilson confidence intervals).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from dataset_gen.analytic.robust import RobustConfig
+from dataset_gen.config import ConfigError, to_dict
+from dataset_gen.gripper import GripperSpec
+from dataset_gen.objects import GraspableObject, ObjectSetConfig
+from dataset_gen.observe.render import CameraConfig, NoiseConfig
+from dataset_gen.sample.antipodal import SamplerConfig
+from dataset_gen.sim.physics import PhysicsConfig
+from models.planning.planner import PlannerConfig
+from models.planning.types import PlanningError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Config", "OracleConfig", "Scene", "TrialRow", "evaluate", "wilson_interval", "summarise",
+           "plot_success", "POLICY_NAMES"]
+
+PolicyName = Literal["gqcnn", "vae", "random", "oracle"]
+POLICY_NAMES: tuple[str, ...] = ("gqcnn", "vae", "random", "oracle")
+
+
+@dataclass(frozen=True)
+class OracleConfig:
+    """The analytic oracle: antipodal mesh grasps (table-aware) ranked by robust epsilon.
+
+    Attributes:
+        sampler: Mesh antipodal sampler (its table test uses the stable pose).
+        robust: Robust-epsilon noise model.
+        table_clearance: Grasps whose gripper boxes come closer than this to the table are dropped, m.
+    """
+
+    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(num_grasps=60, max_attempts=4000))
+    robust: RobustConfig = field(default_factory=lambda: RobustConfig(num_samples=10))
+    table_clearance: float = 0.002
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole benchmark config (``configs/eval/policy.yaml``).
+
+    Attributes:
+        kind: Always "policy".
+        out: Output folder.
+        dataset: A dataset folder (``python -m dataset_gen``): the objects of ``split`` come from its object files.
+            Empty or null with no ``objects``: the dataset the first learned policy's checkpoint was trained on.
+        split: Which split's objects to use ("test" = held out; "all" = every object).
+        objects: Alternatively an object set (used when ``dataset`` is null; ``split`` applies its split).
+        max_objects: Use at most this many objects (0: all).
+        policies: Which policies to run.
+        gqcnn_checkpoint: The GQ-CNN checkpoint (policy ``gqcnn``).
+        vae_checkpoint: The VAE checkpoint (policy ``vae``).
+        evaluator_checkpoint: The evaluator checkpoint (policy ``vae``).
+        trials: Trials (scenes) per policy.
+        seed: Seed of the scenes and of every policy's draws.
+        gripper: Gripper (null: the dataset's, else the default panda).
+        camera: Camera intrinsics and view sphere.
+        noise: Depth noise applied to the renders.
+        physics: Execution protocol (must be table mode).
+        perturb_execution: Execute with the physics noise model's perturbation (else the nominal trial).
+        planner: Settings of the image policies.
+        oracle: The oracle.
+        use_true_mask: Give the planners the rendered object mask (else they segment against the table).
+        confidence: Confidence level of the Wilson intervals.
+        threads: torch threads (1: fastest for the planners' small batches on a busy 2-core machine).
+    """
+
+    kind: Literal["policy"] = "policy"
+    out: str = "runs/eval_policy"
+    dataset: str | None = None
+    split: str = "test"
+    objects: ObjectSetConfig | None = None
+    max_objects: int = 0
+    policies: tuple[PolicyName, ...] = ("gqcnn", "vae", "random", "oracle")
+    gqcnn_checkpoint: str | None = None
+    vae_checkpoint: str | None = None
+    evaluator_checkpoint: str | None = None
+    trials: int = 200
+    seed: int = 0
+    gripper: GripperSpec | None = None
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    physics: PhysicsConfig = field(default_factory=lambda: PhysicsConfig(mode="table"))
+    perturb_execution: bool = False
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    oracle: OracleConfig = field(default_factory=OracleConfig)
+    use_true_mask: bool = False
+    confidence: float = 0.95
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.physics.mode != "table":
+            raise ConfigError(f"physics.mode: the closed-loop benchmark runs in table mode, got {self.physics.mode!r}")
+        if self.trials < 1:
+            raise ConfigError(f"trials: expected >= 1, got {self.trials}")
+        if not self.policies or len(set(self.policies)) != len(self.policies):
+            raise ConfigError(f"policies: expected distinct names from {list(POLICY_NAMES)}, got {self.policies}")
+        if not 0 < self.confidence < 1:
+            raise ConfigError(f"confidence: expected in (0, 1), got {self.confidence}")
+        learned = [c for c in (self.gqcnn_checkpoint, self.vae_checkpoint) if c]
+        if not self.dataset and self.objects is None and not learned:
+            raise ConfigError("dataset / objects: give a dataset folder, an object set, or a checkpoint whose "
+                              "training dataset to use")
+        if "gqcnn" in self.policies and not self.gqcnn_checkpoint:
+            raise ConfigError("gqcnn_checkpoint: required by policy 'gqcnn' (or drop it from policies)")
+        if "vae" in self.policies and not (self.vae_checkpoint and self.evaluator_checkpoint):
+            raise ConfigError("vae_checkpoint / evaluator_checkpoint: both required by policy 'vae'")
+
+
+# ---------------------------------------------------------------------------------------------
+# Statistics (pure)
+# ---------------------------------------------------------------------------------------------
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (NaN, NaN when n = 0)."""
+    if n <= 0:
+        return math.nan, math.nan
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.5 + confidence / 2))
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    """One policy's attempt on one scene."""
+
+    trial: int
+    policy: str
+    object_id: str
+    pose_index: int
+    success: bool
+    reason: str
+    plan_time_s: float
+    quality: float
+    width: float
+    message: str = ""
+
+
+def summarise(rows: list[TrialRow], policies: tuple[str, ...], confidence: float = 0.95) -> dict[str, dict]:
+    """Per policy: trials, successes, success rate, Wilson CI, planning time p50/p95 (s), failure reasons."""
+    out: dict[str, dict] = {}
+    for name in policies:
+        mine = [r for r in rows if r.policy == name]
+        n, k = len(mine), sum(r.success for r in mine)
+        times = np.array([r.plan_time_s for r in mine if np.isfinite(r.plan_time_s)])
+        lo, hi = wilson_interval(k, n, confidence)
+        out[name] = {
+            "trials": n, "successes": k, "success_rate": k / n if n else math.nan, "ci": [lo, hi],
+            "plan_time_p50_s": float(np.percentile(times, 50)) if len(times) else math.nan,
+            "plan_time_p95_s": float(np.percentile(times, 95)) if len(times) else math.nan,
+            "reasons": dict(sorted(Counter(r.reason for r in mine).items())),
+        }
+    return out
+
+
+def _targets(summary: dict[str, dict]) -> dict[str, Any]:
+    """The project's targets: learned >= 85 %, >= 30 points above random, within 5 points of the oracle."""
+    rate = {k: v["success_rate"] for k, v in summary.items()}
+    out: dict[str, Any] = {}
+    for name in ("gqcnn", "vae"):
+        if name not in rate:
+            continue
+        entry: dict[str, Any] = {"success_rate": rate[name], "at_least_85pct": bool(rate[name] >= 0.85)}
+        if "random" in rate:
+            entry["points_above_random"] = 100 * (rate[name] - rate["random"])
+            entry["at_least_30_above_random"] = bool(entry["points_above_random"] >= 30)
+        if "oracle" in rate:
+            entry["points_below_oracle"] = 100 * (rate["oracle"] - rate[name])
+            entry["within_5_of_oracle"] = bool(entry["points_below_oracle"] <= 5)
+        out[name] = entry
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Scenes
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """One rendered trial scene.
+
+    Attributes:
+        object_index: Index into the benchmark's object list.
+        pose_index: Stable pose of the object.
+        T_world_obj: (4, 4) the object's pose on the table (world = table frame, table top z = 0).
+        T_world_cam: (4, 4) camera pose.
+        depth: (H, W) float32 depth, m (with noise if configured).
+        mask: (H, W) bool true object mask.
+        K: (3, 3) intrinsics.
+    """
+
+    object_index: int
+    pose_index: int
+    T_world_obj: np.ndarray
+    T_world_cam: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    K: np.ndarray
+
+    @property
+    def T_cam_obj(self) -> np.ndarray:
+        return np.linalg.inv(self.T_world_cam) @ self.T_world_obj
+
+
+def make_scene(obj: GraspableObject, object_index: int, cfg: Config, rng: np.random.Generator) -> Scene:
+    """Render ``obj`` in a random stable pose from a random view (table plane included)."""
+    from dataset_gen.observe.render import apply_depth_noise, render_depth, sample_views
+
+    probs = np.asarray(obj.stable_probs, dtype=float)
+    pose_index = int(rng.choice(len(probs), p=probs / probs.sum()))
+    T_world_obj = np.asarray(obj.stable_poses[pose_index], dtype=float)
+    mesh = obj.mesh.copy()
+    mesh.apply_transform(T_world_obj)
+    target = (T_world_obj @ np.append(obj.center_mass, 1.0))[:3]
+    T_world_cam = sample_views(cfg.camera, 1, rng, target=target)[0]
+    camera = cfg.camera.camera(T_world_cam)
+    depth, seg = render_depth([(mesh, 2)], camera)
+    if cfg.noise.enabled:
+        depth = apply_depth_noise(depth, cfg.noise, rng)
+    return Scene(object_index, pose_index, T_world_obj, T_world_cam, depth, seg == 2, camera.K)
+
+
+# ---------------------------------------------------------------------------------------------
+# Policies: scene -> (T_obj_grasp, width, quality) or PlanningError
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A policy's grasp in the object frame."""
+
+    T_obj_grasp: np.ndarray
+    width: float
+    quality: float
+
+
+Policy = Callable[[Scene, GraspableObject, np.random.Generator], Choice]
+
+
+def _image_policy(planner: Any, use_true_mask: bool) -> Policy:
+    def choose(scene: Scene, obj: GraspableObject, rng: np.random.Generator) -> Choice:
+        g = planner.plan(scene.depth, scene.K, mask=scene.mask if use_true_mask else None, top_k=1, rng=rng)
+        T_obj_grasp = np.linalg.inv(scene.T_cam_obj) @ g.pose[0]
+        return Choice(T_obj_grasp, float(g.width[0]), float(g.quality[0]))
+
+    return choose
+
+
+class _Oracle:
+    """Best robust-epsilon table-collision-free mesh grasp per (object, stable pose), computed once and cached."""
+
+    def __init__(self, cfg: Config, gripper: GripperSpec) -> None:
+        self.cfg, self.gripper = cfg, gripper
+        self.cache: dict[tuple[str, int], Choice | str] = {}
+
+    def _best(self, obj: GraspableObject, pose_index: int, T_world_obj: np.ndarray) -> Choice | str:
+        from dataset_gen.analytic.robust import robust_epsilon
+        from dataset_gen.observe.views import grasps_above_table
+        from dataset_gen.sample.antipodal import sample_antipodal_grasps
+
+        ocfg = self.cfg.oracle
+        obj_key = int(hashlib.sha256(obj.id.encode()).hexdigest()[:8], 16)
+        rng = np.random.default_rng([self.cfg.seed, 7, pose_index, obj_key])
+        batch = sample_antipodal_grasps(obj, self.gripper, ocfg.sampler, rng, T_table_obj=T_world_obj)
+        if len(batch) == 0:
+            return "the mesh sampler found no table-collision-free antipodal grasp"
+        T, w = batch.T_obj_grasp, batch.width
+        clear = grasps_above_table(T_world_obj @ T, self.gripper, ocfg.table_clearance)
+        if not clear.any():
+            return "every sampled grasp comes too close to the table"
+        T, w = T[clear], w[clear]
+        res = robust_epsilon(obj, T, self.gripper, ocfg.robust, rng, friction=self.cfg.physics.mu)
+        eps = np.where(np.isfinite(res.robust_epsilon), res.robust_epsilon, -np.inf)
+        i = int(np.argmax(eps))
+        if not np.isfinite(eps[i]):
+            return "no sampled grasp has valid contacts"
+        return Choice(T[i], float(w[i]), float(eps[i]))
+
+    def __call__(self, scene: Scene, obj: GraspableObject, rng: np.random.Generator) -> Choice:
+        key = (obj.id, scene.pose_index)
+        if key not in self.cache:
+            self.cache[key] = self._best(obj, scene.pose_index, scene.T_world_obj)
+        best = self.cache[key]
+        if isinstance(best, str):
+            raise PlanningError(f"oracle: {best}")
+        return best
+
+
+def _build_policies(cfg: Config, gripper: GripperSpec) -> dict[str, Policy]:
+    from models.planning.planner import GraspPlanner
+
+    builders: dict[str, Callable[[], Policy]] = {
+        "gqcnn": lambda: _image_policy(GraspPlanner.from_checkpoint(cfg.gqcnn_checkpoint, config=cfg.planner,
+                                                                    gripper=gripper), cfg.use_true_mask),
+        "vae": lambda: _image_policy(GraspPlanner.from_checkpoint(cfg.vae_checkpoint, cfg.evaluator_checkpoint,
+                                                                  config=cfg.planner, gripper=gripper),
+                                     cfg.use_true_mask),
+        "random": lambda: _image_policy(GraspPlanner.random(gripper, cfg.planner), cfg.use_true_mask),
+        "oracle": lambda: _Oracle(cfg, gripper),
+    }
+    return {name: builders[name]() for name in cfg.policies}
+
+
+# ---------------------------------------------------------------------------------------------
+# Objects
+# ---------------------------------------------------------------------------------------------
+
+
+def load_benchmark_objects(cfg: Config, gripper: GripperSpec) -> tuple[list[GraspableObject], dict]:
+    """The held-out objects (and the dataset config, {} without a dataset)."""
+    root = cfg.dataset or (None if cfg.objects is not None else _checkpoint_dataset(cfg))
+    if root:
+        from dataset_gen.job.storage import open_dataset
+        from dataset_gen.objects import object_from_arrays
+
+        reader = open_dataset(root)
+        ids = {int(o["index"]): o["id"] for o in reader.manifest.objects}
+        shards = reader.shards("object", None if cfg.split == "all" else cfg.split)
+        objs = [object_from_arrays(reader.read(s), ids.get(s.object_index, f"object_{s.object_index}"))
+                for s in sorted(shards, key=lambda s: s.object_index)]
+        dataset_cfg = reader.manifest.config
+    else:
+        from dataset_gen.objects import enumerate_objects, load_object, split_objects
+
+        specs = enumerate_objects(cfg.objects)
+        if cfg.split != "all":
+            split = split_objects([s.id for s in specs], cfg.objects.split, cfg.objects.seed)
+            specs = [s for s in specs if split[s.id] == cfg.split]
+        objs = [load_object(s, cfg.objects, gripper) for s in specs]
+        dataset_cfg = {}
+    if cfg.max_objects > 0:
+        objs = objs[: cfg.max_objects]
+    if not objs:
+        raise ConfigError(f"no objects in split {cfg.split!r} of {root or 'the object set'}")
+    return objs, dataset_cfg
+
+
+def _checkpoint_dataset(cfg: Config) -> str:
+    """``data.root`` of the first learned policy's training config."""
+    from models.common import CheckpointError, read_checkpoint
+
+    for name, path in (("gqcnn", cfg.gqcnn_checkpoint), ("vae", cfg.vae_checkpoint)):
+        if name not in cfg.policies or not path:
+            continue
+        try:
+            train_cfg = read_checkpoint(path)["graspq"].get("config", {})
+        except CheckpointError as exc:
+            raise ConfigError(f"{name}_checkpoint: {exc}") from None
+        root = (train_cfg.get("data") or {}).get("root") if isinstance(train_cfg, dict) else None
+        if root:
+            return str(root)
+    raise ConfigError("dataset: empty, and no learned policy's checkpoint names its training dataset (data.root); "
+                      "set dataset or objects")
+
+
+def _gripper(cfg: Config, dataset_cfg: dict) -> GripperSpec:
+    if cfg.gripper is not None:
+        return cfg.gripper
+    from dataset_gen.config import from_dict
+
+    value = dataset_cfg.get("gripper") if dataset_cfg else None
+    if value is None:
+        return GripperSpec()
+    hook = GripperSpec._from_config_value(value, "dataset gripper")
+    return hook if hook is not None else from_dict(GripperSpec, value, where="dataset gripper")
+
+
+# ---------------------------------------------------------------------------------------------
+# The benchmark
+# ---------------------------------------------------------------------------------------------
+
+
+def _execute(world: Any, obj: GraspableObject, scene: Scene, choice: Choice, gripper: GripperSpec,
+             rng: np.random.Generator | None) -> tuple[bool, str, str]:
+    from dataset_gen.gripper import GripperError
+    from dataset_gen.sim.physics import PhysicsError
+
+    width = float(np.clip(choice.width, gripper.min_opening, gripper.max_opening)) if np.isfinite(choice.width) \
+        else None
+    try:
+        res = world.run_trial(obj, choice.T_obj_grasp, width, T_table_obj=scene.T_world_obj, rng=rng)
+    except (PhysicsError, GripperError) as exc:
+        return False, "EXEC_ERROR", str(exc)
+    return bool(res.success), res.reason.name, ""
+
+
+def run_trials(cfg: Config, objects: list[GraspableObject], policies: dict[str, Policy], gripper: GripperSpec,
+               progress: Callable[[int], None] | None = None) -> list[TrialRow]:
+    """Render ``cfg.trials`` scenes and run every policy on each; returns one row per (scene, policy)."""
+    from dataset_gen.sim.physics import PhysicsWorld
+
+    rows: list[TrialRow] = []
+    world = PhysicsWorld(cfg.physics, gripper)
+    try:
+        for t in range(cfg.trials):
+            scene_rng = np.random.default_rng([cfg.seed, t])
+            obj_index = t % len(objects)
+            obj = objects[obj_index]
+            scene = make_scene(obj, obj_index, cfg, scene_rng)
+            for p, (name, policy) in enumerate(policies.items()):
+                rng = np.random.default_rng([cfg.seed, t, p + 1])
+                t0 = time.perf_counter()
+                try:
+                    choice = policy(scene, obj, rng)
+                except PlanningError as exc:
+                    dt = time.perf_counter() - t0
+                    rows.append(TrialRow(t, name, obj.id, scene.pose_index, False, "NO_PLAN",
+                                         dt if name != "oracle" else math.nan, math.nan, math.nan, str(exc)))
+                    continue
+                dt = time.perf_counter() - t0 if name != "oracle" else math.nan  # the oracle reads the true mesh
+                exec_rng = np.random.default_rng([cfg.seed, t, p + 1, 1]) if cfg.perturb_execution else None
+                ok, reason, msg = _execute(world, obj, scene, choice, gripper, exec_rng)
+                rows.append(TrialRow(t, name, obj.id, scene.pose_index, ok, reason, dt, choice.quality,
+                                     choice.width, msg))
+            if progress is not None:
+                progress(t)
+    finally:
+        world.close()
+    return rows
+
+
+def evaluate(cfg: Config) -> str:
+    """Run the benchmark and write report.json, report.md and success.png into ``cfg.out``; returns the folder."""
+    from models.common import set_threads
+
+    set_threads(cfg.threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    objects, dataset_cfg = load_benchmark_objects(cfg, cfg.gripper or GripperSpec())
+    gripper = _gripper(cfg, dataset_cfg)
+    try:
+        policies = _build_policies(cfg, gripper)
+    except PlanningError as exc:
+        raise ConfigError(f"policies: {exc}") from None
+    log.info("policy benchmark: %d objects, %d trials x %d policies", len(objects), cfg.trials, len(policies))
+    t0 = time.perf_counter()
+    rows = run_trials(cfg, objects, policies, gripper,
+                      progress=lambda t: log.info("trial %d/%d", t + 1, cfg.trials) if (t + 1) % 20 == 0 else None)
+    summary = summarise(rows, tuple(policies), cfg.confidence)
+    report = {
+        "kind": "policy", "summary": summary, "targets": _targets(summary),
+        "objects": [o.id for o in objects], "gripper": to_dict(gripper), "wall_time_s": time.perf_counter() - t0,
+        "config": to_dict(cfg), "trials": [dataclasses.asdict(r) for r in rows],
+    }
+    (out / "report.json").write_text(json.dumps(_jsonable(report), indent=1) + "\n")
+    (out / "report.md").write_text(report_markdown(report, cfg.confidence))
+    plot_success(summary, out / "success.png", cfg.confidence)
+    return str(out)
+
+
+def _jsonable(x: Any) -> Any:
+    """NaN -> None recursively (strict JSON)."""
+    if isinstance(x, float):
+        return None if math.isnan(x) else x
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return _jsonable(x.item())
+    return x
+
+
+def _fmt_s(x: float) -> str:
+    return "n/a" if not np.isfinite(x) else f"{1000 * x:.0f} ms"
+
+
+def report_markdown(report: dict, confidence: float) -> str:
+    """The Markdown summary table (success rate with CI, planning times, failure reasons, targets)."""
+    pct = int(round(100 * confidence))
+    lines = ["# Closed-loop grasping benchmark\n",
+             f"{len(report['objects'])} held-out objects, one object on the table per scene, random stable pose and "
+             f"view; every policy on the same scenes; pybullet execution in table mode.\n",
+             f"| policy | success | {pct}% CI (Wilson) | trials | plan p50 | plan p95 | failures |",
+             "|---|---|---|---|---|---|---|"]
+    for name, s in report["summary"].items():
+        lo, hi = s["ci"]
+        fails = ", ".join(f"{k} {v}" for k, v in s["reasons"].items() if k != "SUCCESS") or "-"
+        lines.append(f"| {name} | {100 * s['success_rate']:.1f}% | {100 * lo:.1f}-{100 * hi:.1f}% | {s['trials']} | "
+                     f"{_fmt_s(s['plan_time_p50_s'])} | {_fmt_s(s['plan_time_p95_s'])} | {fails} |")
+    if report["targets"]:
+        lines.append("\nTargets (learned >= 85%, >= 30 points above random, within 5 points of the oracle):\n")
+        for name, t in report["targets"].items():
+            parts = [f"{100 * t['success_rate']:.1f}% ({'met' if t['at_least_85pct'] else 'not met'})"]
+            if "points_above_random" in t:
+                parts.append(f"{t['points_above_random']:+.1f} points vs random "
+                             f"({'met' if t['at_least_30_above_random'] else 'not met'})")
+            if "points_below_oracle" in t:
+                parts.append(f"{t['points_below_oracle']:.1f} points below the oracle "
+                             f"({'met' if t['within_5_of_oracle'] else 'not met'})")
+            lines.append(f"- {name}: " + "; ".join(parts))
+    lines.append(f"\nObjects: {', '.join(report['objects'])}\n")
+    return "\n".join(lines) + "\n"
+
+
+def plot_success(summary: dict[str, dict], path: str | Path, confidence: float = 0.95) -> None:
+    """Bar chart of the success rates with their Wilson intervals (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summary)
+    rate = np.array([summary[n]["success_rate"] for n in names], dtype=float)
+    ci = np.array([summary[n]["ci"] for n in names], dtype=float)
+    err = np.stack([rate - ci[:, 0], ci[:, 1] - rate])
+    colours = {"gqcnn": "#1f77b4", "vae": "#ff7f0e", "random": "#7f7f7f", "oracle": "#2ca02c"}
+    fig, ax = plt.subplots(figsize=(1.4 * len(names) + 2, 3.6), dpi=120)
+    ax.bar(names, 100 * rate, yerr=100 * err, capsize=6, color=[colours.get(n, "#9467bd") for n in names])
+    for i, r in enumerate(rate):
+        ax.text(i, 100 * ci[i, 1] + 2, f"{100 * r:.0f}%", ha="center", va="bottom", fontsize=9)
+    ax.set_ylim(0, 110)
+    ax.set_ylabel("grasp success (%)")
+    n = max(summary[k]["trials"] for k in names)
+    ax.set_title(f"closed-loop success, {int(round(100 * confidence))}% Wilson CI ({n} trials per policy)",
+                 fontsize=9)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,611 @@
+"""Grasp planning on one depth image: ``GraspPlanner.from_checkpoint(ckpt).plan(depth, K) -> PlannedGrasps``.
+
+Modes (picked by the checkpoint's kind):
+
+``planar`` (a ``gqcnn`` checkpoint; Dex-Net 2.0/2.1 policy)
+    segment the object (a given mask, or the pixels above a RANSAC table plane) -> antipodal pairs on its depth
+    edges (:mod:`models.planning.image_sampler`) -> crops by the dataset's own
+    :func:`dataset_gen.observe.views.crop_grasps`
+    -> GQ-CNN P(success) -> cross-entropy refinement (:mod:`models.planning.cem`) over (u, v, angle, depth) -> top-k
+    (non-maximum suppressed) with poses from :func:`dataset_gen.observe.views.planar_grasp_pose`.
+``6dof`` (a ``vae`` + an ``evaluator`` checkpoint; 6-DoF GraspNet policy)
+    segment -> back-project (:func:`depth_to_points`) -> farthest point sampling to the model's cloud size ->
+    VAE samples scored and refined by the evaluator -> grasps whose gripper boxes clear the table plane -> top-k;
+    (u, v, depth) by projecting the grasp centre, angle = the closing axis projected into the image.
+``random`` (no checkpoint; the benchmark's baseline)
+    a uniformly random antipodal image candidate (quality NaN).
+
+Every bad input raises :class:`PlanningError` (a ``ValueError``): see :func:`check_inputs` for the contract.
+Frames and units: DESIGN.md (camera OpenCV, metres, radians; ``pose`` = ``T_cam_grasp``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from dataset_gen.gripper import GripperSpec
+from dataset_gen.observe.views import crop_grasps, depth_to_points, farthest_point_sampling, planar_grasp_pose
+from models.planning.cem import CEMConfig, cem_maximize
+from models.planning.image_sampler import (
+    ImageGrasps,
+    ImageSamplerConfig,
+    Plane,
+    SegmentationConfig,
+    fingertip_depth_cap,
+    jaw_check,
+    sample_antipodal_grasps,
+    segment_object,
+    wrap_angle,
+)
+from models.planning.types import PlannedGrasps, PlanningError, PlanningMode, check_inputs
+
+__all__ = [
+    "PlannerConfig",
+    "GraspPlanner",
+    "PlanningError",
+    "PlannedGrasps",
+    "PlanarScorer",
+    "CloudGraspSampler",
+    "check_inputs",
+    "select_top_k",
+    "project_poses",
+    "boxes_clear_of_plane",
+    "boxes_clear_of_points",
+    "gqcnn_scorer",
+]
+
+
+class PlanarScorer(Protocol):
+    """Scores planar grasps from their crops: (N, H, W) float32 depth m + (N,) grasp depths m -> (N,) P(success)."""
+
+    def __call__(self, crops: np.ndarray, depths: np.ndarray) -> np.ndarray: ...
+
+
+class CloudGraspSampler(Protocol):
+    """6-DoF sampler + evaluator (``models.sixdof.sampler.GraspSampler6DoF``): camera-frame points (P, 3) ->
+    (T_cam_grasp (N, 4, 4), width (N,), score (N,)); ``rng`` a seed; a bad cloud raises a ValueError."""
+
+    def sample(self, points: np.ndarray, num_samples: int = ..., rng: int | None = ...,
+               refine_steps: int | None = ...) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings (the model-specific ones come from the checkpoint).
+
+    Attributes:
+        top_k: Grasps returned by default.
+        seed: Seed of each ``plan`` call's random generator (same input, same grasps).
+        segmentation: Table plane and object segmentation.
+        sampler: Antipodal image sampler.
+        cem: Cross-entropy refinement (planar mode).
+        use_cem: Refine the planar candidates with CEM (off: rank the sampled candidates only).
+        crop_size: GQ-CNN crop window in source pixels (None: the training dataset's, else 96).
+        inpaint: Inpaint missing pixels before cropping (None: the training dataset's, else False).
+        nms_px: Planar grasps closer than this (centre, px) and ``nms_angle`` to a better one are dropped.
+        nms_angle: Angle tolerance of that suppression, rad.
+        nms_m: 6-DoF grasps whose centres are closer than this to a better one's are dropped, m.
+        num_samples_6dof: VAE samples per plan (100 with 2 refinement steps keeps 6-DoF planning under 0.5 s on
+            2 cores; 200 x 5 takes ~1.2 s, see bench/bench_planner.py).
+        refine_steps: Evaluator refinement steps of the 6-DoF sampler.
+        cloud_points: Points fed to the 6-DoF models (None: the model's own size, else 1024).
+        min_cloud_points: Fewer object points than this is no object (6-DoF mode).
+        table_clearance: 6-DoF grasps whose gripper boxes reach below the table plane by more than this are
+            dropped, m (negative: allow that much penetration).
+        cloud_collision: Drop 6-DoF grasps whose gripper boxes (jaws open to ``width + sampler.open_margin``)
+            contain observed object points.
+        max_depth: Largest plausible depth reading, m (larger values are reported as probably millimetres).
+        score_batch: GQ-CNN batch size.
+        jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
+            1e-5). About 2x faster on isolated large batches, but no faster inside the planner (bench_planner), so
+            off by default.
+    """
+
+    top_k: int = 5
+    seed: int = 0
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    sampler: ImageSamplerConfig = field(default_factory=ImageSamplerConfig)
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    use_cem: bool = True
+    crop_size: int | None = None
+    inpaint: bool | None = None
+    nms_px: float = 4.0
+    nms_angle: float = 0.3
+    nms_m: float = 0.01
+    num_samples_6dof: int = 100
+    refine_steps: int = 2
+    cloud_points: int | None = None
+    min_cloud_points: int = 32
+    table_clearance: float = -0.002
+    cloud_collision: bool = True
+    max_depth: float = 20.0
+    score_batch: int = 1024
+    jit: bool = False
+
+
+# ---------------------------------------------------------------------------------------------
+# Selection and geometry helpers (pure)
+# ---------------------------------------------------------------------------------------------
+
+
+def select_top_k(scores: np.ndarray, k: int, *, centers: np.ndarray, axes: np.ndarray, min_dist: float,
+                 max_axis_angle: float) -> np.ndarray:
+    """Greedy non-maximum suppression: indices of up to ``k`` best grasps, none a near-duplicate of a better one.
+
+    Args:
+        scores: (N,) higher is better; NaN entries are never picked.
+        k: How many to return.
+        centers: (N, D) grasp centres (pixels or metres).
+        axes: (N, D') closing-axis unit vectors (sign-free comparison: the jaws are symmetric).
+        min_dist: Grasps closer than this to a picked one ...
+        max_axis_angle: ... and with closing axes within this angle (rad) are duplicates.
+
+    Returns:
+        (<= k,) int indices, best first.
+    """
+    order = np.argsort(-np.where(np.isnan(scores), -np.inf, scores), kind="stable")
+    order = order[~np.isnan(scores[order])]
+    cos_tol = np.cos(max_axis_angle)
+    picked: list[int] = []
+    for i in order:
+        if picked:
+            p = np.asarray(picked)
+            near = np.linalg.norm(centers[p] - centers[i], axis=1) < min_dist
+            aligned = np.abs(axes[p] @ axes[i]) >= cos_tol
+            if np.any(near & aligned):
+                continue
+        picked.append(int(i))
+        if len(picked) == k:
+            break
+    return np.asarray(picked, dtype=int)
+
+
+def project_poses(T_cam_grasp: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Image description of 6-DoF grasps: centre pixel, closing-axis angle in the image, depth.
+
+    Args:
+        T_cam_grasp: (N, 4, 4) gripper poses in the camera frame.
+        K: (3, 3) intrinsics.
+
+    Returns:
+        u, v (N,) px; angle (N,) rad in [-pi/2, pi/2) of the image of the closing axis through the centre (the
+        derivative of the projection); depth (N,) m along camera z.
+    """
+    c = T_cam_grasp[:, :3, 3]
+    x = T_cam_grasp[:, :3, 0]
+    z = c[:, 2]
+    u = K[0, 0] * c[:, 0] / z + K[0, 1] * c[:, 1] / z + K[0, 2]
+    v = K[1, 1] * c[:, 1] / z + K[1, 2]
+    du = K[0, 0] * (x[:, 0] * z - c[:, 0] * x[:, 2]) / z**2 + K[0, 1] * (x[:, 1] * z - c[:, 1] * x[:, 2]) / z**2
+    dv = K[1, 1] * (x[:, 1] * z - c[:, 1] * x[:, 2]) / z**2
+    return u, v, wrap_angle(np.arctan2(dv, du)), z.copy()
+
+
+def boxes_clear_of_plane(T_cam_grasp: np.ndarray, width: np.ndarray, gripper: GripperSpec, plane: Plane,
+                         clearance: float = 0.0) -> np.ndarray:
+    """Which grasps keep every corner of the gripper's collision boxes at least ``clearance`` above a plane.
+
+    Args:
+        T_cam_grasp: (N, 4, 4) camera-frame poses.
+        width: (N,) jaw openings, m (clipped into the gripper's range).
+        gripper: Gripper (``collision_boxes``).
+        plane: Table plane in the camera frame.
+        clearance: Smallest allowed corner height, m.
+
+    Returns:
+        (N,) bool.
+    """
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+    out = np.ones(len(T_cam_grasp), dtype=bool)
+    w = np.clip(np.asarray(width, dtype=float), gripper.min_opening, gripper.max_opening)
+    for i in range(len(T_cam_grasp)):
+        ext, cen = gripper.collision_boxes(float(w[i]))
+        corners = (cen[:, None] + 0.5 * ext[:, None] * signs[None]).reshape(-1, 3)
+        pts = corners @ T_cam_grasp[i, :3, :3].T + T_cam_grasp[i, :3, 3]
+        out[i] = bool(np.all(plane.height(pts) >= clearance))
+    return out
+
+
+def boxes_clear_of_points(T_cam_grasp: np.ndarray, width: np.ndarray, gripper: GripperSpec, points: np.ndarray,
+                          *, open_margin: float = 0.01, margin: float = 0.0, max_inside: int = 0) -> np.ndarray:
+    """Which grasps keep the observed points out of the gripper's collision boxes (jaws open to width + margin).
+
+    Args:
+        T_cam_grasp: (N, 4, 4) camera-frame poses.
+        width: (N,) jaw widths, m; the fingers stand at ``min(width + open_margin, max_opening)``.
+        gripper: Gripper (``collision_boxes``).
+        points: (P, 3) camera-frame points of the scene (e.g. the segmented object).
+        open_margin: Opening beyond the width, m (the physics check's ``open_margin``).
+        margin: Boxes are grown by this much on every side, m.
+        max_inside: A grasp collides when more than this many points lie inside its boxes.
+
+    Returns:
+        (N,) bool, True = clear.
+    """
+    T = np.asarray(T_cam_grasp, dtype=float)
+    out = np.ones(len(T), dtype=bool)
+    if len(T) == 0 or len(points) == 0:
+        return out
+    pts = np.asarray(points, dtype=np.float32)
+    opening = np.minimum(np.asarray(width, dtype=float) + open_margin, gripper.max_opening)
+    for i in range(len(T)):
+        ext, cen = gripper.collision_boxes(float(np.clip(opening[i], gripper.min_opening, gripper.max_opening)))
+        local = (pts - T[i, :3, 3].astype(np.float32)) @ T[i, :3, :3].astype(np.float32)  # into the gripper frame
+        inside = np.zeros(len(pts), dtype=bool)
+        for e, c in zip(ext, cen):
+            inside |= np.all(np.abs(local - c.astype(np.float32)) <= e.astype(np.float32) / 2 + margin, axis=1)
+        out[i] = int(inside.sum()) <= max_inside
+    return out
+
+
+def _planar_features(g: ImageGrasps) -> np.ndarray:
+    """(N, 5) CEM features (u, v, cos 2a, sin 2a, depth): the angle doubled so a pi flip is the same grasp."""
+    return np.stack([g.u, g.v, np.cos(2 * g.angle), np.sin(2 * g.angle), g.depth], axis=1)
+
+
+def _planar_from_features(x: np.ndarray) -> ImageGrasps:
+    angle = wrap_angle(0.5 * np.arctan2(x[:, 3], x[:, 2]))
+    return ImageGrasps(u=x[:, 0].copy(), v=x[:, 1].copy(), angle=angle, depth=x[:, 4].copy(),
+                       width=np.full(len(x), np.nan))
+
+
+# ---------------------------------------------------------------------------------------------
+# The planner
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _CropSpec:
+    crop_size: int = 96
+    out_size: int = 32
+    inpaint: bool = False
+
+
+def _find_key(tree: Any, key: str) -> Any:
+    """First value of ``key`` anywhere in a nested dict/list (depth-first), else None."""
+    if isinstance(tree, dict):
+        if key in tree:
+            return tree[key]
+        children = tree.values()
+    elif isinstance(tree, (list, tuple)):
+        children = tree
+    else:
+        return None
+    for child in children:
+        found = _find_key(child, key)
+        if found is not None:
+            return found
+    return None
+
+
+class GraspPlanner:
+    """Plans grasps on depth images in one of three modes (see the module docstring).
+
+    Build it with :meth:`from_checkpoint` (or :meth:`random`); the constructor takes the parts directly (tests,
+    custom scorers).
+
+    Args:
+        mode: "planar", "6dof" or "random".
+        gripper: The gripper the grasps are for.
+        config: Planner settings.
+        scorer: Planar mode: crops + depths -> P(success).
+        crop: Planar mode: crop window / output size / inpainting the scorer was trained with.
+        cloud_sampler: 6-DoF mode: sampler + evaluator.
+        cloud_points: 6-DoF mode: points per cloud the models expect.
+    """
+
+    def __init__(self, mode: PlanningMode, *, gripper: GripperSpec | None = None, config: PlannerConfig | None = None,
+                 scorer: PlanarScorer | None = None, crop: _CropSpec | None = None,
+                 cloud_sampler: CloudGraspSampler | None = None, cloud_points: int = 1024) -> None:
+        if mode not in self._MODES:
+            raise PlanningError(f"mode: expected one of {sorted(self._MODES)}, got {mode!r}")
+        if mode == "planar" and scorer is None:
+            raise PlanningError("planar mode needs a scorer (a GQ-CNN)")
+        if mode == "6dof" and cloud_sampler is None:
+            raise PlanningError("6dof mode needs a cloud sampler (VAE + evaluator)")
+        self.mode: PlanningMode = mode
+        self.gripper = gripper or GripperSpec()
+        self.config = config or PlannerConfig()
+        self.scorer = scorer
+        self.crop = crop or _CropSpec()
+        self.cloud_sampler = cloud_sampler
+        self.cloud_points = int(self.config.cloud_points or cloud_points)
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def random(cls, gripper: GripperSpec | None = None, config: PlannerConfig | None = None) -> GraspPlanner:
+        """The random antipodal baseline (no model)."""
+        return cls("random", gripper=gripper, config=config)
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: str | Path, evaluator_checkpoint: str | Path | None = None, *,
+                        config: PlannerConfig | None = None, gripper: GripperSpec | None = None) -> GraspPlanner:
+        """A planner from checkpoint file(s); the first checkpoint's kind picks the mode.
+
+        Args:
+            checkpoint: A ``gqcnn`` checkpoint (planar mode), or a ``vae`` / ``evaluator`` checkpoint (6-DoF mode).
+            evaluator_checkpoint: 6-DoF mode: the other of the two (VAE and evaluator, either order).
+            config: Planner settings.
+            gripper: Gripper (default: the one in the training dataset's config, else the default panda).
+
+        Raises:
+            PlanningError: Missing, corrupt or wrong-kind checkpoint (wraps ``CheckpointError``), or a 6-DoF
+                checkpoint without its partner.
+        """
+        from models.common import CheckpointError, read_checkpoint
+
+        config = config or PlannerConfig()
+        try:
+            meta = read_checkpoint(checkpoint, ("gqcnn", "vae", "evaluator"))["graspq"]
+            kind = meta["kind"]
+            if kind == "gqcnn":
+                if evaluator_checkpoint is not None:
+                    raise PlanningError(f"{evaluator_checkpoint}: a gqcnn checkpoint plans alone; drop the "
+                                        f"evaluator checkpoint")
+                return cls._planar_from_checkpoint(checkpoint, meta, config, gripper)
+            if evaluator_checkpoint is None:
+                raise PlanningError(f"{checkpoint}: a {kind!r} checkpoint needs its partner for 6-DoF planning "
+                                    f"(both a vae and an evaluator checkpoint; --evaluator-checkpoint on the CLI)")
+            other = read_checkpoint(evaluator_checkpoint, ("vae", "evaluator"))["graspq"]
+            if other["kind"] == kind:
+                raise PlanningError(f"{checkpoint}, {evaluator_checkpoint}: both are {kind!r} checkpoints; 6-DoF "
+                                    f"planning needs one vae and one evaluator")
+            vae, ev = (checkpoint, evaluator_checkpoint) if kind == "vae" else (evaluator_checkpoint, checkpoint)
+            return cls._6dof_from_checkpoints(vae, ev, meta, config, gripper)
+        except CheckpointError as exc:
+            raise PlanningError(str(exc)) from None
+
+    @classmethod
+    def _planar_from_checkpoint(cls, path: str | Path, meta: dict, config: PlannerConfig,
+                                gripper: GripperSpec | None) -> GraspPlanner:
+        from models.gqcnn.net import GQCNN
+
+        try:
+            model = GQCNN.from_checkpoint(path)
+        except (KeyError, RuntimeError, TypeError) as exc:
+            raise PlanningError(f"{path}: checkpoint does not rebuild a GQ-CNN ({type(exc).__name__}: {exc})") from None
+        dataset_cfg = _dataset_config(meta)
+        train_cfg = meta.get("config", {})
+        crop_size = config.crop_size or _find_key(train_cfg, "crop_size") or _find_key(dataset_cfg, "crop_size") or 96
+        inpaint = config.inpaint if config.inpaint is not None else bool(
+            _find_key(train_cfg, "inpaint") or _find_key(dataset_cfg, "inpaint") or False)
+        crop = _CropSpec(crop_size=int(crop_size), out_size=int(model.cfg.im_size), inpaint=inpaint)
+
+        scorer = gqcnn_scorer(model, batch_size=config.score_batch, jit=config.jit)
+        return cls("planar", gripper=gripper or _checkpoint_gripper(meta, dataset_cfg), config=config, scorer=scorer,
+                   crop=crop)
+
+    @classmethod
+    def _6dof_from_checkpoints(cls, vae: str | Path, evaluator: str | Path, meta: dict, config: PlannerConfig,
+                               gripper: GripperSpec | None) -> GraspPlanner:
+        from models.sixdof.sampler import GraspSampler6DoF
+
+        sampler = GraspSampler6DoF.from_checkpoints(vae, evaluator)
+        dataset_cfg = _dataset_config(meta)
+        points = (getattr(sampler, "num_points", None) or _find_key(meta.get("config", {}), "num_points")
+                  or _find_key(dataset_cfg, "num_points") or 1024)
+        return cls("6dof", gripper=gripper or _checkpoint_gripper(meta, dataset_cfg), config=config,
+                   cloud_sampler=sampler, cloud_points=int(points))
+
+    # ----------------------------------------------------------------- planning
+    def plan(self, depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None, top_k: int | None = None,
+             *, rng: np.random.Generator | None = None) -> PlannedGrasps:
+        """Ranked grasps on one depth image.
+
+        Args:
+            depth: (H, W) float depth, metres (0 or NaN = no reading).
+            K: (3, 3) intrinsics.
+            mask: Optional (H, W) object mask (non-zero = object); default: segment against the table plane.
+            top_k: How many grasps (default ``config.top_k``); fewer come back when fewer distinct ones exist.
+            rng: Random generator (default: a fresh one seeded with ``config.seed``, so plans are repeatable).
+
+        Returns:
+            PlannedGrasps, best first.
+
+        Raises:
+            PlanningError: Bad input (see :func:`check_inputs`) or no graspable object in the scene.
+        """
+        k = self.config.top_k if top_k is None else top_k
+        d, Km, m = check_inputs(depth, K, mask, k, max_depth=self.config.max_depth)
+        rng = rng if rng is not None else np.random.default_rng(self.config.seed)
+        seg = segment_object(d, Km, rng, mask=m, cfg=self.config.segmentation)
+        if not seg.mask.any():
+            raise PlanningError("no graspable object: nothing rises above the table plane "
+                                f"(height threshold {self.config.segmentation.height_threshold} m); pass a mask")
+        return self._MODES[self.mode](self, d, Km, seg.mask, seg.plane, int(k), rng)
+
+    def _candidates(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None,
+                    rng: np.random.Generator) -> ImageGrasps:
+        cands = sample_antipodal_grasps(d, K, mask, self.gripper, rng, self.config.sampler, plane=plane)
+        if len(cands) == 0:
+            raise PlanningError(f"no graspable object: no antipodal grasp candidate fits the {self.gripper.name!r} "
+                                f"gripper ({self.gripper.max_opening} m opening) on the segmented object")
+        return cands
+
+    def _score(self, d_crop: np.ndarray, g: ImageGrasps) -> np.ndarray:
+        """GQ-CNN P(success) of planar grasps on the (already inpainted, if the model wants it) image."""
+        # crop from a window around the centres only: crop_grasps box-filters its whole input, and no sample (nor
+        # its filter support) comes within `margin` of the window's inner edges, so the crops are identical
+        h, w = d_crop.shape
+        margin = int(np.ceil(self.crop.crop_size * np.sqrt(0.5))) + self.crop.crop_size // self.crop.out_size + 4
+        c = g.centers
+        u0, v0 = max(int(np.floor(c[:, 0].min())) - margin, 0), max(int(np.floor(c[:, 1].min())) - margin, 0)
+        u1, v1 = min(int(np.ceil(c[:, 0].max())) + margin + 1, w), min(int(np.ceil(c[:, 1].max())) + margin + 1, h)
+        crops = crop_grasps(d_crop[v0:v1, u0:u1], c - np.array([u0, v0], np.float32), g.angle,
+                            crop_size=self.crop.crop_size, out_size=self.crop.out_size)
+        return np.asarray(self.scorer(crops, g.depth.astype(np.float32)), dtype=float)
+
+    def _plan_planar(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
+                     rng: np.random.Generator) -> PlannedGrasps:
+        cands = self._candidates(d, K, mask, plane, rng)
+        if self.crop.inpaint:  # once per image, as crop_grasps(inpaint=True) would do on every call
+            from dataset_gen.observe.views import inpaint_depth
+
+            d_crop = inpaint_depth(d)
+        else:
+            d_crop = d
+        scores = self._score(d_crop, cands)
+        pool = cands
+        if self.config.use_cem and self.config.cem.num_iters > 0:
+            pool, scores = self._refine(d, d_crop, K, plane, cands, scores, rng)
+        axes = np.stack([np.cos(pool.angle), np.sin(pool.angle)], axis=1)
+        idx = select_top_k(scores, k, centers=np.stack([pool.u, pool.v], 1), axes=axes, min_dist=self.config.nms_px,
+                           max_axis_angle=self.config.nms_angle)
+        g = pool.take(idx)
+        pose = planar_grasp_pose(g.u, g.v, g.angle, g.depth, K).reshape(-1, 4, 4)
+        return PlannedGrasps(u=g.u, v=g.v, angle=g.angle, depth=g.depth, width=g.width, quality=scores[idx],
+                             pose=pose, mode="planar")
+
+    def _refine(self, d: np.ndarray, d_crop: np.ndarray, K: np.ndarray, plane: Plane | None, seeds: ImageGrasps,
+                seed_scores: np.ndarray, rng: np.random.Generator) -> tuple[ImageGrasps, np.ndarray]:
+        """CEM over (u, v, cos 2a, sin 2a, depth); infeasible samples (jaw check) score NaN."""
+        h, w = d.shape
+        lo_d = float(seeds.depth.min()) - self.config.sampler.max_depth_offset
+        hi_d = float(seeds.depth.max())
+        made: list[ImageGrasps] = []
+
+        def project(x: np.ndarray) -> np.ndarray:
+            x = x.copy()
+            x[:, 0] = np.clip(x[:, 0], 0, w - 1)
+            x[:, 1] = np.clip(x[:, 1], 0, h - 1)
+            n = np.maximum(np.hypot(x[:, 2], x[:, 3]), 1e-9)
+            x[:, 2], x[:, 3] = x[:, 2] / n, x[:, 3] / n
+            x[:, 4] = np.clip(x[:, 4], lo_d, hi_d)
+            if plane is not None:
+                g = _planar_from_features(x)
+                x[:, 4] = np.minimum(x[:, 4], fingertip_depth_cap(np.stack([g.u, g.v], 1), g.angle, K, plane,
+                                                                  self.gripper, self.config.sampler))
+            return x
+
+        def score(x: np.ndarray) -> np.ndarray:
+            g = _planar_from_features(x)
+            width, ok = jaw_check(d, K, g, self.gripper, self.config.sampler)
+            g = ImageGrasps(g.u, g.v, g.angle, g.depth, width)
+            s = np.full(len(g), np.nan)
+            if ok.any():
+                s[ok] = self._score(d_crop, g.take(np.flatnonzero(ok)))
+            made.append(g)
+            return s
+
+        res = cem_maximize(score, _planar_features(seeds), rng, self.config.cem, seed_scores=seed_scores,
+                           project=project)
+        return ImageGrasps.concat([seeds, *made]), res.scores
+
+    def _plan_random(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
+                     rng: np.random.Generator) -> PlannedGrasps:
+        cands = self._candidates(d, K, mask, plane, rng)
+        g = cands.take(rng.permutation(len(cands))[:k])
+        pose = planar_grasp_pose(g.u, g.v, g.angle, g.depth, K).reshape(-1, 4, 4)
+        return PlannedGrasps(u=g.u, v=g.v, angle=g.angle, depth=g.depth, width=g.width,
+                             quality=np.full(len(g), np.nan), pose=pose, mode="random")
+
+    def _plan_6dof(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
+                   rng: np.random.Generator) -> PlannedGrasps:
+        cfg = self.config
+        points = depth_to_points(d, K, mask)
+        if len(points) < cfg.min_cloud_points:
+            raise PlanningError(f"no graspable object: only {len(points)} object points (need "
+                                f"{cfg.min_cloud_points}); pass a mask or move the camera closer")
+        idx = farthest_point_sampling(points, self.cloud_points, rng)
+        try:
+            T, width, score = self.cloud_sampler.sample(points[idx].astype(np.float32), cfg.num_samples_6dof,
+                                                        rng=int(rng.integers(2**31 - 1)),
+                                                        refine_steps=cfg.refine_steps)
+        except ValueError as exc:  # the sampler's CloudError
+            raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})") from None
+        T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
+        width = np.asarray(width, dtype=float).reshape(-1)
+        score = np.asarray(score, dtype=float).reshape(-1)
+        ok = np.isfinite(score) & (T[:, 2, 3] > 0)
+        if plane is not None and ok.any():
+            sel = np.flatnonzero(ok)
+            ok[sel] = boxes_clear_of_plane(T[sel], width[sel], self.gripper, plane, cfg.table_clearance)
+        if cfg.cloud_collision and ok.any():
+            sel = np.flatnonzero(ok)
+            ok[sel] = boxes_clear_of_points(T[sel], width[sel], self.gripper, points[idx],
+                                            open_margin=cfg.sampler.open_margin)
+        if not ok.any():
+            raise PlanningError("no graspable object: every 6-DoF grasp sample collides with the table or the "
+                                "observed object, or is behind the camera")
+        score = np.where(ok, score, np.nan)
+        pick = select_top_k(score, k, centers=T[:, :3, 3], axes=T[:, :3, 0], min_dist=cfg.nms_m,
+                            max_axis_angle=cfg.nms_angle)
+        T, width, score = T[pick], width[pick], score[pick]
+        u, v, angle, depth = project_poses(T, K)
+        return PlannedGrasps(u=u, v=v, angle=angle, depth=depth, width=width, quality=score, pose=T, mode="6dof")
+
+    _MODES: dict[str, Callable[..., PlannedGrasps]] = {
+        "planar": _plan_planar,
+        "6dof": _plan_6dof,
+        "random": _plan_random,
+    }
+
+
+def gqcnn_scorer(model: Any, *, batch_size: int = 1024, jit: bool = False) -> PlanarScorer:
+    """A :class:`PlanarScorer` around a ``models.gqcnn.net.GQCNN`` (eval mode, no gradients).
+
+    With ``jit`` the model is traced, frozen and optimised for inference (falling back to ``model.predict`` if
+    tracing fails); probabilities match ``model.predict``.
+    """
+    import torch
+
+    model = model.eval()
+    if not jit:
+        return lambda crops, depths: model.predict(crops, depths, batch_size=batch_size)
+    side = int(model.cfg.im_size)
+    try:
+        import warnings
+
+        with warnings.catch_warnings(), torch.inference_mode():
+            warnings.simplefilter("ignore")  # the shape checks become trace constants: inputs are checked below
+            ex = (torch.full((2, side, side), 0.7), torch.full((2,), 0.69))
+            traced = torch.jit.optimize_for_inference(torch.jit.freeze(torch.jit.trace(model, ex)))
+    except Exception:  # noqa: BLE001 - any tracing failure falls back to the eager model
+        return lambda crops, depths: model.predict(crops, depths, batch_size=batch_size)
+
+    def score(crops: np.ndarray, depths: np.ndarray) -> np.ndarray:
+        c = torch.from_numpy(np.ascontiguousarray(crops, dtype=np.float32))
+        d = torch.from_numpy(np.ascontiguousarray(depths, dtype=np.float32))
+        if c.ndim != 3 or c.shape[1:] != (side, side) or d.shape != (c.shape[0],):
+            return model.predict(crops, depths, batch_size=batch_size)  # raises its own clear error
+        with torch.inference_mode():
+            out = [torch.sigmoid(traced(c[i:i + batch_size], d[i:i + batch_size]))
+                   for i in range(0, c.shape[0], batch_size)]
+        return torch.cat(out).numpy() if out else np.zeros(0, np.float32)
+
+    return score
+
+
+def _dataset_config(meta: dict) -> dict:
+    """The training dataset's config (from its manifest) if the train config names a readable dataset, else {}."""
+    import json
+
+    root = _find_key(meta.get("config", {}), "dataset") or _find_key(meta.get("config", {}), "root")
+    if not isinstance(root, str):
+        return {}
+    path = Path(root) / "manifest.json"
+    try:
+        return json.loads(path.read_text()).get("config", {})
+    except (OSError, ValueError):
+        return {}
+
+
+def _checkpoint_gripper(meta: dict, dataset_cfg: dict) -> GripperSpec:
+    """The gripper of the training config (``gripper:``), else of the training dataset, else the default."""
+    from dataset_gen.config import ConfigError, from_dict
+
+    for source in (meta.get("config", {}), dataset_cfg):
+        g = source.get("gripper") if isinstance(source, dict) else None
+        if g is None:
+            continue
+        try:
+            built = GripperSpec._from_config_value(g, "gripper")
+            return built if built is not None else from_dict(GripperSpec, g, where="gripper")
+        except (ConfigError, ValueError):
+            continue
+    return GripperSpec()

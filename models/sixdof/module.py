@@ -1,0 +1,41 @@
+"""What the VAE and evaluator LightningModules share: per-epoch data seeding, AdamW, checkpoint metadata."""
+
+from __future__ import annotations
+
+import lightning as L
+import torch
+
+from dataset_gen.config import to_dict
+from models.common import attach_metadata
+from models.sixdof.data import CloudDataConfig, CloudDataModule
+
+
+def cloud_stats(data: CloudDataConfig) -> dict:
+    """Normalisation stored in checkpoints: clouds centred on their mean, resampled to ``num_points``."""
+    return {"centring": "cloud_mean", "num_points": data.num_points, "min_points": data.min_points,
+            "frame": "camera axes, origin at the cloud mean, metres"}
+
+
+class CloudTaskModule(L.LightningModule):
+    """Base of the point-cloud training modules; subclasses set ``KIND`` and build ``self.model``.
+
+    Expects ``self.cfg`` (the task config, with ``trainer`` and ``data``) and ``self.model_cfg``.
+    """
+
+    KIND = ""
+
+    def __init__(self, cfg, model_cfg) -> None:
+        super().__init__()
+        self.cfg, self.model_cfg = cfg, model_cfg
+        self.datamodule: CloudDataModule | None = None
+
+    def on_train_epoch_start(self) -> None:
+        if self.datamodule is not None:
+            self.datamodule.set_epoch(self.current_epoch)
+
+    def configure_optimizers(self):
+        return torch.optim.AdamW(self.parameters(), lr=self.cfg.trainer.lr, weight_decay=self.cfg.trainer.weight_decay)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        attach_metadata(checkpoint, kind=self.KIND, config=to_dict(self.cfg), model_args=to_dict(self.model_cfg),
+                        stats=cloud_stats(self.cfg.data))

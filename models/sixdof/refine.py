@@ -1,0 +1,207 @@
+"""Grasp refinement with a learned evaluator: gradient ascent on the pose and/or Metropolis-Hastings.
+
+Poses are ``(R, t)`` in the evaluator's (centred) cloud frame. Both methods move a grasp in the tangent space of
+SE(3) at its current pose: ``R <- R Exp(w)`` (``w`` (3,) a rotation vector in the gripper frame, so the update
+does not depend on the cloud frame) and ``t <- t + d`` (``d`` (3,) in the cloud frame, m).
+
+* ``gradient``: the gradient of ``log P(success)`` with respect to ``(d, w)`` at zero is taken through the
+  first-order retraction ``R (I + [w]x)`` (exact at ``w = 0``); each step moves along the normalised gradient by
+  ``step_translation`` (m) and ``step_rotation_deg`` (degrees), both shrinking by ``decay`` per step
+  (normalised steps keep the motion in metres and degrees whatever the logit scale).
+* ``metropolis``: Gaussian proposals in ``(d, w)``; a proposal is accepted with probability
+  ``min(1, (P_new / P_old) ** (1 / temperature))``.
+
+With ``keep_best`` each grasp ends at the best-scoring pose seen (so refinement never lowers the score).
+The per-cloud part of the evaluator (:meth:`GraspEvaluator.encode_cloud`) is computed once by the caller.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+
+from models.sixdof.evaluator import EvaluatorCloud, GraspEvaluator
+
+__all__ = ["RefineConfig", "RefineResult", "hat", "so3_exp", "refine_grasps", "REFINERS"]
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """How to refine sampled grasps.
+
+    Attributes:
+        method: "gradient", "metropolis" or "none".
+        steps: Refinement steps.
+        step_translation: Gradient: first step length, m.
+        step_rotation_deg: Gradient: first step angle, degrees.
+        decay: Gradient: step-size factor per step.
+        sigma_translation: Metropolis: proposal std of the translation, m.
+        sigma_rotation_deg: Metropolis: proposal std of the rotation angle per axis, degrees.
+        temperature: Metropolis: acceptance temperature (1: plain MH on P(success)).
+        keep_best: Return the best-scoring pose seen for each grasp.
+        top_k: Refine only the ``top_k`` best-scored grasps of each cloud (0: all); the others keep their pose.
+    """
+
+    method: Literal["gradient", "metropolis", "none"] = "gradient"
+    steps: int = 10
+    step_translation: float = 0.002
+    step_rotation_deg: float = 2.0
+    decay: float = 0.9
+    sigma_translation: float = 0.004
+    sigma_rotation_deg: float = 4.0
+    temperature: float = 1.0
+    keep_best: bool = True
+    top_k: int = 0
+
+    def __post_init__(self) -> None:
+        if self.steps < 0 or self.step_translation < 0 or self.step_rotation_deg < 0 or not 0 < self.decay <= 1:
+            raise ValueError(f"refine: steps >= 0, step sizes >= 0 and 0 < decay <= 1 expected, got {self}")
+        if self.top_k < 0:
+            raise ValueError(f"refine.top_k: expected >= 0 (0: refine all), got {self.top_k}")
+        if self.sigma_translation < 0 or self.sigma_rotation_deg < 0 or self.temperature <= 0:
+            raise ValueError(f"refine: sigmas >= 0 and temperature > 0 expected, got {self}")
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Refined grasps (centred cloud frame).
+
+    Attributes:
+        R: (B, S, 3, 3) rotations.
+        t: (B, S, 3) centres, m.
+        logit: (B, S) evaluator logits at the returned poses.
+        history: (steps + 1, B, S) logits of the current poses after each step (entry 0: the input).
+    """
+
+    R: torch.Tensor
+    t: torch.Tensor
+    logit: torch.Tensor
+    history: torch.Tensor
+
+
+def hat(w: torch.Tensor) -> torch.Tensor:
+    """Skew-symmetric matrices [w]x (..., 3, 3) of vectors w (..., 3)."""
+    z = torch.zeros_like(w[..., 0])
+    return torch.stack([
+        torch.stack([z, -w[..., 2], w[..., 1]], -1),
+        torch.stack([w[..., 2], z, -w[..., 0]], -1),
+        torch.stack([-w[..., 1], w[..., 0], z], -1),
+    ], dim=-2)
+
+
+def so3_exp(w: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices Exp(w) (..., 3, 3) of rotation vectors w (..., 3) (Rodrigues; exact at w = 0)."""
+    theta = w.norm(dim=-1, keepdim=True).unsqueeze(-1)  # (..., 1, 1)
+    K = hat(w)
+    small = theta < 1e-8
+    safe = torch.where(small, torch.ones_like(theta), theta)
+    a = torch.where(small, torch.ones_like(theta), torch.sin(safe) / safe)
+    b = torch.where(small, torch.full_like(theta, 0.5), (1 - torch.cos(safe)) / safe**2)
+    eye = torch.eye(3, dtype=w.dtype).expand_as(K)
+    return eye + a * K + b * (K @ K)
+
+
+Poses = Iterator[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]
+
+
+def _gradient(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor, cfg: RefineConfig,
+              generator: torch.Generator | None) -> Poses:
+    step_t, step_r = cfg.step_translation, math.radians(cfg.step_rotation_deg)
+    for _ in range(cfg.steps):
+        with torch.enable_grad():
+            d = torch.zeros_like(t, requires_grad=True)
+            w = torch.zeros_like(t, requires_grad=True)
+            logit = evaluator.logits(cloud, R + R @ hat(w), t + d)  # R (I + [w]x): R Exp(w) to first order
+            g_d, g_w = torch.autograd.grad(F.logsigmoid(logit).sum(), [d, w])
+        yield R, t, logit.detach()
+        t = t + step_t * g_d / g_d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        R = R @ so3_exp(step_r * g_w / g_w.norm(dim=-1, keepdim=True).clamp_min(1e-12))
+        step_t, step_r = step_t * cfg.decay, step_r * cfg.decay
+    yield R, t, evaluator.logits(cloud, R, t)
+
+
+def _metropolis(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
+                cfg: RefineConfig, generator: torch.Generator | None) -> Poses:
+    logit = evaluator.logits(cloud, R, t)
+    yield R, t, logit
+    sr = math.radians(cfg.sigma_rotation_deg)
+    for _ in range(cfg.steps):
+        dt = torch.randn(t.shape, generator=generator, dtype=t.dtype) * cfg.sigma_translation
+        dw = torch.randn(t.shape, generator=generator, dtype=t.dtype) * sr
+        R_new, t_new = R @ so3_exp(dw), t + dt
+        new = evaluator.logits(cloud, R_new, t_new)
+        log_ratio = (F.logsigmoid(new) - F.logsigmoid(logit)) / cfg.temperature
+        u = torch.rand(logit.shape, generator=generator, dtype=t.dtype)
+        accept = torch.log(u.clamp_min(1e-12)) < log_ratio
+        R = torch.where(accept[..., None, None], R_new, R)
+        t = torch.where(accept[..., None], t_new, t)
+        logit = torch.where(accept, new, logit)
+        yield R, t, logit
+
+
+def _none(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor, cfg: RefineConfig,
+          generator: torch.Generator | None) -> Poses:
+    yield R, t, evaluator.logits(cloud, R, t)
+
+
+REFINERS: dict[str, Callable[..., Poses]] = {
+    "gradient": _gradient,
+    "metropolis": _metropolis,
+    "none": _none,
+}
+"""Method -> generator of (R, t, logit) for the input pose and the pose after each step."""
+
+
+@torch.no_grad()
+def refine_grasps(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
+                  cfg: RefineConfig, generator: torch.Generator | None = None) -> RefineResult:
+    """Refine grasps (B, S) on cached clouds with the evaluator (its weights are not changed).
+
+    Cost: ``steps`` evaluator forward + backward passes and one forward pass (gradient), ``steps + 1`` forward
+    passes (Metropolis).
+
+    Args:
+        evaluator: The evaluator (use eval mode).
+        cloud: :meth:`GraspEvaluator.encode_cloud` of the (centred) clouds.
+        R: (B, S, 3, 3) rotations; t: (B, S, 3) centres, m.
+        cfg: Method, steps and step sizes (``steps == 0`` or method "none": score only).
+        generator: Random source of Metropolis proposals.
+    """
+    method = "none" if cfg.steps == 0 else cfg.method
+    S = t.shape[1]
+    if method != "none" and 0 < cfg.top_k < S:
+        return _refine_top_k(evaluator, cloud, R, t, cfg, generator)
+    history = []
+    best_R = best_t = best = None
+    for cur_R, cur_t, logit in REFINERS[method](evaluator, cloud, R, t, cfg, generator):
+        history.append(logit)
+        if best is None or not cfg.keep_best:
+            best_R, best_t, best = cur_R, cur_t, logit
+            continue
+        better = logit > best
+        best_R = torch.where(better[..., None, None], cur_R, best_R)
+        best_t = torch.where(better[..., None], cur_t, best_t)
+        best = torch.maximum(best, logit)
+    assert best_R is not None and best_t is not None and best is not None
+    return RefineResult(best_R, best_t, best, torch.stack(history))
+
+
+def _refine_top_k(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
+                  cfg: RefineConfig, generator: torch.Generator | None) -> RefineResult:
+    """Refine the ``cfg.top_k`` best-scored grasps of each cloud; the others keep their pose and score."""
+    logit = evaluator.logits(cloud, R, t)
+    top = logit.topk(cfg.top_k, dim=1).indices  # (B, k)
+    pick = lambda x: torch.gather(x, 1, top.reshape(*top.shape, *[1] * (x.dim() - 2)).expand(  # noqa: E731
+        *top.shape, *x.shape[2:]))
+    sub = refine_grasps(evaluator, cloud, pick(R), pick(t), replace(cfg, top_k=0), generator)
+    R_out, t_out, logit_out = R.clone(), t.clone(), logit.clone()
+    rows = torch.arange(R.shape[0]).unsqueeze(1)
+    R_out[rows, top], t_out[rows, top], logit_out[rows, top] = sub.R, sub.t, sub.logit
+    history = logit.unsqueeze(0).repeat(sub.history.shape[0], 1, 1)
+    history[:, rows, top] = sub.history
+    return RefineResult(R_out, t_out, logit_out, history)

@@ -1,0 +1,178 @@
+"""The dataset job end to end on a very small real object set (real meshes, pybullet, rendering)."""
+
+import json
+import os
+import stat
+
+import numpy as np
+import pytest
+
+from dataset_gen.__main__ import main as cli_main
+from dataset_gen.config import ConfigError, from_dict
+from dataset_gen.job.pipeline import DatasetConfig, JobError, run_job
+from dataset_gen.job import pipeline as job_mod
+from dataset_gen.job.storage import StorageError, open_dataset
+
+SMALL = {
+    "name": "test",
+    "seed": 7,
+    "objects": {
+        "name": "test",
+        "sources": [
+            {"kind": "random_urdfs", "ids": [3, 4]},
+            {"kind": "primitive", "shape": "box", "size": [0.03, 0.05, 0.08]},
+        ],
+        "max_stable_poses": 2,
+    },
+    "sampling": {"num_grasps": 12},
+    "analytic": {"robust": {"num_samples": 4}},
+    "physics": {"num_trials": 1},
+    "physics_labels": {"max_grasps": 4},
+    "camera": {"width": 160, "height": 120, "fx": 131.25, "fy": 131.25, "views_per_pose": 1},
+    "max_poses": 2,
+    "image": {"crop_size": 24, "out_size": 16, "planar_tol_deg": 20.0},
+    "cloud": {"num_points": 128},
+    "shard_size": 64,
+}
+
+
+def small_cfg(**changes) -> DatasetConfig:
+    data = json.loads(json.dumps(SMALL))
+    data.update(changes)
+    return from_dict(DatasetConfig, data)
+
+
+def _shard_bytes(root):
+    return {p.relative_to(root).as_posix(): p.read_bytes()
+            for p in sorted(root.rglob("*.npz"))}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref")
+    manifest = run_job(small_cfg(), out, workers=1, progress=False)
+    return out, manifest
+
+
+def test_dataset_contents(reference):
+    out, manifest = reference
+    ds = open_dataset(out)
+    assert ds.verify() == []
+    counts = manifest.stats["counts"]
+    assert counts["objects_done"] == 3 and counts["grasps"] > 0
+    assert {o["split"] for o in manifest.objects} == {"train", "val", "test"}
+    # Object files: grasps in the object frame plus labels under <source>/<metric>.
+    obj = ds.read(ds.shards("object")[0])
+    n = len(obj["grasps/transforms"])
+    assert obj["grasps/transforms"].shape == (n, 4, 4)
+    for key in ("analytic/epsilon", "analytic/robust_epsilon", "analytic/p_force_closure",
+                "analytic/min_friction", "analytic/volume", "physics/success_rate"):
+        assert obj[f"grasps/qualities/{key}"].shape == (n,)
+    # Image shards: aligned crops with all labels.
+    assert ds.count("image") == counts["image_records"] > 0
+    img = ds.read(ds.shards("image")[0])
+    assert img["crop"].shape[1:] == (16, 16) and img["crop"].dtype == np.float32
+    assert np.all(img["grasp_depth"] > 0.3)  # camera on a 0.65-0.75 m view sphere
+    assert "label/analytic/robust_epsilon" in img
+    # Cloud shards: camera-frame clouds and grasps that index them.
+    cloud = ds.read(ds.shards("cloud")[0])
+    assert cloud["points"].shape[1:] == (128, 3)
+    assert cloud["grasp_view"].max() < len(cloud["points"])
+    # Grasp poses in the camera frame agree with the object-frame grasps through T_cam_obj.
+    g = 0
+    T_cam_obj = cloud["T_cam_obj"][cloud["grasp_view"][g]]
+    src = [s for s in ds.shards("object") if s.object_index == ds.shards("cloud")[0].object_index][0]
+    T_obj_grasp = ds.read(src)["grasps/transforms"][cloud["grasp_index"][g]]
+    assert np.allclose(T_cam_obj @ T_obj_grasp, cloud["grasp_pose"][g], atol=1e-5)
+    # Stats and the saved config.
+    assert "analytic/robust_epsilon" in manifest.stats["labels"]
+    assert (out / "config.yaml").is_file()
+
+
+def test_two_workers_byte_identical(reference, tmp_path):
+    ref_out, _ = reference
+    run_job(small_cfg(), tmp_path, workers=2, progress=False)
+    assert _shard_bytes(tmp_path) == _shard_bytes(ref_out)
+
+
+def test_interrupted_job_resumes_to_identical_output(reference, tmp_path, monkeypatch):
+    ref_out, _ = reference
+    real = job_mod.render_object
+
+    def flaky(cfg, index, *args):
+        if index == 2:
+            raise KeyboardInterrupt  # as if Ctrl-C arrived while rendering the third object
+        return real(cfg, index, *args)
+
+    monkeypatch.setattr(job_mod, "render_object", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        run_job(small_cfg(), tmp_path, workers=1, progress=False)
+    partial = json.loads((tmp_path / "manifest.json").read_text())
+    assert len(partial["stats"]["job"]["rendered"]) == 2  # finished work is on record
+    monkeypatch.setattr(job_mod, "render_object", real)
+    with pytest.raises(JobError, match="--resume"):
+        run_job(small_cfg(), tmp_path, workers=1, progress=False)
+    run_job(small_cfg(), tmp_path, workers=1, resume=True, progress=False)
+    assert _shard_bytes(tmp_path) == _shard_bytes(ref_out)
+    with pytest.raises(JobError, match="another config"):
+        run_job(small_cfg(seed=8), tmp_path, workers=1, resume=True, progress=False)
+
+
+def test_unknown_keys_listed():
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['num_grasp'\].*valid keys"):
+        from_dict(DatasetConfig, {"sampling": {"num_grasp": 3}})
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
+def test_unwritable_output_reported_first(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    with pytest.raises(JobError, match="not writable"):
+        run_job(small_cfg(), ro / "out", progress=False)
+
+
+def test_output_that_is_a_file_reported(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(JobError, match="not writable"):
+        run_job(small_cfg(), f / "out", progress=False)
+
+
+def test_corrupt_shard_detected_with_path(reference, tmp_path):
+    import shutil
+
+    ref_out, _ = reference
+    copy = tmp_path / "copy"
+    shutil.copytree(ref_out, copy)
+    shard = sorted((copy / "image").glob("*.npz"))[0]
+    shard.write_bytes(shard.read_bytes()[:-50])
+    ds = open_dataset(copy)
+    rec = [s for s in ds.shards("image") if s.path.endswith(shard.name)][0]
+    with pytest.raises(StorageError, match=shard.name):
+        ds.read(rec)
+    assert any(shard.name in p for p in ds.verify())
+
+
+def test_cli_errors_and_inspect(reference, tmp_path, capsys):
+    ref_out, _ = reference
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("objects:\n  sources:\n    - kind: random_urdfs\n      ids: [168]\n")
+    assert cli_main(["--config", str(bad), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "168.obj: empty mesh" in capsys.readouterr().err
+    assert cli_main(["inspect", str(ref_out), "--out", str(tmp_path / "insp")]) == 0
+    printed = capsys.readouterr().out
+    assert "checksums: all ok" in printed
+    assert (tmp_path / "insp" / "crops.png").stat().st_size > 1000
+    assert (tmp_path / "insp" / "depth_grasps.png").stat().st_size > 1000
+
+
+def test_ray_backend_identical(reference, tmp_path):
+    ray = pytest.importorskip("ray")
+    ref_out, _ = reference
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        run_job(small_cfg(), tmp_path, workers=2, backend="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert _shard_bytes(tmp_path) == _shard_bytes(ref_out)

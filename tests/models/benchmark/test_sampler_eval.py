@@ -1,0 +1,148 @@
+import csv
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import eval as eval_cli
+import train as train_cli
+from models.benchmark.sampler_metrics import coverage_matrix, pool_curves, rotation_angle, success_coverage_curve
+from models.common import read_checkpoint
+from models.sixdof.sampler import CloudError, GraspSampler6DoF
+from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """Synthetic dataset + the two tiny configs trained through train.main."""
+    tmp = tmp_path_factory.mktemp("sampler")
+    root = make_synthetic_dataset(tmp / "data", num_points=256)
+    outs = {}
+    for kind in ("vae", "evaluator"):
+        out = tmp / kind
+        rc = train_cli.main(["--config", f"configs/train/{kind}_tiny.yaml", f"data.root={root}", f"out={out}"])
+        assert rc == 0
+        outs[kind] = out
+    return root, outs, tmp
+
+
+def test_train_main_writes_config_checkpoints_and_logs(trained):
+    _, outs, _ = trained
+    for kind, out in outs.items():
+        assert (out / "config.yaml").is_file() and "kind: " + kind in (out / "config.yaml").read_text()
+        for name in ("best.ckpt", "last.ckpt"):
+            ckpt = read_checkpoint(out / "checkpoints" / name, (kind,))
+            meta = ckpt["graspq"]
+            assert meta["config"]["kind"] == kind and meta["stats"]["num_points"] == 256
+            assert meta["model_args"]["backbone"]["npoints"] == [64, 16]
+        rows = list(csv.DictReader(open(out / "logs" / "metrics.csv")))
+        val = [float(r["val/loss"]) for r in rows if r.get("val/loss")]
+        assert len(val) == 2 and all(np.isfinite(val))  # one validation per epoch
+
+
+def test_resume_continues_from_last_checkpoint(trained):
+    root, outs, _ = trained
+    out = outs["vae"]
+    before = read_checkpoint(out / "checkpoints" / "last.ckpt")
+    rc = train_cli.main(["--config", "configs/train/vae_tiny.yaml", f"data.root={root}", f"out={out}",
+                         "trainer.max_epochs=3"])
+    assert rc == 0
+    after = read_checkpoint(out / "checkpoints" / "last.ckpt")
+    assert after["global_step"] == before["global_step"] * 3 // 2  # one more epoch, not three new ones
+    epochs = {int(r["epoch"]) for r in csv.DictReader(open(out / "logs" / "metrics.csv"))}
+    assert 2 in epochs and 0 not in epochs  # only the resumed epoch was trained
+
+
+def test_sampler_api_outputs_valid_sorted_seeded_grasps(trained):
+    root, outs, _ = trained
+    sampler = GraspSampler6DoF.from_checkpoints(outs["vae"] / "checkpoints" / "best.ckpt",
+                                                outs["evaluator"] / "checkpoints" / "best.ckpt")
+    from dataset_gen.job.storage import open_dataset
+
+    ds = open_dataset(root)
+    pts = ds.read(ds.shards("cloud", "test")[0])["points"][0]
+    T, w, s = sampler.sample(pts, 16, rng=0, refine_steps=2)
+    assert T.shape == (16, 4, 4) and w.shape == (16,) and s.shape == (16,)
+    R = T[:, :3, :3]
+    assert np.allclose(R.transpose(0, 2, 1) @ R, np.eye(3), atol=1e-6) and np.allclose(np.linalg.det(R), 1.0)
+    assert np.all(np.diff(s) <= 0) and np.all((s >= 0) & (s <= 1))
+    assert np.all((w >= 0) & (w <= 0.08))
+    assert np.all(np.linalg.norm(T[:, :3, 3] - pts.mean(0), axis=1) < 0.3)  # near the cloud (camera frame)
+    T2, _, s2 = sampler.sample(pts, 16, rng=0, refine_steps=2)
+    assert np.array_equal(T, T2) and np.array_equal(s, s2)
+    d = sampler.sample_detailed(pts, 8, rng=1, refine_steps=3)
+    assert d.history.shape == (4, 8) and np.all(d.score >= d.score_initial - 1e-6)
+    assert np.allclose(sampler.score(pts, d.T_cam_grasp, rng=1), d.score, atol=1e-5)
+    from models.sixdof.evaluator import GraspSampler6DoF as FromEvaluator
+
+    assert FromEvaluator is GraspSampler6DoF and sampler.num_points == 256
+
+
+def test_bad_clouds_raise_clear_errors(trained):
+    _, outs, _ = trained
+    sampler = GraspSampler6DoF.from_checkpoints(outs["vae"] / "checkpoints" / "best.ckpt",
+                                                outs["evaluator"] / "checkpoints" / "best.ckpt")
+    good = np.random.default_rng(0).normal(0, 0.02, (300, 3)) + [0, 0, 0.5]
+    with pytest.raises(CloudError, match="empty"):
+        sampler.sample(np.zeros((0, 3)), 4, rng=0)
+    nan = good.copy()
+    nan[5] = np.nan
+    with pytest.raises(CloudError, match="1 of 300 points are NaN"):
+        sampler.sample(nan, 4, rng=0)
+    with pytest.raises(CloudError, match="only 10 points, need at least 32"):
+        sampler.sample(good[:10], 4, rng=0)
+    with pytest.raises(CloudError, match=r"shape \(P, 3\)"):
+        sampler.sample(good[:, :2], 4, rng=0)
+    assert issubclass(CloudError, ValueError)
+    from models.common import CheckpointError
+
+    with pytest.raises(CheckpointError, match="expected one of"):
+        GraspSampler6DoF.from_checkpoints(outs["evaluator"] / "checkpoints" / "best.ckpt",
+                                          outs["vae"] / "checkpoints" / "best.ckpt")
+
+
+def test_eval_main_writes_report_with_baselines(trained):
+    root, outs, tmp = trained
+    out = tmp / "eval"
+    rc = eval_cli.main(["--config", "configs/eval/sampler_tiny.yaml", f"data_root={root}", f"out={out}",
+                        f"vae_checkpoint={outs['vae'] / 'checkpoints' / 'best.ckpt'}",
+                        f"evaluator_checkpoint={outs['evaluator'] / 'checkpoints' / 'best.ckpt'}"])
+    assert rc == 0
+    report = json.loads((out / "report.json").read_text())
+    assert set(report["methods"]) == {"vae", "vae_refined", "random", "antipodal"}
+    assert report["num_objects"] == 1 and report["num_views"] == 2
+    m = report["methods"]
+    for v in m.values():
+        assert 0 <= v["success_rate"] <= 1 and v["num_samples"] == 48
+        assert len(v["curve"]["thresholds"]) == 4
+    # the analytic sampler on the true mesh beats random poses by far
+    assert m["antipodal"]["success_rate"] > 0.5 > m["random"]["success_rate"]
+    assert m["antipodal"]["coverage"] > m["random"]["coverage"]
+    hist = report["refine_history"]
+    assert len(hist) == 4
+    for name in ("report.md", "success_coverage.png", "refine_history.png", "grasps_3d_0.png", "config.yaml"):
+        assert (out / name).is_file(), name
+    assert "| antipodal |" in (out / "report.md").read_text()
+
+
+def test_rotation_angle_and_coverage_known_answers():
+    R = Rotation.from_rotvec([[0, 0, 0], [0, 0.5, 0], [0, 0, np.pi]]).as_matrix()
+    ang = rotation_angle(R, R[:1], flip_symmetric=False)[:, 0]
+    assert np.allclose(ang, [0, 0.5, np.pi])
+    assert np.allclose(rotation_angle(R, R[:1])[:, 0], [0, 0.5, 0])  # pi about z is the jaw flip
+    T_ref = np.tile(np.eye(4), (2, 1, 1))
+    T_ref[1, :3, 3] = [0.1, 0, 0]
+    T_s = np.tile(np.eye(4), (3, 1, 1))
+    T_s[0, :3, 3] = [0.01, 0, 0]  # covers ref 0
+    T_s[1, :3, 3] = [0.1, 0.03, 0]  # too far from ref 1
+    T_s[2, :3, :3] = Rotation.from_rotvec([0.8, 0, 0]).as_matrix()  # right place, wrong angle
+    cov = coverage_matrix(T_ref, T_s, 0.02, np.deg2rad(30))
+    assert cov.tolist() == [[True, False, False], [False, False, False]]
+    c = success_coverage_curve(np.array([0.9, 0.2, 0.6]), np.array([True, False, True]), cov, [0.0, 0.5, 0.95])
+    assert c.kept.tolist() == [3, 2, 0] and np.allclose(c.success[:2], [2 / 3, 1.0]) and np.isnan(c.success[2])
+    assert np.allclose(c.coverage, [0.5, 0.5, 0.0])
+    empty = success_coverage_curve(np.array([0.1]), np.array([False]), np.zeros((0, 1), bool), [0.0, 0.5, 0.95])
+    pooled = pool_curves([c, empty])
+    assert pooled.kept.tolist() == [4, 2, 0] and np.isclose(pooled.success[0], 0.5)
+    assert np.allclose(pooled.coverage, [0.5, 0.5, 0.0])  # the cloud without references does not count

@@ -1,0 +1,162 @@
+"""Image sampler: table plane, segmentation, depth edges, antipodal pairs and the jaw check on rendered boxes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from dataset_gen.gripper import GripperSpec
+from dataset_gen.observe.render import CameraConfig, render_depth, sphere_view
+from models.planning.image_sampler import (
+    ImageGrasps,
+    ImageSamplerConfig,
+    Plane,
+    fingertip_depth_cap,
+    fit_table_plane,
+    jaw_check,
+    plane_heights,
+    sample_antipodal_grasps,
+    segment_object,
+    wrap_angle,
+)
+
+
+def box_scene(size=(0.03, 0.12, 0.04), yaw=0.0, elevation=0.0, azimuth=0.0, radius=0.6, width=320, height=240,
+              offset=(0.0, 0.0)):
+    """A box resting on the table (z = 0), rendered by dataset_gen.observe.render from a view-sphere camera.
+
+    Returns:
+        depth (H, W) float32 m, K (3, 3), seg (H, W) (2 = box), T_world_cam (4, 4), T_world_box (4, 4).
+    """
+    f = 525.0 * width / 640
+    cfg = CameraConfig(width=width, height=height, fx=f, fy=f)
+    T_world_box = np.eye(4)
+    c, s = math.cos(yaw), math.sin(yaw)
+    T_world_box[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T_world_box[:3, 3] = (offset[0], offset[1], size[2] / 2)
+    box = trimesh.creation.box(extents=size, transform=T_world_box)
+    T_world_cam = sphere_view(radius, elevation, azimuth, 0.0, target=(0.0, 0.0, 0.0))
+    depth, seg = render_depth([(box, 2)], cfg.camera(T_world_cam))
+    return depth, cfg.K, seg, T_world_cam, T_world_box
+
+
+def image_angle(direction_world, T_world_cam):
+    """Image angle of a world direction (camera x-y plane, fx = fy)."""
+    d = T_world_cam[:3, :3].T @ np.asarray(direction_world, dtype=float)
+    return float(wrap_angle(math.atan2(d[1], d[0])))
+
+
+def angle_diff(a, b):
+    """Smallest difference of planar grasp angles modulo pi, rad."""
+    return np.abs(wrap_angle(np.asarray(a) - b))
+
+
+def test_fit_table_plane_with_outliers(rng):
+    n_true = np.array([0.1, -0.2, -1.0])
+    n_true /= np.linalg.norm(n_true)
+    basis = np.linalg.svd(n_true[None])[2][1:]
+    plane_pts = rng.uniform(-0.3, 0.3, (700, 2)) @ basis + 0.7 * -n_true  # plane through -0.7 n
+    outliers = rng.uniform(-0.3, 0.3, (300, 3)) + [0, 0, 0.6]
+    plane = fit_table_plane(np.concatenate([plane_pts, outliers]), rng)
+    assert plane is not None
+    assert np.degrees(np.arccos(abs(plane.normal @ n_true))) < 0.5
+    assert plane.normal @ n_true > 0  # oriented towards the camera at the origin
+    assert plane.offset == pytest.approx(0.7, abs=1e-3)
+    assert plane.inlier_fraction == pytest.approx(0.7, abs=0.02)
+
+
+@pytest.mark.parametrize("elevation", [0.0, math.radians(35)])
+def test_segmentation_finds_the_box(rng, elevation):
+    depth, K, seg, T_world_cam, _ = box_scene(size=(0.05, 0.07, 0.04), elevation=elevation, azimuth=0.7)
+    out = segment_object(depth, K, rng)
+    truth = seg == 2
+    iou = (out.mask & truth).sum() / (out.mask | truth).sum()
+    assert iou > 0.9
+    # the plane is the table: normal = world +z seen from the camera, offset = camera height
+    n_cam = T_world_cam[:3, :3].T @ [0.0, 0.0, 1.0]
+    assert out.plane.normal @ n_cam > math.cos(math.radians(0.5))
+    assert out.plane.offset == pytest.approx(T_world_cam[2, 3], abs=2e-3)
+    heights = plane_heights(depth, K, out.plane)
+    assert np.nanmax(heights[truth]) == pytest.approx(0.04, abs=3e-3)
+
+
+def test_segmentation_of_an_empty_table_is_empty(rng):
+    depth, K, _, _, _ = box_scene(size=(0.05, 0.07, 0.04), offset=(5.0, 5.0))  # box far outside the view
+    out = segment_object(depth, K, rng)
+    assert out.plane is not None and not out.mask.any()
+
+
+@pytest.mark.parametrize("yaw", [0.0, math.radians(30), math.radians(-70)])
+def test_antipodal_pair_across_the_box(rng, gripper, yaw):
+    """A 3 x 12 cm box: only the 3 cm side fits the 8 cm gripper, so every pair spans it."""
+    depth, K, seg, T_world_cam, T_world_box = box_scene(yaw=yaw, elevation=math.radians(5), azimuth=1.0)
+    cfg = ImageSamplerConfig(friction=0.3)
+    seg_out = segment_object(depth, K, rng)
+    g = sample_antipodal_grasps(depth, K, seg_out.mask, gripper, rng, cfg, plane=seg_out.plane)
+    assert len(g) >= 20
+    expected = image_angle(T_world_box[:3, 0], T_world_cam)  # box x axis = the 3 cm side
+    assert np.median(angle_diff(g.angle, expected)) < math.radians(4)
+    # inside the friction cone about the edge normal (a few pairs at the corners, where normals turn, may not be)
+    assert np.mean(angle_diff(g.angle, expected) < math.atan(0.3) + 0.05) > 0.9
+    # centre between the two long edges: on the box's mid-line (its long axis through the centre)
+    centre_px = K @ (T_world_cam[:3, :3].T @ (T_world_box[:3, 3] - T_world_cam[:3, 3]))
+    centre_px = centre_px[:2] / centre_px[2]
+    normal = np.array([math.cos(expected), math.sin(expected)])
+    across = (g.centers - centre_px) @ normal
+    assert np.median(np.abs(across)) < 1.5
+    # width ~ the box: never narrower than it, at most the finger clearance (2 x 4 mm) and the view's side face wider
+    assert np.all(g.width > 0.03 - 0.002) and 0.03 <= np.median(g.width) <= 0.03 + 0.012
+    # grasp depths lie between the box top and the table, fingertips above the table
+    top = depth[seg == 2].min()
+    assert np.all(g.depth > top) and np.all(g.depth + gripper.tip_z < depth[seg == 1].max())
+
+
+def test_jaw_check_width_and_collisions(gripper):
+    depth, K, seg, _, _ = box_scene(size=(0.03, 0.12, 0.04))  # camera straight above, box along the image u or v
+    vv, uu = np.nonzero(seg == 2)
+    u0, v0 = uu.mean(), vv.mean()
+    span_u = (uu.max() - uu.min() + 1) * 0.56 / K[0, 0]
+    short = 0.0 if span_u < 0.06 else math.pi / 2  # image direction of the 3 cm side
+    g = ImageGrasps(u=np.array([u0, u0, u0]), v=np.array([v0, v0, v0]),
+                    angle=np.array([short, short + math.pi / 2, short]), depth=np.array([0.575, 0.575, 0.5]),
+                    width=np.full(3, np.nan))
+    width, ok = jaw_check(depth, K, g, gripper)
+    assert ok.tolist() == [True, False, False]  # across: fits; along 12 cm: fingers land on the box; above: air
+    assert 0.03 <= width[0] <= 0.03 + 0.006  # the box plus the fingers' clearance (straight above: no side faces)
+    assert np.isnan(width[1]) and np.isnan(width[2])
+
+
+@pytest.mark.parametrize("post_y, feasible", [(0.025, False), (0.06, True)])
+def test_jaw_check_palm_collision(gripper, post_y, feasible):
+    """A 10 cm post beside a low bar: between the fingers' and the palm's footprint it only blocks the palm."""
+    cfg = CameraConfig(width=320, height=240, fx=262.5, fy=262.5)
+    bar = trimesh.creation.box(extents=(0.03, 0.12, 0.02))
+    bar.apply_translation((0, 0, 0.01))
+    post = trimesh.creation.box(extents=(0.02, 0.02, 0.10))
+    post.apply_translation((0.0, post_y + 0.01, 0.05))
+    T_world_cam = sphere_view(0.6, 0.0, 0.0, 0.0)
+    depth, _ = render_depth([(bar, 2), (post, 3)], cfg.camera(T_world_cam))
+    K = cfg.K
+    centre = K @ (T_world_cam[:3, :3].T @ (np.array([0, 0, 0.01]) - T_world_cam[:3, 3]))
+    angle = image_angle([1.0, 0, 0], T_world_cam)  # across the bar's 3 cm side
+    g = ImageGrasps(u=np.array([centre[0] / centre[2]]), v=np.array([centre[1] / centre[2]]),
+                    angle=np.array([angle]), depth=np.array([0.6 - 0.012]), width=np.array([np.nan]))
+    _, ok = jaw_check(depth, K, g, gripper)
+    assert ok[0] == feasible
+
+
+def test_fingertip_cap_keeps_tips_above_the_table(gripper):
+    plane = Plane(normal=np.array([0.0, 0.0, -1.0]), offset=0.7, inlier_fraction=1.0)
+    K = np.array([[500.0, 0, 160], [0, 500.0, 120], [0, 0, 1]])
+    cap = fingertip_depth_cap(np.array([[160.0, 120.0]]), np.array([0.3]), K, plane, gripper, ImageSamplerConfig())
+    assert cap[0] == pytest.approx(0.7 - gripper.tip_z - ImageSamplerConfig().table_clearance)
+
+
+def test_no_pairs_on_a_box_wider_than_the_gripper(rng):
+    gripper = GripperSpec(max_opening=0.02)
+    depth, K, _, _, _ = box_scene(size=(0.05, 0.07, 0.04))
+    seg = segment_object(depth, K, rng)
+    assert len(sample_antipodal_grasps(depth, K, seg.mask, gripper, rng, plane=seg.plane)) == 0

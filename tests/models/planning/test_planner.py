@@ -1,0 +1,373 @@
+"""Grasp planner: CEM on a known function, planar planning with stand-in and real GQ-CNNs, the bad-input contract,
+6-DoF helpers (pose projection, table clearance) with a stand-in sampler."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from dataset_gen.observe.views import crop_grasps, planar_grasp_pose
+from models.planning.cem import CEMConfig, cem_maximize, fit_gmm, sample_gmm
+from models.planning.image_sampler import ImageSamplerConfig, Plane
+from models.planning.planner import (
+    GraspPlanner,
+    PlannerConfig,
+    PlanningError,
+    boxes_clear_of_plane,
+    boxes_clear_of_points,
+    gqcnn_scorer,
+    project_poses,
+    select_top_k,
+)
+from tests.models.planning.test_image_sampler import angle_diff, box_scene, image_angle
+
+
+def _save_module_checkpoint(module, path) -> None:
+    """What Lightning writes: the module's state_dict plus the graspq metadata of its on_save_checkpoint."""
+    ckpt = {"state_dict": module.state_dict()}
+    module.on_save_checkpoint(ckpt)
+    torch.save(ckpt, path)
+
+
+def write_gqcnn_checkpoint(path, seed: int = 0):
+    """A randomly initialised GQ-CNN (default layers, narrow heads) saved by the real training module."""
+    from dataset_gen.config import to_dict
+    from models.gqcnn.net import GQCNN, GQCNNConfig
+    from models.gqcnn.train import Config, GQCNNLitModule
+
+    torch.manual_seed(seed)
+    model = GQCNN(dataclasses.replace(GQCNNConfig(), image_fc=32, merge_fc=32))
+    model.set_stats({"crop_mean": 0.0, "crop_std": 0.01, "depth_mean": 0.6, "depth_std": 0.05, "n_crops": 1})
+    _save_module_checkpoint(GQCNNLitModule(model, config=to_dict(Config(model=model.cfg))), path)
+    return model.eval()
+
+
+def write_6dof_checkpoints(root, num_points: int = 128, seed: int = 0):
+    """Randomly initialised tiny VAE and evaluator saved by their real training modules; returns the paths."""
+    from models.sixdof.data import CloudDataConfig
+    from models.sixdof.evaluator import EvaluatorModelConfig
+    from models.sixdof.pointnet import PointNetConfig
+    from models.sixdof.train_evaluator import Config as EvaluatorConfig
+    from models.sixdof.train_evaluator import EvaluatorModule
+    from models.sixdof.train_vae import Config as VAEConfig
+    from models.sixdof.train_vae import VAEModule
+    from models.sixdof.vae import VAEModelConfig
+
+    torch.manual_seed(seed)
+    bb = PointNetConfig(npoints=(32, 8), radii=(0.02, 0.04), nsamples=(8, 8), mlps=((16, 32), (32, 64)))
+    data = CloudDataConfig(num_points=num_points)
+    vae_cfg = VAEModelConfig(backbone=bb, global_mlp=(32, 32), head=(32,))
+    ev_cfg = EvaluatorModelConfig(backbone=bb, global_mlp=(32, 32), head=(32,))
+    vae, ev = root / "vae.ckpt", root / "evaluator.ckpt"
+    _save_module_checkpoint(VAEModule(VAEConfig(data=data, model=vae_cfg), vae_cfg), vae)
+    _save_module_checkpoint(EvaluatorModule(EvaluatorConfig(data=data, model=ev_cfg), ev_cfg), ev)
+    return vae, ev
+
+
+def write_fake_checkpoint(path, kind: str):
+    from dataset_gen import __version__
+
+    torch.save({"state_dict": {}, "graspq": {"kind": kind, "config": {}, "model_args": {}, "stats": {},
+                                             "version": __version__}}, path)
+
+
+def depth_scorer(target: float):
+    """Stand-in GQ-CNN: prefers grasps whose depth is ``target`` (a known optimum for CEM)."""
+    return lambda crops, depths: np.exp(-((np.asarray(depths, float) - target) / 0.004) ** 2)
+
+
+def centre_scorer(crops, depths):
+    """Stand-in GQ-CNN that likes the object under the crop centre and free space where the jaws go."""
+    c = crops.shape[1] // 2
+    centre = crops[:, c - 2:c + 2, c - 2:c + 2].mean(axis=(1, 2))
+    return 1.0 / (1.0 + np.exp(-(np.asarray(depths) - centre) / 0.003))
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return box_scene(yaw=0.5, elevation=math.radians(15), azimuth=2.0)
+
+
+# ------------------------------------------------------------------------------------------------ CEM
+
+
+def test_cem_improves_a_known_function(rng):
+    target = np.array([3.0, -2.0, 0.5])
+    f = lambda x: -np.sum((x - target) ** 2, axis=1)
+    seeds = rng.uniform(-5, 5, (100, 3))
+    res = cem_maximize(f, seeds, rng, CEMConfig(num_iters=5, num_samples=60))
+    assert np.all(np.diff(res.best_per_iter) >= 0)
+    assert res.best_per_iter[-1] > res.best_per_iter[0] + 0.5  # seeds' best is ~ -1.9 on this seed
+    last = res.samples[res.iteration == 5]
+    assert np.linalg.norm(last.mean(axis=0) - target) < 0.5
+    assert len(res.samples) == 100 + 5 * 60 and np.allclose(res.scores, f(res.samples))
+
+
+def test_cem_ignores_infeasible_samples(rng):
+    f = lambda x: np.where(x[:, 0] > 1.0, np.nan, -np.abs(x[:, 0] - 1.0))  # optimum on the feasibility boundary
+    res = cem_maximize(f, rng.uniform(-3, 3, (80, 1)), rng, CEMConfig(num_iters=4))
+    finite = np.isfinite(res.scores)
+    assert np.all(res.samples[finite, 0] <= 1.0)
+    assert res.best_per_iter[-1] > -0.05
+
+
+def test_gmm_recovers_two_clusters(rng):
+    x = np.concatenate([rng.normal(-3, 0.1, (200, 2)), rng.normal(3, 0.1, (100, 2))])
+    gmm = fit_gmm(x, 2, rng, reg_covar=1e-4)
+    order = np.argsort(gmm.means[:, 0])
+    assert np.allclose(gmm.means[order], [[-3, -3], [3, 3]], atol=0.05)
+    assert np.allclose(gmm.weights[order], [2 / 3, 1 / 3], atol=0.02)
+    s = sample_gmm(gmm, 3000, rng)
+    assert np.mean(s[:, 0] > 0) == pytest.approx(1 / 3, abs=0.03)
+
+
+def test_planner_cem_refines_towards_the_scorers_optimum(scene):
+    depth, K, seg, _, _ = scene
+    top = float(depth[seg == 2].min())
+    target = top + 0.02
+    cfg = PlannerConfig(sampler=ImageSamplerConfig(depth_samples_per_pair=1, num_pairs=20))
+    no_cem = GraspPlanner("planar", scorer=depth_scorer(target), config=dataclasses.replace(cfg, use_cem=False))
+    cem = GraspPlanner("planar", scorer=depth_scorer(target), config=cfg)
+    a, b = no_cem.plan(depth, K, top_k=1), cem.plan(depth, K, top_k=1)
+    assert b.quality[0] >= a.quality[0]
+    assert b.quality[0] > 0.97 and abs(b.depth[0] - target) < 0.001
+
+
+# ------------------------------------------------------------------------------------------------ planar planning
+
+
+def test_planar_plan_on_a_box(scene, gripper):
+    depth, K, seg, T_world_cam, T_world_box = scene
+    planner = GraspPlanner("planar", scorer=centre_scorer, gripper=gripper)
+    g = planner.plan(depth, K, top_k=5)
+    assert len(g) == 5 and g.mode == "planar"
+    assert np.all(np.diff(g.quality) <= 0)  # best first
+    # every grasp spans the 3 cm side (the 12 cm side does not fit), and fits the gripper
+    expected = image_angle(T_world_box[:3, 0], T_world_cam)
+    assert np.all(angle_diff(g.angle, expected) < math.radians(25))
+    assert np.all((g.width > 0.02) & (g.width < gripper.max_opening))
+    # pose: approach along camera z, closing axis at the image angle, centre back-projects the pixel
+    assert np.allclose(g.pose[:, :3, 2], [0, 0, 1])
+    assert np.allclose(g.pose[:, :2, 0], np.stack([np.cos(g.angle), np.sin(g.angle)], 1))
+    uvw = np.einsum("ij,nj->ni", K, g.pose[:, :3, 3])
+    assert np.allclose(uvw[:, :2] / uvw[:, 2:], g.centers, atol=1e-6)
+    assert np.allclose(g.pose[:, 2, 3], g.depth)
+    # the object lies under each grasp centre (between the jaws)
+    ui, vi = np.rint(g.u).astype(int), np.rint(g.v).astype(int)
+    assert np.all(seg[vi, ui] == 2)
+    # no two returned grasps are near-duplicates
+    for i in range(5):
+        for j in range(i):
+            near = np.hypot(g.u[i] - g.u[j], g.v[i] - g.v[j]) < planner.config.nms_px
+            assert not (near and angle_diff(g.angle[i], g.angle[j]) < planner.config.nms_angle)
+
+
+def test_plans_are_repeatable_and_a_mask_gives_the_same_object(scene):
+    depth, K, seg, _, _ = scene
+    planner = GraspPlanner("planar", scorer=centre_scorer)
+    a, b = planner.plan(depth, K), planner.plan(depth, K)
+    assert np.array_equal(a.pose, b.pose) and np.array_equal(a.quality, b.quality)
+    c = planner.plan(depth, K, mask=(seg == 2).astype(np.uint8))
+    assert np.all(seg[np.rint(c.v).astype(int), np.rint(c.u).astype(int)] == 2)
+
+
+def test_real_gqcnn_checkpoint_scores_match_the_model(tmp_path, scene):
+    depth, K, _, _, _ = scene
+    model = write_gqcnn_checkpoint(tmp_path / "g.ckpt")
+    planner = GraspPlanner.from_checkpoint(tmp_path / "g.ckpt", config=PlannerConfig(jit=False))
+    assert planner.mode == "planar" and planner.crop.out_size == 32 and planner.crop.crop_size == 96
+    g = planner.plan(depth, K, top_k=3)
+    crops = crop_grasps(depth, g.centers, g.angle, crop_size=96, out_size=32)
+    assert np.allclose(g.quality, model.predict(crops, g.depth.astype(np.float32)), atol=1e-5)
+    assert np.all(np.diff(g.quality) <= 0)
+
+
+def test_gqcnn_scorer_jit_matches_eager(tmp_path, rng):
+    model = write_gqcnn_checkpoint(tmp_path / "g.ckpt", seed=3)
+    crops = rng.uniform(0.55, 0.6, (7, 32, 32)).astype(np.float32)
+    depths = rng.uniform(0.55, 0.6, 7).astype(np.float32)
+    assert np.allclose(gqcnn_scorer(model, jit=True)(crops, depths), model.predict(crops, depths), atol=1e-5)
+
+
+def test_random_policy(scene):
+    depth, K, seg, _, _ = scene
+    g = GraspPlanner.random().plan(depth, K, top_k=3)
+    assert len(g) == 3 and g.mode == "random" and np.all(np.isnan(g.quality))
+    assert g.to_dicts()[0]["quality"] is None
+
+
+def test_select_top_k_suppresses_duplicates():
+    scores = np.array([0.9, 0.8, 0.7, np.nan, 0.6])
+    centers = np.array([[0, 0], [1, 0], [20, 0], [0, 0], [0, 0]], float)
+    axes = np.array([[1, 0], [-1, 0], [1, 0], [1, 0], [0, 1]], float)  # #1 is #0 flipped: a duplicate
+    idx = select_top_k(scores, 4, centers=centers, axes=axes, min_dist=5, max_axis_angle=0.3)
+    assert idx.tolist() == [0, 2, 4]
+
+
+# ------------------------------------------------------------------------------------------------ bad input
+
+
+def _bad_inputs(depth, K, seg):
+    h, w = depth.shape
+    nan_img = depth.copy()
+    nan_img[:] = np.nan
+    inf_img = depth.copy()
+    inf_img[3, 3] = np.inf
+    neg = depth.copy()
+    neg[3, 3] = -0.1
+    K_pp = K.copy()
+    K_pp[0, 2] = w + 10
+    K_f = K.copy()
+    K_f[1, 1] = -K_f[1, 1]
+    K_nan = K.copy()
+    K_nan[0, 0] = np.nan
+    return {
+        "list": (depth.tolist(), K, None),
+        "3d": (depth[..., None], K, None),
+        "int_mm": ((depth * 1000).astype(np.uint16), K, None),
+        "tiny": (depth[:4, :4], K, None),
+        "all_nan": (nan_img, K, None),
+        "all_zero": (np.zeros_like(depth), K, None),
+        "inf": (inf_img, K, None),
+        "negative": (neg, K, None),
+        "mm_as_float": (depth * 1000, K, None),
+        "K_shape": (depth, K[:2], None),
+        "K_nan": (depth, K_nan, None),
+        "K_principal_point": (depth, K_pp, None),
+        "K_focal": (depth, K_f, None),
+        "K_text": (depth, "fx", None),
+        "mask_size": (depth, K, np.ones((h // 2, w), bool)),
+        "mask_float": (depth, K, (seg == 2).astype(np.float32)),
+        "mask_empty": (depth, K, np.zeros((h, w), bool)),
+    }
+
+
+@pytest.mark.parametrize("case", list(_bad_inputs(np.ones((8, 8), np.float32), np.eye(3), np.zeros((8, 8)))))
+def test_bad_input_raises_planning_error(scene, case):
+    depth, K, seg, _, _ = scene
+    d, k, m = _bad_inputs(depth, K, seg)[case]
+    with pytest.raises(PlanningError) as exc:
+        GraspPlanner.random().plan(d, k, mask=m)
+    assert isinstance(exc.value, ValueError) and "\n" not in str(exc.value)
+
+
+def test_bad_top_k(scene):
+    depth, K, _, _, _ = scene
+    for k in (0, -1, 1.5, True):
+        with pytest.raises(PlanningError, match="top_k"):
+            GraspPlanner.random().plan(depth, K, top_k=k)
+
+
+def test_scene_without_object_raises(rng):
+    depth, K, _, _, _ = box_scene(offset=(5.0, 5.0))
+    with pytest.raises(PlanningError, match="no graspable object"):
+        GraspPlanner.random().plan(depth, K)
+    # a box wider than the gripper in every direction: segmented, but no antipodal candidate
+    depth, K, _, _, _ = box_scene(size=(0.1, 0.12, 0.03))
+    with pytest.raises(PlanningError, match="no antipodal grasp candidate"):
+        GraspPlanner.random().plan(depth, K)
+
+
+def test_bad_checkpoints_raise_planning_error(tmp_path):
+    (tmp_path / "junk.ckpt").write_bytes(b"not a checkpoint")
+    torch.save({"state_dict": {}}, tmp_path / "nometa.ckpt")
+    write_fake_checkpoint(tmp_path / "vae.ckpt", "vae")
+    write_fake_checkpoint(tmp_path / "vae2.ckpt", "vae")
+    write_fake_checkpoint(tmp_path / "other.ckpt", "something")
+    write_gqcnn_checkpoint(tmp_path / "g.ckpt")
+    cases = {
+        (tmp_path / "missing.ckpt", None): "not found",
+        (tmp_path / "junk.ckpt", None): "not a readable checkpoint",
+        (tmp_path / "nometa.ckpt", None): "not a graspq checkpoint",
+        (tmp_path / "other.ckpt", None): "expected one of",
+        (tmp_path / "vae.ckpt", None): "needs its partner",
+        (tmp_path / "vae.ckpt", tmp_path / "vae2.ckpt"): "one vae and one evaluator",
+        (tmp_path / "g.ckpt", tmp_path / "vae.ckpt"): "plans alone",
+    }
+    for (a, b), msg in cases.items():
+        with pytest.raises(PlanningError, match=msg):
+            GraspPlanner.from_checkpoint(a, b)
+
+
+# ------------------------------------------------------------------------------------------------ 6-DoF helpers
+
+
+def test_project_poses_inverts_planar_grasp_pose(rng):
+    K = np.array([[520.0, 0, 318], [0, 530.0, 241], [0, 0, 1]])
+    u, v = rng.uniform(50, 600, 6), rng.uniform(50, 400, 6)
+    angle, depth = rng.uniform(-np.pi / 2, np.pi / 2, 6), rng.uniform(0.4, 0.9, 6)
+    T = planar_grasp_pose(u, v, angle, depth, K)
+    pu, pv, pa, pd = project_poses(T, K)
+    assert np.allclose(pu, u) and np.allclose(pv, v) and np.allclose(pd, depth)
+    # fx != fy: the image angle of the closing axis is atan2(fy sin, fx cos), not the 3-D angle
+    assert np.allclose(angle_diff(pa, np.arctan2(530 * np.sin(angle), 520 * np.cos(angle))), 0, atol=1e-9)
+
+
+def test_boxes_clear_of_plane(gripper):
+    plane = Plane(normal=np.array([0.0, 0.0, -1.0]), offset=0.7, inlier_fraction=1.0)  # table at camera z = 0.7
+    T = np.repeat(np.eye(4)[None], 3, axis=0)
+    T[0, 2, 3] = 0.7 - gripper.tip_z - 0.001  # top-down, tips 1 mm above the table
+    T[1, 2, 3] = 0.7 - gripper.tip_z + 0.005  # tips 5 mm into the table
+    T[2, :3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # approach parallel to the table, centre 1 cm above it
+    T[2, 2, 3] = 0.69
+    ok = boxes_clear_of_plane(T, np.full(3, 0.04), gripper, plane)
+    assert ok.tolist() == [True, False, False]
+
+
+def test_boxes_clear_of_points(gripper):
+    T = np.repeat(np.eye(4)[None], 2, axis=0)
+    T[1, 0, 3] = 0.035  # shifted along the closing axis: the -x finger now stands on the points
+    bar = np.stack(np.meshgrid(np.linspace(-0.015, 0.015, 7), np.linspace(-0.005, 0.005, 3),
+                               np.linspace(-0.005, 0.02, 6)), -1).reshape(-1, 3)  # 3 cm wide, between the jaws
+    ok = boxes_clear_of_points(T, np.full(2, 0.03), gripper, bar, open_margin=0.01)
+    assert ok.tolist() == [True, False]
+    # too narrow an opening: the fingers close on the bar
+    assert not boxes_clear_of_points(T[:1], np.array([0.01]), gripper, bar, open_margin=0.0)[0]
+
+
+class _StandInCloudSampler:
+    """Returns top-down grasps over the cloud's points, scored by height (a known ranking)."""
+
+    num_points = 256
+
+    def sample(self, points, num_samples=200, rng=None, refine_steps=None):
+        assert points.shape == (self.num_points, 3) and points.dtype == np.float32
+        r = np.random.default_rng(rng)
+        pick = points[r.integers(0, len(points), num_samples)].astype(float)
+        T = np.repeat(np.eye(4)[None], num_samples, axis=0)
+        T[:, :3, 3] = pick + [0, 0, 0.01]
+        a = r.uniform(-np.pi, np.pi, num_samples)
+        T[:, :3, 0] = np.stack([np.cos(a), np.sin(a), 0 * a], 1)
+        T[:, :3, 1] = np.stack([-np.sin(a), np.cos(a), 0 * a], 1)
+        score = 1.0 / (1.0 + np.exp((pick[:, 2] - pick[:, 2].mean()) / 0.005))
+        return T, np.full(num_samples, 0.04), score
+
+
+def test_6dof_mode_with_real_checkpoints(tmp_path, scene, gripper):
+    depth, K, seg, T_world_cam, _ = scene
+    vae, ev = write_6dof_checkpoints(tmp_path)
+    cfg = PlannerConfig(num_samples_6dof=64, refine_steps=1, table_clearance=-0.05)  # untrained: allow table contact
+    for a, b in ((vae, ev), (ev, vae)):  # either order
+        planner = GraspPlanner.from_checkpoint(a, b, config=cfg)
+        assert planner.mode == "6dof" and planner.cloud_points == 128
+        g = planner.plan(depth, K, top_k=3)
+        assert 1 <= len(g) <= 3 and g.mode == "6dof" and np.all(np.diff(g.quality) <= 0)
+        assert np.all((g.quality >= 0) & (g.quality <= 1))
+        assert np.allclose(np.einsum("nij,nkj->nik", g.pose[:, :3, :3], g.pose[:, :3, :3]), np.eye(3), atol=1e-6)
+        u, v, _, d = project_poses(g.pose, K)
+        assert np.allclose(g.u, u) and np.allclose(g.v, v) and np.allclose(g.depth, d)
+        assert np.all((g.width >= gripper.min_opening) & (g.width <= gripper.max_opening))
+
+
+def test_6dof_mode_with_a_stand_in_sampler(scene):
+    depth, K, seg, _, _ = scene
+    planner = GraspPlanner("6dof", cloud_sampler=_StandInCloudSampler(), cloud_points=256)
+    g = planner.plan(depth, K, top_k=4)
+    assert len(g) == 4 and g.mode == "6dof" and np.all(np.diff(g.quality) <= 0)
+    u, v, a, d = project_poses(g.pose, K)
+    assert np.allclose(g.u, u) and np.allclose(g.depth, g.pose[:, 2, 3])
+    assert np.all(seg[np.rint(g.v).astype(int), np.rint(g.u).astype(int)] == 2)
