@@ -1,0 +1,222 @@
+"""The pybullet world of the physics check: one DIRECT client, its table, hand and object bodies.
+
+Pipeline stage 3 (labels, physics): one :class:`PhysicsWorld` per worker process runs trials
+(:mod:`dataset_gen.sim.trial`) one after another.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from dataset_gen.gripper import GripperSpec
+from dataset_gen.objects import GraspableObject
+from dataset_gen.sim.config import PhysicsConfig, PhysicsError, TrialResult
+from dataset_gen.sim.decompose import ConvexPieces, convex_pieces
+from dataset_gen.sim.hand import SimGripper, pose_to_pq
+from dataset_gen.sim.poses import check_pose as _check_pose
+from dataset_gen.sim.poses import principal_frame as _principal_frame
+from dataset_gen.sim.trial import _draw_perturbation, _Trial
+
+__all__ = ["PhysicsWorld"]
+
+
+class PhysicsWorld:
+    """One pybullet DIRECT client running physics trials one after another.
+
+    Args:
+        cfg: The protocol.
+        gripper: The gripper.
+
+    Use as a context manager or call :meth:`close`; one world per worker process.
+    """
+
+    def __init__(self, cfg: PhysicsConfig | None = None, gripper: GripperSpec | None = None) -> None:
+        self.cfg = cfg or PhysicsConfig()
+        self.gripper = gripper or GripperSpec()
+        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self._shapes: OrderedDict[str, int] = OrderedDict()
+        self._visuals: dict[str, int] = {}
+        self._object_body: int | None = None
+        self._hand: SimGripper | None = None
+        self._table: int | None = None
+        self.trials_run = 0
+        self._build_static()
+
+    # --- lifecycle -----------------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the client (idempotent)."""
+        client = getattr(self, "client", None)
+        if client is not None:
+            try:
+                client.disconnect()
+            except pybullet.error:
+                pass
+            self.client = None
+
+    def __enter__(self) -> PhysicsWorld:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may be gone already
+            pass
+
+    def _build_static(self) -> None:
+        """(Re)build the client's scene: engine parameters, table, hand."""
+        c, cfg = self.client, self.cfg
+        c.resetSimulation()
+        self._since_rebuild = 0
+        self._shapes.clear()
+        self._visuals.clear()
+        self._object_body = None
+        c.setPhysicsEngineParameter(fixedTimeStep=cfg.time_step, numSolverIterations=cfg.solver_iterations,
+                                    numSubSteps=0, deterministicOverlappingPairs=1)
+        self._table = None
+        if cfg.mode == "table":
+            plane = c.createCollisionShape(pybullet.GEOM_PLANE)
+            self._table = c.createMultiBody(0.0, plane)
+            c.changeDynamics(self._table, -1, lateralFriction=cfg.table_friction, spinningFriction=0.0,
+                             rollingFriction=0.0, restitution=0.0)
+            c.changeVisualShape(self._table, -1, rgbaColor=[0.85, 0.8, 0.7, 1])
+        self._hand = SimGripper(c, self.gripper, hand_force=cfg.hand_force, gear_force=cfg.gear_force,
+                                gear_erp=cfg.gear_erp)
+
+    @property
+    def hand(self) -> SimGripper:
+        assert self._hand is not None
+        return self._hand
+
+    @property
+    def table(self) -> int | None:
+        """Body id of the table (table mode) or None."""
+        return self._table
+
+    # --- object bodies -------------------------------------------------------------------------
+    def pieces(self, obj: GraspableObject) -> ConvexPieces:
+        """The object's convex pieces (cached on disk and in memory)."""
+        return convex_pieces(obj.mesh, self.cfg.decomposition, name=obj.id)
+
+    def _collision_shape(self, pieces: ConvexPieces) -> int:
+        shape = self._shapes.get(pieces.key)
+        if shape is not None:
+            self._shapes.move_to_end(pieces.key)
+            return shape
+        c = self.client
+        if pieces.path is None:
+            shape = c.createCollisionShape(pybullet.GEOM_MESH, vertices=pieces.pieces[0].tolist())
+        else:
+            shape = c.createCollisionShape(pybullet.GEOM_MESH, fileName=pieces.path)
+        if shape < 0:
+            raise PhysicsError(f"pybullet could not create a collision shape from {pieces.path or 'the hull'}")
+        self._shapes[pieces.key] = shape
+        while len(self._shapes) > self.cfg.max_cached_shapes:
+            _, old = self._shapes.popitem(last=False)
+            c.removeCollisionShape(old)
+        return shape
+
+    def _visual_shape(self, obj: GraspableObject, key: str) -> int:
+        vis = self._visuals.get(key)
+        if vis is None:
+            mesh = obj.mesh
+            vis = self.client.createVisualShape(
+                pybullet.GEOM_MESH, vertices=np.asarray(mesh.vertices).tolist(),
+                indices=np.asarray(mesh.faces).reshape(-1).tolist(), rgbaColor=[0.9, 0.45, 0.1, 1])
+            self._visuals[key] = vis
+        return vis
+
+    def spawn_object(self, obj: GraspableObject, T_world_obj: np.ndarray, mu: float,
+                     com_offset: np.ndarray | None = None, visual: bool = False) -> tuple[int, np.ndarray]:
+        """Create the object body (replacing any previous one).
+
+        Args:
+            obj: The object.
+            T_world_obj: (4, 4) pose of the object (mesh) frame.
+            mu: Lateral friction coefficient of the object.
+            com_offset: (3,) shift of the centre of mass, object frame, m (inertia moved by parallel axes).
+            visual: Give the body the object's mesh as its visual shape (for rendering).
+
+        Returns:
+            (body id, (4, 4) ``T_obj_base``): the base frame sits at the centre of mass along the principal axes.
+        """
+        c, cfg = self.client, self.cfg
+        if self._object_body is not None:
+            c.removeBody(self._object_body)
+            self._object_body = None
+        pieces = self.pieces(obj)
+        shape = self._collision_shape(pieces)
+        d = np.zeros(3) if com_offset is None else np.asarray(com_offset, dtype=float)
+        com = np.asarray(obj.center_mass, dtype=float) + d
+        inertia = np.asarray(obj.inertia, dtype=float) + obj.mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
+        moments, R = _principal_frame(inertia)
+        T_obj_base = np.eye(4)
+        T_obj_base[:3, :3] = R
+        T_obj_base[:3, 3] = com
+        pos, quat = pose_to_pq(T_world_obj)
+        _, q_inertial = pose_to_pq(T_obj_base)
+        body = c.createMultiBody(
+            baseMass=float(obj.mass), baseCollisionShapeIndex=shape,
+            baseVisualShapeIndex=self._visual_shape(obj, pieces.key) if visual else -1,
+            basePosition=pos, baseOrientation=quat,
+            baseInertialFramePosition=com.tolist(), baseInertialFrameOrientation=q_inertial,
+        )
+        c.changeDynamics(body, -1, lateralFriction=float(mu), spinningFriction=cfg.object_spinning_friction(mu),
+                         rollingFriction=0.0, restitution=0.0, linearDamping=0.0, angularDamping=0.0,
+                         localInertiaDiagonal=moments.tolist(), collisionMargin=cfg.collision_margin)
+        self._object_body = body
+        return body, T_obj_base
+
+    # --- one trial -----------------------------------------------------------------------------
+    def run_trial(
+        self,
+        obj: GraspableObject,
+        T_obj_grasp: np.ndarray,
+        width: float | None = None,
+        *,
+        T_table_obj: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+        record: bool = False,
+        record_size: tuple[int, int] = (240, 180),
+    ) -> TrialResult:
+        """Simulate one grasp.
+
+        Args:
+            obj: The object.
+            T_obj_grasp: (4, 4) grasp pose in the object frame (gripper frame convention of DESIGN.md).
+            width: Jaw opening the grasp needs, m (None: open fully); jaws open to ``width + open_margin``.
+            T_table_obj: (4, 4) resting pose on the table (table mode; default the most probable stable pose).
+                In floating mode the object is placed in this orientation (default identity) with no table.
+            rng: Draws the perturbation (grasp pose, friction, COM) from ``cfg.noise``; None: the nominal trial.
+            record: Render a debug frame at the end of each phase (TinyRenderer).
+            record_size: (width, height) of the frames, px.
+
+        Raises:
+            GripperError: ``width`` outside the gripper's range (checked before simulating).
+            PhysicsError: A malformed pose, or the world is closed.
+        """
+        cfg, grip = self.cfg, self.gripper
+        if self.client is None:
+            raise PhysicsError("PhysicsWorld is closed")
+        T_obj_grasp = _check_pose(T_obj_grasp, "T_obj_grasp")
+        if width is not None:
+            grip.check_width(width)
+        near = grip.max_opening if width is None else min(float(width) + cfg.open_margin, grip.max_opening)
+        opening = near if cfg.opening == "width" else grip.max_opening
+        if T_table_obj is None:
+            T_table_obj = obj.stable_poses[0] if cfg.mode == "table" else np.eye(4)
+        T_world_obj = _check_pose(T_table_obj, "T_table_obj").copy()
+        pert = _draw_perturbation(T_obj_grasp, np.asarray(obj.center_mass, dtype=float), cfg.noise, cfg.mu, rng)
+        T_obj_grasp = pert.T_obj_grasp
+        if cfg.reset == "rebuild" or (cfg.rebuild_every and self._since_rebuild >= cfg.rebuild_every):
+            self._build_static()
+        self.trials_run += 1
+        self._since_rebuild += 1
+        return _Trial(self, obj, T_obj_grasp, opening, near, T_world_obj, pert, record, record_size).execute()
+
