@@ -20,6 +20,7 @@ EVAL_TASKS: dict[str, str] = {
     "gqcnn": "models.gqcnn.eval",
     "sampler": "models.benchmark.sampler_eval",
     "policy": "models.benchmark.policy_eval",
+    "labels": "models.benchmark.label_report",
 }
 
 
