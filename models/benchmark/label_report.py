@@ -1,4 +1,4 @@
-"""Label report: how well each analytic label predicts the physics check (``eval.py --config configs/eval/labels.yaml``).
+"""Label report: how well each analytic label predicts the physics check (`eval.py` kind `labels`).
 
 Evaluation stage of the labeller: samples grasps on an object set, labels them exactly as the dataset job does
 (stage 1, :func:`dataset_gen.job.pipeline.label_object`: analytic labels and the physics protocol of the config's
