@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dataset_gen.camera import IntrinsicsError, back_project, check_intrinsics, depth_to_points, project
+from dataset_gen.camera import project_points as points_to_pixels
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.crop import CropError, crop_grasps, inpaint_depth
 
@@ -46,16 +48,15 @@ __all__ = [
 ]
 
 
-class ObservationError(ValueError):
-    """Bad arguments to an observation helper (names the argument and what was expected)."""
+class ObservationError(IntrinsicsError):
+    """Bad arguments to an observation helper (names the argument and what was expected).
+
+    A subclass of :class:`dataset_gen.camera.IntrinsicsError`, which bad intrinsics, depth images and points raise.
+    """
 
 
 def _check_K(K: np.ndarray) -> np.ndarray:
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3) or not (K[0, 0] > 0 and K[1, 1] > 0) or not np.allclose(K[2], [0.0, 0.0, 1.0]):
-        raise ObservationError(f"K: expected a (3, 3) intrinsics matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got "
-                               f"{K.tolist()}")
-    return K
+    return check_intrinsics(K)
 
 
 def _check_poses(T: np.ndarray, name: str) -> np.ndarray:
@@ -135,9 +136,7 @@ def project_planar_grasps(
     H, W = image_size
     x_axis, approach, c = T[:, :3, 0], T[:, :3, 2], T[:, :3, 3]
     z = c[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * c[:, 0] / z + K[0, 1] * c[:, 1] / z + K[0, 2]
-        v = K[1, 1] * c[:, 1] / z + K[1, 2]
+    u, v = project(c, K)
     angle = np.arctan2(x_axis[:, 1], x_axis[:, 0])
     planar = np.abs(x_axis[:, 2]) <= math.sin(planar_tol_rad) + 1e-12
     facing = approach[:, 2] >= math.cos(approach_tol_rad) - 1e-12
@@ -163,8 +162,7 @@ def planar_grasp_pose(u, v, angle, depth, K: np.ndarray) -> np.ndarray:
     u, v, angle, depth = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (u, v, angle, depth)))
     scalar = u.ndim == 0
     u, v, angle, depth = (np.atleast_1d(a).reshape(-1) for a in (u, v, angle, depth))
-    y = (v - K[1, 2]) / K[1, 1]
-    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    x, y = back_project(u, v, K)
     T = np.zeros((len(u), 4, 4))
     ca, sa = np.cos(angle), np.sin(angle)
     T[:, 0, 0], T[:, 1, 0] = ca, sa
@@ -173,53 +171,6 @@ def planar_grasp_pose(u, v, angle, depth, K: np.ndarray) -> np.ndarray:
     T[:, 0, 3], T[:, 1, 3], T[:, 2, 3] = x * depth, y * depth, depth
     T[:, 3, 3] = 1.0
     return T[0] if scalar else T
-
-
-def depth_to_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-    """Back-project a depth image to camera-frame points.
-
-    Args:
-        depth: (H, W) depth along camera z, m; 0 and NaN are skipped.
-        K: (3, 3) intrinsics.
-        mask: Optional (H, W) bool; only pixels where it is True are used.
-
-    Returns:
-        (M, 3) float32 points, camera frame, m, in row-major pixel order.
-    """
-    d = np.asarray(depth, dtype=np.float64)
-    K = _check_K(K)
-    if d.ndim != 2:
-        raise ObservationError(f"depth: expected an (H, W) image, got shape {d.shape}")
-    keep = np.isfinite(d) & (d > 0)
-    if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != d.shape:
-            raise ObservationError(f"mask: expected shape {d.shape} matching depth, got {mask.shape}")
-        keep &= mask
-    vi, ui = np.nonzero(keep)
-    z = d[vi, ui]
-    y = (vi - K[1, 2]) / K[1, 1]
-    x = (ui - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    return np.stack([x * z, y * z, z], axis=-1).astype(np.float32)
-
-
-def points_to_pixels(points: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Project camera-frame points to pixel coordinates.
-
-    Args:
-        points: (M, 3) camera-frame points, m.
-        K: (3, 3) intrinsics.
-
-    Returns:
-        (M, 2) float64 (u, v), px; NaN for points not in front of the camera (z <= 0).
-    """
-    p = np.asarray(points, dtype=np.float64)
-    K = _check_K(K)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ObservationError(f"points: expected shape (M, 3), got {p.shape}")
-    z = np.where(p[:, 2] > 0, p[:, 2], np.nan)
-    x, y = p[:, 0] / z, p[:, 1] / z
-    return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
 
 
 def farthest_point_sampling(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:

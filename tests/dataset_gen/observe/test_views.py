@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
+from dataset_gen.camera import IntrinsicsError
 from dataset_gen.observe.crop import CropError, crop_sample_points
 from dataset_gen.observe.views import (
     ObservationError,
@@ -203,7 +204,7 @@ def test_depth_to_points_and_back_hand_values():
     assert np.allclose(depth_to_points(d, Ks, mask), [[0.0, 0.0, 1.0]])
     assert np.allclose(points_to_pixels(pts, Ks), [[2.0, 0.0], [1.0, 1.0]], atol=1e-6)
     assert np.isnan(points_to_pixels(np.array([[0.0, 0.0, -1.0]]), Ks)).all()
-    with pytest.raises(ObservationError, match="mask"):
+    with pytest.raises(IntrinsicsError, match="mask"):
         depth_to_points(d, Ks, np.ones((2, 2), bool))
 
 
