@@ -4,8 +4,10 @@ Two stages, each a set of independent work units (one per object):
 
 1. ``label``: load the object, sample antipodal grasps, compute analytic and physics labels in the object
    frame, write ``objects/obj_<i>.npz``.
-2. ``render``: for each stable pose and camera view, render depth + segmentation, write GQ-CNN crops
-   (``image/``) and partial clouds with camera-frame 6-DoF grasps (``cloud/``).
+2. ``render`` (``job.render_stage``): for each stable pose and camera view, render depth + segmentation, write
+   GQ-CNN crops (``image/``) and partial clouds with camera-frame 6-DoF grasps (``cloud/``).
+
+Executors (in process, process pool, Ray) are in ``job.executors``; file names and seeds in ``job.layout``.
 
 Each unit's random stream derives from the global seed and the object id only, so any number of workers
 (or a Ray cluster) produces byte-identical shards. Finished units are recorded in the manifest as soon as
@@ -15,11 +17,10 @@ they finish (atomic writes), so an interrupted job loses nothing already written
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import logging
 import os
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -31,6 +32,10 @@ from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels
 from dataset_gen.config import ConfigError, config_hash, save_config, to_dict
 from dataset_gen.grasps import concatenate
 from dataset_gen.gripper import GripperSpec
+from dataset_gen.job.executors import EXECUTORS
+from dataset_gen.job.layout import STREAMS, JobError, object_file, object_seed
+from dataset_gen.job.layout import stage_rngs as _stage_rngs
+from dataset_gen.job.render_stage import render_object
 from dataset_gen.job.storage import Manifest, ShardRecord, StorageError, read_shard, sha256_file, write_shard
 from dataset_gen.objects import (
     ObjectLoadError,
@@ -38,7 +43,6 @@ from dataset_gen.objects import (
     ObjectSpec,
     enumerate_objects,
     load_object,
-    object_from_arrays,
     object_to_arrays,
     split_objects,
 )
@@ -50,10 +54,6 @@ from dataset_gen.sim.physics import PhysicsConfig
 log = logging.getLogger(__name__)
 
 __all__ = ["DatasetConfig", "ImageDatasetConfig", "CloudDatasetConfig", "run_job", "JobError", "object_seed"]
-
-
-class JobError(ValueError):
-    """The job cannot start or continue (bad output folder, config mismatch on resume, ...)."""
 
 
 @dataclass(frozen=True)
@@ -144,27 +144,9 @@ class DatasetConfig:
     })
 
 
-def object_seed(seed: int, object_id: str) -> np.random.SeedSequence:
-    """Seed sequence of one object: a function of the global seed and the object id only."""
-    digest = hashlib.sha256(object_id.encode()).digest()
-    return np.random.SeedSequence([int(seed), *np.frombuffer(digest[:16], dtype=np.uint32).tolist()])
-
-
-STREAMS = ("sample", "analytic", "physics", "render", "aligned")  # append only: order fixes each stream
-
-
-def _stage_rngs(seed: int, object_id: str, names: Sequence[str]) -> dict[str, np.random.Generator]:
-    children = object_seed(seed, object_id).spawn(len(names))
-    return {n: np.random.default_rng(c) for n, c in zip(names, children)}
-
-
 # ---------------------------------------------------------------------------------------------
 # Stage 1: labels in the object frame
 # ---------------------------------------------------------------------------------------------
-
-
-def object_file(index: int) -> str:
-    return f"objects/obj_{index:05d}.npz"
 
 
 def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) -> dict[str, Any]:
@@ -240,203 +222,6 @@ def _worker_world(cfg: DatasetConfig):
         _WORLD.clear()
         _WORLD[key] = PhysicsWorld(cfg.physics, cfg.gripper)
     return _WORLD[key]
-
-
-# ---------------------------------------------------------------------------------------------
-# Stage 2: observations
-# ---------------------------------------------------------------------------------------------
-
-
-def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: str, root: str) -> dict[str, Any]:
-    """Work unit of stage 2: render views of one labelled object and write its image and cloud shards."""
-    from dataset_gen.observe.render import OBJECT_ID_START, apply_depth_noise, render_depth, sample_views
-    from dataset_gen.observe.views import (
-        crop_grasps,
-        depth_to_points,
-        farthest_point_sampling,
-        grasps_above_table,
-        project_planar_grasps,
-    )
-
-    rng = _stage_rngs(cfg.seed, object_id, STREAMS)["render"]
-    timings = {"render": 0.0, "crop": 0.0, "cloud": 0.0}
-    data = read_shard(Path(root) / object_file(index), object_sha)
-    obj = object_from_arrays(data, object_id)
-    T_obj_grasp = data["grasps/transforms"]
-    widths = data["grasps/widths"]
-    valid = data["grasps/valid"].astype(bool)
-    label_keys = sorted(k for k in data if k.startswith("grasps/qualities/"))
-    labels = {k[len("grasps/qualities/"):]: data[k] for k in label_keys}
-
-    import trimesh
-
-    image_rows: dict[str, list[np.ndarray]] = {}
-    cloud_views: dict[str, list[np.ndarray]] = {}
-    cloud_grasps: dict[str, list[np.ndarray]] = {}
-    preview: dict[str, np.ndarray] = {}
-    num_views = 0
-    num_poses = min(cfg.max_poses, len(obj.stable_poses))
-    for pose_index in range(num_poses):
-        T_world_obj = obj.stable_poses[pose_index]
-        T_world_grasp = T_world_obj @ T_obj_grasp
-        clear = valid & grasps_above_table(T_world_grasp, cfg.gripper, cfg.cloud.table_clearance)
-        mesh_world = obj.mesh.copy()
-        mesh_world.apply_transform(T_world_obj)
-        target = trimesh.transformations.transform_points(obj.center_mass[None], T_world_obj)[0]
-        views = sample_views(cfg.camera, cfg.camera.views_per_pose, rng, target=target)
-        for view_index, T_world_cam in enumerate(views):
-            t0 = time.perf_counter()
-            camera = cfg.camera.camera(T_world_cam)
-            depth, seg = render_depth([(mesh_world, OBJECT_ID_START)], camera)
-            depth = apply_depth_noise(depth, cfg.noise, rng)
-            timings["render"] += time.perf_counter() - t0
-            num_views += 1
-            T_cam_world = np.linalg.inv(T_world_cam)
-            T_cam_obj = T_cam_world @ T_world_obj
-            T_cam_grasp = T_cam_world @ T_world_grasp
-            ids = {"object_index": index, "pose_index": pose_index, "view_index": view_index}
-
-            if cfg.image.enabled:
-                t0 = time.perf_counter()
-                planar = project_planar_grasps(
-                    T_cam_grasp, widths, camera.K, image_size=(camera.height, camera.width),
-                    planar_tol_rad=np.deg2rad(cfg.image.planar_tol_deg), margin=cfg.image.crop_size // 2,
-                )
-                sel = np.flatnonzero(planar.valid & clear)
-                if len(sel):
-                    centers = np.stack([planar.u[sel], planar.v[sel]], axis=1)
-                    crops = crop_grasps(depth, centers, planar.angle[sel], crop_size=cfg.image.crop_size,
-                                        out_size=cfg.image.out_size, inpaint=cfg.image.inpaint)
-                    _append(image_rows, {
-                        "crop": crops.astype(np.float32),
-                        "grasp_depth": planar.depth[sel].astype(np.float32),
-                        "center": centers.astype(np.float32),
-                        "angle": planar.angle[sel].astype(np.float32),
-                        "width": widths[sel].astype(np.float32),
-                        "grasp_index": sel.astype(np.int32),
-                        **{k: np.full(len(sel), v, dtype=np.int32) for k, v in ids.items()},
-                        **{f"label/{k}": v[sel].astype(np.float32) for k, v in labels.items()},
-                    })
-                    if not preview:
-                        preview = {
-                            "preview/depth": depth.astype(np.float32), "preview/K": camera.K,
-                            "preview/center": centers.astype(np.float32),
-                            "preview/angle": planar.angle[sel].astype(np.float32),
-                            "preview/width": widths[sel].astype(np.float32), "preview/grasp_index": sel,
-                        }
-                timings["crop"] += time.perf_counter() - t0
-
-            if cfg.cloud.enabled:
-                t0 = time.perf_counter()
-                points = depth_to_points(depth, camera.K, mask=seg == OBJECT_ID_START)
-                sel = np.flatnonzero(clear)
-                if len(points) >= 16 and len(sel):
-                    idx = farthest_point_sampling(points, cfg.cloud.num_points, rng)
-                    row = sum(len(a) for a in cloud_views.get("points", []))
-                    _append(cloud_views, {
-                        "points": points[idx][None].astype(np.float32),
-                        "T_cam_obj": T_cam_obj[None], "T_world_cam": T_world_cam[None],
-                        "view_object_index": np.array([index], np.int32),
-                        "view_pose_index": np.array([pose_index], np.int32),
-                        "view_index": np.array([view_index], np.int32),
-                    })
-                    _append(cloud_grasps, {
-                        "grasp_view": np.full(len(sel), row, np.int32), "grasp_index": sel.astype(np.int32),
-                        "grasp_pose": T_cam_grasp[sel].astype(np.float32),
-                        "grasp_width": widths[sel].astype(np.float32),
-                        **{f"label/{k}": v[sel].astype(np.float32) for k, v in labels.items()},
-                    })
-                timings["cloud"] += time.perf_counter() - t0
-
-    shards = []
-    if image_rows:
-        image = {k: np.concatenate(v) for k, v in image_rows.items()}
-        n = len(image["crop"])
-        for k, start in enumerate(range(0, n, cfg.shard_size)):
-            rel = f"image/obj_{index:05d}_{k:03d}.npz"
-            part = {key: arr[start:start + cfg.shard_size] for key, arr in image.items()}
-            sha = write_shard(Path(root) / rel, part)
-            shards.append(ShardRecord(rel, "image", index, len(part["crop"]), sha).to_json())
-    if cloud_views:
-        views_arr = {k: np.concatenate(v) for k, v in cloud_views.items()}
-        grasps_arr = {k: np.concatenate(v) for k, v in cloud_grasps.items()}
-        nv = len(views_arr["points"])
-        for k, start in enumerate(range(0, nv, cfg.shard_size)):
-            stop = start + cfg.shard_size
-            gsel = (grasps_arr["grasp_view"] >= start) & (grasps_arr["grasp_view"] < stop)
-            part = {key: arr[start:stop] for key, arr in views_arr.items()}
-            part.update({key: arr[gsel] for key, arr in grasps_arr.items()})
-            part["grasp_view"] = part["grasp_view"] - start
-            rel = f"cloud/obj_{index:05d}_{k:03d}.npz"
-            sha = write_shard(Path(root) / rel, part)
-            shards.append(ShardRecord(rel, "cloud", index, int(gsel.sum()), sha).to_json())
-    if preview:
-        rel = f"previews/obj_{index:05d}.npz"
-        sha = write_shard(Path(root) / rel, preview)
-        shards.append(ShardRecord(rel, "preview", index, 1, sha).to_json())
-    return {"index": index, "status": "rendered", "shards": shards, "num_views": num_views, "timings": timings}
-
-
-def _append(store: dict[str, list[np.ndarray]], arrays: dict[str, np.ndarray]) -> None:
-    for k, v in arrays.items():
-        store.setdefault(k, []).append(np.asarray(v))
-
-
-# ---------------------------------------------------------------------------------------------
-# Executors
-# ---------------------------------------------------------------------------------------------
-
-
-def _init_worker() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"
-    logging.basicConfig(level=logging.WARNING)
-
-
-def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]:
-    if workers <= 1:
-        for args in calls:
-            yield fn(*args)
-        return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    ctx = mp.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
-    futures = [pool.submit(fn, *args) for args in calls]
-    try:
-        for fut in as_completed(futures):
-            yield fut.result()
-    except BaseException:
-        # Ctrl-C / kill / a failed unit: stop at once. Finished units are already in the manifest; units in
-        # flight are redone by --resume (their files are only ever replaced atomically).
-        processes = list(getattr(pool, "_processes", {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in processes:
-            proc.terminate()
-        raise
-    pool.shutdown(wait=True)
-
-
-def _ray_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]:
-    try:
-        import ray
-    except ImportError:
-        raise JobError("--backend ray needs the optional dependency: pip install 'graspq[ray]'") from None
-    if not ray.is_initialized():
-        address = os.environ.get("RAY_ADDRESS")
-        ray.init(address=address) if address else ray.init(num_cpus=max(1, workers), include_dashboard=False)
-    remote = ray.remote(num_cpus=1)(fn)
-    pending = [remote.remote(*args) for args in calls]
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(done[0])
-
-
-EXECUTORS: dict[str, Callable[[Callable, list[tuple], int], Iterable[dict]]] = {
-    "local": _local_map,
-    "ray": _ray_map,
-}
 
 
 # ---------------------------------------------------------------------------------------------

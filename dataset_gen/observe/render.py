@@ -1,4 +1,7 @@
-"""Cameras on a view sphere, CPU depth rendering with segmentation, and depth sensor noise.
+"""CPU depth rendering with segmentation of meshes on a table, seen by the cameras of ``observe.camera``.
+
+Observation stage: the dataset job renders each stable pose here, adds ``observe.noise`` and cuts crops and
+clouds (``observe.views``). Cameras, views and noise are re-exported from here for older imports.
 
 Camera frame (DESIGN.md): OpenCV convention, x right, y down, z forward (optical axis). Pixel (row i, column j)
 has its centre at image coordinates (u, v) = (j, i): the ray of pixel (i, j) is ``K^-1 @ [j, i, 1]``.
@@ -20,13 +23,23 @@ Backends (``render_depth(..., backend=...)``), all on the CPU:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import trimesh
+
+from dataset_gen.observe.camera import (
+    Camera,
+    CameraConfig,
+    RenderError,
+    _inv_rigid,
+    look_at,
+    sample_views,
+    sphere_view,
+)
+from dataset_gen.observe.noise import NoiseConfig, apply_depth_noise, depth_edges
 
 __all__ = [
     "BACKGROUND_ID",
@@ -51,219 +64,6 @@ TABLE_ID = 1
 OBJECT_ID_START = 2
 
 Backend = Literal["raster", "tiny", "raycast"]
-
-
-class RenderError(ValueError):
-    """Invalid camera, scene or noise parameters (the message names the argument and what was expected)."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Cameras
-# ---------------------------------------------------------------------------------------------
-
-
-def _check_range(name: str, rng: tuple[float, float], lo: float = -math.inf, hi: float = math.inf) -> None:
-    a, b = rng
-    if not (lo <= a <= b <= hi):
-        raise RenderError(f"camera.{name}: expected lo <= hi within [{lo}, {hi}], got {list(rng)}")
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    """Pinhole intrinsics and the view sphere cameras are sampled on (angles in radians, lengths in metres).
-
-    Defaults follow Dex-Net 2.0: a 640 x 480 Kinect-like camera (fx = fy = 525) 0.65 to 0.75 m from the target,
-    looking down within 10 degrees of vertical.
-
-    Attributes:
-        width: Image width, px.
-        height: Image height, px.
-        fx: Focal length along u, px.
-        fy: Focal length along v, px.
-        cx: Principal point u, px (None: the image centre (width - 1) / 2).
-        cy: Principal point v, px (None: the image centre (height - 1) / 2).
-        radius_range: Distance from the camera centre to the target, m.
-        elevation_range: Angle between the viewing direction (target -> camera) and the world +z axis.
-        azimuth_range: Angle of the camera position about world z, from +x towards +y.
-        roll_range: Rotation of the camera about its optical axis (0: image "up" points up the sphere).
-        views_per_pose: How many views the dataset job renders per stable pose.
-    """
-
-    width: int = 640
-    height: int = 480
-    fx: float = 525.0
-    fy: float = 525.0
-    cx: float | None = None
-    cy: float | None = None
-    radius_range: tuple[float, float] = (0.65, 0.75)
-    elevation_range: tuple[float, float] = (0.0, math.radians(10.0))
-    azimuth_range: tuple[float, float] = (0.0, 2.0 * math.pi)
-    roll_range: tuple[float, float] = (-math.pi, math.pi)
-    views_per_pose: int = 4
-
-    def __post_init__(self) -> None:
-        if self.width < 1 or self.height < 1:
-            raise RenderError(f"camera.width/height: expected >= 1, got {self.width} x {self.height}")
-        if not (self.fx > 0 and self.fy > 0):
-            raise RenderError(f"camera.fx/fy: expected > 0, got {self.fx}, {self.fy}")
-        if self.views_per_pose < 1:
-            raise RenderError(f"camera.views_per_pose: expected >= 1, got {self.views_per_pose}")
-        _check_range("radius_range", self.radius_range, 1e-6)
-        _check_range("elevation_range", self.elevation_range, 0.0, math.pi)
-        _check_range("azimuth_range", self.azimuth_range)
-        _check_range("roll_range", self.roll_range)
-
-    @property
-    def K(self) -> np.ndarray:
-        """(3, 3) float64 intrinsics matrix."""
-        cx = (self.width - 1) / 2.0 if self.cx is None else self.cx
-        cy = (self.height - 1) / 2.0 if self.cy is None else self.cy
-        return np.array([[self.fx, 0.0, cx], [0.0, self.fy, cy], [0.0, 0.0, 1.0]])
-
-    def camera(self, T_world_cam: np.ndarray) -> Camera:
-        """A :class:`Camera` with these intrinsics at pose ``T_world_cam`` (4, 4)."""
-        return Camera(K=self.K, width=self.width, height=self.height, T_world_cam=T_world_cam)
-
-
-@dataclass(frozen=True, eq=False)
-class Camera:
-    """A posed pinhole camera.
-
-    Attributes:
-        K: (3, 3) intrinsics, px.
-        width: Image width, px.
-        height: Image height, px.
-        T_world_cam: (4, 4) camera pose (OpenCV camera frame) in the world frame.
-    """
-
-    K: np.ndarray
-    width: int
-    height: int
-    T_world_cam: np.ndarray
-
-    def __post_init__(self) -> None:
-        K = np.asarray(self.K, dtype=float)
-        T = np.asarray(self.T_world_cam, dtype=float)
-        if K.shape != (3, 3) or not (K[0, 0] > 0 and K[1, 1] > 0):
-            raise RenderError(f"camera.K: expected a (3, 3) intrinsics matrix with fx, fy > 0, got {K.tolist()}")
-        if T.shape != (4, 4) or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
-            raise RenderError(f"camera.T_world_cam: expected a (4, 4) rigid transform, got {T.tolist()}")
-        if int(self.width) < 1 or int(self.height) < 1:
-            raise RenderError(f"camera.width/height: expected >= 1, got {self.width} x {self.height}")
-        object.__setattr__(self, "K", K)
-        object.__setattr__(self, "T_world_cam", T)
-
-    @classmethod
-    def from_config(cls, cfg: CameraConfig, T_world_cam: np.ndarray) -> Camera:
-        """The camera with the intrinsics of ``cfg`` at pose ``T_world_cam`` (4, 4); same as ``cfg.camera(T)``."""
-        return cfg.camera(T_world_cam)
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """(height, width) of the images this camera renders."""
-        return int(self.height), int(self.width)
-
-    @property
-    def T_cam_world(self) -> np.ndarray:
-        """(4, 4) inverse of ``T_world_cam``."""
-        return _inv_rigid(self.T_world_cam)
-
-    def pixel_rays(self) -> np.ndarray:
-        """(H, W, 3) camera-frame ray directions ``K^-1 [u, v, 1]`` of the pixel centres (z = 1)."""
-        K = self.K
-        u = (np.arange(self.width) - K[0, 2]) / K[0, 0]
-        v = (np.arange(self.height) - K[1, 2]) / K[1, 1]
-        rays = np.empty((self.height, self.width, 3))
-        rays[..., 0] = u[None, :] - K[0, 1] / K[0, 0] * v[:, None]
-        rays[..., 1] = v[:, None]
-        rays[..., 2] = 1.0
-        return rays
-
-
-def _inv_rigid(T: np.ndarray) -> np.ndarray:
-    out = np.eye(4)
-    R = T[:3, :3]
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ T[:3, 3]
-    return out
-
-
-def look_at(eye: Sequence[float], target: Sequence[float], up: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """OpenCV-convention camera pose at ``eye`` looking at ``target``, image "up" (-y) towards ``up``.
-
-    Args:
-        eye: (3,) camera centre, world frame, m.
-        target: (3,) point the optical axis (+z) passes through, world frame, m.
-        up: (3,) world direction that points up in the image (must not be parallel to the view direction).
-
-    Returns:
-        (4, 4) ``T_world_cam``: columns x (right), y (down), z (forward) and the eye position.
-
-    Raises:
-        RenderError: eye == target, or ``up`` parallel to the viewing direction.
-    """
-    eye, target, up = (np.asarray(a, dtype=float).reshape(3) for a in (eye, target, up))
-    z = target - eye
-    dist = np.linalg.norm(z)
-    if dist < 1e-12:
-        raise RenderError(f"look_at: eye and target coincide at {eye.tolist()}")
-    z /= dist
-    y = -(up - np.dot(up, z) * z)
-    ny = np.linalg.norm(y)
-    if ny < 1e-9 * max(np.linalg.norm(up), 1e-300):
-        raise RenderError(f"look_at: up {up.tolist()} is parallel to the viewing direction {z.tolist()}")
-    y /= ny
-    x = np.cross(y, z)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
-    return T
-
-
-def sphere_view(radius: float, elevation: float, azimuth: float, roll: float = 0.0,
-                target: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """Camera pose on a view sphere around ``target``, looking at it.
-
-    The camera sits at ``target + radius * (sin(el) cos(az), sin(el) sin(az), cos(el))``. At roll 0 the image
-    "down" axis (+y) points along increasing elevation, which equals ``look_at(eye, target, up=+z)`` for el > 0 and
-    stays well defined straight above the target (el = 0). Roll turns the camera about its optical axis (+z).
-
-    Returns:
-        (4, 4) ``T_world_cam``.
-    """
-    se, ce, sa, ca = math.sin(elevation), math.cos(elevation), math.sin(azimuth), math.cos(azimuth)
-    d = np.array([se * ca, se * sa, ce])  # target -> camera
-    z = -d
-    y = np.array([ce * ca, ce * sa, -se])  # d(d)/d(el), unit, perpendicular to d
-    x = np.cross(y, z)
-    cr, sr = math.cos(roll), math.sin(roll)
-    T = np.eye(4)
-    T[:3, 0] = cr * x + sr * y
-    T[:3, 1] = -sr * x + cr * y
-    T[:3, 2] = z
-    T[:3, 3] = np.asarray(target, dtype=float) + radius * d
-    return T
-
-
-def sample_views(cfg: CameraConfig, n: int, rng: np.random.Generator,
-                 target: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """Sample ``n`` camera poses on the view sphere of ``cfg`` looking at ``target``.
-
-    Radius, elevation, azimuth and roll are drawn uniformly from their ranges (elevation uniformly in angle).
-
-    Returns:
-        (n, 4, 4) ``T_world_cam``.
-    """
-    if n < 0:
-        raise RenderError(f"sample_views: n must be >= 0, got {n}")
-    r = rng.uniform(*cfg.radius_range, size=n)
-    el = rng.uniform(*cfg.elevation_range, size=n)
-    az = rng.uniform(*cfg.azimuth_range, size=n)
-    roll = rng.uniform(*cfg.roll_range, size=n)
-    out = np.empty((n, 4, 4))
-    for i in range(n):
-        out[i] = sphere_view(r[i], el[i], az[i], roll[i], target)
-    return out
-
 
 # ---------------------------------------------------------------------------------------------
 # Rendering
@@ -605,113 +405,3 @@ def render_depth(
         raise RenderError(f"render_depth: table_half_extent must be > 0, got {table_half_extent}")
     scene = _make_scene(meshes_with_ids, table_id)
     return RENDER_BACKENDS[backend](scene, camera, table_id, float(table_half_extent), float(near), float(far))
-
-
-# ---------------------------------------------------------------------------------------------
-# Sensor noise
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class NoiseConfig:
-    """Depth sensor noise (every term off by default: clean data).
-
-    Applied in this order to the valid (> 0) pixels: multiplicative gamma noise, additive correlated Gaussian
-    noise, then missing pixels. Missing pixels are set to 0.
-
-    Attributes:
-        gamma_shape: Shape k of the multiplicative gamma noise (mean 1, variance 1 / k), Dex-Net 2.0 uses
-            k = 1000; None disables it.
-        gaussian_sigma: Root mean square over the image of the additive correlated Gaussian noise, m
-            (Dex-Net 2.0: 0.005); 0 disables it.
-        gaussian_corr_length: Correlation length of that noise, px: i.i.d. samples on a grid with this spacing,
-            bicubically upsampled to the image.
-        dropout_prob: Probability that any valid pixel reads 0.
-        edge_dropout_prob: Probability that a pixel at a depth discontinuity reads 0.
-        edge_threshold: Depth jump to a 4-neighbour that makes a pixel a discontinuity, m.
-    """
-
-    gamma_shape: float | None = None
-    gaussian_sigma: float = 0.0
-    gaussian_corr_length: float = 8.0
-    dropout_prob: float = 0.0
-    edge_dropout_prob: float = 0.0
-    edge_threshold: float = 0.01
-
-    def __post_init__(self) -> None:
-        if self.gamma_shape is not None and not self.gamma_shape > 0:
-            raise RenderError(f"noise.gamma_shape: expected > 0 or None, got {self.gamma_shape}")
-        if not self.gaussian_sigma >= 0:
-            raise RenderError(f"noise.gaussian_sigma: expected >= 0, got {self.gaussian_sigma}")
-        if not self.gaussian_corr_length >= 1:
-            raise RenderError(f"noise.gaussian_corr_length: expected >= 1 px, got {self.gaussian_corr_length}")
-        for name in ("dropout_prob", "edge_dropout_prob"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise RenderError(f"noise.{name}: expected a probability in [0, 1], got {getattr(self, name)}")
-        if not self.edge_threshold > 0:
-            raise RenderError(f"noise.edge_threshold: expected > 0, got {self.edge_threshold}")
-
-    @property
-    def enabled(self) -> bool:
-        """Whether any noise term is on."""
-        return (self.gamma_shape is not None or self.gaussian_sigma > 0 or self.dropout_prob > 0
-                or self.edge_dropout_prob > 0)
-
-
-def _correlated_field(shape: tuple[int, int], corr: float, rng: np.random.Generator) -> np.ndarray:
-    """(H, W) zero-mean Gaussian field with unit RMS over the image and correlation length ``corr`` px.
-
-    i.i.d. N(0, 1) values on a grid spaced ``corr`` px, bicubically upsampled, scaled to unit root mean square
-    (interpolation lowers the variance between grid nodes).
-    """
-    import cv2
-
-    H, W = shape
-    gh, gw = int(math.ceil(H / corr)) + 1, int(math.ceil(W / corr)) + 1
-    low = rng.standard_normal((gh, gw)).astype(np.float32)
-    big = cv2.resize(low, (int(round(gw * corr)), int(round(gh * corr))), interpolation=cv2.INTER_CUBIC)
-    field = big[:H, :W].astype(np.float64)
-    return field / max(float(np.sqrt(np.mean(field**2))), 1e-12)
-
-
-def depth_edges(depth: np.ndarray, threshold: float) -> np.ndarray:
-    """(H, W) bool: pixels whose depth differs from a 4-neighbour's by more than ``threshold`` (0s count)."""
-    d = np.asarray(depth, dtype=np.float64)
-    edge = np.zeros(d.shape, dtype=bool)
-    jump_v = np.abs(np.diff(d, axis=0)) > threshold
-    jump_h = np.abs(np.diff(d, axis=1)) > threshold
-    edge[:-1] |= jump_v
-    edge[1:] |= jump_v
-    edge[:, :-1] |= jump_h
-    edge[:, 1:] |= jump_h
-    return edge
-
-
-def apply_depth_noise(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
-    """A noisy copy of a depth image (the input is not modified).
-
-    Args:
-        depth: (H, W) depth, m; 0 or NaN means no reading (kept as 0).
-        cfg: The noise model.
-        rng: Source of randomness; the same generator state gives the same image.
-
-    Returns:
-        (H, W) float32 depth, m, 0 where there is no reading.
-    """
-    d = np.asarray(depth, dtype=np.float64)
-    if d.ndim != 2:
-        raise RenderError(f"apply_depth_noise: depth must be (H, W), got shape {d.shape}")
-    valid = np.isfinite(d) & (d > 0)
-    out = np.where(valid, d, 0.0)
-    if cfg.gamma_shape is not None:
-        k = cfg.gamma_shape
-        out = out * rng.gamma(k, 1.0 / k, size=d.shape)
-    if cfg.gaussian_sigma > 0:
-        out = out + cfg.gaussian_sigma * _correlated_field(d.shape, cfg.gaussian_corr_length, rng)
-    drop = np.zeros(d.shape, dtype=bool)
-    if cfg.dropout_prob > 0:
-        drop |= rng.random(d.shape) < cfg.dropout_prob
-    if cfg.edge_dropout_prob > 0:
-        drop |= depth_edges(np.where(valid, d, 0.0), cfg.edge_threshold) & (rng.random(d.shape) < cfg.edge_dropout_prob)
-    keep = valid & ~drop & (out > 0)
-    return np.where(keep, out, 0.0).astype(np.float32)
