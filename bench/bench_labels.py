@@ -111,22 +111,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     c, t_contacts = _timed(lambda: find_contacts(obj, flat, gripper))
     caster = RayCaster(obj.mesh, "rtree")
     _, t_rtree = _timed(lambda: find_contacts(obj, flat[:500], gripper, ContactConfig(), caster=caster))
-    _, t_eps = _timed(lambda: quality.epsilon_batch(c.points[c.valid], c.normals[c.valid], 0.5, soft_fingers=True,
-                                                    center=obj.center_mass, torque_scale=1 / obj.rho))
+    soft = quality.ContactModel(0.5, soft_fingers=True, torque_scale=1 / obj.rho)
+    _, t_eps = _timed(lambda: quality.epsilon_batch(c.points[c.valid], c.normals[c.valid], soft,
+                                                    center=obj.center_mass))
     print(f"  contacts     {n * s} perturbed grasps in {t_contacts:.3f} s ({t_contacts / (n * s) * 1e6:.0f} us each;"
           f" rtree backend {t_rtree / 500 * 1e6:.0f} us each -> x{t_rtree / 500 / (t_contacts / (n * s)):.1f})")
     print(f"  epsilon_batch {int(c.valid.sum())} L1 soft-finger epsilons in {t_eps:.2f} s "
           f"({t_eps / max(c.valid.sum(), 1) * 1e3:.2f} ms each) = {t_eps / t_robust * 100:.0f}% of robust time")
 
     # --- label breakdown
-    model = {"soft_fingers": True, "center": obj.center_mass, "torque_scale": 1 / obj.rho}
+    com = obj.center_mass
     cn = find_contacts(obj, T, gripper)
     p, nn = cn.points[cn.valid], cn.normals[cn.valid]
     parts = {
-        "epsilon L1": lambda: quality.epsilon_batch(p, nn, 0.5, **model),
-        "epsilon Linf": lambda: quality.epsilon_batch(p, nn, 0.5, norm="Linf", **model),
-        "volume": lambda: quality.volume_batch(p, nn, 0.5, **model),
-        "min friction": lambda: quality.min_friction_for_closure_batch(p, nn, method="hull", **model),
+        "epsilon L1": lambda: quality.epsilon_batch(p, nn, soft, center=com),
+        "epsilon Linf": lambda: quality.epsilon_batch(p, nn, soft.replace(norm="Linf"), center=com),
+        "volume": lambda: quality.volume_batch(p, nn, soft, center=com),
+        "min friction": lambda: quality.min_friction_for_closure_batch(p, nn, soft, method="hull", center=com),
     }
     times = {name: _timed(fn)[1] for name, fn in parts.items()}
     times["robust epsilon"] = t_robust

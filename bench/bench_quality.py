@@ -30,7 +30,7 @@ from scipy.spatial import ConvexHull, QhullError  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from dataset_gen.analytic import quality  # noqa: E402
-from dataset_gen.analytic.wrench import ContactModel, wrench_points_batch  # noqa: E402
+from dataset_gen.analytic.wrench import ContactModel, ContactType, wrench_points_batch  # noqa: E402
 
 MU = 0.5
 RHO = 0.05  # object size for torque_scale = 1 / rho
@@ -80,9 +80,9 @@ def bare_hulls(points: np.ndarray) -> np.ndarray:
 
 def bench_epsilon_batch(name: str, points: np.ndarray, normals: np.ndarray, repeats: int) -> None:
     size = points.shape[0]
-    kw = {"soft_fingers": True, "num_cone_edges": 8, "torque_scale": 1.0 / RHO}
-    wall, cpu, eps = best_of(repeats, lambda: quality.epsilon_batch(points, normals, MU, **kw))
-    wrenches = wrench_points_batch(points, normals, np.full(size, MU), ContactModel.SOFT_FINGER, 8, 0.005,
+    model = ContactModel(MU, soft_fingers=True, num_cone_edges=8, torque_scale=1.0 / RHO)
+    wall, cpu, eps = best_of(repeats, lambda: quality.epsilon_batch(points, normals, model))
+    wrenches = wrench_points_batch(points, normals, np.full(size, MU), ContactType.SOFT_FINGER, 8, 0.005,
                                    np.zeros((size, 3)), np.full(size, 1.0 / RHO)).reshape(size, -1, 6)
     bwall, bcpu, bare = best_of(repeats, lambda: bare_hulls(wrenches))
     bare = np.where(bare > quality.EPS_TOL * np.max(np.abs(wrenches), axis=(1, 2)), bare, 0.0)
@@ -122,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     mixed = parallel_jaw_grasps(rng, args.grasps, max_tilt=0.8)
     bench_epsilon_batch("mixed", *mixed, args.repeats)
     tracemalloc.start()  # separate, untimed run: tracing slows allocation down
-    quality.epsilon_batch(*closure, MU, soft_fingers=True, torque_scale=1.0 / RHO)
+    quality.epsilon_batch(*closure, ContactModel(MU, soft_fingers=True, torque_scale=1.0 / RHO))
     _, traced_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
 

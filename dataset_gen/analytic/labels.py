@@ -26,10 +26,16 @@ import numpy as np
 from dataset_gen.analytic import quality
 from dataset_gen.analytic.contacts import ContactConfig, find_contacts, mesh_of
 from dataset_gen.analytic.robust import RobustConfig, robust_epsilon
+from dataset_gen.analytic.wrench import DEFAULT_FRICTION, ContactModel
 from dataset_gen.grasps import GraspBatch
 from dataset_gen.gripper import GripperSpec
 
-__all__ = ["AnalyticLabelConfig", "analytic_labels", "LABEL_KEYS"]
+__all__ = ["AnalyticLabelConfig", "analytic_labels", "LABEL_KEYS", "ROBUST_EPSILON_THRESHOLD"]
+
+ROBUST_EPSILON_THRESHOLD = 0.00025
+"""Default positive threshold of ``analytic/robust_epsilon`` (soft fingers, torque scale 1/rho), about its
+median on pybullet_data objects; Dex-Net's 0.002 is for its own scale (docs/metrics.md: epsilon scale).
+Labels are stored continuous; training and reports threshold them with this value unless configured."""
 
 LABEL_KEYS = (
     "analytic/epsilon",
@@ -60,7 +66,7 @@ class AnalyticLabelConfig:
         contacts: How contacts are found from the poses.
     """
 
-    friction: float = 0.5
+    friction: float = DEFAULT_FRICTION
     soft_fingers: bool = True
     num_cone_edges: int = 8
     torsion_radius: float = 0.005
@@ -71,11 +77,17 @@ class AnalyticLabelConfig:
     contacts: ContactConfig = field(default_factory=ContactConfig)
 
     def __post_init__(self) -> None:
-        if self.friction < 0:
-            raise ValueError(f"labels.friction: expected >= 0, got {self.friction}")
+        if not self.friction >= 0:
+            raise ValueError(f"analytic.friction: expected >= 0, got {self.friction}")
         unknown = sorted(set(self.norms) - set(_EPSILON_KEYS))
         if unknown:
-            raise ValueError(f"labels.norms: unknown {unknown}; expected a subset of {sorted(_EPSILON_KEYS)}")
+            raise ValueError(f"analytic.norms: unknown {unknown}; expected a subset of {sorted(_EPSILON_KEYS)}")
+
+    def contact_model(self, torque_scale: float = 1.0, norm: str = "L1") -> ContactModel:
+        """The :class:`ContactModel` of these labels (torque scale per object: ``1 / obj.rho``)."""
+        return ContactModel(friction=self.friction, soft_fingers=self.soft_fingers,
+                            num_cone_edges=self.num_cone_edges, torsion_radius=self.torsion_radius,
+                            torque_scale=torque_scale, norm=norm)
 
 
 def _poses_of(grasps: Any) -> np.ndarray:
@@ -105,8 +117,7 @@ def analytic_labels(obj: Any, grasps: GraspBatch | np.ndarray, gripper: GripperS
     n = len(T)
     com = np.asarray(obj.center_mass, dtype=np.float64)
     scale = 1.0 / float(obj.rho)
-    model = {"soft_fingers": cfg.soft_fingers, "num_cone_edges": cfg.num_cone_edges,
-             "torsion_radius": cfg.torsion_radius, "center": com, "torque_scale": scale}
+    model = cfg.contact_model(torque_scale=scale)
     res = find_contacts(mesh, T, gripper, cfg.contacts)
     ok = res.valid
     p, nrm = res.points[ok], res.normals[ok]
@@ -119,27 +130,27 @@ def analytic_labels(obj: Any, grasps: GraspBatch | np.ndarray, gripper: GripperS
     labels: dict[str, np.ndarray] = {}
     eps_l1 = None
     for norm in cfg.norms:
-        eps = quality.epsilon_batch(p, nrm, cfg.friction, norm=norm, **model) if ok.any() else np.zeros(0)
+        eps = (quality.epsilon_batch(p, nrm, model.replace(norm=norm), center=com) if ok.any()
+               else np.zeros(0))
         labels[_EPSILON_KEYS[norm]] = full(eps)
         if norm == "L1":
             eps_l1 = eps
     if eps_l1 is None:
-        closure = quality.force_closure_batch(p, nrm, cfg.friction, **model) if ok.any() else np.zeros(0, bool)
+        closure = (quality.force_closure_batch(p, nrm, model, center=com) if ok.any()
+                   else np.zeros(0, bool))
     else:
         closure = eps_l1 > 0
     labels["analytic/force_closure"] = full(closure.astype(np.float32))
     if cfg.volume:
-        labels["analytic/volume"] = full(quality.volume_batch(p, nrm, cfg.friction, **model) if ok.any()
+        labels["analytic/volume"] = full(quality.volume_batch(p, nrm, model, center=com) if ok.any()
                                          else np.zeros(0))
     if cfg.friction_grid:
-        mf = (quality.min_friction_for_closure_batch(p, nrm, grid=cfg.friction_grid, **model, method="hull")
-              if ok.any() else np.zeros(0))
+        mf = (quality.min_friction_for_closure_batch(p, nrm, model, grid=cfg.friction_grid, center=com,
+                                                     method="hull") if ok.any() else np.zeros(0))
         labels["analytic/min_friction"] = full(mf)
     if cfg.robust is not None:
-        rob = robust_epsilon(obj, T, gripper, cfg.robust, rng, friction=cfg.friction,
-                             soft_fingers=cfg.soft_fingers, num_cone_edges=cfg.num_cone_edges,
-                             torsion_radius=cfg.torsion_radius, center_mass=com, torque_scale=scale,
-                             contacts=cfg.contacts)
+        rob = robust_epsilon(obj, T, gripper, cfg.robust, rng, model=model, center_mass=com,
+                             torque_scale=scale, contacts=cfg.contacts)
         labels["analytic/robust_epsilon"] = rob.robust_epsilon.astype(np.float32)
         labels["analytic/p_force_closure"] = rob.p_force_closure.astype(np.float32)
     return {k: labels[k] for k in LABEL_KEYS if k in labels}

@@ -131,21 +131,22 @@ def perturbed_poses(T_obj_grasp: np.ndarray, center_mass: np.ndarray, cfg: Robus
 
 
 def robust_epsilon(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: RobustConfig | None = None,
-                   rng: np.random.Generator | None = None, *, friction: float = 0.5, soft_fingers: bool = True,
-                   num_cone_edges: int = 8, torsion_radius: float = 0.005, center_mass: Any = None,
-                   torque_scale: float | None = None, contacts: ContactConfig | None = None) -> RobustResult:
+                   rng: np.random.Generator | None = None, *, model: quality.ContactModel | None = None,
+                   friction: float | None = None, center_mass: Any = None, torque_scale: float | None = None,
+                   contacts: ContactConfig | None = None) -> RobustResult:
     """Monte-Carlo robust epsilon and probability of force closure of N grasps.
 
     Args:
         obj: GraspableObject (mesh, center_mass, rho), object frame.
         T_obj_grasp: (N, 4, 4) nominal gripper poses.
         gripper: Gripper spec (opening for the contact search).
-        cfg: Noise model (RobustConfig()).
+        cfg: Noise model (RobustConfig()); its ``norm`` is the epsilon's norm.
         rng: Random generator (required).
-        friction: Nominal mu (the mean when ``cfg.friction_mean`` is None).
-        soft_fingers, num_cone_edges, torsion_radius: Contact model, as in :func:`dataset_gen.analytic.quality.epsilon`.
+        model: Contact model (default soft fingers at :data:`~dataset_gen.analytic.wrench.DEFAULT_FRICTION`);
+            its friction is the nominal mu (the mean when ``cfg.friction_mean`` is None).
+        friction: Nominal mu overriding ``model.friction``.
         center_mass: (3,) torque reference (default ``obj.center_mass``).
-        torque_scale: Torque scale (default ``1 / obj.rho``).
+        torque_scale: Torque scale (default ``1 / obj.rho``, overriding ``model.torque_scale``).
         contacts: How contacts are re-found (ContactConfig()).
 
     Returns:
@@ -159,12 +160,15 @@ def robust_epsilon(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: Robust
     T = as_poses(T_obj_grasp)
     com = np.asarray(obj.center_mass if center_mass is None else center_mass, dtype=np.float64)
     scale = 1.0 / float(obj.rho) if torque_scale is None else float(torque_scale)
+    model = (model or quality.ContactModel(soft_fingers=True)).replace(norm=cfg.norm, torque_scale=scale)
+    if friction is not None:
+        model = model.replace(friction=friction)
     contacts = contacts or ContactConfig()
     caster = ray_caster(mesh, contacts.ray_backend)
     n, s = len(T), cfg.num_samples
 
     T_s, com_s = perturbed_poses(T, com, cfg, rng)
-    mean = friction if cfg.friction_mean is None else cfg.friction_mean
+    mean = model.friction if cfg.friction_mean is None else cfg.friction_mean
     mu_s = np.maximum(mean + cfg.friction_sigma * rng.standard_normal((n, s)), 0.0)
 
     nominal = find_contacts(mesh, T, gripper, contacts, caster=caster).valid
@@ -176,10 +180,9 @@ def robust_epsilon(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: Robust
         ok = res.valid
         flat = np.zeros(len(ok))
         if ok.any():
-            flat[ok] = quality.epsilon_batch(res.points[ok], res.normals[ok], mu_s[rows].reshape(-1)[ok],
-                                             norm=cfg.norm, soft_fingers=soft_fingers,
-                                             num_cone_edges=num_cone_edges, torsion_radius=torsion_radius,
-                                             center=com_s[rows].reshape(-1, 3)[ok], torque_scale=scale)
+            flat[ok] = quality.epsilon_batch(res.points[ok], res.normals[ok], model,
+                                             friction=mu_s[rows].reshape(-1)[ok],
+                                             center=com_s[rows].reshape(-1, 3)[ok])
         eps[rows] = flat.reshape(len(rows), s)
         found[rows] = ok.reshape(len(rows), s)
     nan = np.where(nominal, 0.0, np.nan)

@@ -35,6 +35,7 @@ rejected, since a badly scaled normal is usually a bug upstream (area-weighted o
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from collections.abc import Callable
 from typing import Any
@@ -43,7 +44,10 @@ import numpy as np
 
 __all__ = [
     "GraspQualityError",
+    "DEFAULT_FRICTION",
+    "ContactType",
     "ContactModel",
+    "WrenchNorm",
     "NORMAL_LENGTH_TOL",
     "torsion_coefficient",
     "tangent_basis",
@@ -56,6 +60,9 @@ __all__ = [
 NORMAL_LENGTH_TOL = 1e-3
 """Relative tolerance on ``|n| - 1`` below which a normal is silently renormalised (else rejected)."""
 
+DEFAULT_FRICTION = 0.5
+"""The one default pad-object Coulomb mu of the analytic labels and the samplers (docs/metrics.md: friction chain)."""
+
 _REF_REL_TOL = 1e-6  # tangential part below this (relative) does not define a tangent direction
 
 
@@ -63,15 +70,15 @@ class GraspQualityError(ValueError):
     """Invalid input to a grasp-quality function (the message names the argument and what was expected)."""
 
 
-class ContactModel(enum.Enum):
-    """Point-contact model of a fingertip (Salisbury's contact types)."""
+class ContactType(enum.Enum):
+    """Point-contact type of a fingertip (Salisbury's contact types)."""
 
     FRICTIONLESS = "frictionless"
     HARD_FINGER = "hard_finger"
     SOFT_FINGER = "soft_finger"
 
     @classmethod
-    def from_flags(cls, friction: float, soft_fingers: bool) -> ContactModel:
+    def from_flags(cls, friction: float, soft_fingers: bool) -> ContactType:
         """The model the public API means (``friction == 0`` is frictionless whatever ``soft_fingers``)."""
         if float(friction) == 0.0:
             return cls.FRICTIONLESS
@@ -82,11 +89,11 @@ class ContactModel(enum.Enum):
         return _GENERATOR_COUNT[self](int(num_cone_edges))
 
 
-_SOFT_FLAG = {False: ContactModel.HARD_FINGER, True: ContactModel.SOFT_FINGER}
-_GENERATOR_COUNT: dict[ContactModel, Callable[[int], int]] = {
-    ContactModel.FRICTIONLESS: lambda m: 1,
-    ContactModel.HARD_FINGER: lambda m: m,
-    ContactModel.SOFT_FINGER: lambda m: m + 2,
+_SOFT_FLAG = {False: ContactType.HARD_FINGER, True: ContactType.SOFT_FINGER}
+_GENERATOR_COUNT: dict[ContactType, Callable[[int], int]] = {
+    ContactType.FRICTIONLESS: lambda m: 1,
+    ContactType.HARD_FINGER: lambda m: m,
+    ContactType.SOFT_FINGER: lambda m: m + 2,
 }
 
 
@@ -179,6 +186,78 @@ def validate_center(center: Any, batch_size: int | None = None) -> np.ndarray:
     if c.shape not in ((3,), (batch_size, 3)):
         raise GraspQualityError(f"center: expected shape (3,) or ({batch_size}, 3), got {c.shape}")
     return np.broadcast_to(c, (batch_size, 3)).astype(np.float64)
+
+
+# ------------------------------------------------------------------------------------------- contact model
+
+
+class WrenchNorm(enum.Enum):
+    """How contact forces are bounded: L1 = total normal force <= 1 (GWH), Linf = each <= 1 (GWS)."""
+
+    L1 = "L1"
+    LINF = "Linf"
+
+    @classmethod
+    def parse(cls, value: Any) -> WrenchNorm:
+        """Accept a WrenchNorm or one of ``"L1"``, ``"Linf"``, ``"L-inf"``, ``"inf"`` (case-insensitive)."""
+        if isinstance(value, WrenchNorm):
+            return value
+        key = value.lower() if isinstance(value, str) else None
+        if key not in _NORM_ALIASES:
+            raise GraspQualityError(f"norm: expected one of 'L1', 'Linf', got {value!r}")
+        return _NORM_ALIASES[key]
+
+
+_NORM_ALIASES = {
+    "l1": WrenchNorm.L1, "linf": WrenchNorm.LINF, "l-inf": WrenchNorm.LINF, "inf": WrenchNorm.LINF,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactModel:
+    """How the fingers touch the object, shared by every analytic metric (one value instead of 6 keywords).
+
+    Attributes:
+        friction: Coulomb mu >= 0 of the pad-object pair (0 = frictionless); the nominal value, which the
+            batch functions' per-grasp ``friction`` arrays override (robust samples). Default
+            :data:`DEFAULT_FRICTION` (docs/metrics.md: the friction chain).
+        soft_fingers: Soft-finger torsion ``|tau_n| <= gamma f_n`` about each contact normal.
+        num_cone_edges: Edges m >= 3 of the inscribed polyhedral friction cone.
+        torsion_radius: Soft contact radius r >= 0, metres (gamma from :func:`torsion_coefficient`).
+        torque_scale: Factor >= 0 on every torque, 1/m (pass ``1 / rho`` to compare objects of any size).
+        norm: Wrench norm of epsilon and volume, ``"L1"`` (GWH) or ``"Linf"`` (GWS); stored normalised.
+    """
+
+    friction: float = DEFAULT_FRICTION
+    soft_fingers: bool = False
+    num_cone_edges: int = 8
+    torsion_radius: float = 0.005
+    torque_scale: float = 1.0
+    norm: str = "L1"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "friction", float(validate_nonnegative(self.friction, "friction")))
+        object.__setattr__(self, "num_cone_edges", validate_edges(self.num_cone_edges))
+        object.__setattr__(self, "torsion_radius",
+                           float(validate_nonnegative(self.torsion_radius, "torsion_radius")))
+        object.__setattr__(self, "torque_scale", float(validate_nonnegative(self.torque_scale, "torque_scale")))
+        object.__setattr__(self, "norm", WrenchNorm.parse(self.norm).value)
+        if not isinstance(self.soft_fingers, bool | np.bool_):
+            raise GraspQualityError(f"soft_fingers: expected a bool, got {self.soft_fingers!r}")
+        object.__setattr__(self, "soft_fingers", bool(self.soft_fingers))
+
+    @property
+    def wrench_norm(self) -> WrenchNorm:
+        """The norm as an enum."""
+        return WrenchNorm.parse(self.norm)
+
+    def frictional_type(self) -> ContactType:
+        """The contact type of a contact with mu > 0 (hard or soft finger)."""
+        return ContactType.from_flags(1.0, self.soft_fingers)
+
+    def replace(self, **changes: Any) -> ContactModel:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
 
 
 # ------------------------------------------------------------------------------------------- tangent frames
@@ -329,14 +408,14 @@ def _soft(points, normals, t1, mu, gamma, m):
     return forces, torsion
 
 
-_GENERATORS: dict[ContactModel, Callable[..., tuple[np.ndarray, np.ndarray]]] = {
-    ContactModel.FRICTIONLESS: _frictionless,
-    ContactModel.HARD_FINGER: _hard,
-    ContactModel.SOFT_FINGER: _soft,
+_GENERATORS: dict[ContactType, Callable[..., tuple[np.ndarray, np.ndarray]]] = {
+    ContactType.FRICTIONLESS: _frictionless,
+    ContactType.HARD_FINGER: _hard,
+    ContactType.SOFT_FINGER: _soft,
 }
 
 
-def wrench_points_batch(points: np.ndarray, normals: np.ndarray, friction: np.ndarray, model: ContactModel,
+def wrench_points_batch(points: np.ndarray, normals: np.ndarray, friction: np.ndarray, model: ContactType,
                         num_cone_edges: int, torsion_radius: float, center: np.ndarray,
                         torque_scale: np.ndarray) -> np.ndarray:
     """Wrench generator points of a batch of validated grasps (no checks; see :func:`contact_wrenches`).
@@ -364,7 +443,7 @@ def wrench_points_batch(points: np.ndarray, normals: np.ndarray, friction: np.nd
 
 def contact_wrenches(points: Any, normals: Any, friction: Any, *, soft_fingers: bool = False,
                      num_cone_edges: int = 8, torsion_radius: float = 0.005, center: Any = None,
-                     torque_scale: float = 1.0, model: ContactModel | None = None) -> np.ndarray:
+                     torque_scale: float = 1.0, model: ContactType | None = None) -> np.ndarray:
     """Per-contact wrench generator points of one grasp.
 
     Args:
@@ -389,8 +468,8 @@ def contact_wrenches(points: Any, normals: Any, friction: Any, *, soft_fingers: 
     c = validate_center(center)
     ts = validate_nonnegative(torque_scale, "torque_scale")
     if model is None:
-        model = ContactModel.from_flags(float(mu), soft_fingers)
-    elif not isinstance(model, ContactModel):
-        raise GraspQualityError(f"model: expected a ContactModel, got {model!r}")
+        model = ContactType.from_flags(float(mu), soft_fingers)
+    elif not isinstance(model, ContactType):
+        raise GraspQualityError(f"model: expected a ContactType, got {model!r}")
     w = wrench_points_batch(p[None], n[None], mu.reshape(1), model, m, r, c[None], ts.reshape(1))
     return w[0]

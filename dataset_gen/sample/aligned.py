@@ -24,6 +24,7 @@ import numpy as np
 
 from dataset_gen.analytic.collision import CollisionChecker, CollisionConfig
 from dataset_gen.analytic.contacts import ContactConfig, find_contacts, ray_caster
+from dataset_gen.analytic.wrench import DEFAULT_FRICTION
 from dataset_gen.grasps import GraspBatch, concatenate, grasp_poses
 from dataset_gen.gripper import GripperSpec
 
@@ -39,7 +40,7 @@ class AlignedGraspConfig:
         per_pose: Grasps wanted per stable pose.
         max_poses: Stable poses used (most probable first).
         candidates: Surface points tried per wanted grasp.
-        friction: Coulomb mu of the friction-cone test.
+        friction: Coulomb mu of the friction-cone test (default :data:`~dataset_gen.analytic.wrench.DEFAULT_FRICTION`).
         min_spacing: Smallest distance between accepted grasp centres of one pose, m.
         collision: Collision test (object along the approach, and the table).
         contacts: How contacts are re-found.
@@ -49,7 +50,7 @@ class AlignedGraspConfig:
     per_pose: int = 40
     max_poses: int = 3
     candidates: int = 8
-    friction: float = 0.5
+    friction: float = DEFAULT_FRICTION
     min_spacing: float = 0.004
     collision: CollisionConfig = CollisionConfig()
     contacts: ContactConfig = ContactConfig()

@@ -29,6 +29,7 @@ import trimesh
 
 from dataset_gen.analytic.collision import CollisionChecker, CollisionConfig
 from dataset_gen.analytic.contacts import ContactConfig, find_contacts, ray_caster
+from dataset_gen.analytic.wrench import DEFAULT_FRICTION
 from dataset_gen.grasps import GraspBatch, GraspError, concatenate, grasp_poses
 from dataset_gen.gripper import GripperSpec
 
@@ -42,7 +43,8 @@ class SamplerConfig:
     Attributes:
         num_grasps: Grasps wanted (fewer come back if ``max_attempts`` runs out).
         strategy: ``"antipodal"`` or ``"com_aligned"`` (module docstring).
-        friction: Coulomb mu of the friction-cone test at both contacts.
+        friction: Coulomb mu of the friction-cone test at both contacts (default: the analytic labels' mu,
+            :data:`~dataset_gen.analytic.wrench.DEFAULT_FRICTION`; docs/metrics.md: friction chain).
         num_approaches: Approach directions tried about each closing axis (evenly spaced, random start).
         approaches_per_pair: Collision-free approaches kept per contact pair (grasps sharing the contacts).
         min_contact_spacing: Each contact of an accepted pair lies at least this far (m) from the matching
@@ -57,7 +59,7 @@ class SamplerConfig:
 
     num_grasps: int = 100
     strategy: Literal["antipodal", "com_aligned"] = "antipodal"
-    friction: float = 0.5
+    friction: float = DEFAULT_FRICTION
     num_approaches: int = 8
     approaches_per_pair: int = 1
     min_contact_spacing: float = 0.003

@@ -7,10 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from dataset_gen.analytic import hull as hl
 from dataset_gen.analytic import quality as q
 from dataset_gen.analytic import wrench as wr
 from dataset_gen.analytic.quality import (
     ContactModel,
+    ContactType,
     GraspQualityError,
     contact_wrenches,
     epsilon,
@@ -100,7 +102,7 @@ def closure_grasps(rng: np.random.Generator, size: int, k: int, soft: bool, mu: 
     out_p, out_n = [], []
     while len(out_p) < size:
         p, n = random_grasps(rng, 4 * size, k)
-        ok = epsilon_batch(p, n, mu, soft_fingers=soft, torque_scale=20.0, num_cone_edges=4) > 0
+        ok = epsilon_batch(p, n, ContactModel(mu, soft_fingers=soft, torque_scale=20.0, num_cone_edges=4)) > 0
         out_p.extend(p[ok])
         out_n.extend(n[ok])
     return np.array(out_p[:size]), np.array(out_n[:size])
@@ -150,14 +152,14 @@ def test_contact_wrenches_soft_set_and_torques():
 @pytest.mark.parametrize(
     ("friction", "soft", "model", "count"),
     [
-        (0.0, False, ContactModel.FRICTIONLESS, 1),
-        (0.0, True, ContactModel.FRICTIONLESS, 1),
-        (0.3, False, ContactModel.HARD_FINGER, 8),
-        (0.3, True, ContactModel.SOFT_FINGER, 10),
+        (0.0, False, ContactType.FRICTIONLESS, 1),
+        (0.0, True, ContactType.FRICTIONLESS, 1),
+        (0.3, False, ContactType.HARD_FINGER, 8),
+        (0.3, True, ContactType.SOFT_FINGER, 10),
     ],
 )
 def test_contact_model_dispatch(friction, soft, model, count):
-    assert ContactModel.from_flags(friction, soft) is model
+    assert ContactType.from_flags(friction, soft) is model
     assert model.generators_per_contact(8) == count
     p, n = antipodal_pair()
     assert contact_wrenches(p, n, friction, soft_fingers=soft).shape == (2, count, 6)
@@ -277,10 +279,10 @@ def test_symmetric_input_falls_back_to_robust_qhull(monkeypatch):
     p, n = cube12()
     kw = {"soft_fingers": True, "torque_scale": 20.0}
     fast = [epsilon(p, n, 0.3, **kw), volume(p, n, 0.3, **kw)]
-    monkeypatch.setattr(q, "_QHULL_OPTIONS", ("Qt Qx",))
+    monkeypatch.setattr(hl, "QHULL_OPTIONS", ("Qt Qx",))
     robust = [epsilon(p, n, 0.3, **kw), volume(p, n, 0.3, **kw)]
     np.testing.assert_allclose(fast, robust, rtol=1e-12)
-    monkeypatch.setattr(q, "_RAW_QHULL", None)  # public ConvexHull path gives the same facets
+    monkeypatch.setattr(hl, "_RAW_QHULL", None)  # public ConvexHull path gives the same facets
     assert epsilon(p, n, 0.3, **kw) == pytest.approx(robust[0], rel=1e-12)
 
 
@@ -376,9 +378,9 @@ def test_lp_closure_agrees_with_hull_on_random_grasps():
             mu = rng.uniform(0.05, 1.0, size)
             mu[: size // 10] = 0.0  # some frictionless grasps in the same batch
             c = rng.normal(scale=0.005, size=(size, 3))
-            kw = {"soft_fingers": soft, "center": c, "torque_scale": 20.0}
-            eps = epsilon_batch(p, n, mu, **kw)
-            lp = force_closure_batch(p, n, mu, **kw)
+            model = ContactModel(soft_fingers=soft, torque_scale=20.0)
+            eps = epsilon_batch(p, n, model, friction=mu, center=c)
+            lp = force_closure_batch(p, n, model, friction=mu, center=c)
             np.testing.assert_array_equal(eps > 0.0, lp)
             total += size
             closed += int(lp.sum())
@@ -390,11 +392,11 @@ def test_prefilters_never_reject_a_closure_grasp(monkeypatch):
     rng = np.random.default_rng(8)
     p, n = random_grasps(rng, 600, 2)
     mu = rng.uniform(0.05, 1.0, 600)
-    kw = {"soft_fingers": True, "torque_scale": 20.0, "torsion_radius": 0.02}
-    with_filters = epsilon_batch(p, n, mu, **kw)
+    model = ContactModel(soft_fingers=True, torque_scale=20.0, torsion_radius=0.02)
+    with_filters = epsilon_batch(p, n, model, friction=mu)
     assert 0 < np.count_nonzero(with_filters) < 600
     monkeypatch.setattr(q, "_PREFILTERS", dict.fromkeys(q._PREFILTERS, q._always))
-    np.testing.assert_array_equal(epsilon_batch(p, n, mu, **kw), with_filters)
+    np.testing.assert_array_equal(epsilon_batch(p, n, model, friction=mu), with_filters)
 
 
 def test_batch_matches_scalar_and_broadcasts():
@@ -404,18 +406,19 @@ def test_batch_matches_scalar_and_broadcasts():
     c = rng.normal(scale=0.005, size=(12, 3))
     ts = rng.uniform(5, 30, 12)
     kw = {"soft_fingers": True}
-    eps = epsilon_batch(p, n, mu, center=c, torque_scale=ts, **kw)
-    vol = volume_batch(p, n, mu, center=c, torque_scale=ts, **kw)
-    fc = force_closure_batch(p, n, mu, center=c, torque_scale=ts, **kw)
+    model = ContactModel(**kw)
+    eps = epsilon_batch(p, n, model, friction=mu, center=c, torque_scale=ts)
+    vol = volume_batch(p, n, model, friction=mu, center=c, torque_scale=ts)
+    fc = force_closure_batch(p, n, model, friction=mu, center=c, torque_scale=ts)
     for i in range(12):
         one = {"center": c[i], "torque_scale": ts[i], **kw}
         assert eps[i] == epsilon(p[i], n[i], mu[i], **one)
         assert vol[i] == volume(p[i], n[i], mu[i], **one)
         assert fc[i] == force_closure(p[i], n[i], mu[i], **one)
-    by_hull = force_closure_batch(p, n, mu, center=c, torque_scale=ts, method="hull", **kw)
+    by_hull = force_closure_batch(p, n, model, friction=mu, center=c, torque_scale=ts, method="hull")
     np.testing.assert_array_equal(by_hull, fc)
-    assert epsilon_batch(p, n, 0.5).shape == (12,)
-    assert epsilon_batch(np.zeros((0, 2, 3)), np.ones((0, 2, 3)), 0.5).shape == (0,)
+    assert epsilon_batch(p, n, ContactModel(0.5)).shape == (12,)
+    assert epsilon_batch(np.zeros((0, 2, 3)), np.ones((0, 2, 3)), ContactModel(0.5)).shape == (0,)
 
 
 # ------------------------------------------------------------------------------ minimum friction
@@ -429,8 +432,9 @@ def test_min_friction_known_cases_and_batch():
     rng = np.random.default_rng(11)
     bp, bn = random_grasps(rng, 30, 2)
     grid = (0.1, 0.2, 0.3, 0.5, 0.8, 1.2)
-    got = min_friction_for_closure_batch(bp, bn, grid=grid, soft_fingers=True, torque_scale=20.0)
-    hull = min_friction_for_closure_batch(bp, bn, grid=grid, soft_fingers=True, torque_scale=20.0,
+    soft = ContactModel(soft_fingers=True, torque_scale=20.0)
+    got = min_friction_for_closure_batch(bp, bn, soft, grid=grid)
+    hull = min_friction_for_closure_batch(bp, bn, soft, grid=grid,
                                           method="hull")
     np.testing.assert_array_equal(got, hull)
     for i in range(30):
@@ -577,13 +581,19 @@ def test_nearly_unit_normals_are_renormalised():
 def test_bad_batch_and_other_inputs():
     p, n = random_grasps(np.random.default_rng(0), 4, 2)
     with pytest.raises(GraspQualityError, match="friction"):
-        epsilon_batch(p, n, np.ones(3))
+        epsilon_batch(p, n, ContactModel(), friction=np.ones(3))
     with pytest.raises(GraspQualityError, match="center"):
-        epsilon_batch(p, n, 0.5, center=np.zeros((3, 3)))
+        epsilon_batch(p, n, ContactModel(), center=np.zeros((3, 3)))
     with pytest.raises(GraspQualityError, match="points"):
-        epsilon_batch(p[0], n[0], 0.5)
+        epsilon_batch(p[0], n[0], ContactModel())
     with pytest.raises(GraspQualityError, match="method"):
-        force_closure_batch(p, n, 0.5, method="qp")
+        force_closure_batch(p, n, ContactModel(), method="qp")
+    with pytest.raises(GraspQualityError, match="model"):
+        epsilon_batch(p, n, 0.5)
+    with pytest.raises(GraspQualityError, match="norm"):
+        ContactModel(norm="L2")
+    with pytest.raises(GraspQualityError, match="torsion_radius"):
+        ContactModel(torsion_radius=-1.0)
     for grid in ((), [[0.1, 0.2]], (0.1, -0.2), (np.nan,)):
         with pytest.raises(GraspQualityError, match="grid"):
             min_friction_for_closure(p[0], n[0], grid=grid)

@@ -31,8 +31,8 @@ def test_zero_noise_is_the_nominal_epsilon(box_object, gripper):
     T = _box_grasps()
     res = robust_epsilon(box_object, T, gripper, ZERO, np.random.default_rng(0), friction=0.4)
     c = find_contacts(box_object, T, gripper)
-    nominal = quality.epsilon_batch(c.points[:3], c.normals[:3], 0.4, soft_fingers=True,
-                                    center=box_object.center_mass, torque_scale=1 / box_object.rho)
+    model = quality.ContactModel(0.4, soft_fingers=True, torque_scale=1 / box_object.rho)
+    nominal = quality.epsilon_batch(c.points[:3], c.normals[:3], model, center=box_object.center_mass)
     assert np.all(nominal > 0)
     assert np.allclose(res.robust_epsilon[:3], nominal, rtol=1e-12, atol=0)
     assert res.p_force_closure[:3].tolist() == [1.0, 1.0, 1.0] and res.contact_rate[:3].tolist() == [1.0] * 3
