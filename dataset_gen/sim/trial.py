@@ -55,7 +55,7 @@ class _Trial:
 
     def __init__(self, world: PhysicsWorld, obj: GraspableObject, T_obj_grasp: np.ndarray, opening: float,
                  near: float, T_world_obj: np.ndarray, pert: _Perturbation, record: bool,
-                 record_size: tuple[int, int]):
+                 record_size: tuple[int, int], neighbours=None):
         self.w, self.cfg, self.c = world, world.cfg, world.client
         self.cid = world.client._client
         self.hand = world.hand
@@ -73,6 +73,8 @@ class _Trial:
         self.closed_opening = math.nan
         self.grip_force = math.nan
         self.camera: tuple[list[float], list[float]] | None = None
+        self.neighbours = neighbours  # clutter: [(object, T_world_obj)] or None
+        self.neighbour_bodies: list[tuple[int, np.ndarray]] = []  # (body, T_obj_base)
 
     # --- helpers -------------------------------------------------------------------------------
     def object_pose(self) -> np.ndarray:
@@ -134,7 +136,7 @@ class _Trial:
         cfg, c = self.cfg, self.c
         table = cfg.mode == "table"
         T_world_obj = self.T_world_obj.copy()
-        if table:
+        if table and self.neighbours is None:
             # Rest the simulated (decomposed) shape exactly on the table: its lowest vertex at z = 0.
             verts = self.w.pieces(self.obj).vertices
             T_world_obj[2, 3] -= float((verts @ T_world_obj[2, :3] + T_world_obj[2, 3]).min())
@@ -146,6 +148,9 @@ class _Trial:
         c.setPhysicsEngineParameter(fixedTimeStep=cfg.time_step)
         self.body, self.T_obj_base = self.w.spawn_object(self.obj, T_world_obj, self.pert.mu, self.pert.com_offset,
                                                          visual=self.record)
+        for other, T_world_other in self.neighbours or ():
+            self.neighbour_bodies.append(self.w.spawn_object(other, np.asarray(T_world_other, dtype=float),
+                                                             cfg.mu, visual=self.record, replace=False))
         # Park the hand well away while the object settles.
         self.hand.reset(_translation(z=T_world_obj[2, 3] + 10.0), self.opening)
 
@@ -170,6 +175,7 @@ class _Trial:
         """
         cfg, hand = self.cfg, self.hand
         others = [self.body] + ([self.w.table] if self.w.table is not None else [])
+        others += [b for b, _ in self.neighbour_bodies]
         n = int(math.ceil(cfg.pregrasp_offset / cfg.approach_step - 1e-9)) if cfg.pregrasp_offset > 0 else 0
         back = np.linspace(cfg.pregrasp_offset, 0.0, n + 1) if n else np.zeros(1)
         pos, quat = _poses_along(self.T_world_grasp, back * -1.0)
@@ -294,3 +300,12 @@ class _Trial:
             mu=self.pert.mu, frames=tuple(self.frames), frame_phases=tuple(self.phases),
         )
 
+    def remove_neighbours(self) -> list[np.ndarray]:
+        """Clutter: remove the neighbour bodies; returns every body's final ``T_world_obj`` (object first)."""
+        poses = [self.object_pose()] if self.body >= 0 else []
+        for b, T_obj_base in self.neighbour_bodies:
+            T_world_base = pq_to_pose(*pybullet.getBasePositionAndOrientation(b, physicsClientId=self.cid))
+            poses.append(T_world_base @ np.linalg.inv(T_obj_base))
+            self.c.removeBody(b)
+        self.neighbour_bodies = []
+        return poses

@@ -7,6 +7,7 @@ Pipeline stage 3 (labels, physics): one :class:`PhysicsWorld` per worker process
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Sequence
 
 import numpy as np
 import pybullet
@@ -133,8 +134,9 @@ class PhysicsWorld:
         return vis
 
     def spawn_object(self, obj: GraspableObject, T_world_obj: np.ndarray, mu: float,
-                     com_offset: np.ndarray | None = None, visual: bool = False) -> tuple[int, np.ndarray]:
-        """Create the object body (replacing any previous one).
+                     com_offset: np.ndarray | None = None, visual: bool = False,
+                     replace: bool = True) -> tuple[int, np.ndarray]:
+        """Create the object body (replacing any previous one unless ``replace`` is False).
 
         Args:
             obj: The object.
@@ -142,12 +144,13 @@ class PhysicsWorld:
             mu: Lateral friction coefficient of the object.
             com_offset: (3,) shift of the centre of mass, object frame, m (inertia moved by parallel axes).
             visual: Give the body the object's mesh as its visual shape (for rendering).
+            replace: False: an extra body (clutter), which the caller removes; the trial's object body stays.
 
         Returns:
             (body id, (4, 4) ``T_obj_base``): the base frame sits at the centre of mass along the principal axes.
         """
         c, cfg = self.client, self.cfg
-        if self._object_body is not None:
+        if replace and self._object_body is not None:
             c.removeBody(self._object_body)
             self._object_body = None
         pieces = self.pieces(obj)
@@ -170,7 +173,8 @@ class PhysicsWorld:
         c.changeDynamics(body, -1, lateralFriction=float(mu), spinningFriction=cfg.object_spinning_friction(mu),
                          rollingFriction=0.0, restitution=0.0, linearDamping=0.0, angularDamping=0.0,
                          localInertiaDiagonal=moments.tolist(), collisionMargin=cfg.collision_margin)
-        self._object_body = body
+        if replace:
+            self._object_body = body
         return body, T_obj_base
 
     # --- one trial -----------------------------------------------------------------------------
@@ -184,6 +188,7 @@ class PhysicsWorld:
         rng: np.random.Generator | None = None,
         record: bool = False,
         record_size: tuple[int, int] = (240, 180),
+        neighbours: Sequence[tuple[GraspableObject, np.ndarray]] | None = None,
     ) -> TrialResult:
         """Simulate one grasp.
 
@@ -196,6 +201,10 @@ class PhysicsWorld:
             rng: Draws the perturbation (grasp pose, friction, COM) from ``cfg.noise``; None: the nominal trial.
             record: Render a debug frame at the end of each phase (TinyRenderer).
             record_size: (width, height) of the frames, px.
+            neighbours: Clutter (table mode): other objects present during the trial, each with its (4, 4)
+                ``T_world_obj``; dynamic bodies the approach must clear (touching one is APPROACH_COLLISION).
+                The object then rests where ``T_table_obj`` puts it (not lowered onto the table), and
+                :attr:`last_poses` holds every body's final ``T_world_obj`` (object first). None: no clutter.
 
         Raises:
             GripperError: ``width`` outside the gripper's range (checked before simulating).
@@ -218,5 +227,10 @@ class PhysicsWorld:
             self._build_static()
         self.trials_run += 1
         self._since_rebuild += 1
-        return _Trial(self, obj, T_obj_grasp, opening, near, T_world_obj, pert, record, record_size).execute()
+        trial = _Trial(self, obj, T_obj_grasp, opening, near, T_world_obj, pert, record, record_size, neighbours)
+        try:
+            return trial.execute()
+        finally:
+            if neighbours is not None:
+                self.last_poses: list[np.ndarray] = trial.remove_neighbours()
 
