@@ -9,8 +9,8 @@ import pytest
 
 from dataset_gen.__main__ import main as cli_main
 from dataset_gen.config import ConfigError, from_dict
-from dataset_gen.job.pipeline import DatasetConfig, JobError, run_job
 from dataset_gen.job import pipeline as job_mod
+from dataset_gen.job.pipeline import DatasetConfig, JobError, run_job
 from dataset_gen.job.storage import StorageError, open_dataset
 
 SMALL = {
