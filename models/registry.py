@@ -21,6 +21,7 @@ EVAL_TASKS: dict[str, str] = {
     "sampler": "models.benchmark.sampler_eval",
     "policy": "models.benchmark.policy_eval",
     "labels": "models.benchmark.label_report",
+    "clutter": "models.benchmark.clutter",
 }
 
 

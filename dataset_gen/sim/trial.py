@@ -136,7 +136,9 @@ class _Trial:
         cfg, c = self.cfg, self.c
         table = cfg.mode == "table"
         T_world_obj = self.T_world_obj.copy()
-        if table and self.neighbours is None:
+        if table and self.neighbours is not None:
+            pass  # clutter: the object rests where the scene put it
+        elif table:
             # Rest the simulated (decomposed) shape exactly on the table: its lowest vertex at z = 0.
             verts = self.w.pieces(self.obj).vertices
             T_world_obj[2, 3] -= float((verts @ T_world_obj[2, :3] + T_world_obj[2, 3]).min())

@@ -1,0 +1,58 @@
+# Clutter removal (VGN / GIGA protocol) on the held-out random_urdfs 850-999:
+#   python eval.py --config configs/eval/clutter.yaml [scene=pile] [rounds=20] [out=DIR] [policies=[random,oracle]]
+# Each round: objects_per_round objects piled or packed in a 30 x 30 cm workspace; each step renders one depth
+# image, the policy plans, the grasp runs in pybullet with the other objects present; a round ends when the table
+# is clear, the policy finds no grasp, or after 2 failed grasps in a row. Keys: models/benchmark/clutter.py (Config).
+# A learned policy without its checkpoint(s) is skipped with a note in the log and the report.
+kind: clutter
+out: runs/eval_clutter
+scene: packed                   # packed | pile
+rounds: 100
+objects_per_round: 5
+objects:                        # the dataset config's objects schema; 850-999 are held out: never tune on them
+  name: random_urdfs_held_out
+  sources:
+    - kind: random_urdfs
+      range: [850, 1000]
+  size_range: [0.05, 0.15]
+  max_stable_poses: 5
+  skip_bad: true
+policies: [gqcnn, vae, random, oracle]
+checkpoints:
+  gqcnn: null                   # e.g. runs/gqcnn/checkpoints/best.ckpt
+  vae: null
+  evaluator: null
+seed: 0
+gripper: panda
+camera:                         # the dataset's camera model, looking down at the workspace centre
+  width: 640
+  height: 480
+  fx: 525.0
+  fy: 525.0
+  radius_range: [0.65, 0.75]
+  elevation_range: [0.0, 0.1745]
+noise:                          # Dex-Net 2.0 / GIGA "dex" depth noise
+  gamma_shape: 1000.0
+  gaussian_sigma: 0.0
+physics:
+  mode: table
+layout:
+  workspace_size: 0.30
+  pile_box_size: 0.18
+  drop_height: 0.20
+  packed_attempts: 12
+use_true_mask: false            # false: the image policies segment the objects against the table themselves
+planner:
+  top_k: 1
+  use_cem: true
+  cem: {num_iters: 3, num_samples: 50, elite_frac: 0.25, num_components: 3}
+  num_samples_6dof: 100
+  refine_steps: 2
+oracle:
+  sampler: {num_grasps: 60, max_attempts: 4000}
+  label: analytic/robust_epsilon
+  min_clearance: 0.05
+max_consecutive_failures: 2
+confidence: 0.95
+bootstrap: 2000
+threads: 1

@@ -1,0 +1,54 @@
+"""Bar chart of the clutter benchmark: grasp success and declutter rate per policy with bootstrap intervals.
+
+Closed-loop benchmark stage: :func:`models.benchmark.clutter.evaluate` calls :func:`plot_clutter` on its summary
+(no plotting lives in the metric code).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_clutter"]
+
+
+def plot_clutter(summary: dict[str, dict], path: str | Path, *, scene: str, confidence: float = 0.95,
+                 rounds: int | None = None) -> None:
+    """Grouped bars (GSR, DR) per policy with their intervals, written as a PNG.
+
+    Args:
+        summary: ``policies`` of the report: name -> {"gsr", "gsr_ci", "dr", "dr_ci", ...} (fractions).
+        path: Output PNG.
+        scene: Scene kind for the title.
+        confidence: Interval level for the title.
+        rounds: Rounds per policy for the title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summary)
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(1.6 * len(names) + 2.4, 3.6), dpi=120)
+    for k, (key, colour, label) in enumerate((("gsr", "#1f77b4", "grasp success"), ("dr", "#2ca02c", "declutter"))):
+        val = np.array([np.nan if summary[n][key] is None else summary[n][key] for n in names], dtype=float)
+        ci = np.array([[np.nan if c is None else c for c in summary[n][f"{key}_ci"]] for n in names], dtype=float)
+        err = np.nan_to_num(np.stack([val - ci[:, 0], ci[:, 1] - val]), nan=0.0)
+        pos = x + (k - 0.5) * 0.38
+        ax.bar(pos, 100 * np.nan_to_num(val), 0.36, yerr=100 * err, capsize=4, color=colour, label=label)
+        for xi, v, hi in zip(pos, val, ci[:, 1]):
+            if np.isfinite(v):
+                ax.text(xi, 100 * (hi if np.isfinite(hi) else v) + 2, f"{100 * v:.0f}", ha="center", va="bottom",
+                        fontsize=8)
+    ax.set_xticks(x, names)
+    ax.set_ylim(0, 115)
+    ax.set_ylabel("%")
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    ax.set_title(f"clutter removal ({scene}{f', {rounds} rounds' if rounds else ''}), "
+                 f"{int(round(100 * confidence))}% bootstrap CI", fontsize=9)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
