@@ -1,11 +1,20 @@
 """Plan grasps on a depth image: ``python predict.py --depth D.npy|D.png --intrinsics K.json|fx,fy,cx,cy
 --checkpoint CKPT [--evaluator-checkpoint CKPT2] [--mask M.png] [--top-k K] [--json OUT.json] [--overlay OUT.png]``.
 
-Depth is a ``.npy`` of float metres (0/NaN = no reading) or a 16-bit PNG of millimetres (0 = no reading).
-Intrinsics are a JSON file (``{"fx", "fy", "cx", "cy"}`` or ``{"K": 3x3}``) or four numbers ``fx,fy,cx,cy``.
-A ``gqcnn`` checkpoint plans planar grasps; a ``vae`` checkpoint plus ``--evaluator-checkpoint`` plans 6-DoF grasps.
+Inference entry point (the end of the pipeline): depth image + intrinsics -> ranked grasps.
+
+What is read:
+  --depth       ``.npy``: float depth in METRES along the camera z axis, shape (H, W) or (H, W, 1) (gqcnn's
+                example files: float32, (480, 640, 1)); 0 or NaN = no reading. ``.png``: 16-bit single-channel
+                MILLIMETRES (0 = no reading).
+  --intrinsics  a JSON file ``{"fx", "fy", "cx", "cy"}`` or ``{"K": 3x3}`` (pixels), optionally with ``"width"`` and
+                ``"height"`` (pixels), which must then match the depth image; or four numbers ``fx,fy,cx,cy``.
+  --mask        ``.png`` (any bit depth, non-zero = object) or ``.npy`` (H, W) or (H, W, 1), same size as the depth.
+  --checkpoint  a graspq checkpoint (read safely: tensors and plain data only, never code). A ``gqcnn`` checkpoint
+                plans planar grasps; a ``vae`` checkpoint plus ``--evaluator-checkpoint`` plans 6-DoF grasps.
+
 ``--json`` writes ``{"grasps": [{"u", "v", "angle", "depth", "width", "quality", "pose"}, ...]}`` best first, with
-``pose`` the 4x4 gripper pose in the camera frame; ``--overlay`` draws them on the depth image.
+``pose`` the 4x4 gripper pose in the camera frame (metres, radians); ``--overlay`` draws them on the depth image.
 
 Every bad input ends with a one-line ``predict.py: error: ...`` on stderr and exit code 2 (1 for an internal
 error; ``--debug`` shows the traceback instead).
@@ -50,10 +59,13 @@ def _positive_int(text: str) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="predict.py", description=__doc__.split("\n")[0],
+    p = _Parser(prog="predict.py", description=__doc__.split("\n\n", 2)[2].split("\n\nEvery")[0],
                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--depth", required=True, help="depth image: .npy float metres or 16-bit .png millimetres")
-    p.add_argument("--intrinsics", required=True, help="K.json ({fx,fy,cx,cy} or {K: 3x3}) or fx,fy,cx,cy")
+    p.add_argument("--depth", required=True,
+                   help="depth image: .npy float metres, shape (H, W) or (H, W, 1), or 16-bit .png millimetres")
+    p.add_argument("--intrinsics", required=True,
+                   help="K.json ({fx,fy,cx,cy} or {K: 3x3}, px; optional width/height must match the depth) or "
+                        "fx,fy,cx,cy")
     p.add_argument("--checkpoint", required=True, help="gqcnn checkpoint (planar) or vae/evaluator checkpoint (6-DoF)")
     p.add_argument("--evaluator-checkpoint", help="6-DoF mode: the partner checkpoint (evaluator or vae)")
     p.add_argument("--mask", help="object mask: .png or .npy, non-zero = object (default: segment the table)")
@@ -90,17 +102,21 @@ def _require_file(path: str | Path, what: str) -> Path:
 
 
 def _load_npy(path: Path, what: str) -> np.ndarray:
+    """A ``.npy`` array (never unpickled); a trailing singleton channel (H, W, 1) is dropped."""
     try:
         arr = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError) as exc:
-        raise InputFileError(f"{what} {path}: not a readable .npy array ({exc})") from None
+        raise InputFileError(f"{what} {path}: not a readable .npy array ({_one_line(exc)})") from None
     if not isinstance(arr, np.ndarray):
         raise InputFileError(f"{what} {path}: expected a single array, got an archive")
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[..., 0]
     return arr
 
 
 def load_depth(path: str | Path) -> np.ndarray:
-    """A depth image in metres from a ``.npy`` (float metres, returned as stored) or a 16-bit PNG (millimetres).
+    """A depth image in metres from a ``.npy`` (float metres, (H, W) or (H, W, 1), returned as stored but for the
+    singleton channel) or a 16-bit PNG (millimetres).
 
     Raises:
         InputFileError: Missing file, unknown suffix, unreadable file, or a PNG that is not single-channel 16-bit.
@@ -129,11 +145,15 @@ def _k_from_values(fx: Any, fy: Any, cx: Any, cy: Any, where: str) -> np.ndarray
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
-def load_intrinsics(spec: str) -> np.ndarray:
+def load_intrinsics(spec: str) -> tuple[np.ndarray, tuple[int, int] | None]:
     """(3, 3) K from a JSON file (``{"fx","fy","cx","cy"}`` or ``{"K": 3x3}``) or an inline ``fx,fy,cx,cy``.
 
+    Returns:
+        (K, image size) with the size ``(height, width)`` px when the JSON states ``width`` and ``height``, else None.
+
     Raises:
-        InputFileError: Missing/unreadable/malformed JSON or inline values that are not four numbers.
+        InputFileError: Missing/unreadable/malformed JSON, inline values that are not four numbers, or a width /
+            height that is not a positive integer (or only one of them).
     """
     if spec.lower().endswith(".json") or Path(spec).is_file():
         p = _require_file(spec, "--intrinsics")
@@ -142,21 +162,37 @@ def load_intrinsics(spec: str) -> np.ndarray:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise InputFileError(f"--intrinsics {p}: not valid JSON ({exc})") from None
         where = f"--intrinsics {p}"
-        if isinstance(data, dict) and "K" in data:
+        if not isinstance(data, dict):
+            raise InputFileError(f"{where}: expected an object with fx, fy, cx, cy or with a 3x3 'K'")
+        size = _image_size(data, where)
+        if "K" in data:
             try:
                 K = np.asarray(data["K"], dtype=np.float64)
             except (TypeError, ValueError):
                 raise InputFileError(f"{where}: 'K' must be a 3x3 list of numbers") from None
             if K.shape != (3, 3):
                 raise InputFileError(f"{where}: 'K' must be 3x3, got shape {K.shape}")
-            return K
-        if isinstance(data, dict) and all(k in data for k in ("fx", "fy", "cx", "cy")):
-            return _k_from_values(data["fx"], data["fy"], data["cx"], data["cy"], where)
+            return K, size
+        if all(k in data for k in ("fx", "fy", "cx", "cy")):
+            return _k_from_values(data["fx"], data["fy"], data["cx"], data["cy"], where), size
         raise InputFileError(f"{where}: expected an object with fx, fy, cx, cy or with a 3x3 'K'")
     parts = [s.strip() for s in spec.split(",")]
     if len(parts) != 4:
         raise InputFileError(f"--intrinsics {spec!r}: expected a .json file or four numbers fx,fy,cx,cy")
-    return _k_from_values(*parts, where=f"--intrinsics {spec!r}")
+    return _k_from_values(*parts, where=f"--intrinsics {spec!r}"), None
+
+
+def _image_size(data: dict, where: str) -> tuple[int, int] | None:
+    """(height, width) stated by an intrinsics JSON, None when it states neither."""
+    stated = [k for k in ("width", "height") if k in data]
+    if not stated:
+        return None
+    if len(stated) == 1:
+        raise InputFileError(f"{where}: states {stated[0]!r} without {({'width', 'height'} - set(stated)).pop()!r}")
+    w, h = data["width"], data["height"]
+    if any(isinstance(x, bool) or not isinstance(x, int) or x < 1 for x in (w, h)):
+        raise InputFileError(f"{where}: width and height must be integers >= 1 (pixels), got {w!r}, {h!r}")
+    return int(h), int(w)
 
 
 def load_mask(path: str | Path) -> np.ndarray:
@@ -188,7 +224,7 @@ def load_mask(path: str | Path) -> np.ndarray:
 
 
 def grasps_json(grasps: Any) -> dict:
-    """``{"grasps": [...]}`` (best first) of a :class:`models.planning.types.PlannedGrasps`."""
+    """``{"grasps": [...]}`` (best first) of a planner's :class:`dataset_gen.observe.views.PlanarGrasps`."""
     return {"grasps": grasps.to_dicts()}
 
 
@@ -285,7 +321,10 @@ def _run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     depth = load_depth(args.depth)
-    K = load_intrinsics(args.intrinsics)
+    K, size = load_intrinsics(args.intrinsics)
+    if size is not None and depth.ndim == 2 and depth.shape != size:
+        raise InputFileError(f"--intrinsics {args.intrinsics}: states a {size[1]} x {size[0]} image but --depth "
+                             f"{args.depth} is {depth.shape[1]} x {depth.shape[0]} (width x height)")
     mask = load_mask(args.mask) if args.mask else None
     _require_file(args.checkpoint, "--checkpoint")
     if args.evaluator_checkpoint:

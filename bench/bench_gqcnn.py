@@ -94,9 +94,15 @@ def checkpoint_mb(model: GQCNN, args: argparse.Namespace, tmp: Path) -> tuple[fl
     """Size of a training checkpoint: the real file, or weights + metadata + AdamW state written like Lightning."""
     if args.checkpoint:
         return Path(args.checkpoint).stat().st_size / 1e6, "file"
+    from dataset_gen.config import to_dict
+    from dataset_gen.gripper import GripperSpec
     from models.gqcnn.train import GQCNNLitModule
+    from models.label_rules import LabelConfig
 
-    module = GQCNNLitModule(model, config=load_yaml(args.config))
+    rebuild = {"gripper": to_dict(GripperSpec()), "label": to_dict(LabelConfig()),
+               "inputs": {"crop_size": 96, "out_size": model.cfg.im_size, "inpaint": False},
+               "dataset": {"root": "bench", "name": "bench", "config_hash": ""}}  # a typical metadata size
+    module = GQCNNLitModule(model, rebuild=rebuild, config=load_yaml(args.config))
     opt = module.configure_optimizers()
     loss = module(torch.rand(4, model.cfg.im_size, model.cfg.im_size) + 0.5, torch.full((4,), 0.6)).sum()
     loss.backward()

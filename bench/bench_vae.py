@@ -33,8 +33,8 @@ if str(ROOT) not in sys.path:
 
 from dataset_gen.config import from_dict, load_yaml  # noqa: E402
 from dataset_gen.gripper import GripperSpec  # noqa: E402
-from models.sixdof.data import centre_cloud  # noqa: E402
 from models.sixdof.evaluator import EvaluatorModelConfig, GraspEvaluator  # noqa: E402
+from models.sixdof.geometry import centre_cloud  # noqa: E402
 from models.sixdof.refine import RefineConfig, refine_grasps  # noqa: E402
 from models.sixdof.sampler import GraspSampler6DoF  # noqa: E402
 from models.sixdof.vae import GraspVAE, VAEModelConfig  # noqa: E402

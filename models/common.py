@@ -1,12 +1,6 @@
-"""Shared training plumbing: trainer config, Lightning trainer factory, seeding, checkpoint metadata.
+"""Shared training plumbing: trainer config, the one Lightning trainer factory, seeding, threads, resuming.
 
-Every graspq checkpoint is a Lightning ``.ckpt`` with an extra ``"graspq"`` entry::
-
-    {"kind": "gqcnn" | "vae" | "evaluator", "config": <full train config as a dict>,
-     "model_args": <what the nn.Module constructor needs>, "stats": <normalisation statistics>,
-     "version": <package version>}
-
-so :func:`read_checkpoint` + the model's own ``from_checkpoint`` rebuild the model from the file alone.
+Training side only (inference never imports it); the checkpoint format lives in :mod:`models.checkpoint`.
 """
 
 from __future__ import annotations
@@ -21,17 +15,11 @@ import torch
 
 __all__ = [
     "TrainerConfig",
-    "CheckpointError",
     "seed_everything",
     "build_trainer",
-    "read_checkpoint",
-    "attach_metadata",
+    "resume_path",
     "set_threads",
 ]
-
-
-class CheckpointError(ValueError):
-    """A checkpoint is missing, unreadable, or of another model kind (the message names the path)."""
 
 
 @dataclass(frozen=True)
@@ -106,7 +94,7 @@ def build_trainer(cfg: TrainerConfig, out_dir: str | Path, *, extra_callbacks: l
         callbacks.append(EarlyStopping(monitor=cfg.monitor, mode=cfg.monitor_mode,
                                        patience=cfg.early_stopping_patience))
     callbacks.extend(extra_callbacks or [])
-    loggers: list[Any] = [CSVLogger(save_dir=str(out_dir), name="logs", version="")]
+    loggers: list[Any] = [_resumable_csv_logger(CSVLogger)(save_dir=str(out_dir), name="logs", version="")]
     if cfg.tensorboard:
         from lightning.pytorch.loggers import TensorBoardLogger
 
@@ -120,66 +108,34 @@ def build_trainer(cfg: TrainerConfig, out_dir: str | Path, *, extra_callbacks: l
     return trainer, ckpt
 
 
+def _resumable_csv_logger(base: type) -> type:
+    """A CSVLogger that appends to an existing ``metrics.csv`` on resume instead of deleting it.
+
+    Lightning's writer removes the file when its folder is not empty; this one keeps the earlier rows and starts
+    from their header, so a resumed run's ``logs/metrics.csv`` holds every epoch of every run.
+    """
+    import csv
+
+    from lightning.pytorch.loggers.csv_logs import ExperimentWriter
+
+    class _AppendingWriter(ExperimentWriter):
+        def _check_log_dir_exists(self) -> None:
+            if self._fs.isfile(self.metrics_file_path):
+                with self._fs.open(self.metrics_file_path, "r", newline="") as f:
+                    self.metrics_keys = sorted(next(csv.reader(f), []))
+
+    class ResumableCSVLogger(base):
+        @property
+        def experiment(self) -> ExperimentWriter:
+            if self._experiment is None:
+                self._fs.makedirs(self.root_dir, exist_ok=True)
+                self._experiment = _AppendingWriter(log_dir=self.log_dir)
+            return self._experiment
+
+    return ResumableCSVLogger
+
+
 def resume_path(cfg: TrainerConfig, out_dir: str | Path) -> str | None:
     """``<out>/checkpoints/last.ckpt`` if resuming is on and it exists."""
     last = Path(out_dir) / "checkpoints" / "last.ckpt"
     return str(last) if cfg.resume and last.is_file() else None
-
-
-def attach_metadata(checkpoint: dict, *, kind: str, config: dict, model_args: dict, stats: dict | None = None) -> None:
-    """Add the ``graspq`` entry to a checkpoint dict (call from ``LightningModule.on_save_checkpoint``)."""
-    from dataset_gen import __version__
-
-    checkpoint["graspq"] = {"kind": kind, "config": config, "model_args": model_args, "stats": stats or {},
-                            "version": __version__}
-
-
-def read_checkpoint(path: str | Path, expected_kinds: tuple[str, ...] | None = None) -> dict:
-    """Load a checkpoint file on the CPU and check its kind.
-
-    Returns:
-        The full checkpoint dict (``state_dict``, ``graspq`` metadata, ...).
-
-    Raises:
-        CheckpointError: Missing or unreadable file, no graspq metadata, or a kind not in ``expected_kinds``.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: checkpoint not found")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises several types for corrupt files
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
-    meta = ckpt.get("graspq") if isinstance(ckpt, dict) else None
-    if not isinstance(meta, dict) or "kind" not in meta:
-        raise CheckpointError(f"{path}: not a graspq checkpoint (no 'graspq' metadata)")
-    if expected_kinds is not None and meta["kind"] not in expected_kinds:
-        raise CheckpointError(f"{path}: checkpoint is a {meta['kind']!r} model, expected one of {list(expected_kinds)}")
-    return ckpt
-
-
-def module_state(checkpoint: dict, prefix: str = "model.") -> dict[str, torch.Tensor]:
-    """The ``nn.Module`` weights inside a Lightning checkpoint (keys under ``prefix``, prefix removed)."""
-    state = checkpoint.get("state_dict", {})
-    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
-
-
-def load_module(path: str | Path, kind: str, model_cls: type, config_cls: type) -> tuple[torch.nn.Module, dict]:
-    """Rebuild ``model_cls(config_cls(**model_args))`` in eval mode from a checkpoint of ``kind`` alone.
-
-    Returns:
-        (model, graspq metadata dict with ``config``, ``model_args`` and ``stats``).
-
-    Raises:
-        CheckpointError: Missing/unreadable file, another model kind, or weights that do not fit the model args.
-    """
-    from dataset_gen.config import from_dict
-
-    ckpt = read_checkpoint(path, (kind,))
-    meta = ckpt["graspq"]
-    model = model_cls(from_dict(config_cls, meta["model_args"], where=f"{path}: model_args"))
-    try:
-        model.load_state_dict(module_state(ckpt))
-    except RuntimeError as exc:
-        raise CheckpointError(f"{path}: weights do not match the stored model_args ({exc})") from None
-    return model.eval(), meta

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import cv2
 import numpy as np
 import pytest
+import torch
 
 import predict
 from tests.models.planning.test_image_sampler import box_scene
-from tests.models.planning.test_planner import write_fake_checkpoint, write_gqcnn_checkpoint
+from tests.models.planning.test_planner import write_fake_checkpoint, write_gqcnn_checkpoint, write_malicious_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -77,12 +79,40 @@ def test_png_millimetres_and_npy_metres_give_the_same_grasps(files, capsys):
     assert a == b == c and len(a["grasps"]) == 5
 
 
-def test_mask_png(files, capsys):
+def two_box_scene():
+    """A large box (segment id 2) and a smaller one (id 3) side by side on the table, seen from above."""
+    import trimesh
+
+    from dataset_gen.observe.render import CameraConfig, render_depth, sphere_view
+
+    cfg = CameraConfig(width=320, height=240, fx=262.5, fy=262.5)
+    boxes = []
+    for sid, (size, x) in enumerate((((0.03, 0.12, 0.04), -0.05), ((0.03, 0.06, 0.04), 0.06)), start=2):
+        T = np.eye(4)
+        T[:3, 3] = (x, 0.0, size[2] / 2)
+        boxes.append((trimesh.creation.box(extents=size, transform=T), sid))
+    depth, seg = render_depth(boxes, cfg.camera(sphere_view(0.6, math.radians(5), 0.3, 0.0, target=(0, 0, 0))))
+    return depth, cfg.K, seg
+
+
+def test_mask_selects_the_second_object(files, capsys):
+    """Unmasked, the planner picks the larger blob; a mask of the smaller object moves every grasp onto it."""
     r = files["root"]
-    rc, _, err = run(base(files) + ["--mask", r / "mask.png", "--json", r / "m.json"], capsys)
-    assert rc == 0, err
-    for g in json.loads((r / "m.json").read_text())["grasps"]:
-        assert files["seg"][round(g["v"]), round(g["u"])] == 2
+    depth, K, seg = two_box_scene()
+    assert (seg == 2).sum() > (seg == 3).sum() > 100
+    np.save(r / "two.npy", depth)
+    cv2.imwrite(str(r / "second.png"), ((seg == 3) * 255).astype(np.uint8))
+    np.save(r / "second.npy", (seg == 3)[..., None])
+    argv = ["--depth", r / "two.npy", "--intrinsics", f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}",
+            "--checkpoint", r / "g.ckpt"]
+    outcomes = {}
+    for name, extra in (("none", []), ("png", ["--mask", r / "second.png"]), ("npy", ["--mask", r / "second.npy"])):
+        rc, _, err = run(argv + extra + ["--json", r / f"two_{name}.json"], capsys)
+        assert rc == 0, err
+        grasps = json.loads((r / f"two_{name}.json").read_text())["grasps"]
+        assert grasps
+        outcomes[name] = {int(seg[round(g["v"]), round(g["u"])]) for g in grasps}
+    assert outcomes == {"none": {2}, "png": {3}, "npy": {3}}
 
 
 def _bad_cases(files):
@@ -96,60 +126,99 @@ def _bad_cases(files):
     (r / "broken.png").write_bytes(b"\x89PNG not really")
     (r / "bad.json").write_text("{fx: 1")
     (r / "partial.json").write_text(json.dumps({"fx": 500, "fy": 500}))
+    K = files["K"]
+    kk = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}
+    (r / "other_size.json").write_text(json.dumps({**kk, "width": 100, "height": 50}))
+    (r / "width_only.json").write_text(json.dumps({**kk, "width": d.shape[1]}))
     (r / "junk.ckpt").write_bytes(b"junk")
     write_fake_checkpoint(r / "vae.ckpt", "vae")
+    write_malicious_checkpoint(r / "evil.ckpt", r / "x")
+    ckpt = torch.load(r / "g.ckpt", weights_only=True)
+    torch.save({**ckpt, "graspq": {k: v for k, v in ckpt["graspq"].items() if k != "inputs"}}, r / "old.ckpt")
     cv2.imwrite(str(r / "small_mask.png"), np.ones((10, 10), np.uint8))
     table = np.full_like(d, 0.6)
     np.save(r / "table.npy", table)
     h, w = d.shape
     g = ["--checkpoint", r / "g.ckpt"]
     k = ["--intrinsics", files["inline"]]
+    dep = ["--depth", r / "depth.npy"]
+    # case: (argv, a fragment the one-line error must contain: it names the flag / file / field and the problem)
     return {
-        "missing depth": ["--depth", r / "nope.npy", *k, *g],
-        "depth suffix": ["--depth", r / "d.txt", *k, *g],
-        "8-bit png": ["--depth", r / "d8.png", *k, *g],
-        "broken png": ["--depth", r / "broken.png", *k, *g],
-        "integer npy": ["--depth", r / "mm_int.npy", *k, *g],
-        "all nan": ["--depth", r / "nan.npy", *k, *g],
-        "3-d depth": ["--depth", r / "cube.npy", *k, *g],
-        "three numbers": ["--depth", r / "depth.npy", "--intrinsics", "500,500,160", *g],
-        "words": ["--depth", r / "depth.npy", "--intrinsics", "a,b,c,d", *g],
-        "bad json": ["--depth", r / "depth.npy", "--intrinsics", r / "bad.json", *g],
-        "partial json": ["--depth", r / "depth.npy", "--intrinsics", r / "partial.json", *g],
-        "missing json": ["--depth", r / "depth.npy", "--intrinsics", r / "nope.json", *g],
-        "principal point": ["--depth", r / "depth.npy", "--intrinsics", f"500,500,{w + 50},{h / 2}", *g],
-        "negative focal": ["--depth", r / "depth.npy", "--intrinsics", f"-500,500,{w / 2},{h / 2}", *g],
-        "mask size": ["--depth", r / "depth.npy", *k, *g, "--mask", r / "small_mask.png"],
-        "missing mask": ["--depth", r / "depth.npy", *k, *g, "--mask", r / "nope.png"],
-        "missing ckpt": ["--depth", r / "depth.npy", *k, "--checkpoint", r / "nope.ckpt"],
-        "corrupt ckpt": ["--depth", r / "depth.npy", *k, "--checkpoint", r / "junk.ckpt"],
-        "vae alone": ["--depth", r / "depth.npy", *k, "--checkpoint", r / "vae.ckpt"],
-        "no object": ["--depth", r / "table.npy", *k, *g],
-        "top-k 0": ["--depth", r / "depth.npy", *k, *g, "--top-k", "0"],
-        "top-k word": ["--depth", r / "depth.npy", *k, *g, "--top-k", "many"],
-        "no checkpoint flag": ["--depth", r / "depth.npy", *k],
-        "unknown flag": ["--depth", r / "depth.npy", *k, *g, "--frobnicate"],
-        "json folder": ["--depth", r / "depth.npy", *k, *g, "--json", r / "no" / "dir.json"],
-        "overlay suffix": ["--depth", r / "depth.npy", *k, *g, "--overlay", r / "o.jpg"],
-        "gripper preset": ["--depth", r / "depth.npy", *k, *g, "--gripper", "octopus"],
+        "missing depth": (["--depth", r / "nope.npy", *k, *g], "--depth .*nope.npy: file not found"),
+        "depth suffix": (["--depth", r / "d.txt", *k, *g], "--depth .*d.txt: expected a .npy"),
+        "8-bit png": (["--depth", r / "d8.png", *k, *g], "expected a single-channel 16-bit PNG .*got 1-channel 8-bit"),
+        "broken png": (["--depth", r / "broken.png", *k, *g], "--depth .*broken.png: not a readable image"),
+        "integer npy": (["--depth", r / "mm_int.npy", *k, *g], r"depth: expected float metres, got dtype uint16 "
+                                                               r"\(millimetres\? divide by 1000\)"),
+        "all nan": (["--depth", r / "nan.npy", *k, *g], "depth: no valid reading"),
+        "3-d depth": (["--depth", r / "cube.npy", *k, *g], r"depth: expected an \(H, W\) or \(H, W, 1\) image, got "
+                                                          r"shape \(2, "),
+        "three numbers": ([*dep, "--intrinsics", "500,500,160", *g], "--intrinsics '500,500,160': expected a .json "
+                                                                      "file or four numbers"),
+        "words": ([*dep, "--intrinsics", "a,b,c,d", *g], "fx, fy, cx, cy must be numbers"),
+        "bad json": ([*dep, "--intrinsics", r / "bad.json", *g], "--intrinsics .*bad.json: not valid JSON"),
+        "partial json": ([*dep, "--intrinsics", r / "partial.json", *g], "partial.json: expected an object with fx, "
+                                                                          "fy, cx, cy"),
+        "missing json": ([*dep, "--intrinsics", r / "nope.json", *g], "--intrinsics .*nope.json: file not found"),
+        "other size json": ([*dep, "--intrinsics", r / "other_size.json", *g],
+                            f"other_size.json: states a 100 x 50 image but --depth .* is {w} x {h}"),
+        "width only json": ([*dep, "--intrinsics", r / "width_only.json", *g], "states 'width' without 'height'"),
+        "principal point": ([*dep, "--intrinsics", f"500,500,{w + 50},{h / 2}", *g],
+                            f"K: principal point \\({w + 50:g}, {h / 2:g}\\) lies outside the {w} x {h} image"),
+        "negative focal": ([*dep, f"--intrinsics=-500,500,{w / 2},{h / 2}", *g], "K: focal lengths must be "
+                                                                                  "positive, got fx=-500"),
+        "mask size": ([*dep, *k, *g, "--mask", r / "small_mask.png"], rf"mask: expected shape \({h}, {w}\) matching "
+                                                                      r"depth, got \(10, 10\)"),
+        "missing mask": ([*dep, *k, *g, "--mask", r / "nope.png"], "--mask .*nope.png: file not found"),
+        "missing ckpt": ([*dep, *k, "--checkpoint", r / "nope.ckpt"], "--checkpoint .*nope.ckpt: file not found"),
+        "corrupt ckpt": ([*dep, *k, "--checkpoint", r / "junk.ckpt"], "junk.ckpt: not a readable checkpoint"),
+        "malicious ckpt": ([*dep, *k, "--checkpoint", r / "evil.ckpt"], "evil.ckpt: refused: the file holds Python "
+                                                                         "objects .*could run code"),
+        "old ckpt": ([*dep, *k, "--checkpoint", r / "old.ckpt"], "old.ckpt: checkpoint lacks inputs metadata .*"
+                                                                  "retrain it with train.py"),
+        "vae alone": ([*dep, *k, "--checkpoint", r / "vae.ckpt"], "vae.ckpt: a 'vae' checkpoint needs its partner"),
+        "no object": (["--depth", r / "table.npy", *k, *g], "no graspable object: nothing rises above the table"),
+        "top-k 0": ([*dep, *k, *g, "--top-k", "0"], "argument --top-k: expected an integer >= 1, got 0"),
+        "top-k word": ([*dep, *k, *g, "--top-k", "many"], "argument --top-k: expected an integer >= 1, got 'many'"),
+        "no checkpoint flag": ([*dep, *k], "the following arguments are required: --checkpoint"),
+        "unknown flag": ([*dep, *k, *g, "--frobnicate"], "unrecognized arguments: --frobnicate"),
+        "json folder": ([*dep, *k, *g, "--json", r / "no" / "dir.json"], "--json .*dir.json: folder .* does not exist"),
+        "overlay suffix": ([*dep, *k, *g, "--overlay", r / "o.jpg"], "--overlay .*o.jpg: expected a .png file name"),
+        "gripper preset": ([*dep, *k, *g, "--gripper", "octopus"], "octopus"),
     }
 
 
 BAD = ["missing depth", "depth suffix", "8-bit png", "broken png", "integer npy", "all nan", "3-d depth",
-       "three numbers", "words", "bad json", "partial json", "missing json", "principal point", "negative focal",
-       "mask size", "missing mask", "missing ckpt", "corrupt ckpt", "vae alone", "no object", "top-k 0",
-       "top-k word", "no checkpoint flag", "unknown flag", "json folder", "overlay suffix", "gripper preset"]
+       "three numbers", "words", "bad json", "partial json", "missing json", "other size json", "width only json",
+       "principal point", "negative focal", "mask size", "missing mask", "missing ckpt", "corrupt ckpt",
+       "malicious ckpt", "old ckpt", "vae alone", "no object", "top-k 0", "top-k word", "no checkpoint flag",
+       "unknown flag", "json folder", "overlay suffix", "gripper preset"]
 
 
 @pytest.mark.parametrize("case", BAD)
-def test_bad_input_one_line_and_nonzero_exit(files, capsys, case):
+def test_bad_input_names_the_error_in_one_line(files, capsys, case):
     cases = _bad_cases(files)
     assert sorted(cases) == sorted(BAD)
-    rc, out, err = run(cases[case], capsys)
+    argv, expected = cases[case]
+    rc, out, err = run(argv, capsys)
     assert rc == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("predict.py: error: "), err
+    assert re.search(expected, lines[0]), (expected, lines[0])
     assert "Traceback" not in err and out == ""
+    assert not (files["root"] / "x").exists()  # the malicious checkpoint ran nothing
+
+
+def test_depth_with_a_singleton_channel_and_a_matching_size(files, capsys):
+    """gqcnn's example depth files are float32 (H, W, 1); a JSON that states the right width/height is fine."""
+    r = files["root"]
+    K, d = files["K"], files["depth"]
+    np.save(r / "depth_hw1.npy", d[..., None])
+    (r / "K_size.json").write_text(json.dumps({"K": K.tolist(), "width": d.shape[1], "height": d.shape[0]}))
+    rc1, _, err1 = run(base(files) + ["--json", r / "hw.json"], capsys)
+    rc2, _, err2 = run(base(files, "depth_hw1.npy", r / "K_size.json") + ["--json", r / "hw1.json"], capsys)
+    assert rc1 == rc2 == 0, (err1, err2)
+    assert json.loads((r / "hw.json").read_text()) == json.loads((r / "hw1.json").read_text())
 
 
 def test_help_exits_zero(capsys):

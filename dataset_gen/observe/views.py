@@ -66,17 +66,28 @@ def _check_poses(T: np.ndarray, name: str) -> np.ndarray:
     return T
 
 
+_CORE = ("u", "v", "angle", "depth", "width")
+_EXTRA = ("valid", "quality", "pose")
+
+
 @dataclass(frozen=True, eq=False)
 class PlanarGrasps:
-    """A batch of planar image grasps (struct of arrays, all (N,)).
+    """THE batch of planar image grasps (struct of arrays), for every stage that handles them.
+
+    The dataset's projection of 6-DoF grasps into a view sets ``valid``; the image sampler makes bare candidates;
+    the planners add ``quality`` and ``pose`` (and ``mode``). Optional fields are None when a stage has no value.
 
     Attributes:
-        u: Centre column, px (float).
-        v: Centre row, px (float).
-        angle: Closing-axis angle in the image, rad, in [-pi, pi], from +u towards +v.
-        depth: Grasp-centre depth along camera z, m.
-        width: Jaw opening, m.
-        valid: Whether the grasp is planar for this view and visible (other fields are still filled).
+        u: (N,) centre column, px (float).
+        v: (N,) centre row, px (float).
+        angle: (N,) closing-axis angle in the image, rad, from +u towards +v (the sampler and planners wrap it
+            into [-pi/2, pi/2); the dataset's projection keeps [-pi, pi]).
+        depth: (N,) grasp-centre depth along camera z, m.
+        width: (N,) jaw opening, m (NaN where not yet known).
+        valid: (N,) bool or None: planar for this view and visible (the other fields are still filled).
+        quality: (N,) float or None: predicted P(success) in [0, 1], NaN where the scorer could not score.
+        pose: (N, 4, 4) float64 or None: ``T_cam_grasp`` (gripper frame: x closing axis, z approach).
+        mode: Which planner made them ("planar", "6dof", "random"), or None.
     """
 
     u: np.ndarray
@@ -84,19 +95,87 @@ class PlanarGrasps:
     angle: np.ndarray
     depth: np.ndarray
     width: np.ndarray
-    valid: np.ndarray
+    valid: np.ndarray | None = None
+    quality: np.ndarray | None = None
+    pose: np.ndarray | None = None
+    mode: str | None = None
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.u)
+        if len(n) != 1:
+            raise ObservationError(f"PlanarGrasps.u: expected shape (N,), got {n}")
+        for name in (*_CORE[1:], "valid", "quality"):
+            value = getattr(self, name)
+            if value is not None and np.shape(value) != n:
+                raise ObservationError(f"PlanarGrasps.{name}: expected shape {n}, got {np.shape(value)}")
+        if self.pose is not None and np.shape(self.pose) != (*n, 4, 4):
+            raise ObservationError(f"PlanarGrasps.pose: expected shape ({n[0]}, 4, 4), got {np.shape(self.pose)}")
 
     def __len__(self) -> int:
         return len(self.u)
+
+    def _fields(self) -> dict:
+        return {f: getattr(self, f) for f in (*_CORE, *_EXTRA)}
+
+    def __getitem__(self, index: int | slice | np.ndarray) -> PlanarGrasps:
+        """Rows picked by an integer, slice, index array or boolean mask (always a PlanarGrasps)."""
+        idx = np.atleast_1d(np.arange(len(self))[index])
+        return PlanarGrasps(**{k: None if a is None else a[idx] for k, a in self._fields().items()}, mode=self.mode)
+
+    select = __getitem__
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
 
     @property
     def centers(self) -> np.ndarray:
         """(N, 2) centres (u, v), px."""
         return np.stack([self.u, self.v], axis=-1)
 
-    def select(self, index: np.ndarray) -> PlanarGrasps:
-        """The grasps picked by a boolean mask or an index array."""
-        return PlanarGrasps(*(getattr(self, f)[index] for f in ("u", "v", "angle", "depth", "width", "valid")))
+    def replace(self, **fields) -> PlanarGrasps:
+        """A copy with some fields replaced (e.g. ``width`` after a jaw check, ``quality`` and ``pose``)."""
+        return PlanarGrasps(**{**self._fields(), "mode": self.mode, **fields})
+
+    def sorted(self) -> PlanarGrasps:
+        """A copy ordered by decreasing quality (NaN last; ties keep their order); needs ``quality``."""
+        q = self._require("quality")
+        return self[np.argsort(-np.where(np.isnan(q), -np.inf, q), kind="stable")]
+
+    def to_dicts(self) -> list[dict]:
+        """One JSON-able dict per grasp: u, v, angle, depth, width, quality (NaN -> None) and the 4x4 pose."""
+        q, pose = self._require("quality"), self._require("pose")
+        out = []
+        for i in range(len(self)):
+            qi = float(q[i])
+            out.append({"u": float(self.u[i]), "v": float(self.v[i]), "angle": float(self.angle[i]),
+                        "depth": float(self.depth[i]), "width": float(self.width[i]),
+                        "quality": None if np.isnan(qi) else qi, "pose": np.asarray(pose[i], dtype=float).tolist()})
+        return out
+
+    def _require(self, name: str) -> np.ndarray:
+        value = getattr(self, name)
+        if value is None:
+            raise ObservationError(f"PlanarGrasps.{name}: not set for this batch")
+        return value
+
+    @staticmethod
+    def concat(parts: list[PlanarGrasps]) -> PlanarGrasps:
+        """One batch of several (an optional field is kept only when every part has it)."""
+        if not parts:
+            return PlanarGrasps.empty()
+        fields = {}
+        for f in (*_CORE, *_EXTRA):
+            values = [getattr(p, f) for p in parts]
+            fields[f] = None if any(v is None for v in values) else np.concatenate(values)
+        modes = {p.mode for p in parts}
+        return PlanarGrasps(**fields, mode=modes.pop() if len(modes) == 1 else None)
+
+    @staticmethod
+    def empty(mode: str | None = None, *, planned: bool = False) -> PlanarGrasps:
+        """No grasps; ``planned`` gives empty ``quality`` and ``pose`` too (a planner's empty answer)."""
+        z = np.zeros(0)
+        extra = {"quality": z, "pose": np.zeros((0, 4, 4))} if planned else {}
+        return PlanarGrasps(u=z, v=z, angle=z, depth=z, width=z, mode=mode, **extra)
 
 
 def project_planar_grasps(

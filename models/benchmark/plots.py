@@ -16,7 +16,8 @@ from matplotlib.figure import Figure
 
 from models.metrics import Reliability
 
-__all__ = ["Curve", "CropPanel", "plot_roc", "plot_pr", "plot_reliability", "plot_confusion", "plot_crop_grid"]
+__all__ = ["Curve", "CropPanel", "plot_roc", "plot_pr", "plot_reliability", "plot_confusion", "plot_crop_grid",
+           "plot_success"]
 
 
 @dataclass(frozen=True)
@@ -147,4 +148,32 @@ def plot_crop_grid(panels: Sequence[CropPanel], path: str | Path, title: str = "
         ax.text(0.5, 0.5, "no crops", ha="center", va="center", transform=ax.transAxes)
     if title:
         fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_success(summary: Mapping[str, Mapping], path: str | Path, confidence: float = 0.95) -> Path:
+    """Bar chart of the policies' success rates with their Wilson intervals (the policy benchmark's figure).
+
+    Args:
+        summary: Policy name -> {"success_rate", "ci": (lo, hi), "trials"} (``policy_eval.summarise``).
+        path: PNG to write.
+        confidence: Confidence level of the intervals (for the title).
+    """
+    names = list(summary)
+    rate = np.array([summary[n]["success_rate"] for n in names], dtype=float)
+    ci = np.array([summary[n]["ci"] for n in names], dtype=float).reshape(-1, 2)
+    err = np.stack([rate - ci[:, 0], ci[:, 1] - rate])
+    colours = {"gqcnn": "#1f77b4", "vae": "#ff7f0e", "random": "#7f7f7f", "oracle": "#2ca02c"}
+    fig = Figure(figsize=(1.4 * len(names) + 2, 3.6), dpi=120)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.bar(names, 100 * rate, yerr=100 * err, capsize=6, color=[colours.get(n, "#9467bd") for n in names])
+    for i, r in enumerate(rate):
+        ax.text(i, 100 * ci[i, 1] + 2, f"{100 * r:.0f}%", ha="center", va="bottom", fontsize=9)
+    ax.set_ylim(0, 110)
+    ax.set_ylabel("grasp success (%)")
+    n = max((summary[k]["trials"] for k in names), default=0)
+    ax.set_title(f"closed-loop success, {int(round(100 * confidence))}% Wilson CI ({n} trials per policy)",
+                 fontsize=9)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
     return _save(fig, path)

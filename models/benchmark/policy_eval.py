@@ -46,7 +46,7 @@ from models.planning.types import PlanningError
 log = logging.getLogger(__name__)
 
 __all__ = ["Config", "OracleConfig", "Scene", "TrialRow", "evaluate", "wilson_interval", "summarise",
-           "plot_success", "POLICY_NAMES"]
+           "POLICY_NAMES"]
 
 PolicyName = Literal["gqcnn", "vae", "random", "oracle"]
 POLICY_NAMES: tuple[str, ...] = ("gqcnn", "vae", "random", "oracle")
@@ -75,7 +75,8 @@ class Config:
         kind: Always "policy".
         out: Output folder.
         dataset: A dataset folder (``python -m dataset_gen``): the objects of ``split`` come from its object files.
-            Empty or null with no ``objects``: the dataset the first learned policy's checkpoint was trained on.
+            Empty or null with no ``objects``: the dataset the first learned policy's checkpoint records
+            (``dataset.root`` of its metadata).
         split: Which split's objects to use ("test" = held out; "all" = every object).
         objects: Alternatively an object set (used when ``dataset`` is null; ``split`` applies its split).
         max_objects: Use at most this many objects (0: all).
@@ -85,7 +86,7 @@ class Config:
         evaluator_checkpoint: The evaluator checkpoint (policy ``vae``).
         trials: Trials (scenes) per policy.
         seed: Seed of the scenes and of every policy's draws.
-        gripper: Gripper (null: the dataset's, else the default panda).
+        gripper: Gripper (null: the learned policies' checkpoints', else the dataset's, else the default panda).
         camera: Camera intrinsics and view sphere.
         noise: Depth noise applied to the renders.
         physics: Execution protocol (must be table mode).
@@ -374,34 +375,54 @@ def load_benchmark_objects(cfg: Config, gripper: GripperSpec) -> tuple[list[Gras
     return objs, dataset_cfg
 
 
-def _checkpoint_dataset(cfg: Config) -> str:
-    """``data.root`` of the first learned policy's training config."""
-    from models.common import CheckpointError, read_checkpoint
+def _learned_checkpoints(cfg: Config) -> list[tuple[str, str, dict]]:
+    """(config field, path, graspq metadata) of each learned policy's checkpoint, complete metadata required."""
+    from models.checkpoint import CheckpointError, read_checkpoint, require_metadata
 
-    for name, path in (("gqcnn", cfg.gqcnn_checkpoint), ("vae", cfg.vae_checkpoint)):
-        if name not in cfg.policies or not path:
+    out = []
+    for name, path in (("gqcnn_checkpoint", cfg.gqcnn_checkpoint), ("vae_checkpoint", cfg.vae_checkpoint)):
+        if name.split("_")[0] not in cfg.policies or not path:
             continue
         try:
-            train_cfg = read_checkpoint(path)["graspq"].get("config", {})
+            meta = read_checkpoint(path)["graspq"]
+            require_metadata(meta, path)
         except CheckpointError as exc:
-            raise ConfigError(f"{name}_checkpoint: {exc}") from None
-        root = (train_cfg.get("data") or {}).get("root") if isinstance(train_cfg, dict) else None
-        if root:
-            return str(root)
-    raise ConfigError("dataset: empty, and no learned policy's checkpoint names its training dataset (data.root); "
-                      "set dataset or objects")
+            raise ConfigError(f"{name}: {exc}") from None
+        out.append((name, str(path), meta))
+    return out
 
 
-def _gripper(cfg: Config, dataset_cfg: dict) -> GripperSpec:
+def _checkpoint_dataset(cfg: Config) -> str:
+    """The training dataset folder recorded in the first learned policy's checkpoint (``dataset.root``)."""
+    learned = _learned_checkpoints(cfg)
+    if not learned:
+        raise ConfigError("dataset: empty, and no learned policy's checkpoint to take the training dataset from; "
+                          "set dataset or objects")
+    return learned[0][2]["dataset"]["root"]
+
+
+def benchmark_gripper(cfg: Config, dataset_cfg: dict) -> GripperSpec:
+    """The gripper of the benchmark: ``cfg.gripper``, else the learned policies' checkpoints' (which must agree),
+    else the named dataset's, else the default panda (random and oracle policies on an object set).
+
+    Raises:
+        ConfigError: Two checkpoints trained for different grippers, or an invalid dataset gripper.
+    """
     if cfg.gripper is not None:
         return cfg.gripper
     from dataset_gen.config import from_dict
+    from models.checkpoint import checkpoint_gripper
 
+    learned = [(name, checkpoint_gripper(meta, path)) for name, path, meta in _learned_checkpoints(cfg)]
+    if learned:
+        if any(g != learned[0][1] for _, g in learned):
+            raise ConfigError(f"gripper: the checkpoints were trained for different grippers "
+                              f"({', '.join(f'{n}: {g.name}' for n, g in learned)}); set gripper")
+        return learned[0][1]
     value = dataset_cfg.get("gripper") if dataset_cfg else None
     if value is None:
         return GripperSpec()
-    hook = GripperSpec._from_config_value(value, "dataset gripper")
-    return hook if hook is not None else from_dict(GripperSpec, value, where="dataset gripper")
+    return from_dict(GripperSpec, value, where="dataset manifest: gripper")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -466,7 +487,7 @@ def evaluate(cfg: Config) -> str:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     objects, dataset_cfg = load_benchmark_objects(cfg, cfg.gripper or GripperSpec())
-    gripper = _gripper(cfg, dataset_cfg)
+    gripper = benchmark_gripper(cfg, dataset_cfg)
     try:
         policies = _build_policies(cfg, gripper)
     except PlanningError as exc:
@@ -483,6 +504,8 @@ def evaluate(cfg: Config) -> str:
     }
     (out / "report.json").write_text(json.dumps(_jsonable(report), indent=1) + "\n")
     (out / "report.md").write_text(report_markdown(report, cfg.confidence))
+    from models.benchmark.plots import plot_success
+
     plot_success(summary, out / "success.png", cfg.confidence)
     return str(out)
 
@@ -530,30 +553,3 @@ def report_markdown(report: dict, confidence: float) -> str:
             lines.append(f"- {name}: " + "; ".join(parts))
     lines.append(f"\nObjects: {', '.join(report['objects'])}\n")
     return "\n".join(lines) + "\n"
-
-
-def plot_success(summary: dict[str, dict], path: str | Path, confidence: float = 0.95) -> None:
-    """Bar chart of the success rates with their Wilson intervals (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = list(summary)
-    rate = np.array([summary[n]["success_rate"] for n in names], dtype=float)
-    ci = np.array([summary[n]["ci"] for n in names], dtype=float)
-    err = np.stack([rate - ci[:, 0], ci[:, 1] - rate])
-    colours = {"gqcnn": "#1f77b4", "vae": "#ff7f0e", "random": "#7f7f7f", "oracle": "#2ca02c"}
-    fig, ax = plt.subplots(figsize=(1.4 * len(names) + 2, 3.6), dpi=120)
-    ax.bar(names, 100 * rate, yerr=100 * err, capsize=6, color=[colours.get(n, "#9467bd") for n in names])
-    for i, r in enumerate(rate):
-        ax.text(i, 100 * ci[i, 1] + 2, f"{100 * r:.0f}%", ha="center", va="bottom", fontsize=9)
-    ax.set_ylim(0, 110)
-    ax.set_ylabel("grasp success (%)")
-    n = max(summary[k]["trials"] for k in names)
-    ax.set_title(f"closed-loop success, {int(round(100 * confidence))}% Wilson CI ({n} trials per policy)",
-                 fontsize=9)
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)

@@ -436,6 +436,30 @@ class ImageDataModule(L.LightningDataModule):
         sp = self.train_split
         return (sp.n - sp.n_pos) / sp.n_pos if self.cfg.balance == "pos_weight" else 1.0
 
+    def rebuild_metadata(self) -> dict:
+        """What a checkpoint needs to rebuild the planner alone (:func:`models.checkpoint.attach_metadata`):
+        the dataset's gripper, crop window / output size and inpainting, the label definition, the dataset hash.
+
+        Raises:
+            ImageDataError: The dataset's manifest does not state its gripper or image crop settings.
+        """
+        from dataset_gen.config import to_dict
+        from models.checkpoint import dataset_metadata
+
+        self.setup()
+        m = self.reader.manifest
+        image, gripper = m.config.get("image"), m.config.get("gripper")
+        where = f"{self.reader.root}/manifest.json: config"
+        if not isinstance(gripper, dict):
+            raise ImageDataError(f"{where} has no gripper (the checkpoint must record the gripper it was trained for)")
+        if not isinstance(image, dict) or not {"crop_size", "inpaint"} <= set(image):
+            raise ImageDataError(f"{where} has no image.crop_size / image.inpaint (the checkpoint must record how "
+                                 f"its crops were cut)")
+        inputs = {"crop_size": int(image["crop_size"]), "out_size": int(self.train_split.im_size[0]),
+                  "inpaint": bool(image["inpaint"])}
+        return {"gripper": dict(gripper), "label": to_dict(self.cfg.label), "inputs": inputs,
+                "dataset": dataset_metadata(self.reader.root, m.config, m.config_hash)}
+
     def summary(self) -> dict:
         return {"train": self.train_split.summary(), "val": {**self.val_split.summary(), "source": self.val_source},
                 "stats": self.stats.to_dict() if self.stats else None, "pos_weight": self.pos_weight}

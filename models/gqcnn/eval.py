@@ -27,7 +27,8 @@ import numpy as np
 from dataset_gen.config import to_dict
 from dataset_gen.job.storage import DatasetReader, ShardRecord, atomic_write_bytes, atomic_write_json, open_dataset
 from models.benchmark import plots
-from models.common import read_checkpoint, set_threads
+from models.checkpoint import read_checkpoint, require_dataset_root
+from models.common import set_threads
 from models.gqcnn.net import GQCNN, KIND, GQCNNInputError
 from models.label_rules import LabelConfig, apply_label, column_key, describe_label
 from models.metrics import binary_report, precision_recall_curve, reliability_bins, roc_curve, spearman
@@ -287,7 +288,7 @@ def evaluate(cfg: Config) -> str:
     """Run the evaluation; returns the path of ``report.json``.
 
     Raises:
-        models.common.CheckpointError: Missing checkpoint or one of another kind.
+        models.checkpoint.CheckpointError: Missing checkpoint or one of another kind.
         models.gqcnn.net.GQCNNInputError: The dataset's crops do not fit the model.
         dataset_gen.job.storage.StorageError: Missing or corrupt dataset files.
     """
@@ -297,9 +298,7 @@ def evaluate(cfg: Config) -> str:
     ckpt = read_checkpoint(cfg.checkpoint, (KIND,))
     model = GQCNN.from_loaded(ckpt, where=cfg.checkpoint)
     train_cfg = ckpt["graspq"].get("config") or {}
-    root = cfg.data_root or train_cfg.get("data", {}).get("root", "")
-    if not root:
-        raise ValueError(f"{cfg.checkpoint}: no data_root given and the checkpoint records none")
+    root = cfg.data_root or require_dataset_root(ckpt["graspq"], cfg.checkpoint)
     reader = open_dataset(root)
     columns = sorted({c for lab in cfg.labels.values() for c in lab.columns}
                      | {column_key(cfg.analytic_score)} | {column_key(k) for k in cfg.spearman_keys})

@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from dataset_gen.config import from_dict, to_dict
-from models.common import CheckpointError, read_checkpoint
+from models.checkpoint import CheckpointError, module_state, read_checkpoint
 
 __all__ = [
     "KIND",
@@ -218,20 +218,18 @@ class GQCNN(nn.Module):
         """Rebuild a trained model (weights + normalisation) from a ``gqcnn`` checkpoint alone, in eval mode.
 
         Raises:
-            models.common.CheckpointError: Missing file, not a graspq checkpoint, or another model kind.
+            models.checkpoint.CheckpointError: Missing file, not a graspq checkpoint, or another model kind.
         """
         return cls.from_loaded(read_checkpoint(path, (KIND,)), where=str(path))
 
     @classmethod
     def from_loaded(cls, ckpt: dict, *, where: str = "checkpoint") -> GQCNN:
-        """:meth:`from_checkpoint` for a checkpoint dict already read by :func:`models.common.read_checkpoint`."""
+        """:meth:`from_checkpoint` for a checkpoint dict already read by :func:`models.checkpoint.read_checkpoint`."""
         meta = ckpt.get("graspq") or {}
         if meta.get("kind") != KIND:
             raise CheckpointError(f"{where}: checkpoint is a {meta.get('kind')!r} model, expected {KIND!r}")
         model = cls(from_dict(GQCNNConfig, meta["model_args"], where=f"{where}: model_args"))
-        prefix = "model."
-        state = {k[len(prefix):]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
-        model.load_state_dict(state)
+        model.load_state_dict(module_state(ckpt))
         if meta.get("stats"):
             model._n_stat_crops = int(meta["stats"].get("n_crops", 0))
         return model.eval()

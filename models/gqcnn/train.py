@@ -6,7 +6,7 @@ embeds the full config, the model arguments and the normalisation statistics (``
 ``GQCNN.from_checkpoint(path)`` rebuilds the model from the file alone.
 
 Outputs under ``out``: ``config.yaml`` (the resolved config), ``checkpoints/{best,last}.ckpt``,
-``logs/metrics.csv`` (CSV logger; on resume the earlier rows are kept as ``logs/metrics.<k>.csv``) and
+``logs/metrics.csv`` (CSV logger; a resumed run appends its rows) and
 ``metrics.json`` (final metrics, data summary, timing).
 """
 
@@ -25,7 +25,8 @@ import torch
 import torch.nn.functional as F
 
 from dataset_gen.config import save_config, to_dict
-from models.common import TrainerConfig, attach_metadata, build_trainer, resume_path, seed_everything, set_threads
+from models.checkpoint import attach_metadata
+from models.common import TrainerConfig, build_trainer, resume_path, seed_everything, set_threads
 from models.gqcnn.data import ImageDataConfig, ImageDataModule
 from models.gqcnn.net import GQCNN, KIND, GQCNNConfig
 from models.metrics import expected_calibration_error, roc_auc
@@ -65,11 +66,12 @@ class GQCNNLitModule(L.LightningModule):
     ``val/ece``.
     """
 
-    def __init__(self, model: GQCNN, *, lr: float = 1e-3, weight_decay: float = 0.0, pos_weight: float = 1.0,
-                 config: dict | None = None) -> None:
+    def __init__(self, model: GQCNN, *, rebuild: dict, lr: float = 1e-3, weight_decay: float = 0.0,
+                 pos_weight: float = 1.0, config: dict | None = None) -> None:
         super().__init__()
-        self.save_hyperparameters(ignore=["model"])
+        self.save_hyperparameters(ignore=["model", "rebuild"])
         self.model = model
+        self.rebuild = rebuild  # gripper, label, inputs, dataset (ImageDataModule.rebuild_metadata)
         self._val_prob: list[torch.Tensor] = []
         self._val_y: list[torch.Tensor] = []
 
@@ -110,7 +112,7 @@ class GQCNNLitModule(L.LightningModule):
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         attach_metadata(checkpoint, kind=KIND, config=self.hparams.config or {}, model_args=self.model.model_args(),
-                        stats=self.model.stats().to_dict())
+                        stats=self.model.stats().to_dict(), **self.rebuild)
 
 
 def _timer_callbacks(max_minutes: float) -> list:
@@ -127,14 +129,6 @@ def _jsonable(x: object) -> object:
     if isinstance(x, float) and not np.isfinite(x):
         return None
     return x
-
-
-def _keep_csv_history(out: Path) -> None:
-    """The CSV logger rewrites ``logs/metrics.csv`` on resume: keep the earlier rows as ``metrics.<k>.csv``."""
-    csv = out / "logs" / "metrics.csv"
-    if csv.is_file():
-        k = len(list(csv.parent.glob("metrics.*.csv")))
-        csv.rename(csv.with_name(f"metrics.{k}.csv"))
 
 
 def train(cfg: Config) -> str:
@@ -159,12 +153,10 @@ def train(cfg: Config) -> str:
     log.info("gqcnn data: train %s, val %s", summary["train"], summary["val"])
     model = GQCNN(cfg.model)
     model.set_stats(dm.stats)
-    module = GQCNNLitModule(model, lr=cfg.trainer.lr, weight_decay=cfg.trainer.weight_decay,
-                            pos_weight=dm.pos_weight, config=to_dict(cfg))
+    module = GQCNNLitModule(model, rebuild=dm.rebuild_metadata(), lr=cfg.trainer.lr,
+                            weight_decay=cfg.trainer.weight_decay, pos_weight=dm.pos_weight, config=to_dict(cfg))
     trainer, ckpt = build_trainer(cfg.trainer, out, extra_callbacks=_timer_callbacks(cfg.max_minutes))
     resume = resume_path(cfg.trainer, out)
-    if resume:
-        _keep_csv_history(out)
     t_fit = time.perf_counter()
     trainer.fit(module, datamodule=dm, ckpt_path=resume)
     fit_s = time.perf_counter() - t_fit

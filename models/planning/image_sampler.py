@@ -5,16 +5,18 @@ Pipeline, all pure numpy/OpenCV on one depth image (float32 metres, HxW, 0/NaN =
 1. :func:`fit_table_plane` - RANSAC + least squares plane through back-projected depth points;
    :func:`segment_object` - the largest connected blob of pixels higher than ``height_threshold`` above it
    (or a given mask).
-2. :func:`depth_edges` - object pixels on a depth discontinuity or on the mask outline, with the outward
+2. :func:`object_edge_pixels` - object pixels on a depth discontinuity or on the mask outline, with the outward
    image-plane normal (direction of increasing depth / leaving the object).
-3. :func:`sample_antipodal_grasps` - pairs of edge pixels whose normals oppose within the friction cone and whose
+3. :func:`sample_image_antipodal_grasps` - pairs of edge pixels whose normals oppose within the friction cone and whose
    metric separation fits the gripper; centre = midpoint, angle = pair direction, depth = top of the object
    under the axis + a sampled offset, capped so the fingertips stay above the table.
 4. :func:`jaw_check` - walks the closing line at the grasp depth: the contact width is the extent of the
    surface the open jaws would close on, and a grasp whose fingers would land on the object is infeasible.
 
 Image grasp convention (DESIGN.md): centre (u, v) px, angle of the closing axis from +u towards +v in
-[-pi/2, pi/2), depth of the grasp centre along camera z (m), width = jaw opening needed (m).
+[-pi/2, pi/2), depth of the grasp centre along camera z (m), width = jaw opening needed (m); the batch type is
+:class:`dataset_gen.observe.views.PlanarGrasps` and pixels <-> rays go through :mod:`dataset_gen.camera` (skew
+included).
 """
 
 from __future__ import annotations
@@ -25,22 +27,22 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from dataset_gen.camera import back_project, pixel_rays
 from dataset_gen.gripper import GripperSpec
+from dataset_gen.observe.views import PlanarGrasps
 
 __all__ = [
     "ImageSamplerConfig",
     "SegmentationConfig",
     "Plane",
     "Segmentation",
-    "ImageGrasps",
     "EdgePixels",
-    "pixel_rays",
     "fit_table_plane",
     "plane_depth",
     "plane_heights",
     "segment_object",
-    "depth_edges",
-    "sample_antipodal_grasps",
+    "object_edge_pixels",
+    "sample_image_antipodal_grasps",
     "jaw_check",
     "fingertip_depth_cap",
     "wrap_angle",
@@ -155,48 +157,9 @@ class EdgePixels:
     depth: np.ndarray
 
 
-@dataclass(frozen=True)
-class ImageGrasps:
-    """Planar image grasps as a struct of arrays (all (N,)): centre px, angle rad, depth m, width m."""
-
-    u: np.ndarray
-    v: np.ndarray
-    angle: np.ndarray
-    depth: np.ndarray
-    width: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.u)
-
-    def take(self, idx: np.ndarray) -> ImageGrasps:
-        return ImageGrasps(self.u[idx], self.v[idx], self.angle[idx], self.depth[idx], self.width[idx])
-
-    @property
-    def centers(self) -> np.ndarray:
-        """(N, 2) float32 (u, v)."""
-        return np.stack([self.u, self.v], axis=1).astype(np.float32)
-
-    @staticmethod
-    def concat(parts: list[ImageGrasps]) -> ImageGrasps:
-        return ImageGrasps(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("u", "v", "angle", "depth",
-                                                                                       "width")))
-
-
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
     """Planar grasp angles modulo pi, into [-pi/2, pi/2) (a parallel-jaw grasp is symmetric under pi)."""
     return (np.asarray(angle, dtype=float) + np.pi / 2) % np.pi - np.pi / 2
-
-
-def pixel_rays(shape: tuple[int, int], K: np.ndarray) -> np.ndarray:
-    """(H, W, 3) camera-frame rays (x/z, y/z, 1) through every pixel centre of an HxW image."""
-    h, w = shape
-    u = (np.arange(w) - K[0, 2]) / K[0, 0]
-    v = (np.arange(h) - K[1, 2]) / K[1, 1]
-    rays = np.empty((h, w, 3))
-    rays[..., 0] = u[None, :]
-    rays[..., 1] = v[:, None]
-    rays[..., 2] = 1.0
-    return rays
 
 
 def _plane_from_points(p: np.ndarray) -> tuple[np.ndarray, float]:
@@ -275,11 +238,15 @@ def plane_heights(depth: np.ndarray, K: np.ndarray, plane: Plane) -> np.ndarray:
     """(H, W) float32 height of every pixel's surface point above the plane, m (NaN where no reading)."""
     h, w = depth.shape
     n = plane.normal.astype(np.float32)
-    cu = ((np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0]) * n[0])[None, :]
-    cv = ((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]) * n[1] + n[2])[:, None]
     d = np.asarray(depth, dtype=np.float32)
+    if K[0, 1] == 0.0:  # separable in u and v: two float32 vectors instead of an (H, W, 3) ray image
+        cu = ((np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0]) * n[0])[None, :]
+        cv = ((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]) * n[1] + n[2])[:, None]
+        ray_n = cu + cv
+    else:
+        ray_n = (pixel_rays((h, w), K) @ plane.normal).astype(np.float32)
     with np.errstate(invalid="ignore"):
-        out = d * (cu + cv) + np.float32(plane.offset)
+        out = d * ray_n + np.float32(plane.offset)
     return np.where(d > 0, out, np.float32(np.nan))
 
 
@@ -308,7 +275,8 @@ def segment_object(depth: np.ndarray, K: np.ndarray, rng: np.random.Generator, *
         vv, uu = np.divmod(pick, (d.shape[1] + 1) // 2)
         vv, uu = 2 * vv, 2 * uu
         z = d[vv, uu].astype(float)
-        pts = np.stack([(uu - K[0, 2]) / K[0, 0] * z, (vv - K[1, 2]) / K[1, 1] * z, z], axis=1)
+        x, y = back_project(uu, vv, K)
+        pts = np.stack([x * z, y * z, z], axis=1)
         plane = fit_table_plane(pts, rng, cfg)
     if mask is not None:
         return Segmentation(mask=np.asarray(mask, dtype=bool) & valid, plane=plane)
@@ -329,8 +297,8 @@ def _roi(mask: np.ndarray, margin: int) -> tuple[slice, slice]:
     return (slice(max(y - margin, 0), min(y + bh + margin, h)), slice(max(x - margin, 0), min(x + bw + margin, w)))
 
 
-def depth_edges(depth: np.ndarray, mask: np.ndarray, cfg: ImageSamplerConfig = ImageSamplerConfig(),
-                background_depth: float | None = None) -> EdgePixels:
+def object_edge_pixels(depth: np.ndarray, mask: np.ndarray, cfg: ImageSamplerConfig = ImageSamplerConfig(),
+                       background_depth: float | None = None) -> EdgePixels:
     """Object pixels on a depth edge or on the mask outline, with outward normals.
 
     The normal is the direction of increasing smoothed depth where the depth gradient exceeds
@@ -386,7 +354,12 @@ def _sample_line(img: np.ndarray, u: np.ndarray, v: np.ndarray, fill: float) -> 
     return out
 
 
-def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: GripperSpec,
+def _metric_to_pixels(dx: np.ndarray, dy: np.ndarray, z: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel offsets (du, dv) of camera-frame offsets (dx, dy) m in a plane at depth z m (skew included)."""
+    return dx * K[0, 0] / z + dy * K[0, 1] / z, dy * K[1, 1] / z
+
+
+def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: GripperSpec,
               cfg: ImageSamplerConfig = ImageSamplerConfig()) -> tuple[np.ndarray, np.ndarray]:
     """Contact width and feasibility of planar grasps by walking the closing line at the grasp depth.
 
@@ -424,8 +397,8 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: Gr
     z = grasps.depth[:, None, None]
     ca, sa = np.cos(grasps.angle)[:, None, None], np.sin(grasps.angle)[:, None, None]
     # metric offsets at the grasp depth -> pixels
-    du = (s[None, None, :] * ca - t[None, :, None] * sa) * K[0, 0] / z
-    dv = (s[None, None, :] * sa + t[None, :, None] * ca) * K[1, 1] / z
+    du, dv = _metric_to_pixels(s[None, None, :] * ca - t[None, :, None] * sa,
+                               s[None, None, :] * sa + t[None, :, None] * ca, z, K)
     look = _sample_line(img, grasps.u[:, None, None] + du, grasps.v[:, None, None] + dv, np.inf)
     occupied = look < (z + gripper.tip_z)  # (N, L, S)
     s_b = np.broadcast_to(s, occupied.shape)
@@ -449,7 +422,7 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: Gr
     return np.minimum(width, gripper.max_opening), feasible
 
 
-def _palm_hits(img: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: GripperSpec,
+def _palm_hits(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: GripperSpec,
                cfg: ImageSamplerConfig) -> np.ndarray:
     """(N,) bool: a surface inside the palm's footprint lies nearer than the palm face (+ ``finger_clearance``)."""
     ext, _ = gripper.collision_boxes()
@@ -457,8 +430,8 @@ def _palm_hits(img: np.ndarray, K: np.ndarray, grasps: ImageGrasps, gripper: Gri
     sy = np.linspace(-ext[2, 1] / 2, ext[2, 1] / 2, 5)
     z = grasps.depth[:, None, None]
     ca, sa = np.cos(grasps.angle)[:, None, None], np.sin(grasps.angle)[:, None, None]
-    du = (sx[None, None, :] * ca - sy[None, :, None] * sa) * K[0, 0] / z
-    dv = (sx[None, None, :] * sa + sy[None, :, None] * ca) * K[1, 1] / z
+    du, dv = _metric_to_pixels(sx[None, None, :] * ca - sy[None, :, None] * sa,
+                               sx[None, None, :] * sa + sy[None, :, None] * ca, z, K)
     look = _sample_line(img, grasps.u[:, None, None] + du, grasps.v[:, None, None] + dv, np.inf)
     return (look < z + gripper.palm_z + cfg.finger_clearance).any(axis=(1, 2))
 
@@ -478,7 +451,8 @@ def _pair_matrix(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: Im
     align_i = -(axis[..., 0] * edges.normal[:, None, 0] + axis[..., 1] * edges.normal[:, None, 1])
     align_j = axis[..., 0] * edges.normal[None, :, 0] + axis[..., 1] * edges.normal[None, :, 1]
     zc = 0.5 * (edges.depth[:, None] + edges.depth[None, :])
-    width = np.hypot(duv[..., 0] / K[0, 0], duv[..., 1] / K[1, 1]) * zc
+    dy = duv[..., 1] / K[1, 1]
+    width = np.hypot((duv[..., 0] - K[0, 1] * dy) / K[0, 0], dy) * zc
     ok = (align_i >= cos_cone) & (align_j >= cos_cone) & (dist > 1.0)
     ok &= (width >= cfg.min_width) & (width <= gripper.max_opening - cfg.width_margin)
     return np.where(ok, align_i, -np.inf), axis, width
@@ -509,9 +483,9 @@ def _pairs_uniform(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: 
 _PAIRINGS = {"ray": _pairs_ray, "uniform": _pairs_uniform}
 
 
-def sample_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, gripper: GripperSpec,
-                            rng: np.random.Generator, cfg: ImageSamplerConfig = ImageSamplerConfig(),
-                            plane: Plane | None = None) -> ImageGrasps:
+def sample_image_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, gripper: GripperSpec,
+                                  rng: np.random.Generator, cfg: ImageSamplerConfig = ImageSamplerConfig(),
+                                  plane: Plane | None = None) -> PlanarGrasps:
     """Antipodal planar grasp candidates on the object's depth edges.
 
     Args:
@@ -526,17 +500,17 @@ def sample_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, 
     Returns:
         Candidates that passed the friction-cone, width, table and jaw checks (possibly none).
     """
-    empty = ImageGrasps(*(np.zeros(0) for _ in range(5)))
+    empty = PlanarGrasps.empty()
     if not mask.any():
         return empty
     bg = None
     if plane is not None:  # missing readings near the object are treated as table (the deepest bbox corner)
         x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
         corners = np.array([[x, y], [x + w, y], [x, y + h], [x + w, y + h]], dtype=float)
-        rays = np.stack([(corners[:, 0] - K[0, 2]) / K[0, 0], (corners[:, 1] - K[1, 2]) / K[1, 1], np.ones(4)], 1)
+        rays = np.stack([*back_project(corners[:, 0], corners[:, 1], K), np.ones(4)], 1)
         bg = float(np.max(plane_depth(plane, rays)))
         bg = bg if np.isfinite(bg) else None
-    edges = depth_edges(depth, mask, cfg, background_depth=bg)
+    edges = object_edge_pixels(depth, mask, cfg, background_depth=bg)
     e = len(edges.uv)
     if e < 2:
         return empty
@@ -569,11 +543,10 @@ def sample_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, 
         cap = fingertip_depth_cap(centre[rep], angle[rep], K, plane, gripper, cfg)
         keep &= cap > top[rep] + cfg.table_clearance
         g_depth = np.minimum(g_depth, cap)
-    grasps = ImageGrasps(u=centre[rep, 0], v=centre[rep, 1], angle=angle[rep], depth=g_depth, width=width[rep])
-    grasps = grasps.take(np.nonzero(keep)[0])
+    grasps = PlanarGrasps(u=centre[rep, 0], v=centre[rep, 1], angle=angle[rep], depth=g_depth, width=width[rep])
+    grasps = grasps[np.nonzero(keep)[0]]
     jaw_width, feasible = jaw_check(depth, K, grasps, gripper, cfg)
-    grasps = grasps.take(np.nonzero(feasible)[0])
-    return ImageGrasps(grasps.u, grasps.v, grasps.angle, grasps.depth, jaw_width[feasible])
+    return grasps[np.nonzero(feasible)[0]].replace(width=jaw_width[feasible])
 
 
 def fingertip_depth_cap(centre: np.ndarray, angle: np.ndarray, K: np.ndarray, plane: Plane,
@@ -584,8 +557,7 @@ def fingertip_depth_cap(centre: np.ndarray, angle: np.ndarray, K: np.ndarray, pl
     along camera z (the planar approach) and ``+-max_opening/2`` along the closing axis ``a``. A tip's height
     ``depth * (n.r) + offset +- (w/2)(n.a) + tip_z n_z`` is linear in depth, so the cap is solved exactly.
     """
-    ray = np.stack([(centre[:, 0] - K[0, 2]) / K[0, 0], (centre[:, 1] - K[1, 2]) / K[1, 1],
-                    np.ones(len(centre))], axis=1)
+    ray = np.stack([*back_project(centre[:, 0], centre[:, 1], K), np.ones(len(centre))], axis=1)
     axis = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
     n = plane.normal
     slope = ray @ n  # < 0 when the ray meets the table in front of the camera

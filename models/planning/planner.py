@@ -1,4 +1,4 @@
-"""Grasp planning on one depth image: ``GraspPlanner.from_checkpoint(ckpt).plan(depth, K) -> PlannedGrasps``.
+"""Grasp planning on one depth image: ``GraspPlanner.from_checkpoint(ckpt).plan(depth, K) -> PlanarGrasps``.
 
 Modes (picked by the checkpoint's kind):
 
@@ -28,27 +28,28 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from dataset_gen.camera import depth_to_points
 from dataset_gen.gripper import GripperSpec
-from dataset_gen.observe.views import crop_grasps, depth_to_points, farthest_point_sampling, planar_grasp_pose
+from dataset_gen.observe.views import PlanarGrasps, crop_grasps, farthest_point_sampling, planar_grasp_pose
 from models.planning.cem import CEMConfig, cem_maximize
 from models.planning.image_sampler import (
-    ImageGrasps,
     ImageSamplerConfig,
     Plane,
     SegmentationConfig,
     fingertip_depth_cap,
     jaw_check,
-    sample_antipodal_grasps,
+    sample_image_antipodal_grasps,
     segment_object,
     wrap_angle,
 )
-from models.planning.types import PlannedGrasps, PlanningError, PlanningMode, check_inputs
+from models.planning.types import PlanningError, PlanningMode, check_inputs
 
 __all__ = [
     "PlannerConfig",
+    "CropSpec",
     "GraspPlanner",
     "PlanningError",
-    "PlannedGrasps",
+    "PlanarGrasps",
     "PlanarScorer",
     "CloudGraspSampler",
     "check_inputs",
@@ -85,15 +86,15 @@ class PlannerConfig:
         sampler: Antipodal image sampler.
         cem: Cross-entropy refinement (planar mode).
         use_cem: Refine the planar candidates with CEM (off: rank the sampled candidates only).
-        crop_size: GQ-CNN crop window in source pixels (None: the training dataset's, else 96).
-        inpaint: Inpaint missing pixels before cropping (None: the training dataset's, else False).
+        crop_size: GQ-CNN crop window in source pixels (None: the checkpoint's ``inputs.crop_size``).
+        inpaint: Inpaint missing pixels before cropping (None: the checkpoint's ``inputs.inpaint``).
         nms_px: Planar grasps closer than this (centre, px) and ``nms_angle`` to a better one are dropped.
         nms_angle: Angle tolerance of that suppression, rad.
         nms_m: 6-DoF grasps whose centres are closer than this to a better one's are dropped, m.
         num_samples_6dof: VAE samples per plan (100 with 2 refinement steps keeps 6-DoF planning under 0.5 s on
             2 cores; 200 x 5 takes ~1.2 s, see bench/bench_planner.py).
         refine_steps: Evaluator refinement steps of the 6-DoF sampler.
-        cloud_points: Points fed to the 6-DoF models (None: the model's own size, else 1024).
+        cloud_points: Points fed to the 6-DoF models (None: the checkpoint's ``inputs.num_points``).
         min_cloud_points: Fewer object points than this is no object (6-DoF mode).
         table_clearance: 6-DoF grasps whose gripper boxes reach below the table plane by more than this are
             dropped, m (negative: allow that much penetration).
@@ -243,14 +244,14 @@ def boxes_clear_of_points(T_cam_grasp: np.ndarray, width: np.ndarray, gripper: G
     return out
 
 
-def _planar_features(g: ImageGrasps) -> np.ndarray:
+def _planar_features(g: PlanarGrasps) -> np.ndarray:
     """(N, 5) CEM features (u, v, cos 2a, sin 2a, depth): the angle doubled so a pi flip is the same grasp."""
     return np.stack([g.u, g.v, np.cos(2 * g.angle), np.sin(2 * g.angle), g.depth], axis=1)
 
 
-def _planar_from_features(x: np.ndarray) -> ImageGrasps:
+def _planar_from_features(x: np.ndarray) -> PlanarGrasps:
     angle = wrap_angle(0.5 * np.arctan2(x[:, 3], x[:, 2]))
-    return ImageGrasps(u=x[:, 0].copy(), v=x[:, 1].copy(), angle=angle, depth=x[:, 4].copy(),
+    return PlanarGrasps(u=x[:, 0].copy(), v=x[:, 1].copy(), angle=angle, depth=x[:, 4].copy(),
                        width=np.full(len(x), np.nan))
 
 
@@ -260,27 +261,18 @@ def _planar_from_features(x: np.ndarray) -> ImageGrasps:
 
 
 @dataclass(frozen=True)
-class _CropSpec:
+class CropSpec:
+    """How the scorer's crops are cut (a checkpoint's ``inputs``; defaults only for directly built planners).
+
+    Attributes:
+        crop_size: Crop window in source pixels (Dex-Net 2.0: 96).
+        out_size: Output crop side, px (the GQ-CNN's ``im_size``).
+        inpaint: Inpaint missing depth before cropping.
+    """
+
     crop_size: int = 96
     out_size: int = 32
     inpaint: bool = False
-
-
-def _find_key(tree: Any, key: str) -> Any:
-    """First value of ``key`` anywhere in a nested dict/list (depth-first), else None."""
-    if isinstance(tree, dict):
-        if key in tree:
-            return tree[key]
-        children = tree.values()
-    elif isinstance(tree, (list, tuple)):
-        children = tree
-    else:
-        return None
-    for child in children:
-        found = _find_key(child, key)
-        if found is not None:
-            return found
-    return None
 
 
 class GraspPlanner:
@@ -300,7 +292,7 @@ class GraspPlanner:
     """
 
     def __init__(self, mode: PlanningMode, *, gripper: GripperSpec | None = None, config: PlannerConfig | None = None,
-                 scorer: PlanarScorer | None = None, crop: _CropSpec | None = None,
+                 scorer: PlanarScorer | None = None, crop: CropSpec | None = None,
                  cloud_sampler: CloudGraspSampler | None = None, cloud_points: int = 1024) -> None:
         if mode not in self._MODES:
             raise PlanningError(f"mode: expected one of {sorted(self._MODES)}, got {mode!r}")
@@ -312,7 +304,7 @@ class GraspPlanner:
         self.gripper = gripper or GripperSpec()
         self.config = config or PlannerConfig()
         self.scorer = scorer
-        self.crop = crop or _CropSpec()
+        self.crop = crop or CropSpec()
         self.cloud_sampler = cloud_sampler
         self.cloud_points = int(self.config.cloud_points or cloud_points)
 
@@ -331,13 +323,13 @@ class GraspPlanner:
             checkpoint: A ``gqcnn`` checkpoint (planar mode), or a ``vae`` / ``evaluator`` checkpoint (6-DoF mode).
             evaluator_checkpoint: 6-DoF mode: the other of the two (VAE and evaluator, either order).
             config: Planner settings.
-            gripper: Gripper (default: the one in the training dataset's config, else the default panda).
+            gripper: Gripper (default: the one recorded in the checkpoint).
 
         Raises:
-            PlanningError: Missing, corrupt or wrong-kind checkpoint (wraps ``CheckpointError``), or a 6-DoF
-                checkpoint without its partner.
+            PlanningError: Missing, corrupt, unsafe, incomplete (written before ``graspq-checkpoint/2``: retrain)
+                or wrong-kind checkpoint (wraps ``CheckpointError``), or a 6-DoF checkpoint without its partner.
         """
-        from models.common import CheckpointError, read_checkpoint
+        from models.checkpoint import CheckpointError, read_checkpoint
 
         config = config or PlannerConfig()
         try:
@@ -363,55 +355,57 @@ class GraspPlanner:
     @classmethod
     def _planar_from_checkpoint(cls, path: str | Path, meta: dict, config: PlannerConfig,
                                 gripper: GripperSpec | None) -> GraspPlanner:
+        from models.checkpoint import checkpoint_gripper, require_metadata
         from models.gqcnn.net import GQCNN
 
+        inputs = require_metadata(meta, path)
         try:
             model = GQCNN.from_checkpoint(path)
         except (KeyError, RuntimeError, TypeError) as exc:
             raise PlanningError(f"{path}: checkpoint does not rebuild a GQ-CNN ({type(exc).__name__}: {exc})") from None
-        dataset_cfg = _dataset_config(meta)
-        train_cfg = meta.get("config", {})
-        crop_size = config.crop_size or _find_key(train_cfg, "crop_size") or _find_key(dataset_cfg, "crop_size") or 96
-        inpaint = config.inpaint if config.inpaint is not None else bool(
-            _find_key(train_cfg, "inpaint") or _find_key(dataset_cfg, "inpaint") or False)
-        crop = _CropSpec(crop_size=int(crop_size), out_size=int(model.cfg.im_size), inpaint=inpaint)
-
+        if int(inputs["out_size"]) != int(model.cfg.im_size):
+            raise PlanningError(f"{path}: inputs.out_size {inputs['out_size']} differs from the model's im_size "
+                                f"{model.cfg.im_size}")
+        crop = CropSpec(crop_size=int(config.crop_size or inputs["crop_size"]), out_size=int(inputs["out_size"]),
+                         inpaint=bool(inputs["inpaint"] if config.inpaint is None else config.inpaint))
         scorer = gqcnn_scorer(model, batch_size=config.score_batch, jit=config.jit)
-        return cls("planar", gripper=gripper or _checkpoint_gripper(meta, dataset_cfg), config=config, scorer=scorer,
+        return cls("planar", gripper=gripper or checkpoint_gripper(meta, path), config=config, scorer=scorer,
                    crop=crop)
 
     @classmethod
     def _6dof_from_checkpoints(cls, vae: str | Path, evaluator: str | Path, meta: dict, config: PlannerConfig,
                                gripper: GripperSpec | None) -> GraspPlanner:
+        from models.checkpoint import checkpoint_gripper, read_checkpoint, require_metadata
         from models.sixdof.sampler import GraspSampler6DoF
 
+        vae_meta = read_checkpoint(vae, ("vae",))["graspq"]
+        inputs = require_metadata(vae_meta, vae)
+        require_metadata(read_checkpoint(evaluator, ("evaluator",))["graspq"], evaluator)
         sampler = GraspSampler6DoF.from_checkpoints(vae, evaluator)
-        dataset_cfg = _dataset_config(meta)
-        points = (getattr(sampler, "num_points", None) or _find_key(meta.get("config", {}), "num_points")
-                  or _find_key(dataset_cfg, "num_points") or 1024)
-        return cls("6dof", gripper=gripper or _checkpoint_gripper(meta, dataset_cfg), config=config,
-                   cloud_sampler=sampler, cloud_points=int(points))
+        return cls("6dof", gripper=gripper or checkpoint_gripper(vae_meta, vae), config=config,
+                   cloud_sampler=sampler, cloud_points=int(inputs["num_points"]))
 
     # ----------------------------------------------------------------- planning
     def plan(self, depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None, top_k: int | None = None,
-             *, rng: np.random.Generator | None = None) -> PlannedGrasps:
+             *, rng: np.random.Generator | None = None, image_size: tuple[int, int] | None = None) -> PlanarGrasps:
         """Ranked grasps on one depth image.
 
         Args:
-            depth: (H, W) float depth, metres (0 or NaN = no reading).
-            K: (3, 3) intrinsics.
+            depth: (H, W) or (H, W, 1) float depth, metres along camera z (0 or NaN = no reading).
+            K: (3, 3) intrinsics, px.
             mask: Optional (H, W) object mask (non-zero = object); default: segment against the table plane.
             top_k: How many grasps (default ``config.top_k``); fewer come back when fewer distinct ones exist.
             rng: Random generator (default: a fresh one seeded with ``config.seed``, so plans are repeatable).
+            image_size: The (height, width) the intrinsics were calibrated for, when known: must match ``depth``.
 
         Returns:
-            PlannedGrasps, best first.
+            PlanarGrasps with ``quality``, ``pose`` and ``mode`` set, best first.
 
         Raises:
             PlanningError: Bad input (see :func:`check_inputs`) or no graspable object in the scene.
         """
         k = self.config.top_k if top_k is None else top_k
-        d, Km, m = check_inputs(depth, K, mask, k, max_depth=self.config.max_depth)
+        d, Km, m = check_inputs(depth, K, mask, k, max_depth=self.config.max_depth, image_size=image_size)
         rng = rng if rng is not None else np.random.default_rng(self.config.seed)
         seg = segment_object(d, Km, rng, mask=m, cfg=self.config.segmentation)
         if not seg.mask.any():
@@ -420,20 +414,20 @@ class GraspPlanner:
         return self._MODES[self.mode](self, d, Km, seg.mask, seg.plane, int(k), rng)
 
     def _candidates(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None,
-                    rng: np.random.Generator) -> ImageGrasps:
-        cands = sample_antipodal_grasps(d, K, mask, self.gripper, rng, self.config.sampler, plane=plane)
+                    rng: np.random.Generator) -> PlanarGrasps:
+        cands = sample_image_antipodal_grasps(d, K, mask, self.gripper, rng, self.config.sampler, plane=plane)
         if len(cands) == 0:
             raise PlanningError(f"no graspable object: no antipodal grasp candidate fits the {self.gripper.name!r} "
                                 f"gripper ({self.gripper.max_opening} m opening) on the segmented object")
         return cands
 
-    def _score(self, d_crop: np.ndarray, g: ImageGrasps) -> np.ndarray:
+    def _score(self, d_crop: np.ndarray, g: PlanarGrasps) -> np.ndarray:
         """GQ-CNN P(success) of planar grasps on the (already inpainted, if the model wants it) image."""
         # crop from a window around the centres only: crop_grasps box-filters its whole input, and no sample (nor
         # its filter support) comes within `margin` of the window's inner edges, so the crops are identical
         h, w = d_crop.shape
         margin = int(np.ceil(self.crop.crop_size * np.sqrt(0.5))) + self.crop.crop_size // self.crop.out_size + 4
-        c = g.centers
+        c = g.centers.astype(np.float32)
         u0, v0 = max(int(np.floor(c[:, 0].min())) - margin, 0), max(int(np.floor(c[:, 1].min())) - margin, 0)
         u1, v1 = min(int(np.ceil(c[:, 0].max())) + margin + 1, w), min(int(np.ceil(c[:, 1].max())) + margin + 1, h)
         crops = crop_grasps(d_crop[v0:v1, u0:u1], c - np.array([u0, v0], np.float32), g.angle,
@@ -441,7 +435,7 @@ class GraspPlanner:
         return np.asarray(self.scorer(crops, g.depth.astype(np.float32)), dtype=float)
 
     def _plan_planar(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
-                     rng: np.random.Generator) -> PlannedGrasps:
+                     rng: np.random.Generator) -> PlanarGrasps:
         cands = self._candidates(d, K, mask, plane, rng)
         if self.crop.inpaint:  # once per image, as crop_grasps(inpaint=True) would do on every call
             from dataset_gen.observe.views import inpaint_depth
@@ -456,18 +450,17 @@ class GraspPlanner:
         axes = np.stack([np.cos(pool.angle), np.sin(pool.angle)], axis=1)
         idx = select_top_k(scores, k, centers=np.stack([pool.u, pool.v], 1), axes=axes, min_dist=self.config.nms_px,
                            max_axis_angle=self.config.nms_angle)
-        g = pool.take(idx)
+        g = pool[idx]
         pose = planar_grasp_pose(g.u, g.v, g.angle, g.depth, K).reshape(-1, 4, 4)
-        return PlannedGrasps(u=g.u, v=g.v, angle=g.angle, depth=g.depth, width=g.width, quality=scores[idx],
-                             pose=pose, mode="planar")
+        return g.replace(quality=scores[idx], pose=pose, mode="planar")
 
-    def _refine(self, d: np.ndarray, d_crop: np.ndarray, K: np.ndarray, plane: Plane | None, seeds: ImageGrasps,
-                seed_scores: np.ndarray, rng: np.random.Generator) -> tuple[ImageGrasps, np.ndarray]:
+    def _refine(self, d: np.ndarray, d_crop: np.ndarray, K: np.ndarray, plane: Plane | None, seeds: PlanarGrasps,
+                seed_scores: np.ndarray, rng: np.random.Generator) -> tuple[PlanarGrasps, np.ndarray]:
         """CEM over (u, v, cos 2a, sin 2a, depth); infeasible samples (jaw check) score NaN."""
         h, w = d.shape
         lo_d = float(seeds.depth.min()) - self.config.sampler.max_depth_offset
         hi_d = float(seeds.depth.max())
-        made: list[ImageGrasps] = []
+        made: list[PlanarGrasps] = []
 
         def project(x: np.ndarray) -> np.ndarray:
             x = x.copy()
@@ -485,27 +478,26 @@ class GraspPlanner:
         def score(x: np.ndarray) -> np.ndarray:
             g = _planar_from_features(x)
             width, ok = jaw_check(d, K, g, self.gripper, self.config.sampler)
-            g = ImageGrasps(g.u, g.v, g.angle, g.depth, width)
+            g = g.replace(width=width)
             s = np.full(len(g), np.nan)
             if ok.any():
-                s[ok] = self._score(d_crop, g.take(np.flatnonzero(ok)))
+                s[ok] = self._score(d_crop, g[np.flatnonzero(ok)])
             made.append(g)
             return s
 
         res = cem_maximize(score, _planar_features(seeds), rng, self.config.cem, seed_scores=seed_scores,
                            project=project)
-        return ImageGrasps.concat([seeds, *made]), res.scores
+        return PlanarGrasps.concat([seeds, *made]), res.scores
 
     def _plan_random(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
-                     rng: np.random.Generator) -> PlannedGrasps:
+                     rng: np.random.Generator) -> PlanarGrasps:
         cands = self._candidates(d, K, mask, plane, rng)
-        g = cands.take(rng.permutation(len(cands))[:k])
+        g = cands[rng.permutation(len(cands))[:k]]
         pose = planar_grasp_pose(g.u, g.v, g.angle, g.depth, K).reshape(-1, 4, 4)
-        return PlannedGrasps(u=g.u, v=g.v, angle=g.angle, depth=g.depth, width=g.width,
-                             quality=np.full(len(g), np.nan), pose=pose, mode="random")
+        return g.replace(quality=np.full(len(g), np.nan), pose=pose, mode="random")
 
     def _plan_6dof(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
-                   rng: np.random.Generator) -> PlannedGrasps:
+                   rng: np.random.Generator) -> PlanarGrasps:
         cfg = self.config
         points = depth_to_points(d, K, mask)
         if len(points) < cfg.min_cloud_points:
@@ -537,9 +529,9 @@ class GraspPlanner:
                             max_axis_angle=cfg.nms_angle)
         T, width, score = T[pick], width[pick], score[pick]
         u, v, angle, depth = project_poses(T, K)
-        return PlannedGrasps(u=u, v=v, angle=angle, depth=depth, width=width, quality=score, pose=T, mode="6dof")
+        return PlanarGrasps(u=u, v=v, angle=angle, depth=depth, width=width, quality=score, pose=T, mode="6dof")
 
-    _MODES: dict[str, Callable[..., PlannedGrasps]] = {
+    _MODES: dict[str, Callable[..., PlanarGrasps]] = {
         "planar": _plan_planar,
         "6dof": _plan_6dof,
         "random": _plan_random,
@@ -580,32 +572,3 @@ def gqcnn_scorer(model: Any, *, batch_size: int = 1024, jit: bool = False) -> Pl
 
     return score
 
-
-def _dataset_config(meta: dict) -> dict:
-    """The training dataset's config (from its manifest) if the train config names a readable dataset, else {}."""
-    import json
-
-    root = _find_key(meta.get("config", {}), "dataset") or _find_key(meta.get("config", {}), "root")
-    if not isinstance(root, str):
-        return {}
-    path = Path(root) / "manifest.json"
-    try:
-        return json.loads(path.read_text()).get("config", {})
-    except (OSError, ValueError):
-        return {}
-
-
-def _checkpoint_gripper(meta: dict, dataset_cfg: dict) -> GripperSpec:
-    """The gripper of the training config (``gripper:``), else of the training dataset, else the default."""
-    from dataset_gen.config import ConfigError, from_dict
-
-    for source in (meta.get("config", {}), dataset_cfg):
-        g = source.get("gripper") if isinstance(source, dict) else None
-        if g is None:
-            continue
-        try:
-            built = GripperSpec._from_config_value(g, "gripper")
-            return built if built is not None else from_dict(GripperSpec, g, where="gripper")
-        except (ConfigError, ValueError):
-            continue
-    return GripperSpec()

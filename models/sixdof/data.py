@@ -33,14 +33,13 @@ from dataset_gen.analytic.collision import CollisionChecker, CollisionConfig
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.job.storage import DatasetReader, open_dataset
 from models.label_rules import LabelConfig, apply_label
+from models.sixdof.geometry import centre_cloud, resample_points
 
 __all__ = [
     "CloudDataError",
     "HardNegativeConfig",
     "CloudDataConfig",
     "CloudView",
-    "centre_cloud",
-    "resample_points",
     "random_rotations",
     "control_point_distance",
     "perturb_grasps",
@@ -171,25 +170,6 @@ class CloudView:
 
 
 # --- pure helpers ------------------------------------------------------------------------------
-
-
-def centre_cloud(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Subtract the mean: (P, 3) -> centred (P, 3) and the mean (3,) (same dtype)."""
-    mean = points.mean(axis=0)
-    return points - mean, mean
-
-
-def resample_points(points: np.ndarray, num: int, rng: np.random.Generator) -> np.ndarray:
-    """``num`` rows of ``points`` (P, 3), in their original order: all of them when P == num, a random subset when
-    P > num, all rows followed by random repeats when P < num (no draw at all when P == num)."""
-    P = len(points)
-    if P == num:
-        return points.copy()
-    if P > num:
-        idx = np.sort(rng.choice(P, size=num, replace=False))
-    else:
-        idx = np.concatenate([np.arange(P), rng.integers(P, size=num - P)])
-    return points[idx]
 
 
 def random_rotations(n: int, mode: str, rng: np.random.Generator) -> np.ndarray:

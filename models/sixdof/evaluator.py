@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from dataset_gen.gripper import GripperSpec
-from models.sixdof.losses import transform_points
+from models.sixdof.geometry import transform_points
 from models.sixdof.pointnet import (
     PointNetConfig,
     SetAbstraction,
@@ -196,17 +196,9 @@ def load_evaluator(path: str) -> tuple[GraspEvaluator, dict]:
         (model, graspq metadata dict with ``config``, ``model_args`` and ``stats``).
 
     Raises:
-        models.common.CheckpointError: Missing/unreadable file or another model kind.
+        models.checkpoint.CheckpointError: Missing/unreadable file or another model kind.
     """
-    from models.common import load_module
+    from models.checkpoint import load_module
 
     return load_module(path, "evaluator", GraspEvaluator, EvaluatorModelConfig)
 
-
-def __getattr__(name: str):
-    """``from models.sixdof.evaluator import GraspSampler6DoF`` works too (it lives in :mod:`models.sixdof.sampler`)."""
-    if name == "GraspSampler6DoF":
-        from models.sixdof.sampler import GraspSampler6DoF
-
-        return GraspSampler6DoF
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

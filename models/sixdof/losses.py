@@ -20,12 +20,12 @@ from typing import Literal
 import torch
 
 from dataset_gen.gripper import GripperSpec
+from models.sixdof.geometry import transform_points
 
 __all__ = [
     "KLSchedule",
     "FLIP_ORDER",
     "gripper_control_points",
-    "transform_points",
     "control_point_l1",
     "grasp_control_point_l1",
     "kl_divergence",
@@ -57,20 +57,6 @@ def gripper_control_points(gripper: GripperSpec, width: torch.Tensor | None = No
     zt = torch.full_like(h, gripper.tip_z)
     pts = [(zero, zero, zb), (-h, zero, zb), (h, zero, zb), (-h, zero, zt), (h, zero, zt)]
     return torch.stack([torch.stack(p, dim=-1) for p in pts], dim=-2)
-
-
-def transform_points(R: torch.Tensor, t: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """``R p + t`` for batches of poses.
-
-    Args:
-        R: (..., 3, 3) rotations.
-        t: (..., 3) translations.
-        points: (..., K, 3) points in the local frame.
-
-    Returns:
-        (..., K, 3) points in the parent frame.
-    """
-    return points @ R.transpose(-1, -2) + t.unsqueeze(-2)
 
 
 def control_point_l1(pred: torch.Tensor, target: torch.Tensor, target_flipped: torch.Tensor | None = None

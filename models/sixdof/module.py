@@ -6,7 +6,7 @@ import lightning as L
 import torch
 
 from dataset_gen.config import to_dict
-from models.common import attach_metadata
+from models.checkpoint import attach_metadata, dataset_metadata
 from models.sixdof.data import CloudDataConfig, CloudDataModule
 
 
@@ -28,6 +28,13 @@ class CloudTaskModule(L.LightningModule):
         super().__init__()
         self.cfg, self.model_cfg = cfg, model_cfg
         self.datamodule: CloudDataModule | None = None
+        self.dataset_info: dict | None = None  # models.checkpoint.dataset_metadata of the training set
+
+    def use_data(self, datamodule: CloudDataModule) -> None:
+        """Train on ``datamodule``: its epochs are seeded from here and its dataset is recorded in checkpoints."""
+        m = datamodule.reader.manifest
+        self.datamodule = datamodule
+        self.dataset_info = dataset_metadata(datamodule.reader.root, m.config, m.config_hash)
 
     def on_train_epoch_start(self) -> None:
         if self.datamodule is not None:
@@ -37,5 +44,9 @@ class CloudTaskModule(L.LightningModule):
         return torch.optim.AdamW(self.parameters(), lr=self.cfg.trainer.lr, weight_decay=self.cfg.trainer.weight_decay)
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
+        if self.dataset_info is None:
+            raise RuntimeError(f"{type(self).__name__}.dataset_info must be set before saving (run_training sets it)")
         attach_metadata(checkpoint, kind=self.KIND, config=to_dict(self.cfg), model_args=to_dict(self.model_cfg),
-                        stats=cloud_stats(self.cfg.data))
+                        stats=cloud_stats(self.cfg.data), gripper=to_dict(self.cfg.gripper),
+                        label=to_dict(self.cfg.data.label), inputs={"num_points": self.cfg.data.num_points},
+                        dataset=self.dataset_info)

@@ -22,8 +22,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from models.sixdof.data import centre_cloud, resample_points
 from models.sixdof.evaluator import GraspEvaluator, load_evaluator
+from models.sixdof.geometry import centre_cloud, resample_points
 from models.sixdof.refine import RefineConfig, refine_grasps
 from models.sixdof.vae import GraspVAE, load_vae, matrix_to_rot6d, rot6d_to_matrix
 
@@ -123,7 +123,7 @@ class GraspSampler6DoF:
         """Build from a ``vae`` and an ``evaluator`` checkpoint (each rebuilds its model alone).
 
         Raises:
-            models.common.CheckpointError: A missing or unreadable file, or checkpoints of the wrong kinds.
+            models.checkpoint.CheckpointError: A missing or unreadable file, or checkpoints of the wrong kinds.
         """
         vae, vmeta = load_vae(str(vae_ckpt))
         evaluator, emeta = load_evaluator(str(evaluator_ckpt))

@@ -8,7 +8,7 @@ KL(q(z | cloud, grasp) || N(0, I)). Validation reports the reconstruction throug
 decoded from the prior (how well sampling covers the positives).
 
 Outputs under ``out``: ``config.yaml`` (resolved), ``checkpoints/best.ckpt`` and ``last.ckpt`` (with the config,
-model args and normalisation, see :mod:`models.common`), ``logs/metrics.csv``.
+model args and normalisation, see :mod:`models.checkpoint`), ``logs/metrics.csv``.
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ class VAEModule(CloudTaskModule):
 
 def run_training(module, datamodule: CloudDataModule, trainer_cfg: TrainerConfig, out: Path) -> str:
     """Fit ``module`` (resuming from ``out/checkpoints/last.ckpt`` when configured) and return the best checkpoint."""
-    module.datamodule = datamodule
+    module.use_data(datamodule)
     trainer, ckpt = build_trainer(trainer_cfg, out)
     resume = resume_path(trainer_cfg, out)
     if resume:

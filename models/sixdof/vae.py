@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from models.common import module_state  # noqa: F401  (re-exported: models.sixdof.vae.module_state)
 from models.sixdof.pointnet import PointLevel, PointNet2Backbone, PointNetConfig
 
 __all__ = [
@@ -36,7 +35,6 @@ __all__ = [
     "ConditionedGlobalSA",
     "mlp",
     "GraspVAE",
-    "module_state",
     "load_vae",
 ]
 
@@ -225,8 +223,8 @@ def load_vae(path: str) -> tuple[GraspVAE, dict]:
         (model, graspq metadata dict with ``config``, ``model_args`` and ``stats``).
 
     Raises:
-        models.common.CheckpointError: Missing/unreadable file or another model kind.
+        models.checkpoint.CheckpointError: Missing/unreadable file or another model kind.
     """
-    from models.common import load_module
+    from models.checkpoint import load_module
 
     return load_module(path, "vae", GraspVAE, VAEModelConfig)

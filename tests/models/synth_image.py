@@ -15,7 +15,25 @@ import numpy as np
 
 from dataset_gen.job.storage import Manifest, ShardRecord, write_shard
 
-__all__ = ["write_synthetic_image_dataset", "synthetic_crops", "write_gqcnn_checkpoint"]
+__all__ = ["write_synthetic_image_dataset", "synthetic_crops", "write_gqcnn_checkpoint", "gqcnn_rebuild",
+           "SYNTH_IMAGE_CONFIG", "SYNTH_DATASET_INFO"]
+
+SYNTH_DATASET_INFO = {"root": "synthetic", "name": "synthetic", "config_hash": "synthetic"}
+"""Checkpoint ``dataset`` metadata of models made in tests without a dataset."""
+
+SYNTH_IMAGE_CONFIG = {"crop_size": 96, "out_size": 32, "inpaint": False}
+"""The image settings the synthetic manifest states (what a real dataset job records under ``config.image``)."""
+
+
+def gqcnn_rebuild(out_size: int = 32, crop_size: int = 96, inpaint: bool = False, root: str = "synthetic") -> dict:
+    """Checkpoint rebuild metadata (gripper, label, inputs, dataset) of a GQ-CNN trained on a synthetic set."""
+    from dataset_gen.config import to_dict
+    from dataset_gen.gripper import GripperSpec
+    from models.label_rules import LabelConfig
+
+    return {"gripper": to_dict(GripperSpec()), "label": to_dict(LabelConfig()),
+            "inputs": {"crop_size": crop_size, "out_size": out_size, "inpaint": inpaint},
+            "dataset": {**SYNTH_DATASET_INFO, "root": str(root)}}
 
 
 def synthetic_crops(rng: np.random.Generator, n: int, im_size: int = 32, pos_fraction: float = 0.4,
@@ -90,19 +108,25 @@ def write_synthetic_image_dataset(root: str | Path, *, splits: tuple[str, ...] =
             path = f"image/obj_{obj:05d}_{k:03d}.npz"
             sha = write_shard(root / path, arrays)
             records.append(ShardRecord(path=path, kind="image", object_index=obj, count=m, sha256=sha))
-    Manifest(config={"synthetic": True, "seed": seed}, config_hash=f"synthetic-{seed}", version="0.1.0",
+    from dataset_gen.config import to_dict
+    from dataset_gen.gripper import GripperSpec
+
+    image_cfg = {**SYNTH_IMAGE_CONFIG, "out_size": im_size}
+    config = {"synthetic": True, "seed": seed, "gripper": to_dict(GripperSpec()), "image": image_cfg}
+    Manifest(config=config, config_hash=f"synthetic-{seed}", version="0.1.0",
              objects=objects, shards=records).save(root)
     return root
 
 
-def write_gqcnn_checkpoint(model, path: str | Path, config: dict | None = None) -> Path:
+def write_gqcnn_checkpoint(model, path: str | Path, config: dict | None = None, root: str | Path = "synthetic"
+                           ) -> Path:
     """Save ``model`` (a :class:`models.gqcnn.net.GQCNN`) as a Lightning-style checkpoint through the training module's
-    own ``on_save_checkpoint`` hook, without running a Trainer."""
+    own ``on_save_checkpoint`` hook, without running a Trainer; ``root`` is the dataset folder it records."""
     import torch
 
     from models.gqcnn.train import GQCNNLitModule
 
-    module = GQCNNLitModule(model, config=config or {})
+    module = GQCNNLitModule(model, rebuild=gqcnn_rebuild(int(model.cfg.im_size), root=str(root)), config=config or {})
     ckpt = {"state_dict": module.state_dict()}
     module.on_save_checkpoint(ckpt)
     torch.save(ckpt, path)

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 import eval as eval_cli
 import train as train_cli
 from models.benchmark.sampler_metrics import coverage_matrix, pool_curves, rotation_angle, success_coverage_curve
-from models.common import read_checkpoint
+from models.checkpoint import read_checkpoint
 from models.sixdof.sampler import CloudError, GraspSampler6DoF
 from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
 
@@ -51,7 +51,7 @@ def test_resume_continues_from_last_checkpoint(trained):
     after = read_checkpoint(out / "checkpoints" / "last.ckpt")
     assert after["global_step"] == before["global_step"] * 3 // 2  # one more epoch, not three new ones
     epochs = {int(r["epoch"]) for r in csv.DictReader(open(out / "logs" / "metrics.csv"))}
-    assert 2 in epochs and 0 not in epochs  # only the resumed epoch was trained
+    assert epochs == {0, 1, 2}  # the first run's rows are kept, the resumed epoch appended
 
 
 def test_sampler_api_outputs_valid_sorted_seeded_grasps(trained):
@@ -74,9 +74,7 @@ def test_sampler_api_outputs_valid_sorted_seeded_grasps(trained):
     d = sampler.sample_detailed(pts, 8, rng=1, refine_steps=3)
     assert d.history.shape == (4, 8) and np.all(d.score >= d.score_initial - 1e-6)
     assert np.allclose(sampler.score(pts, d.T_cam_grasp, rng=1), d.score, atol=1e-5)
-    from models.sixdof.evaluator import GraspSampler6DoF as FromEvaluator
-
-    assert FromEvaluator is GraspSampler6DoF and sampler.num_points == 256
+    assert sampler.num_points == 256
 
 
 def test_bad_clouds_raise_clear_errors(trained):
@@ -95,7 +93,7 @@ def test_bad_clouds_raise_clear_errors(trained):
     with pytest.raises(CloudError, match=r"shape \(P, 3\)"):
         sampler.sample(good[:, :2], 4, rng=0)
     assert issubclass(CloudError, ValueError)
-    from models.common import CheckpointError
+    from models.checkpoint import CheckpointError
 
     with pytest.raises(CheckpointError, match="expected one of"):
         GraspSampler6DoF.from_checkpoints(outs["evaluator"] / "checkpoints" / "best.ckpt",

@@ -15,9 +15,9 @@ import eval as eval_cli
 from dataset_gen.config import from_dict
 from dataset_gen.job.storage import open_dataset
 from models import metrics
-from models.common import CheckpointError, attach_metadata
-from models.gqcnn.net import GQCNN, GQCNNConfig, GQCNNInputError, NormStats
+from models.checkpoint import CheckpointError
 from models.gqcnn import eval as gqcnn_eval
+from models.gqcnn.net import GQCNN, GQCNNConfig, GQCNNInputError, NormStats
 from tests.models.synth_image import write_gqcnn_checkpoint, write_synthetic_image_dataset
 
 PNGS = ("roc.png", "pr.png", "reliability.png", "confusion.png", "crops_confident.png")
@@ -94,7 +94,8 @@ def setup(tmp_path_factory):
     model = GQCNN(GQCNNConfig(conv_channels=(4, 4, 8, 8), image_fc=16, pose_fc=4, merge_fc=16))
     model.set_stats(NormStats(crop_mean=0.02, crop_std=0.017, depth_mean=0.65, depth_std=0.09, n_crops=1))
     label = {"rules": {"analytic/robust_epsilon": {">": 0.00025}}, "combine": "all", "nan_policy": "strict"}
-    ckpt = write_gqcnn_checkpoint(model, tmp / "m.ckpt", config={"data": {"root": str(root), "label": label}})
+    ckpt = write_gqcnn_checkpoint(model, tmp / "m.ckpt", config={"data": {"root": str(root), "label": label}},
+                                  root=root)
     return tmp, root, model, ckpt
 
 
@@ -170,7 +171,7 @@ def test_eval_cli_and_errors(setup, tmp_path, capsys):
     assert (out / "report.json").is_file()
     # a checkpoint of another kind
     other = {"state_dict": {}}
-    attach_metadata(other, kind="vae", config={}, model_args={})
+    other["graspq"] = {"kind": "vae", "config": {}, "model_args": {}}
     torch.save(other, tmp_path / "vae.ckpt")
     with pytest.raises(CheckpointError, match="expected one of \\['gqcnn'\\]"):
         gqcnn_eval.evaluate(from_dict(gqcnn_eval.Config, {"checkpoint": str(tmp_path / "vae.ckpt")}))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from models.common import CheckpointError, attach_metadata
+from models.checkpoint import CheckpointError
 from models.gqcnn.net import GQCNN, GQCNNConfig, GQCNNInputError, NormStats
 from tests.models.synth_image import synthetic_crops, write_gqcnn_checkpoint
 
@@ -124,7 +124,7 @@ def test_default_model_is_small():
 
 def test_wrong_kind_and_bad_checkpoints(tmp_path, model):
     ckpt = {"state_dict": {}}
-    attach_metadata(ckpt, kind="vae", config={}, model_args={})
+    ckpt["graspq"] = {"kind": "vae", "config": {}, "model_args": {}}
     torch.save(ckpt, tmp_path / "vae.ckpt")
     with pytest.raises(CheckpointError, match=r"vae.ckpt: checkpoint is a 'vae' model, expected one of \['gqcnn'\]"):
         GQCNN.from_checkpoint(tmp_path / "vae.ckpt")

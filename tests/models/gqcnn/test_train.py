@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from models.gqcnn.data import ImageAugmentConfig, ImageBatchDataset, ImageDataCo
 from models.gqcnn.net import GQCNN
 from models.gqcnn.train import Config, GQCNNLitModule, train
 from models.label_rules import LabelConfig, LabelError, apply_label, describe_label
-from tests.models.synth_image import write_synthetic_image_dataset
+from tests.models.synth_image import gqcnn_rebuild, write_synthetic_image_dataset
 
 TINY_MODEL = {"conv_channels": [8, 8, 16, 16], "image_fc": 32, "pose_fc": 8, "merge_fc": 32}
 
@@ -213,7 +214,7 @@ def test_checkpoint_embeds_config_args_and_stats(run):
 def test_lightning_checkpoint_round_trip_is_bitwise(run, data_root, tmp_path):
     _, best = run
     model = GQCNN.from_checkpoint(best)
-    module = GQCNNLitModule(model, config={"x": 1})
+    module = GQCNNLitModule(model, rebuild=gqcnn_rebuild(), config={"x": 1})
     ckpt = {"state_dict": module.state_dict()}
     module.on_save_checkpoint(ckpt)
     torch.save(ckpt, tmp_path / "again.ckpt")
@@ -249,8 +250,8 @@ def test_train_cli_override_and_resume(data_root, tmp_path, capsys):
                                        "model.conv_channels=[4,4,8,8]"]) == 0
     last = torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)
     assert last["epoch"] == 2 and last["global_step"] == step2 * 3 // 2
-    first = (out / "logs" / "metrics.0.csv").read_text().splitlines()  # the first run's log rows are kept
-    assert {r.split(",")[0] for r in first[1:]} == {"0", "1"}
+    rows = list(csv.DictReader(open(out / "logs" / "metrics.csv")))  # the first run's rows are kept
+    assert {int(r["epoch"]) for r in rows} == {0, 1, 2} and not list((out / "logs").glob("metrics.*.csv"))
     # errors are reported, not raised
     assert train_cli.main(["--config", "configs/train/gqcnn_tiny.yaml", f"data.root={tmp_path / 'none'}",
                            f"out={tmp_path / 'x'}"]) == 2

@@ -8,17 +8,18 @@ import numpy as np
 import pytest
 import trimesh
 
+from dataset_gen.camera import back_project, depth_to_points
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.render import CameraConfig, render_depth, sphere_view
+from dataset_gen.observe.views import PlanarGrasps
 from models.planning.image_sampler import (
-    ImageGrasps,
     ImageSamplerConfig,
     Plane,
     fingertip_depth_cap,
     fit_table_plane,
     jaw_check,
     plane_heights,
-    sample_antipodal_grasps,
+    sample_image_antipodal_grasps,
     segment_object,
     wrap_angle,
 )
@@ -95,7 +96,7 @@ def test_antipodal_pair_across_the_box(rng, gripper, yaw):
     depth, K, seg, T_world_cam, T_world_box = box_scene(yaw=yaw, elevation=math.radians(5), azimuth=1.0)
     cfg = ImageSamplerConfig(friction=0.3)
     seg_out = segment_object(depth, K, rng)
-    g = sample_antipodal_grasps(depth, K, seg_out.mask, gripper, rng, cfg, plane=seg_out.plane)
+    g = sample_image_antipodal_grasps(depth, K, seg_out.mask, gripper, rng, cfg, plane=seg_out.plane)
     assert len(g) >= 20
     expected = image_angle(T_world_box[:3, 0], T_world_cam)  # box x axis = the 3 cm side
     assert np.median(angle_diff(g.angle, expected)) < math.radians(4)
@@ -120,7 +121,7 @@ def test_jaw_check_width_and_collisions(gripper):
     u0, v0 = uu.mean(), vv.mean()
     span_u = (uu.max() - uu.min() + 1) * 0.56 / K[0, 0]
     short = 0.0 if span_u < 0.06 else math.pi / 2  # image direction of the 3 cm side
-    g = ImageGrasps(u=np.array([u0, u0, u0]), v=np.array([v0, v0, v0]),
+    g = PlanarGrasps(u=np.array([u0, u0, u0]), v=np.array([v0, v0, v0]),
                     angle=np.array([short, short + math.pi / 2, short]), depth=np.array([0.575, 0.575, 0.5]),
                     width=np.full(3, np.nan))
     width, ok = jaw_check(depth, K, g, gripper)
@@ -142,7 +143,7 @@ def test_jaw_check_palm_collision(gripper, post_y, feasible):
     K = cfg.K
     centre = K @ (T_world_cam[:3, :3].T @ (np.array([0, 0, 0.01]) - T_world_cam[:3, 3]))
     angle = image_angle([1.0, 0, 0], T_world_cam)  # across the bar's 3 cm side
-    g = ImageGrasps(u=np.array([centre[0] / centre[2]]), v=np.array([centre[1] / centre[2]]),
+    g = PlanarGrasps(u=np.array([centre[0] / centre[2]]), v=np.array([centre[1] / centre[2]]),
                     angle=np.array([angle]), depth=np.array([0.6 - 0.012]), width=np.array([np.nan]))
     _, ok = jaw_check(depth, K, g, gripper)
     assert ok[0] == feasible
@@ -159,4 +160,25 @@ def test_no_pairs_on_a_box_wider_than_the_gripper(rng):
     gripper = GripperSpec(max_opening=0.02)
     depth, K, _, _, _ = box_scene(size=(0.05, 0.07, 0.04))
     seg = segment_object(depth, K, rng)
-    assert len(sample_antipodal_grasps(depth, K, seg.mask, gripper, rng, plane=seg.plane)) == 0
+    assert len(sample_image_antipodal_grasps(depth, K, seg.mask, gripper, rng, plane=seg.plane)) == 0
+
+
+def test_skewed_intrinsics_use_the_one_back_projection():
+    """With a skew term the sampler's plane heights and fingertip rays agree with dataset_gen.camera's points."""
+    rng = np.random.default_rng(5)
+    depth = rng.uniform(0.5, 0.7, (24, 32)).astype(np.float32)
+    K = np.array([[300.0, 12.0, 15.5], [0.0, 310.0, 11.5], [0.0, 0.0, 1.0]])
+    plane = Plane(normal=np.array([0.1, -0.2, -1.0]) / np.linalg.norm([0.1, -0.2, -1.0]), offset=0.6,
+                  inlier_fraction=1.0)
+    heights = plane_heights(depth, K, plane)
+    points = depth_to_points(depth, K).astype(np.float64)  # row-major: every pixel, all valid
+    np.testing.assert_allclose(heights.reshape(-1), plane.height(points), atol=2e-6)
+    # the fingertip cap moves the grasp centre along the pixel's skewed ray (x/z, y/z, 1) of dataset_gen.camera
+    gripper, cfg = GripperSpec(), ImageSamplerConfig()
+    centre, angle = np.array([[20.0, 5.0]]), np.array([0.3])
+    ray = np.array([*back_project(20.0, 5.0, K), 1.0])
+    axis = np.array([math.cos(0.3), math.sin(0.3), 0.0])
+    n = plane.normal
+    rest = plane.offset - abs(axis @ n) * gripper.max_opening / 2 + gripper.tip_z * n[2] - cfg.table_clearance
+    cap = fingertip_depth_cap(centre, angle, K, plane, gripper, cfg)
+    assert cap[0] == pytest.approx(rest / -(ray @ n), rel=1e-12)

@@ -14,6 +14,7 @@ from dataset_gen.observe.views import crop_grasps, planar_grasp_pose
 from models.planning.cem import CEMConfig, cem_maximize, fit_gmm, sample_gmm
 from models.planning.image_sampler import ImageSamplerConfig, Plane
 from models.planning.planner import (
+    CropSpec,
     GraspPlanner,
     PlannerConfig,
     PlanningError,
@@ -24,10 +25,14 @@ from models.planning.planner import (
     select_top_k,
 )
 from tests.models.planning.test_image_sampler import angle_diff, box_scene, image_angle
+from tests.models.synth_image import SYNTH_DATASET_INFO, gqcnn_rebuild
 
 
 def _save_module_checkpoint(module, path) -> None:
-    """What Lightning writes: the module's state_dict plus the graspq metadata of its on_save_checkpoint."""
+    """What Lightning writes: the module's state_dict plus the graspq metadata of its on_save_checkpoint (a cloud
+    module not trained on a dataset records a synthetic one)."""
+    if getattr(module, "dataset_info", "n/a") is None:
+        module.dataset_info = SYNTH_DATASET_INFO
     ckpt = {"state_dict": module.state_dict()}
     module.on_save_checkpoint(ckpt)
     torch.save(ckpt, path)
@@ -42,7 +47,8 @@ def write_gqcnn_checkpoint(path, seed: int = 0):
     torch.manual_seed(seed)
     model = GQCNN(dataclasses.replace(GQCNNConfig(), image_fc=32, merge_fc=32))
     model.set_stats({"crop_mean": 0.0, "crop_std": 0.01, "depth_mean": 0.6, "depth_std": 0.05, "n_crops": 1})
-    _save_module_checkpoint(GQCNNLitModule(model, config=to_dict(Config(model=model.cfg))), path)
+    _save_module_checkpoint(GQCNNLitModule(model, rebuild=gqcnn_rebuild(), config=to_dict(Config(model=model.cfg))),
+                            path)
     return model.eval()
 
 
@@ -227,7 +233,7 @@ def _bad_inputs(depth, K, seg):
     K_nan[0, 0] = np.nan
     return {
         "list": (depth.tolist(), K, None),
-        "3d": (depth[..., None], K, None),
+        "3d": (np.stack([depth, depth], axis=-1), K, None),
         "int_mm": ((depth * 1000).astype(np.uint16), K, None),
         "tiny": (depth[:4, :4], K, None),
         "all_nan": (nan_img, K, None),
@@ -253,6 +259,17 @@ def test_bad_input_raises_planning_error(scene, case):
     with pytest.raises(PlanningError) as exc:
         GraspPlanner.random().plan(d, k, mask=m)
     assert isinstance(exc.value, ValueError) and "\n" not in str(exc.value)
+
+
+def test_singleton_channel_accepted_and_stated_size_checked(scene):
+    """(H, W, 1) depth and mask plan exactly like (H, W); intrinsics stated for another size are refused."""
+    depth, K, seg, _, _ = scene
+    planner = GraspPlanner.random()
+    a = planner.plan(depth, K, mask=seg == 2)
+    b = planner.plan(depth[..., None], K, mask=(seg == 2)[..., None], image_size=depth.shape)
+    assert np.array_equal(a.pose, b.pose) and np.array_equal(a.u, b.u)
+    with pytest.raises(PlanningError, match=r"K: the intrinsics are for a 100 x 50 image but the depth is"):
+        planner.plan(depth, K, image_size=(50, 100))
 
 
 def test_bad_top_k(scene):
@@ -291,6 +308,65 @@ def test_bad_checkpoints_raise_planning_error(tmp_path):
     for (a, b), msg in cases.items():
         with pytest.raises(PlanningError, match=msg):
             GraspPlanner.from_checkpoint(a, b)
+
+
+def test_old_checkpoint_without_rebuild_metadata_is_refused(tmp_path):
+    """A checkpoint without gripper / inputs metadata is refused (never a silent 96 px crop and default gripper)."""
+    write_gqcnn_checkpoint(tmp_path / "g.ckpt")
+    ckpt = torch.load(tmp_path / "g.ckpt", weights_only=True)
+    for key in ("inputs", "gripper"):
+        old = {**ckpt, "graspq": {k: v for k, v in ckpt["graspq"].items() if k != key}}
+        torch.save(old, tmp_path / f"old_{key}.ckpt")
+        with pytest.raises(PlanningError, match=f"lacks {key} metadata .*retrain it with train.py"):
+            GraspPlanner.from_checkpoint(tmp_path / f"old_{key}.ckpt")
+
+
+def test_planner_takes_crop_and_gripper_from_the_checkpoint_alone(tmp_path):
+    """Crop window, inpainting and gripper come from the checkpoint metadata; no dataset folder is read."""
+    from dataset_gen.config import to_dict
+    from dataset_gen.gripper import GripperSpec
+
+    write_gqcnn_checkpoint(tmp_path / "g.ckpt")
+    ckpt = torch.load(tmp_path / "g.ckpt", weights_only=True)
+    narrow = GripperSpec(name="narrow", max_opening=0.05)
+    meta = {**ckpt["graspq"], "gripper": to_dict(narrow), "inputs": {"crop_size": 64, "out_size": 32, "inpaint": True},
+            "dataset": {"root": str(tmp_path / "moved_away"), "name": "gone", "config_hash": "x"}}
+    torch.save({**ckpt, "graspq": meta}, tmp_path / "custom.ckpt")
+    planner = GraspPlanner.from_checkpoint(tmp_path / "custom.ckpt")
+    assert planner.crop == CropSpec(crop_size=64, out_size=32, inpaint=True)
+    assert planner.gripper == narrow
+    meta["inputs"] = {"crop_size": 64, "out_size": 48, "inpaint": True}
+    torch.save({**ckpt, "graspq": meta}, tmp_path / "wrong_out.ckpt")
+    with pytest.raises(PlanningError, match="out_size 48 differs from the model's im_size 32"):
+        GraspPlanner.from_checkpoint(tmp_path / "wrong_out.ckpt")
+
+
+class _RunsCode:
+    """Pickles to ``os.system("touch <path>")``: loading it with pickle would run the command."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.path}",))
+
+
+def write_malicious_checkpoint(path, marker):
+    torch.save({"graspq": {"kind": "gqcnn"}, "x": _RunsCode(marker)}, path)
+
+
+def test_malicious_checkpoint_runs_nothing(tmp_path):
+    from models.checkpoint import CheckpointError, read_checkpoint
+
+    write_malicious_checkpoint(tmp_path / "evil.ckpt", tmp_path / "x")
+    with pytest.raises(CheckpointError, match="refused: the file holds Python objects") as info:
+        read_checkpoint(tmp_path / "evil.ckpt")
+    assert len(str(info.value).splitlines()) == 1
+    with pytest.raises(PlanningError, match="refused"):
+        GraspPlanner.from_checkpoint(tmp_path / "evil.ckpt")
+    assert not (tmp_path / "x").exists()
 
 
 # ------------------------------------------------------------------------------------------------ 6-DoF helpers

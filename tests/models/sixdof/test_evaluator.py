@@ -17,6 +17,7 @@ from models.sixdof.data import (
 from models.sixdof.evaluator import EvaluatorModelConfig, GraspEvaluator, gripper_points, load_evaluator
 from models.sixdof.pointnet import PointNetConfig
 from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
+from tests.models.synth_image import SYNTH_DATASET_INFO
 
 TINY = EvaluatorModelConfig(backbone=PointNetConfig(npoints=(32, 8), radii=(0.02, 0.04), nsamples=(8, 8),
                                                     mlps=((16, 32), (32, 64))), global_mlp=(64, 64), head=(32,))
@@ -80,6 +81,7 @@ def test_checkpoint_round_trip(tmp_path):
 
     torch.manual_seed(4)
     module = EvaluatorModule(Config(model=TINY), TINY)
+    module.dataset_info = SYNTH_DATASET_INFO
     ckpt = {"state_dict": module.state_dict()}
     module.on_save_checkpoint(ckpt)
     torch.save(ckpt, tmp_path / "ev.ckpt")

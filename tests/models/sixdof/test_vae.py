@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 from dataset_gen.config import from_dict, to_dict
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.job.storage import open_dataset
-from models.common import CheckpointError
+from models.checkpoint import CheckpointError
 from models.sixdof.data import CloudDataConfig, VAEGraspDataset, load_views
 from models.sixdof.losses import grasp_control_point_l1, kl_divergence
 from models.sixdof.pointnet import PointNetConfig
@@ -20,6 +20,7 @@ from models.sixdof.vae import (
     rot6d_to_matrix,
 )
 from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
+from tests.models.synth_image import SYNTH_DATASET_INFO
 
 TINY = VAEModelConfig(backbone=PointNetConfig(npoints=(32, 8), radii=(0.02, 0.04), nsamples=(8, 8),
                                               mlps=((16, 32), (32, 64))), global_mlp=(64, 64), head=(64,))
@@ -98,6 +99,7 @@ def test_checkpoint_round_trip_gives_identical_outputs(tmp_path):
     torch.manual_seed(3)
     cfg = Config(model=TINY)
     module = VAEModule(cfg, TINY)
+    module.dataset_info = SYNTH_DATASET_INFO
     ckpt = {"state_dict": module.state_dict()}
     module.on_save_checkpoint(ckpt)
     path = tmp_path / "vae.ckpt"
