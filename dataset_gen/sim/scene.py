@@ -157,12 +157,9 @@ class ClutterScene:
         self.physics = replace(physics or PhysicsConfig(), mode="table", reset="reuse", rebuild_every=0)
         self.cfg = cfg or SceneConfig()
         self.world = PhysicsWorld(self.physics, gripper)
-        self.world.hand.reset(_lifted(50.0), self.world.gripper.max_opening)  # parked far above
         self._bodies: dict[int, tuple[int, np.ndarray, GraspableObject]] = {}  # uid -> (body, T_obj_base, obj)
         self._walls: list[int] = []
-        c = self.world.client
-        c.setGravity(0.0, 0.0, -self.physics.gravity)
-        c.setPhysicsEngineParameter(fixedTimeStep=self.physics.time_step)
+        self.clear()
 
     # --- lifecycle -----------------------------------------------------------------------------
     def close(self) -> None:
@@ -194,12 +191,15 @@ class ClutterScene:
         return [SceneObject(u, self._bodies[u][2], self._pose(u)) for u in self.uids]
 
     def clear(self) -> None:
-        """Remove every object and wall."""
-        c = self.world.client
-        for body, _, _ in self._bodies.values():
-            c.removeBody(body)
+        """Remove every object and wall: the client is reset and rebuilt, so what happens next does not depend
+        on what ran before (bodies and collision shapes are created in the same order every time)."""
+        self.world._build_static()
         self._bodies.clear()
-        self._remove_walls()
+        self._walls = []
+        c = self.world.client
+        c.setGravity(0.0, 0.0, -self.physics.gravity)
+        c.setPhysicsEngineParameter(fixedTimeStep=self.physics.time_step)
+        self.world.hand.reset(_lifted(50.0), self.world.gripper.max_opening)  # parked far above
 
     def _spawn(self, uid: int, obj: GraspableObject, T_world_obj: np.ndarray) -> int:
         body, T_obj_base = self.world.spawn_object(obj, T_world_obj, self.physics.mu, replace=False)

@@ -467,14 +467,21 @@ class _ObjectPool:
 
 def run_benchmark(cfg: Config, policies: dict[str, Policy],
                   progress: Callable[[int], None] | None = None) -> list[RoundRow]:
-    """Every round for every policy (round-major: each round's scene is built once and replayed per policy)."""
+    """Every round for every policy (round-major: each round's scene is built once and replayed per policy).
+
+    The trial world is rebuilt for every grasp (``physics.reset = "rebuild"``) and the scene client for every round
+    and replay, so no outcome depends on what ran before it.
+    """
+    from dataclasses import replace
+
     from dataset_gen.sim.scene import ClutterScene
     from dataset_gen.sim.world import PhysicsWorld
 
     pool = _ObjectPool(cfg)
     rows: list[RoundRow] = []
     points: dict[str, np.ndarray] = {}
-    with ClutterScene(cfg.physics, cfg.gripper, cfg.layout) as scene, PhysicsWorld(cfg.physics, cfg.gripper) as world:
+    physics = replace(cfg.physics, reset="rebuild")
+    with ClutterScene(physics, cfg.gripper, cfg.layout) as scene, PhysicsWorld(physics, cfg.gripper) as world:
         for r in range(cfg.rounds):
             rng = np.random.default_rng([cfg.seed, r])
             objects = pool.draw(rng)
