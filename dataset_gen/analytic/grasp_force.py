@@ -2,22 +2,25 @@
 
 Pipeline stage 2 (analytic labels), beside :mod:`dataset_gen.analytic.quality`: contacts in the object frame,
 an external wrench (e.g. the object's weight, :func:`gravity_wrench`) -> the optimal contact forces. Exact
-Coulomb cones by a small log-barrier second-order-cone solver (``_socp_solve``), polyhedral cones by an LP.
+Coulomb cones are a second-order-cone program solved by Clarabel (:func:`capacity_scale`, which also serves
+the pad-patch label of :mod:`dataset_gen.analytic.gfo`); polyhedral cones are an LP (HiGHS).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from typing import Any
 
+import clarabel
 import numpy as np
+from scipy import sparse
 from scipy.optimize import linprog
 
 from dataset_gen.analytic.wrench import (
     ContactType,
     GraspQualityError,
     reference_directions,
+    tangent_basis,
     torsion_coefficient,
     validate_center,
     validate_contacts,
@@ -73,161 +76,105 @@ def gravity_wrench(mass: float, direction: Any = (0.0, 0.0, -1.0), g: float = 9.
     return np.concatenate((force, np.cross(at - c, force)))
 
 
-@dataclasses.dataclass(frozen=True)
-class _ConeProgram:
-    """minimise ``cost . y`` s.t. ``soc_a @ y + soc_b`` in the 3-D Lorentz cone, ``lin_a @ y + lin_b > 0``."""
+def capacity_scale(points: np.ndarray, normals: np.ndarray, group: np.ndarray, limit: np.ndarray,
+                   loads: np.ndarray, center: np.ndarray, friction: float, gamma: float | None, *,
+                   cap: float = 1e3) -> tuple[float, np.ndarray, np.ndarray]:
+    """Largest scale s <= cap such that contact forces resist ``s * loads[l]`` for every load (exact cones).
 
-    cost: np.ndarray  # (r,)
-    soc_a: np.ndarray  # (S, 3, r)
-    soc_b: np.ndarray  # (S, 3)
-    lin_a: np.ndarray  # (L, r)
-    lin_b: np.ndarray  # (L,)
+    Solves with Clarabel the second-order-cone program ``max s  s.t.  for each load l:
+    sum_q [f_lq; (p_q - center) x f_lq + tau_lq d_q] + s w_l = 0,  |f_t| <= mu f_n,  |tau_lq| <= gamma f_n,
+    sum_{q in group g} f_n,lq <= limit_g``, each load with its own contact forces (the loads act at
+    different times). ``s = 0`` is always feasible, so there is no infeasible case: a grasp that cannot
+    resist a load at all gets 0. Torque rows are scaled by the largest lever arm for conditioning.
 
-    @property
-    def degree(self) -> int:
-        """Barrier parameter nu (2 per Lorentz cone, 1 per half-space): the duality gap is nu / T."""
-        return 2 * self.soc_b.shape[0] + self.lin_b.shape[0]
+    Args:
+        points: (Q, 3) contact points, m. normals: (Q, 3) OUTWARD unit normals (force along -n).
+        group: (Q,) int group of each contact (a finger pad); limit: (G,) bound on each group's total
+            normal force, N.
+        loads: (L, 6) external wrenches on the object ``[force N, torque N m about center]``.
+        center: (3,) torque reference. friction: Coulomb mu >= 0.
+        gamma: soft-finger torsion coefficient (m) of every contact, or None for hard contacts.
+        cap: upper bound of s.
 
-    def value(self, y: np.ndarray) -> float | None:
-        """The barrier ``-sum log(z0^2 - |z12|^2) - sum log(l)`` at y, or None outside the domain."""
-        z = self.soc_a @ y + self.soc_b
-        lin = self.lin_a @ y + self.lin_b
-        rad = np.sqrt(z[:, 1] ** 2 + z[:, 2] ** 2)
-        if (z[:, 0] - rad <= 0.0).any() or (lin <= 0.0).any():
-            return None
-        return -float(np.sum(np.log((z[:, 0] - rad) * (z[:, 0] + rad)))) - float(np.sum(np.log(lin)))
-
-    def barrier(self, y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """``(phi, grad, hess)`` of the barrier at a strictly feasible y."""
-        z = self.soc_a @ y + self.soc_b
-        lin = self.lin_a @ y + self.lin_b
-        rad = np.sqrt(z[:, 1] ** 2 + z[:, 2] ** 2)
-        gap = (z[:, 0] - rad) * (z[:, 0] + rad)
-        phi = -float(np.sum(np.log(gap))) - float(np.sum(np.log(lin)))
-        jz = z * _LORENTZ
-        grad = np.einsum("sai,sa->i", self.soc_a, -2.0 * jz / gap[:, None]) - self.lin_a.T @ (1.0 / lin)
-        hz = (-2.0 * np.diag(_LORENTZ)[None] / gap[:, None, None]
-              + 4.0 * jz[:, :, None] * jz[:, None, :] / (gap ** 2)[:, None, None])
-        r = y.size
-        hess = self.soc_a.reshape(-1, r).T @ np.matmul(hz, self.soc_a).reshape(-1, r)
-        scaled = self.lin_a / lin[:, None]
-        hess += scaled.T @ scaled
-        return phi, grad, hess
-
-    def max_step(self, y: np.ndarray, step: np.ndarray) -> float:
-        """Largest alpha with ``y + alpha step`` still strictly inside every cone and half-space (or inf)."""
-        limit = np.inf
-        lin, dlin = self.lin_a @ y + self.lin_b, self.lin_a @ step
-        shrinking = dlin < 0.0
-        if shrinking.any():
-            limit = float(np.min(-lin[shrinking] / dlin[shrinking]))
-        z, dz = self.soc_a @ y + self.soc_b, self.soc_a @ step
-        # (z0 + a dz0)^2 - |z12 + a dz12|^2 = qa a^2 + 2 qb a + qc, qc > 0: first positive root.
-        qa = dz[:, 0] ** 2 - dz[:, 1] ** 2 - dz[:, 2] ** 2
-        qb = z[:, 0] * dz[:, 0] - z[:, 1] * dz[:, 1] - z[:, 2] * dz[:, 2]
-        qc = z[:, 0] ** 2 - z[:, 1] ** 2 - z[:, 2] ** 2
-        disc = qb**2 - qa * qc
-        with np.errstate(divide="ignore", invalid="ignore"):
-            root = np.sqrt(np.maximum(disc, 0.0))
-            # Stable roots of qa a^2 + 2 qb a + qc: qc / (-qb -+ root) form avoids cancellation.
-            cands = np.stack((qc / (-qb - root), qc / (-qb + root)), axis=1)
-        cands = np.where((cands > 0.0) & (disc >= 0.0)[:, None], cands, np.inf)
-        return min(limit, float(np.min(cands))) if cands.size else limit
-
-
-_LORENTZ = np.array([1.0, -1.0, -1.0])
-
-
-def _centre(prog: _ConeProgram, y: np.ndarray, weight: float, stop: Callable[[np.ndarray], bool] | None,
-            max_iter: int = 50) -> np.ndarray:
-    """Newton's method with backtracking on ``weight * cost . y + barrier(y)`` from a strictly feasible y.
-
-    The Newton system is solved after symmetric diagonal (Jacobi) scaling and the line search starts at
-    0.99 of the largest step that stays inside the cones. Centring ends when the Newton decrement is below
-    1e-7 (the objective is then within ~1e-7 / weight of the centre) or when, close to the centre
-    (decrement < 1e-4), the line search needs many halvings: roundoff then hides the decrease.
+    Returns:
+        ``(s, forces (L, Q, 3) N, torsion (L, Q) N m)`` at ``s`` (forces resisting ``s * loads``).
     """
-    for _ in range(max_iter):
-        phi, grad, hess = prog.barrier(y)
-        grad = weight * prog.cost + grad
-        diag = 1.0 / np.sqrt(np.maximum(np.diag(hess), 1e-300))
-        scaled = hess * diag[:, None] * diag[None, :]
-        try:
-            step = -diag * np.linalg.solve(scaled, diag * grad)
-        except np.linalg.LinAlgError:
-            step = -diag * np.linalg.lstsq(scaled, diag * grad, rcond=None)[0]
-        decrement = -float(grad @ step)
-        if not decrement > 1e-7:
-            break
-        slope = weight * float(prog.cost @ step)
-        size = min(1.0, 0.99 * prog.max_step(y, step))
-        for _halving in range(30):
-            trial = y + size * step
-            got = prog.value(trial)
-            # Change of the objective computed as a difference (no cancellation in weight * cost . y).
-            if got is not None and size * slope + (got - phi) <= -0.25 * size * decrement:
-                break
-            size *= 0.5
-        else:
-            break
-        y = trial
-        if (size < 1e-3 and decrement < 1e-4) or (stop is not None and stop(y)):
-            break
-    return y
+    q_n, n_l = points.shape[0], loads.shape[0]
+    soft = gamma is not None
+    nv = 4 if soft else 3
+    t1, t2 = tangent_basis(normals)
+    d = -normals
+    rel = points - center
+    length = max(float(np.max(np.linalg.norm(rel, axis=1), initial=0.0)), 1e-9)
+    dirs = np.stack((t1, t2, d), axis=1)  # (Q, 3, 3) columns a, b, c of each contact
+    g = np.zeros((q_n, nv, 6))
+    g[:, :3, :3] = dirs
+    g[:, :3, 3:] = np.cross(rel[:, None, :], dirs) / length
+    if soft:
+        g[:, 3, 3:] = d / length
+    ql = np.arange(q_n * n_l)
+    qq, ll = ql // n_l, ql % n_l
+    col = 1 + ql * nv  # column of a_lq; variable 0 is s
+    ones = np.ones(q_n * n_l)
+    rows, cols, vals = [], [], []
+
+    def put(r, c, v):
+        rows.append(np.ravel(r))
+        cols.append(np.ravel(c))
+        vals.append(np.ravel(v))
+
+    # Equilibrium (zero cone): 6 rows per load.
+    put(np.broadcast_to((ll * 6)[:, None, None] + np.arange(6), (q_n * n_l, nv, 6)),
+        np.broadcast_to(col[:, None, None] + np.arange(nv)[None, :, None], (q_n * n_l, nv, 6)), g[qq])
+    w = np.array(loads, dtype=np.float64)
+    w[:, 3:] /= length
+    put(np.arange(6 * n_l), np.zeros(6 * n_l, dtype=np.int64), w)
+    r = 6 * n_l
+    rhs = [np.zeros(r)]
+    if soft:  # gamma c -+ tau >= 0
+        for sign in (1.0, -1.0):
+            put(np.stack((r + ql, r + ql)), np.stack((col + 2, col + 3)), np.stack((-gamma * ones, -sign * ones)))
+            r += q_n * n_l
+        rhs.append(np.zeros(2 * q_n * n_l))
+    n_g = limit.shape[0]  # group totals: limit_g - sum c >= 0
+    put(r + ll * n_g + group[qq], col + 2, ones)
+    rhs.append(np.tile(limit, n_l))
+    r += n_g * n_l
+    put([r, r + 1], [0, 0], [-1.0, 1.0])  # 0 <= s <= cap
+    rhs.append(np.array([0.0, cap]))
+    r += 2
+    n_nonneg = r - 6 * n_l
+    base = r + 3 * ql  # Lorentz cones (mu c, a, b)
+    put(np.stack((base, base + 1, base + 2)), np.stack((col + 2, col, col + 1)),
+        np.stack((-friction * ones, -ones, -ones)))
+    rhs.append(np.zeros(3 * q_n * n_l))
+    r += 3 * q_n * n_l
+    nvar = 1 + q_n * n_l * nv
+    a_mat = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                              shape=(r, nvar))
+    cost = np.zeros(nvar)
+    cost[0] = -1.0
+    cones = [clarabel.ZeroConeT(6 * n_l), clarabel.NonnegativeConeT(n_nonneg)]
+    cones += [clarabel.SecondOrderConeT(3)] * (q_n * n_l)
+    solver = clarabel.DefaultSolver(sparse.csc_matrix((nvar, nvar)), cost, a_mat, np.concatenate(rhs), cones,
+                                    _CLARABEL_SETTINGS)
+    sol = solver.solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):  # pragma: no cover - s = 0 is always feasible
+        raise GraspQualityError(f"grasp-force optimisation: the conic solver failed ({sol.status})")
+    x = np.asarray(sol.x)
+    v = x[1:].reshape(n_l, q_n, nv)
+    forces = np.einsum("lqk,qki->lqi", v[..., :3], dirs)
+    torsion = v[..., 3] if soft else np.zeros((n_l, q_n))
+    return float(np.clip(x[0], 0.0, cap)), forces, torsion
 
 
-def _socp_solve(prog: _ConeProgram, y: np.ndarray, *, gap_tol: float = 1e-9,
-                stop: Callable[[np.ndarray], bool] | None = None,
-                lower_bound_above: float | None = None) -> np.ndarray:
-    """Barrier method (Boyd & Vandenberghe 11.3) from a strictly feasible ``y``.
-
-    Stops when the duality gap ``nu / T <= gap_tol * max(1, |cost . y|)``, when ``stop(y)`` holds (checked
-    after every Newton step) or when the certified lower bound ``cost . y - nu / T`` of the optimum exceeds
-    ``lower_bound_above``.
-    """
-    weight = 1.0
-    while True:
-        y = _centre(prog, y, weight, stop)
-        value = float(prog.cost @ y)
-        gap = prog.degree / weight
-        if (stop is not None and stop(y)) or gap <= gap_tol * max(1.0, abs(value)):
-            return y
-        if lower_bound_above is not None and value - gap > lower_bound_above:
-            return y
-        weight *= 50.0
+def _clarabel_settings() -> Any:
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    return settings
 
 
-def _socp_strictly_feasible(prog: _ConeProgram, y: np.ndarray, keep_a: np.ndarray,
-                            keep_b: np.ndarray) -> np.ndarray | None:
-    """Phase I: a y strictly inside all cones of ``prog``, or None.
-
-    Minimises s over the constraints relaxed by s (``s`` added to each cone's axis and each half-space),
-    with ``s > -1`` and the half-spaces ``keep_a @ y + keep_b > 0`` kept unrelaxed (they bound the forces,
-    so the phase-I problem has a minimiser), and stops as soon as ``s < 0``.
-    """
-    z = prog.soc_a @ y + prog.soc_b
-    lin = prog.lin_a @ y + prog.lin_b
-    violation = np.concatenate((np.hypot(z[:, 1], z[:, 2]) - z[:, 0], -lin, [-1.0]))
-    if np.max(violation) < 0.0:
-        return y
-    if np.any(keep_a @ y + keep_b <= 0.0):
-        return None
-    r = y.size
-    soc_s = np.zeros((prog.soc_b.shape[0], 3, 1))
-    soc_s[:, 0, 0] = 1.0
-    floor = np.zeros((1, r + 1))
-    floor[0, -1] = 1.0
-    relaxed = _ConeProgram(
-        cost=np.concatenate((np.zeros(r), [1.0])),
-        soc_a=np.concatenate((prog.soc_a, soc_s), axis=2),
-        soc_b=prog.soc_b,
-        lin_a=np.vstack((np.hstack((prog.lin_a, np.ones((prog.lin_b.size, 1)))), floor,
-                         np.hstack((keep_a, np.zeros((keep_b.size, 1)))))),
-        lin_b=np.concatenate((prog.lin_b, [1.0], keep_b)),
-    )
-    start = np.concatenate((y, [np.max(violation) + 1.0]))
-    found = _socp_solve(relaxed, start, gap_tol=1e-10, stop=lambda x: x[-1] < -1e-6, lower_bound_above=0.0)
-    return found[:r] if found[-1] < 0.0 else None
+_CLARABEL_SETTINGS = _clarabel_settings()
 
 
 def _grasp_frames(points: np.ndarray, normals: np.ndarray, center: np.ndarray):
@@ -237,68 +184,18 @@ def _grasp_frames(points: np.ndarray, normals: np.ndarray, center: np.ndarray):
     return t1, t2, d
 
 
-def _gfo_exact(rel: np.ndarray, t1, t2, d, mu: float, gam: float, target: np.ndarray):
-    """Exact cones (SOCP): returns (forces (k, 3), torsion (k,)) in scaled units, or None if infeasible.
+def _gfo_exact(rel: np.ndarray, normals: np.ndarray, mu: float, gam: float, target: np.ndarray):
+    """Exact cones (Clarabel SOCP) on a normalised problem: (forces (k, 3), torsion (k,)), or None if infeasible.
 
-    Variables per contact: ``v_i = (a, b, c[, tau])``, the force ``a t1 + b t2 + c d`` in the contact frame
-    and the torsion about d. The 6 equalities ``G v = target`` are eliminated (``v = v0 + Z y`` with Z a
-    null-space basis; no solution means infeasible), phase I finds a y strictly inside the cones, and the
-    barrier method minimises t over ``(y, t)`` with ``t > c_i``.
+    The smallest largest normal force t for ``target`` is ``1 / s`` with s the largest scale of ``target``
+    that normal forces <= 1 resist (:func:`capacity_scale`, one group per contact).
     """
     k = rel.shape[0]
-    soft = gam > 0.0
-    per = 4 if soft else 3
-    frame = np.stack((t1, t2, d), axis=-1)  # (k, 3, 3): columns t1, t2, d
-    g = np.zeros((6, per * k))
-    for i in range(k):
-        g[:3, per * i:per * i + 3] = frame[i]
-        g[3:, per * i:per * i + 3] = np.cross(rel[i], frame[i].T).T
-        if soft:
-            g[3:, per * i + 3] = d[i]
-    v0 = np.linalg.lstsq(g, target, rcond=None)[0]
-    if np.linalg.norm(g @ v0 - target) > 1e-9 * max(1.0, float(np.linalg.norm(target))):
+    s, forces, torsion = capacity_scale(rel, normals, np.arange(k), np.ones(k), -target[None], np.zeros(3), mu,
+                                        gam if gam > 0.0 else None, cap=_GFO_FORCE_BOUND)
+    if not s > 1.0 / _GFO_FORCE_BOUND:
         return None
-    _, s, vt = np.linalg.svd(g)
-    rank = int(np.sum(s > 1e-12 * s[0]))
-    null = vt[rank:].T  # (q, r)
-    ia, ib, ic = (np.arange(k) * per + j for j in range(3))
-    # Lorentz cones (mu c_i, a_i, b_i) and, for soft fingers, gamma c_i -+ tau_i > 0, as affine maps of y.
-    soc_a = np.stack((mu * null[ic], null[ia], null[ib]), axis=1)
-    soc_b = np.stack((mu * v0[ic], v0[ia], v0[ib]), axis=1)
-    lin_a = np.zeros((0, null.shape[1]))
-    lin_b = np.zeros(0)
-    if soft:
-        it = np.arange(k) * per + 3
-        lin_a = np.concatenate((gam * null[ic] - null[it], gam * null[ic] + null[it]))
-        lin_b = np.concatenate((gam * v0[ic] - v0[it], gam * v0[ic] + v0[it]))
-    cones = _ConeProgram(np.zeros(null.shape[1]), soc_a, soc_b, lin_a, lin_b)
-    if null.shape[1] == 0:
-        z = soc_b
-        ok = np.all(np.hypot(z[:, 1], z[:, 2]) <= z[:, 0] + 1e-9) and np.all(lin_b >= -1e-9)
-        y = np.zeros(0) if ok else None
-    else:
-        # Phase I keeps every normal force below _GFO_FORCE_BOUND times the external wrench.
-        y = _socp_strictly_feasible(cones, np.zeros(null.shape[1]), -null[ic], _GFO_FORCE_BOUND - v0[ic])
-    if y is None:
-        return None
-    if null.shape[1]:
-        c = v0[ic] + null[ic] @ y
-        r = y.size
-        # Phase II: variables (y, t); minimise t subject to the cones and t - c_i > 0.
-        prog = _ConeProgram(
-            cost=np.concatenate((np.zeros(r), [1.0])),
-            soc_a=np.concatenate((soc_a, np.zeros((k, 3, 1))), axis=2),
-            soc_b=soc_b,
-            lin_a=np.vstack((np.hstack((lin_a, np.zeros((lin_a.shape[0], 1)))),
-                             np.hstack((-null[ic], np.ones((k, 1)))))),
-            lin_b=np.concatenate((lin_b, -v0[ic])),
-        )
-        start = np.concatenate((y, [np.max(c) + 1.0]))
-        y = _socp_solve(prog, start)[:r]
-    v = v0 + null @ y
-    forces = np.einsum("kij,kj->ki", frame, np.stack((v[ia], v[ib], v[ic]), axis=1))
-    torsion = v[np.arange(k) * per + 3] if soft else np.zeros(k)
-    return forces, torsion
+    return forces[0] / s, torsion[0] / s
 
 
 def _gfo_polyhedral(rel: np.ndarray, t1, t2, d, mu: float, gam: float, target: np.ndarray, m: int):
@@ -387,7 +284,7 @@ def min_max_contact_force(points: Any, normals: Any, friction: float, external_w
     gam = float(torsion_coefficient(mu, r)) / length if soft_fingers else 0.0
     t1, t2, d = _grasp_frames(p, n, c)
     if exact_cones and mu > 0.0:
-        sol = _gfo_exact(rel / length, t1, t2, d, mu, gam, target)
+        sol = _gfo_exact(rel / length, n, mu, gam, target)
     else:
         sol = _gfo_polyhedral(rel / length, t1, t2, d, mu, gam, target, m)
     if sol is None:
