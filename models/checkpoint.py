@@ -28,6 +28,7 @@ __all__ = [
     "CheckpointError",
     "attach_metadata",
     "dataset_metadata",
+    "safe_load",
     "read_checkpoint",
     "require_metadata",
     "require_dataset_root",
@@ -82,21 +83,17 @@ def attach_metadata(checkpoint: dict, *, kind: str, config: dict, model_args: di
                             "inputs": dict(inputs), "dataset": dict(dataset), "version": __version__}
 
 
-def read_checkpoint(path: str | Path, expected_kinds: tuple[str, ...] | None = None) -> dict:
-    """Load a checkpoint file on the CPU, safely (tensors and plain data only), and check its kind.
-
-    Returns:
-        The full checkpoint dict (``state_dict``, ``graspq`` metadata, ...).
+def safe_load(path: str | Path) -> Any:
+    """``torch.load`` of a file on the CPU with ``weights_only=True``: tensors and plain data, never code.
 
     Raises:
-        CheckpointError: Missing, unreadable or unsafe file (one that holds Python objects, which could run
-            code), no graspq metadata, or a kind not in ``expected_kinds``.
+        CheckpointError: Missing or unreadable file, or one that holds Python objects (refused, nothing runs).
     """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         detail = _unpickler_detail(str(exc))
         if "unsupported global" in detail.lower():
@@ -106,6 +103,19 @@ def read_checkpoint(path: str | Path, expected_kinds: tuple[str, ...] | None = N
     except Exception as exc:  # torch raises several types for corrupt files
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {first})") from None
+
+
+def read_checkpoint(path: str | Path, expected_kinds: tuple[str, ...] | None = None) -> dict:
+    """Load a checkpoint file safely (:func:`safe_load`) and check its kind.
+
+    Returns:
+        The full checkpoint dict (``state_dict``, ``graspq`` metadata, ...).
+
+    Raises:
+        CheckpointError: Missing, unreadable or unsafe file (one that holds Python objects, which could run
+            code), no graspq metadata, or a kind not in ``expected_kinds``.
+    """
+    ckpt = safe_load(path)
     meta = ckpt.get("graspq") if isinstance(ckpt, dict) else None
     if not isinstance(meta, dict) or "kind" not in meta:
         raise CheckpointError(f"{path}: not a graspq checkpoint (no 'graspq' metadata)")

@@ -136,6 +136,15 @@ def _resumable_csv_logger(base: type) -> type:
 
 
 def resume_path(cfg: TrainerConfig, out_dir: str | Path) -> str | None:
-    """``<out>/checkpoints/last.ckpt`` if resuming is on and it exists."""
+    """``<out>/checkpoints/last.ckpt`` if resuming is on and it exists, after a safe read of it.
+
+    Raises:
+        models.checkpoint.CheckpointError: The file is unreadable or holds Python objects (it is never unpickled).
+    """
+    from models.checkpoint import safe_load
+
     last = Path(out_dir) / "checkpoints" / "last.ckpt"
-    return str(last) if cfg.resume and last.is_file() else None
+    if not (cfg.resume and last.is_file()):
+        return None
+    safe_load(last)
+    return str(last)

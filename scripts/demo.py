@@ -99,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ev = runs["evaluator"] / "checkpoints" / "best.ckpt"
     _step("5/7 evaluate GQ-CNN and 6-DoF sampler", lambda: eval_cli.main(
         ["--config", "configs/eval/gqcnn_tiny.yaml", f"checkpoint={gq}", f"out={runs['eval_gqcnn']}"])
-        or eval_cli.main(["--config", "configs/eval/sampler_tiny.yaml", f"data_root={data}",
+        or eval_cli.main(["--config", "configs/eval/sampler_tiny.yaml", f"data.root={data}",
                           f"vae_checkpoint={vae}", f"evaluator_checkpoint={ev}", f"out={runs['eval_sampler']}"]),
         timings)
 
@@ -122,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _step("6/7 plan grasps on a rendered depth image (predict.py)", predict, timings)
     if not args.skip_policy:
         _step("7/7 closed-loop policy benchmark (tiny)", lambda: eval_cli.main(
-            ["--config", "configs/eval/policy_tiny.yaml", f"dataset={data}", f"gqcnn_checkpoint={gq}",
+            ["--config", "configs/eval/policy_tiny.yaml", f"data.root={data}", f"gqcnn_checkpoint={gq}",
              f"vae_checkpoint={vae}", f"evaluator_checkpoint={ev}", f"out={runs['eval_policy']}"]), timings)
 
     print("\n=== demo finished ===")

@@ -1,7 +1,8 @@
 # Evaluate the default GQ-CNN on the default dataset's held-out (test) objects.
 kind: gqcnn
 checkpoint: runs/gqcnn/checkpoints/best.ckpt
-data_root: ""            # empty: the dataset the checkpoint was trained on
+data:
+  root: null             # null: the dataset folder the checkpoint records (its dataset.root)
 split: test
 out: runs/gqcnn_eval
 labels:

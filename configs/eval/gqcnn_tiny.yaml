@@ -1,7 +1,8 @@
 # Evaluate the tiny GQ-CNN on the tiny dataset's held-out (test) objects.
 kind: gqcnn
 checkpoint: runs/gqcnn_tiny/checkpoints/best.ckpt
-data_root: ""            # empty: the dataset the checkpoint was trained on
+data:
+  root: null             # null: the dataset folder the checkpoint records (its dataset.root)
 split: test
 out: runs/gqcnn_tiny_eval
 labels:

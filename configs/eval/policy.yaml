@@ -4,7 +4,8 @@
 # on the same scene and its best grasp is executed in pybullet (table mode). Keys: models/benchmark/policy_eval.py (Config).
 kind: policy
 out: runs/eval_policy
-dataset: ""                     # empty: the dataset the first learned policy's checkpoint was trained on
+data:
+  root: null                    # null: the dataset folder the first learned policy's checkpoint records
 split: test
 max_objects: 0                  # 0: every test object (trials cycle through them)
 policies: [gqcnn, vae, random, oracle]

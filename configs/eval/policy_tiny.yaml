@@ -3,7 +3,8 @@
 # Needs the tiny checkpoints (configs/train/*_tiny.yaml); drop a policy with e.g. policies=[gqcnn,random,oracle].
 kind: policy
 out: runs/eval_policy_tiny
-dataset: ""                     # empty: the dataset the first learned policy's checkpoint was trained on
+data:
+  root: null                    # null: the dataset folder the first learned policy's checkpoint records
 split: test
 policies: [gqcnn, vae, random, oracle]
 gqcnn_checkpoint: runs/gqcnn_tiny/checkpoints/best.ckpt

@@ -3,7 +3,8 @@
 kind: sampler
 out: runs/sampler_eval
 seed: 0
-data_root: data/default
+data:
+  root: data/default
 split: test
 vae_checkpoint: runs/vae/checkpoints/best.ckpt
 evaluator_checkpoint: runs/evaluator/checkpoints/best.ckpt

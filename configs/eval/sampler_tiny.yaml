@@ -1,9 +1,10 @@
 # Smoke test of the sampler evaluation (seconds): physics off, few samples, nominal analytic labels only.
-# python eval.py --config configs/eval/sampler_tiny.yaml data_root=DIR vae_checkpoint=... evaluator_checkpoint=...
+# python eval.py --config configs/eval/sampler_tiny.yaml data.root=DIR vae_checkpoint=... evaluator_checkpoint=...
 kind: sampler
 out: runs/sampler_eval_tiny
 seed: 0
-data_root: data/tiny
+data:
+  root: data/tiny
 split: test
 vae_checkpoint: runs/vae_tiny/checkpoints/best.ckpt
 evaluator_checkpoint: runs/evaluator_tiny/checkpoints/best.ckpt

@@ -40,6 +40,7 @@ from dataset_gen.objects import GraspableObject, ObjectSetConfig
 from dataset_gen.observe.render import CameraConfig, NoiseConfig
 from dataset_gen.sample.antipodal import SamplerConfig
 from dataset_gen.sim.physics import PhysicsConfig
+from models.config import DataRef
 from models.planning.planner import PlannerConfig
 from models.planning.types import PlanningError
 
@@ -74,8 +75,8 @@ class Config:
     Attributes:
         kind: Always "policy".
         out: Output folder.
-        dataset: A dataset folder (``python -m dataset_gen``): the objects of ``split`` come from its object files.
-            Empty or null with no ``objects``: the dataset the first learned policy's checkpoint records
+        data: Dataset (``data.root``, a ``python -m dataset_gen`` folder): the objects of ``split`` come from its
+            object files. Null with no ``objects``: the folder the first learned policy's checkpoint records
             (``dataset.root`` of its metadata).
         split: Which split's objects to use ("test" = held out; "all" = every object).
         objects: Alternatively an object set (used when ``dataset`` is null; ``split`` applies its split).
@@ -100,7 +101,7 @@ class Config:
 
     kind: Literal["policy"] = "policy"
     out: str = "runs/eval_policy"
-    dataset: str | None = None
+    data: DataRef = field(default_factory=DataRef)
     split: str = "test"
     objects: ObjectSetConfig | None = None
     max_objects: int = 0
@@ -131,8 +132,8 @@ class Config:
         if not 0 < self.confidence < 1:
             raise ConfigError(f"confidence: expected in (0, 1), got {self.confidence}")
         learned = [c for c in (self.gqcnn_checkpoint, self.vae_checkpoint) if c]
-        if not self.dataset and self.objects is None and not learned:
-            raise ConfigError("dataset / objects: give a dataset folder, an object set, or a checkpoint whose "
+        if not self.data.root and self.objects is None and not learned:
+            raise ConfigError("data.root / objects: give a dataset folder, an object set, or a checkpoint whose "
                               "training dataset to use")
         if "gqcnn" in self.policies and not self.gqcnn_checkpoint:
             raise ConfigError("gqcnn_checkpoint: required by policy 'gqcnn' (or drop it from policies)")
@@ -348,7 +349,7 @@ def _build_policies(cfg: Config, gripper: GripperSpec) -> dict[str, Policy]:
 
 def load_benchmark_objects(cfg: Config, gripper: GripperSpec) -> tuple[list[GraspableObject], dict]:
     """The held-out objects (and the dataset config, {} without a dataset)."""
-    root = cfg.dataset or (None if cfg.objects is not None else _checkpoint_dataset(cfg))
+    root = cfg.data.root or (None if cfg.objects is not None else _checkpoint_dataset(cfg))
     if root:
         from dataset_gen.job.storage import open_dataset
         from dataset_gen.objects import object_from_arrays
@@ -396,7 +397,7 @@ def _checkpoint_dataset(cfg: Config) -> str:
     """The training dataset folder recorded in the first learned policy's checkpoint (``dataset.root``)."""
     learned = _learned_checkpoints(cfg)
     if not learned:
-        raise ConfigError("dataset: empty, and no learned policy's checkpoint to take the training dataset from; "
+        raise ConfigError("data.root: empty, and no learned policy's checkpoint to take the training dataset from; "
                           "set dataset or objects")
     return learned[0][2]["dataset"]["root"]
 

@@ -46,6 +46,7 @@ from dataset_gen.objects import GraspableObject, object_from_arrays
 from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps
 from models.benchmark.sampler_metrics import Curve, coverage_matrix, pool_curves, success_coverage_curve
 from models.common import set_threads
+from models.config import DataRef
 from models.label_rules import LabelConfig, apply_label, describe_label
 from models.sixdof.refine import RefineConfig
 from models.sixdof.sampler import GraspSampler6DoF
@@ -108,7 +109,7 @@ class Config:
         kind: Always "sampler".
         out: Output folder.
         seed: Seed of every draw.
-        data_root: Dataset folder (cloud shards, object files, manifest).
+        data: Dataset (``data.root``: cloud shards, object files, manifest).
         split: Objects evaluated (object-wise split of the manifest).
         vae_checkpoint: ``kind: vae`` checkpoint.
         evaluator_checkpoint: ``kind: evaluator`` checkpoint.
@@ -136,7 +137,7 @@ class Config:
     kind: Literal["sampler"] = "sampler"
     out: str = "runs/sampler_eval"
     seed: int = 0
-    data_root: str = "data/default"
+    data: DataRef = field(default_factory=lambda: DataRef(root="data/default"))
     split: str = "test"
     vae_checkpoint: str = "runs/vae/checkpoints/best.ckpt"
     evaluator_checkpoint: str = "runs/evaluator/checkpoints/best.ckpt"
@@ -336,7 +337,7 @@ def _markdown(report: dict[str, Any]) -> str:
     lines = [
         "# 6-DoF sampler evaluation",
         "",
-        f"Split `{cfg['split']}` of `{cfg['data_root']}`: {report['num_views']} views of {report['num_objects']} "
+        f"Split `{cfg['split']}` of `{cfg['data']['root']}`: {report['num_views']} views of {report['num_objects']} "
         f"objects, {cfg['num_samples']} grasps per set and view. Success: {report['label']} and no collision on "
         f"the approach{' (object and table)' if cfg['table'] else ''}; coverage within "
         f"{cfg['coverage']['max_distance'] * 100:g} cm and {cfg['coverage']['max_angle_deg']:g} deg of the view's "
@@ -365,18 +366,66 @@ def _markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _view_sets(ctx: ViewContext, sampler: GraspSampler6DoF, cfg: Config, gripper: GripperSpec,
+               rng: np.random.Generator) -> tuple[dict[str, GraspSet], np.ndarray | None]:
+    """The grasp set of every configured method on one view, and the VAE's refinement history (or None)."""
+    view_sets: dict[str, GraspSet] = {}
+    hist = None
+    if "vae" in cfg.methods or "vae_refined" in cfg.methods:
+        vs, hist = _vae_sets(ctx, sampler, cfg, rng)
+        view_sets.update({k: v for k, v in vs.items() if k in cfg.methods})
+    if "random" in cfg.methods:
+        view_sets["random"] = _random_set(ctx, sampler, cfg, rng)
+    if "antipodal" in cfg.methods:
+        view_sets["antipodal"] = _antipodal_set(ctx, sampler, cfg, gripper, rng)
+    return view_sets, hist
+
+
+def _figure_panels(view_sets: dict[str, GraspSet], cfg: Config) -> list[tuple]:
+    """Up to two 3-D panels (title, poses, widths, success) of the best-scored grasps of a view."""
+    panels = []
+    for name in ("vae_refined", "antipodal", "vae", "random"):
+        if name in view_sets:
+            gs = view_sets[name]
+            top = np.argsort(-gs.score, kind="stable")[: cfg.figure_grasps]
+            panels.append((f"{name}: top {len(top)} by score", gs.T_cam[top], gs.width[top], gs.success[top]))
+    return panels[:2]
+
+
+def _report(cfg: Config, sets: dict[str, list[GraspSet]], pooled: dict, pooled_phys: dict, histories: list,
+            n_objects: int) -> dict:
+    """The JSON report: per-method summaries, refinement history and the target line."""
+    methods = {m: _summary(sets[m], pooled[m], pooled_phys.get(m), cfg) for m in pooled}
+    target_method = "vae_refined" if "vae_refined" in methods else next(iter(methods))
+    tm = methods[target_method]
+    if "physics" in tm:
+        measured, source = tm["physics"]["best_success_at_target_coverage"], f"physics, {target_method}"
+    else:
+        measured, source = tm["best_success_at_target_coverage"], f"analytic (physics off), {target_method}"
+    return {
+        "config": to_dict(cfg), "label": describe_label(cfg.label), "num_views": len(next(iter(sets.values()))),
+        "num_objects": n_objects, "physics": bool(pooled_phys), "methods": methods,
+        "refine_history": np.mean(histories, axis=0).tolist() if histories else None,
+        "target": {"description": f"success >= {cfg.targets[1]:g} at coverage >= {cfg.targets[0]:g}",
+                   "measured": measured, "source": source,
+                   "met": bool(measured is not None and measured >= cfg.targets[1])},
+    }
+
+
 def evaluate(cfg: Config) -> str:
     """Run the evaluation and return the path of ``report.json``."""
     from models.benchmark.sampler_plots import plot_grasps_3d, plot_refine_history, plot_success_coverage
 
     set_threads(cfg.threads)
+    if not cfg.data.root:
+        raise SamplerEvalError("data.root: expected a dataset folder, got none")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     save_config(cfg, out / "config.yaml")
     rng = np.random.default_rng(cfg.seed)
     sampler = GraspSampler6DoF.from_checkpoints(cfg.vae_checkpoint, cfg.evaluator_checkpoint, refine=cfg.refine)
     gripper = sampler.evaluator.cfg.gripper
-    reader = open_dataset(cfg.data_root)
+    reader = open_dataset(cfg.data.root)
     world = None
     if cfg.physics.enabled:
         from dataset_gen.config import from_dict
@@ -389,57 +438,35 @@ def evaluate(cfg: Config) -> str:
     sets: dict[str, list[GraspSet]] = {m: [] for m in cfg.methods}
     histories, objects, figures = [], set(), 0
     checkers: dict[int, CollisionChecker] = {}
-    for ctx in _views(reader, cfg, gripper):
-        objects.add(ctx.obj.id)
-        checker = checkers.setdefault(id(ctx.obj), CollisionChecker(ctx.obj, gripper, cfg.collision))
-        view_sets: dict[str, GraspSet] = {}
-        if "vae" in cfg.methods or "vae_refined" in cfg.methods:
-            vs, hist = _vae_sets(ctx, sampler, cfg, rng)
-            view_sets.update({k: v for k, v in vs.items() if k in cfg.methods})
-            histories.append(hist)
-        if "random" in cfg.methods:
-            view_sets["random"] = _random_set(ctx, sampler, cfg, rng)
-        if "antipodal" in cfg.methods:
-            view_sets["antipodal"] = _antipodal_set(ctx, sampler, cfg, gripper, rng)
-        for name, gs in view_sets.items():
-            _label_set(gs, ctx, cfg, gripper, checker, world, rng)
-            covers = coverage_matrix(ctx.T_ref, gs.T_cam, cfg.coverage.max_distance, cov_angle)
-            c = success_coverage_curve(gs.score, gs.success, covers, cfg.thresholds)
-            curves[name].append(c)
-            if gs.physics_idx is not None:
-                p = success_coverage_curve(gs.score[gs.physics_idx], gs.physics_success,
-                                           np.zeros((0, len(gs.physics_idx)), dtype=bool), cfg.thresholds)
-                phys_curves[name].append(replace(p, coverage=c.coverage))
-            sets[name].append(gs)
-        log.info("%s: %s", ctx.name, ", ".join(f"{k} {np.mean(v.success):.2f}" for k, v in view_sets.items()))
-        if figures < cfg.figures:
-            panels = []
-            for name in ("vae_refined", "antipodal", "vae", "random"):
-                if name in view_sets:
-                    gs = view_sets[name]
-                    top = np.argsort(-gs.score, kind="stable")[: cfg.figure_grasps]
-                    panels.append((f"{name}: top {len(top)} by score", gs.T_cam[top], gs.width[top], gs.success[top]))
-            plot_grasps_3d(ctx.points, panels[:2], gripper, out / f"grasps_3d_{figures}.png")
-            figures += 1
+    try:
+        for ctx in _views(reader, cfg, gripper):
+            objects.add(ctx.obj.id)
+            checker = checkers.setdefault(id(ctx.obj), CollisionChecker(ctx.obj, gripper, cfg.collision))
+            view_sets, hist = _view_sets(ctx, sampler, cfg, gripper, rng)
+            if hist is not None:
+                histories.append(hist)
+            for name, gs in view_sets.items():
+                _label_set(gs, ctx, cfg, gripper, checker, world, rng)
+                covers = coverage_matrix(ctx.T_ref, gs.T_cam, cfg.coverage.max_distance, cov_angle)
+                c = success_coverage_curve(gs.score, gs.success, covers, cfg.thresholds)
+                curves[name].append(c)
+                if gs.physics_idx is not None:
+                    p = success_coverage_curve(gs.score[gs.physics_idx], gs.physics_success,
+                                               np.zeros((0, len(gs.physics_idx)), dtype=bool), cfg.thresholds)
+                    phys_curves[name].append(replace(p, coverage=c.coverage))
+                sets[name].append(gs)
+            log.info("%s: %s", ctx.name, ", ".join(f"{k} {np.mean(v.success):.2f}" for k, v in view_sets.items()))
+            if figures < cfg.figures:
+                plot_grasps_3d(ctx.points, _figure_panels(view_sets, cfg), gripper, out / f"grasps_3d_{figures}.png")
+                figures += 1
+    finally:
+        if world is not None:
+            world.close()
     if not any(sets.values()):
-        raise SamplerEvalError(f"{cfg.data_root}: no usable cloud view in split {cfg.split!r}")
+        raise SamplerEvalError(f"{cfg.data.root}: no usable cloud view in split {cfg.split!r}")
     pooled = {m: pool_curves(curves[m]) for m in cfg.methods if curves[m]}
     pooled_phys = {m: pool_curves(phys_curves[m]) for m in cfg.methods if phys_curves[m]}
-    methods = {m: _summary(sets[m], pooled[m], pooled_phys.get(m), cfg) for m in pooled}
-    target_method = "vae_refined" if "vae_refined" in methods else next(iter(methods))
-    tm = methods[target_method]
-    if "physics" in tm:
-        measured, source = tm["physics"]["best_success_at_target_coverage"], f"physics, {target_method}"
-    else:
-        measured, source = tm["best_success_at_target_coverage"], f"analytic (physics off), {target_method}"
-    report = {
-        "config": to_dict(cfg), "label": describe_label(cfg.label), "num_views": len(next(iter(sets.values()))),
-        "num_objects": len(objects), "physics": bool(pooled_phys), "methods": methods,
-        "refine_history": np.mean(histories, axis=0).tolist() if histories else None,
-        "target": {"description": f"success >= {cfg.targets[1]:g} at coverage >= {cfg.targets[0]:g}",
-                   "measured": measured, "source": source,
-                   "met": bool(measured is not None and measured >= cfg.targets[1])},
-    }
+    report = _report(cfg, sets, pooled, pooled_phys, histories, len(objects))
     atomic_write_bytes(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
     atomic_write_bytes(out / "report.md", _markdown(report).encode())
     plot_success_coverage(pooled, out / "success_coverage.png", "analytic success vs coverage", cfg.targets)
@@ -448,6 +475,4 @@ def evaluate(cfg: Config) -> str:
     if histories:
         plot_refine_history(np.mean(histories, axis=0), out / "refine_history.png",
                             f"{cfg.refine.method} refinement")
-    if world is not None:
-        world.close()
     return str(out / "report.json")

@@ -29,6 +29,7 @@ from dataset_gen.job.storage import DatasetReader, ShardRecord, atomic_write_byt
 from models.benchmark import plots
 from models.checkpoint import read_checkpoint, require_dataset_root
 from models.common import set_threads
+from models.config import DataRef
 from models.gqcnn.net import GQCNN, KIND, GQCNNInputError
 from models.label_rules import LabelConfig, apply_label, column_key, describe_label
 from models.metrics import binary_report, precision_recall_curve, reliability_bins, roc_curve, spearman
@@ -54,7 +55,7 @@ class Config:
     Attributes:
         kind: Always ``gqcnn``.
         checkpoint: A ``gqcnn`` checkpoint (``<run>/checkpoints/best.ckpt``).
-        data_root: Dataset folder; empty: the ``data.root`` the checkpoint was trained on.
+        data: Dataset (``data.root``); null: the folder the checkpoint records (``dataset.root``).
         split: Manifest split to evaluate (``test``: held-out objects).
         out: Report folder.
         labels: Name -> binary label definition; each is a column of the report.
@@ -71,7 +72,7 @@ class Config:
 
     kind: Literal["gqcnn"] = "gqcnn"
     checkpoint: str = "runs/gqcnn/checkpoints/best.ckpt"
-    data_root: str = ""
+    data: DataRef = field(default_factory=DataRef)
     split: str = "test"
     out: str = "runs/gqcnn_eval"
     labels: dict[str, LabelConfig] = field(default_factory=_default_labels)
@@ -284,6 +285,29 @@ def _clean(x: object) -> object:
     return x
 
 
+def _write_figures(out: Path, cfg: Config, reader: DatasetReader, scored, arrays: dict, table: dict,
+                   reliability: dict) -> None:
+    """ROC, precision-recall, reliability, confusion and confident-crop figures of an evaluation (PNGs in ``out``)."""
+    roc, pr, conf = [], [], {}
+    for (pn, ln), a in arrays.items():
+        rep = table[pn][ln]
+        fpr, tpr, _ = roc_curve(a["y"], a["score"])
+        prec, rec, _ = precision_recall_curve(a["y"], a["score"])
+        roc.append(plots.Curve(fpr, tpr, f"{pn} vs {ln} (AUC {_fmt(rep['roc_auc'])})"))
+        pr.append(plots.Curve(rec, prec, f"{pn} vs {ln} (AP {_fmt(rep['average_precision'])})"))
+        conf[f"{pn} vs {ln} (t={rep['threshold']:g})"] = np.array([[rep["tn"], rep["fp"]], [rep["fn"], rep["tp"]]])
+    plots.plot_roc(roc, out / "roc.png", title=f"ROC, {cfg.split} objects")
+    plots.plot_pr(pr, out / "pr.png", title=f"Precision-recall, {cfg.split} objects")
+    plots.plot_reliability(reliability, out / "reliability.png", title="GQ-CNN calibration")
+    plots.plot_confusion(conf, out / "confusion.png", title="Confusion (rows: true, columns: predicted)")
+    grid_label = cfg.primary_label if (GQCNN_NAME, cfg.primary_label) in arrays else next(
+        (ln for (pn, ln) in arrays if pn == GQCNN_NAME), None)
+    panels = (_crop_panels(reader, scored, arrays[(GQCNN_NAME, grid_label)], cfg.threshold, cfg.grid_crops)
+              if grid_label else [])
+    plots.plot_crop_grid(panels, out / "crops_confident.png",
+                         title=f"GQ-CNN vs {grid_label} label" if grid_label else "no label available")
+
+
 def evaluate(cfg: Config) -> str:
     """Run the evaluation; returns the path of ``report.json``.
 
@@ -298,7 +322,7 @@ def evaluate(cfg: Config) -> str:
     ckpt = read_checkpoint(cfg.checkpoint, (KIND,))
     model = GQCNN.from_loaded(ckpt, where=cfg.checkpoint)
     train_cfg = ckpt["graspq"].get("config") or {}
-    root = cfg.data_root or require_dataset_root(ckpt["graspq"], cfg.checkpoint)
+    root = cfg.data.root or require_dataset_root(ckpt["graspq"], cfg.checkpoint)
     reader = open_dataset(root)
     columns = sorted({c for lab in cfg.labels.values() for c in lab.columns}
                      | {column_key(cfg.analytic_score)} | {column_key(k) for k in cfg.spearman_keys})
@@ -338,24 +362,7 @@ def evaluate(cfg: Config) -> str:
     }
     report["target_lines"] = _target_lines(report)
 
-    roc, pr, conf = [], [], {}
-    for (pn, ln), a in arrays.items():
-        rep = table[pn][ln]
-        fpr, tpr, _ = roc_curve(a["y"], a["score"])
-        prec, rec, _ = precision_recall_curve(a["y"], a["score"])
-        roc.append(plots.Curve(fpr, tpr, f"{pn} vs {ln} (AUC {_fmt(rep['roc_auc'])})"))
-        pr.append(plots.Curve(rec, prec, f"{pn} vs {ln} (AP {_fmt(rep['average_precision'])})"))
-        conf[f"{pn} vs {ln} (t={rep['threshold']:g})"] = np.array([[rep["tn"], rep["fp"]], [rep["fn"], rep["tp"]]])
-    plots.plot_roc(roc, out / "roc.png", title=f"ROC, {cfg.split} objects")
-    plots.plot_pr(pr, out / "pr.png", title=f"Precision-recall, {cfg.split} objects")
-    plots.plot_reliability(reliability, out / "reliability.png", title="GQ-CNN calibration")
-    plots.plot_confusion(conf, out / "confusion.png", title="Confusion (rows: true, columns: predicted)")
-    grid_label = cfg.primary_label if (GQCNN_NAME, cfg.primary_label) in arrays else next(
-        (ln for (pn, ln) in arrays if pn == GQCNN_NAME), None)
-    panels = (_crop_panels(reader, scored, arrays[(GQCNN_NAME, grid_label)], cfg.threshold, cfg.grid_crops)
-              if grid_label else [])
-    plots.plot_crop_grid(panels, out / "crops_confident.png",
-                         title=f"GQ-CNN vs {grid_label} label" if grid_label else "no label available")
+    _write_figures(out, cfg, reader, scored, arrays, table, reliability)
 
     clean = _clean(report)
     atomic_write_json(out / "report.json", clean)

@@ -158,7 +158,7 @@ def train(cfg: Config) -> str:
     trainer, ckpt = build_trainer(cfg.trainer, out, extra_callbacks=_timer_callbacks(cfg.max_minutes))
     resume = resume_path(cfg.trainer, out)
     t_fit = time.perf_counter()
-    trainer.fit(module, datamodule=dm, ckpt_path=resume)
+    trainer.fit(module, datamodule=dm, ckpt_path=resume, weights_only=True)  # resuming never runs code
     fit_s = time.perf_counter() - t_fit
     best = ckpt.best_model_path or str(out / "checkpoints" / "last.ckpt")
     metrics = {

@@ -116,7 +116,7 @@ def run_training(module, datamodule: CloudDataModule, trainer_cfg: TrainerConfig
     if resume:
         log.info("resuming from %s", resume)
     trainer.fit(module, train_dataloaders=datamodule.train_dataloader(), val_dataloaders=datamodule.val_dataloader(),
-                ckpt_path=resume)
+                ckpt_path=resume, weights_only=True)  # resuming never runs code
     best = ckpt.best_model_path or ckpt.last_model_path
     if not best:
         best = str(out / "checkpoints" / "last.ckpt")

@@ -3,6 +3,7 @@
 import csv
 
 import lightning as L
+import pytest
 import torch
 from torch.utils.data import DataLoader, TensorDataset
 
@@ -34,7 +35,8 @@ def _fit(out, epochs: int) -> None:
     data = DataLoader(TensorDataset(x, 2 * x), batch_size=4)
     cfg = TrainerConfig(max_epochs=epochs, progress_bar=False, early_stopping_patience=0, log_every_n_steps=1)
     trainer, _ = build_trainer(cfg, out)
-    trainer.fit(_Line(), train_dataloaders=data, val_dataloaders=data, ckpt_path=resume_path(cfg, out))
+    trainer.fit(_Line(), train_dataloaders=data, val_dataloaders=data, ckpt_path=resume_path(cfg, out),
+                weights_only=True)
 
 
 def test_resume_appends_to_metrics_csv(tmp_path):
@@ -46,3 +48,16 @@ def test_resume_appends_to_metrics_csv(tmp_path):
     assert {int(r["epoch"]) for r in rows} == {0, 1}
     assert rows[: len(first)] == first  # the first run's rows are kept as they were
     assert sum(1 for r in rows if r.get("val/loss")) == 2  # one validation per epoch, none lost
+
+
+def test_resume_refuses_a_checkpoint_that_would_run_code(tmp_path):
+    from models.checkpoint import CheckpointError
+    from tests.models.planning.test_planner import write_malicious_checkpoint
+
+    (tmp_path / "checkpoints").mkdir()
+    write_malicious_checkpoint(tmp_path / "checkpoints" / "last.ckpt", tmp_path / "x")
+    with pytest.raises(CheckpointError, match="last.ckpt: refused"):
+        resume_path(TrainerConfig(), tmp_path)
+    assert not (tmp_path / "x").exists()
+    assert resume_path(TrainerConfig(resume=False), tmp_path) is None
+

@@ -103,7 +103,7 @@ def test_bad_clouds_raise_clear_errors(trained):
 def test_eval_main_writes_report_with_baselines(trained):
     root, outs, tmp = trained
     out = tmp / "eval"
-    rc = eval_cli.main(["--config", "configs/eval/sampler_tiny.yaml", f"data_root={root}", f"out={out}",
+    rc = eval_cli.main(["--config", "configs/eval/sampler_tiny.yaml", f"data.root={root}", f"out={out}",
                         f"vae_checkpoint={outs['vae'] / 'checkpoints' / 'best.ckpt'}",
                         f"evaluator_checkpoint={outs['evaluator'] / 'checkpoints' / 'best.ckpt'}"])
     assert rc == 0

@@ -149,7 +149,7 @@ def test_missing_physics_is_unavailable_not_zero(setup, variant):
     tmp, _, model, ckpt = setup
     root = write_synthetic_image_dataset(tmp / f"nophys_{variant}", splits=("train", "test"), physics=False
                                          if variant == "absent" else True, physics_all_nan=variant == "all_nan")
-    cfg = from_dict(gqcnn_eval.Config, {"checkpoint": str(ckpt), "data_root": str(root), "threads": 1,
+    cfg = from_dict(gqcnn_eval.Config, {"checkpoint": str(ckpt), "data": {"root": str(root)}, "threads": 1,
                                         "out": str(tmp / f"rep_{variant}")})
     rep = json.loads(open(gqcnn_eval.evaluate(cfg)).read())
     phys = rep["labels"]["physics"]
@@ -179,6 +179,7 @@ def test_eval_cli_and_errors(setup, tmp_path, capsys):
     assert "'vae' model" in capsys.readouterr().err
     # crops of another size than the model's
     small = write_synthetic_image_dataset(tmp_path / "small", splits=("train", "test"), im_size=28)
-    cfg = from_dict(gqcnn_eval.Config, {"checkpoint": str(ckpt), "data_root": str(small), "out": str(tmp_path / "s")})
+    cfg = from_dict(gqcnn_eval.Config, {"checkpoint": str(ckpt), "data": {"root": str(small)},
+                                        "out": str(tmp_path / "s")})
     with pytest.raises(GQCNNInputError, match=r"obj_00001_000.npz: crop: expected shape \(N, 32, 32\)"):
         gqcnn_eval.evaluate(cfg)

@@ -200,7 +200,7 @@ def test_training_overfits_and_writes_outputs(run, data_root):
 
 def test_checkpoint_embeds_config_args_and_stats(run):
     cfg, best = run
-    ckpt = torch.load(best, map_location="cpu", weights_only=False)
+    ckpt = torch.load(best, map_location="cpu", weights_only=True)
     meta = ckpt["graspq"]
     assert meta["kind"] == "gqcnn" and meta["config"]["seed"] == 7
     assert meta["config"]["data"]["label"]["rules"] == {"analytic/robust_epsilon": {">": 0.00025}}
@@ -232,8 +232,8 @@ def test_same_seed_gives_identical_metrics_and_weights(run, data_root, tmp_path)
     mb = json.loads((tmp_path / "run_b" / "metrics.json").read_text())
     assert ma["final"] == mb["final"] and ma["best_score"] == mb["best_score"]
     assert (out_a / "logs" / "metrics.csv").read_text() == (tmp_path / "run_b" / "logs" / "metrics.csv").read_text()
-    sa = torch.load(best_a, weights_only=False)["state_dict"]
-    sb = torch.load(best_b, weights_only=False)["state_dict"]
+    sa = torch.load(best_a, weights_only=True)["state_dict"]
+    sb = torch.load(best_b, weights_only=True)["state_dict"]
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
@@ -244,11 +244,11 @@ def test_train_cli_override_and_resume(data_root, tmp_path, capsys):
     assert train_cli.main(args) == 0
     assert "train.py: done:" in capsys.readouterr().out
     assert yaml.safe_load((out / "config.yaml").read_text())["model"]["conv_channels"] == [4, 4, 8, 8]
-    step2 = torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)["global_step"]
+    step2 = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)["global_step"]
     # resume: the same run asked for one more epoch continues from last.ckpt
     assert train_cli.main(args[:-4] + ["trainer.max_epochs=3", "trainer.threads=1", "trainer.progress_bar=false",
                                        "model.conv_channels=[4,4,8,8]"]) == 0
-    last = torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)
+    last = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
     assert last["epoch"] == 2 and last["global_step"] == step2 * 3 // 2
     rows = list(csv.DictReader(open(out / "logs" / "metrics.csv")))  # the first run's rows are kept
     assert {int(r["epoch"]) for r in rows} == {0, 1, 2} and not list((out / "logs").glob("metrics.*.csv"))
