@@ -22,12 +22,9 @@ Metrics:
   nearest facet supports the GWS too, which certifies that facet's distance (``_epsilon_linf_expanding``).
 * ``volume`` - 6-D volume of the same hull (0.0 when degenerate). The L-inf volume needs the whole
   Minkowski sum, (w + 1)^k points: fine for 2 contacts, slow beyond 3.
-* ``force_closure`` - a linear program that never builds a hull: with G the 6 x n matrix of generators
-  (columns scaled to unit length, which leaves their cone unchanged), the grasp is in force closure iff
-  ``rank(G) = 6`` and G has a strictly positive null vector (then ``-w = G x`` is solvable with ``x >= 0``
-  for every w: take any solution and add a large multiple of the null vector). We solve
-  ``max s  s.t.  G lam = 0, sum(lam) = 1, lam_j >= s >= 0`` with HiGHS (tolerances 1e-10) and report
-  ``s > LP_MARGIN_TOL``; the rank is checked by the same singular-value test as for the hull.
+* ``force_closure`` - a linear program, no hull: closure iff ``rank(G) = 6`` and the generator matrix G has a
+  strictly positive null vector (``max s  s.t.  G lam = 0, sum(lam) = 1, lam_j >= s >= 0``, HiGHS, see
+  ``_closure_margin`` and docs/metrics.md); ``s > LP_MARGIN_TOL``.
 * ``min_max_contact_force`` - grasp-force optimisation, re-exported from :mod:`dataset_gen.analytic.grasp_force`.
 * ``min_friction_for_closure`` - the GraspNet-1Billion label: smallest mu on a grid that gives closure.
 
@@ -37,8 +34,7 @@ one contact, two hard fingers whose wrenches have no moment about the contact li
 Nguyen's condition that the contact line lies in both friction cones, widened by the angle the small torsion
 can make up, see ``_soft_pair_may_close``). An epsilon below ``EPS_TOL`` times the largest generator norm is
 reported as exactly 0.0 (origin on the boundary).
-The Wright & Fisher trick (adding the origin to the points) is not needed for L1, since the facet offsets
-of the plain hull already say whether the origin is inside; the GWS contains the origin by construction.
+The origin need not be added to the points (Wright & Fisher): the facet offsets already tell.
 """
 
 from __future__ import annotations
@@ -138,10 +134,11 @@ class _Batch:
 
 
 def _prepare(points: Any, normals: Any, model: ContactModel, *, friction: Any = None, center: Any = None,
-             torque_scale: Any = None, batch: bool) -> _Batch:
+             torque_scale: Any = None, task: Any = None, batch: bool) -> _Batch:
     """Validate contacts and build the generators of each contact-type group (frictionless / frictional).
 
-    ``friction`` and ``torque_scale`` (scalar or, in batch form, (N,)) override the model's values.
+    ``friction`` and ``torque_scale`` (scalar or, in batch form, (N,)) override the model's values; with a
+    ``task`` ellipsoid the generators are mapped by its inverse (:func:`epsilon`).
     """
     if not isinstance(model, ContactModel):
         raise GraspQualityError(f"model: expected a ContactModel, got {type(model).__name__}")
@@ -156,16 +153,33 @@ def _prepare(points: Any, normals: Any, model: ContactModel, *, friction: Any = 
     ts = np.broadcast_to(ts, (size,)).astype(np.float64)
     c = validate_center(center, size) if batch else validate_center(center)[None]
     m, r = model.num_cone_edges, model.torsion_radius
+    inv = None if task is None else _task_inverse(task, size, batch)
     groups = []
     for kind, mask in ((ContactType.FRICTIONLESS, mu == 0.0), (model.frictional_type(), mu > 0.0)):
         idx = np.flatnonzero(mask)
         if idx.size == 0:
             continue
         w = wrench_points_batch(p[idx], n[idx], mu[idx], kind, m, r, c[idx], ts[idx])
+        if inv is not None:
+            w = np.einsum("nij,nkwj->nkwi", inv[idx], w)
         may = _PREFILTERS[kind](p[idx], n[idx], mu[idx], r, w) & (ts[idx] > 0.0)
         may &= w.shape[1] * w.shape[2] >= 7
         groups.append(_Group(kind, idx, w, may))
     return _Batch(size, p, n, mu, c, ts, tuple(groups))
+
+
+def _task_inverse(task: Any, size: int, batch: bool) -> np.ndarray:
+    """(N, 6, 6) inverses of the task ellipsoid matrices (scalar form: one (6, 6); batch: (6, 6) or (N, 6, 6))."""
+    a = np.asarray(task, dtype=np.float64)
+    if a.shape == (6, 6):
+        a = np.broadcast_to(a, (size, 6, 6))
+    if a.shape != (size, 6, 6) or not np.all(np.isfinite(a)):
+        want = "(6, 6) or (N, 6, 6)" if batch else "(6, 6)"
+        raise GraspQualityError(f"task: expected a finite {want} ellipsoid matrix, got shape {np.shape(task)}")
+    s = np.linalg.svd(a, compute_uv=False)
+    if np.any(s[:, -1] <= RANK_TOL * s[:, 0]):
+        raise GraspQualityError("task: expected an invertible ellipsoid matrix (every semi-axis > 0)")
+    return np.linalg.inv(a)
 
 
 def _scalar_model(friction: Any, soft_fingers: bool, num_cone_edges: Any, torsion_radius: Any,
@@ -460,7 +474,7 @@ def force_closure_batch(points: Any, normals: Any, model: ContactModel, *, frict
 
 def epsilon(points: Any, normals: Any, friction: float, *, norm: str = "L1", soft_fingers: bool = False,
             num_cone_edges: int = 8, torsion_radius: float = 0.005, center: Any = None,
-            torque_scale: float = 1.0) -> float:
+            torque_scale: float = 1.0, task: Any = None) -> float:
     """Ferrari-Canny epsilon: radius of the largest origin-centred ball in the wrench hull.
 
     Args:
@@ -471,27 +485,31 @@ def epsilon(points: Any, normals: Any, friction: float, *, norm: str = "L1", sof
             unit normal force per contact).
         soft_fingers, num_cone_edges, torsion_radius, center, torque_scale: as in :func:`force_closure`;
             epsilon is in units of [N, torque_scale * N m] per unit normal force.
+        task: optional (6, 6) matrix A of a task wrench ellipsoid ``{A u : |u| <= 1}`` (wrench units as the
+            generators). Then the result is Li & Sastry's task metric, the largest s with ``s E`` inside the
+            hull, computed as the epsilon of the generators mapped by ``A^-1`` (A = I is plain epsilon).
 
     Returns:
         epsilon >= 0; exactly 0.0 when not in force closure or degenerate.
     """
     model = _scalar_model(friction, soft_fingers, num_cone_edges, torsion_radius, torque_scale, norm)
-    return float(_epsilon_batch(_prepare(points, normals, model, center=center, batch=False),
+    return float(_epsilon_batch(_prepare(points, normals, model, center=center, task=task, batch=False),
                                 model.wrench_norm)[0])
 
 
 def epsilon_batch(points: Any, normals: Any, model: ContactModel, *, friction: Any = None, center: Any = None,
-                  torque_scale: Any = None) -> np.ndarray:
+                  torque_scale: Any = None, task: Any = None) -> np.ndarray:
     """:func:`epsilon` of N grasps with the same number of contacts, in the norm ``model.norm``.
 
     Args:
         {batch}
+        task: optional (6, 6) or (N, 6, 6) task ellipsoid matrices (Li & Sastry, see :func:`epsilon`).
 
     Returns:
         (N,) float64 epsilon.
     """
     batch = _prepare(points, normals, model, friction=friction, center=center, torque_scale=torque_scale,
-                     batch=True)
+                     task=task, batch=True)
     return _epsilon_batch(batch, model.wrench_norm)
 
 

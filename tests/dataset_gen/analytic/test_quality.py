@@ -603,3 +603,31 @@ def test_bad_batch_and_other_inputs():
         gravity_wrench(1.0, direction=(0, 0, 0))
     with pytest.raises(GraspQualityError, match="mass"):
         gravity_wrench(-1.0)
+
+
+# ------------------------------------------------------------------------------- task metric (Li & Sastry)
+
+
+def test_task_epsilon_of_known_ellipsoids():
+    p, n = cube12()
+    kw = {"torque_scale": 100.0}
+    base = epsilon(p, n, 0.0, **kw)
+    assert base == pytest.approx(1.0 / math.sqrt(3.0), rel=1e-9)
+    assert epsilon(p, n, 0.0, task=np.eye(6), **kw) == pytest.approx(base, rel=1e-12)
+    assert epsilon(p, n, 0.0, task=2.5 * np.eye(6), **kw) == pytest.approx(base / 2.5, rel=1e-9)  # a ball of radius 2.5
+    # An ellipsoid k times longer in every torque axis is the same as a k times smaller torque scale.
+    rng = np.random.default_rng(21)
+    gp, gn = closure_grasps(rng, 4, 3, soft=True)
+    for pi, ni in zip(gp, gn):
+        for k in (0.5, 3.0):
+            task = np.diag([1.0, 1.0, 1.0, k, k, k])
+            got = epsilon(pi, ni, 0.5, soft_fingers=True, torque_scale=20.0, task=task)
+            assert got == pytest.approx(epsilon(pi, ni, 0.5, soft_fingers=True, torque_scale=20.0 / k), rel=1e-9)
+    batch = epsilon_batch(gp, gn, ContactModel(0.5, soft_fingers=True, torque_scale=20.0),
+                          task=np.broadcast_to(np.diag([1.0, 1.0, 1.0, 3.0, 3.0, 3.0]), (4, 6, 6)))
+    np.testing.assert_allclose(batch, epsilon_batch(gp, gn, ContactModel(0.5, soft_fingers=True,
+                                                                         torque_scale=20.0 / 3.0)), rtol=1e-9)
+    with pytest.raises(GraspQualityError, match="task"):
+        epsilon(p, n, 0.0, task=np.zeros((6, 6)))
+    with pytest.raises(GraspQualityError, match="task"):
+        epsilon(p, n, 0.0, task=np.eye(5))
