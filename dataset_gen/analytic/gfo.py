@@ -41,7 +41,7 @@ from dataset_gen.analytic.wrench import torsion_coefficient
 from dataset_gen.gripper import GripperSpec
 
 __all__ = ["ProtocolLoads", "GfoConfig", "GfoResult", "protocol_wrenches", "load_capacity", "gfo_labels",
-           "com_line_distance"]
+           "com_line_distance", "task_matrix"]
 
 
 @dataclass(frozen=True)
@@ -168,6 +168,30 @@ def protocol_wrenches(T_obj_grasp: np.ndarray, center_mass: np.ndarray, mass: np
     base = np.concatenate((weight, zero), axis=1)
     shakes = (trans + rot, -(trans + rot)) if loads.combined else (trans, -trans, rot, -rot)
     return np.stack([lift] + [base + s for s in shakes], axis=1)
+
+
+def task_matrix(wrenches: np.ndarray, torque_scale: float, floor: float = 0.05) -> np.ndarray:
+    """Li & Sastry task ellipsoid ``{A u : |u| <= 1}`` of a set of loads, for ``epsilon(task=A)``.
+
+    ``A = (sum_l w_l w_l^T + (floor * max_l |w_l|)^2 I)^(1/2)`` in torque-scaled units: the smallest
+    ellipsoid of this family that holds every load and its opposite (``w_l^T (A A^T)^-1 w_l <= 1``), made
+    invertible by a small isotropic floor.
+
+    Args:
+        wrenches: (N, L, 6) loads ``[force N, torque N m]`` (:func:`protocol_wrenches`).
+        torque_scale: Factor on the torques, 1/m (the epsilon's, e.g. ``1 / rho``).
+        floor: Semi-axis floor as a fraction of the largest load.
+
+    Returns:
+        (N, 6, 6) symmetric positive definite A.
+    """
+    w = np.array(wrenches, dtype=np.float64)
+    w[..., 3:] *= torque_scale
+    cov = np.einsum("nli,nlj->nij", w, w)
+    top = np.max(np.linalg.norm(w, axis=2), axis=1, initial=0.0)
+    cov += (floor * np.maximum(top, 1e-12))[:, None, None] ** 2 * np.eye(6)
+    val, vec = np.linalg.eigh(cov)
+    return np.einsum("nij,nj,nkj->nik", vec, np.sqrt(np.maximum(val, 0.0)), vec)
 
 
 def load_capacity(patches: PadPatches, wrenches: np.ndarray, center_mass: np.ndarray, friction: np.ndarray,

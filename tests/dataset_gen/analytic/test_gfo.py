@@ -15,6 +15,7 @@ from dataset_gen.analytic.gfo import (
     gfo_labels,
     load_capacity,
     protocol_wrenches,
+    task_matrix,
 )
 from dataset_gen.analytic.patches import PatchConfig, pad_patches
 from dataset_gen.analytic.robust import RobustConfig
@@ -145,3 +146,15 @@ def test_gfo_labels_robust_samples_and_failures(box_object, gripper):
         gfo_labels(box_object, T, gripper, cfg, None, friction=0.5, torsion_radius=0.005)
     with pytest.raises(ValueError, match="gfo.cap"):
         GfoConfig(cap=0.0)
+
+
+def test_task_matrix_holds_every_load():
+    rng = np.random.default_rng(5)
+    w = rng.normal(size=(4, 3, 6))
+    a = task_matrix(w, 10.0)
+    ws = w.copy()
+    ws[..., 3:] *= 10.0
+    inv = np.linalg.inv(np.einsum("nij,nkj->nik", a, a))
+    lev = np.einsum("nli,nij,nlj->nl", ws, inv, ws)
+    assert np.all(lev <= 1.0 + 1e-9) and np.all(lev > 0.5)
+    np.testing.assert_allclose(a, np.transpose(a, (0, 2, 1)), atol=1e-12)
