@@ -31,8 +31,8 @@ camera:                         # the dataset's camera model, looking down at th
   fy: 525.0
   radius_range: [0.65, 0.75]
   elevation_range: [0.0, 0.1745]
-noise:                          # Dex-Net 2.0 / GIGA "dex" depth noise
-  gamma_shape: 1000.0
+noise:                          # the dataset's depth noise (configs/dataset/*.yaml: off); e.g. gamma_shape: 1000.0
+  gamma_shape: null               # for Dex-Net 2.0 / GIGA's multiplicative noise (the models must be trained on it)
   gaussian_sigma: 0.0
 physics:
   mode: table
@@ -49,7 +49,7 @@ planner:
   num_samples_6dof: 100
   refine_steps: 2
 oracle:
-  sampler: {num_grasps: 60, max_attempts: 4000}
+  sampler: {num_grasps: 320, approaches_per_pair: 8, max_attempts: 6000}   # all 8 approaches per contact pair
   label: analytic/robust_epsilon
   min_clearance: 0.05
 max_consecutive_failures: 2

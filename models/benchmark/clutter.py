@@ -282,6 +282,7 @@ class RoundRow:
         plan_times_s: Planning time of each policy call, s.
         wall_time_s: Wall time of the round (planning, physics, rendering), s.
         lost: Objects that left the workspace without being grasped.
+        note: Why the policy found no grasp (its last planning error), if it said.
     """
 
     round: int
@@ -295,6 +296,7 @@ class RoundRow:
     plan_times_s: tuple[float, ...]
     wall_time_s: float
     lost: int = 0
+    note: str = ""
 
 
 def summarise(rows: Sequence[RoundRow], policies: Sequence[str], *, confidence: float = 0.95,
@@ -368,7 +370,7 @@ def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: A
     attempts = successes = fails_in_row = 0
     reasons: list[str] = []
     times: list[float] = []
-    end = "max_steps"
+    end, note = "max_steps", ""
     grip = cfg.gripper
     start = getattr(policy, "start_round", None)
     if start is not None:
@@ -386,7 +388,7 @@ def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: A
         grasp = policy(view.depth, view.K, view.mask if cfg.use_true_mask else None, info)
         times.append(time.perf_counter() - t0)
         if grasp is None:
-            end = "no_grasp"
+            end, note = "no_grasp", str(getattr(policy, "last_error", ""))
             break
         by_uid = {o.uid: o for o in present}
         target = (by_uid[grasp.target_uid] if grasp.target_uid in by_uid
@@ -424,7 +426,7 @@ def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: A
     return RoundRow(round=round_index, policy=name, objects=tuple(o.obj.id for o in initial), placed=placed,
                     attempts=attempts, successes=successes, end=end, reasons=tuple(reasons),
                     plan_times_s=tuple(times), wall_time_s=time.perf_counter() - t_round,
-                    lost=placed - successes - len(scene))
+                    lost=placed - successes - len(scene), note=note)
 
 
 class _ObjectPool:

@@ -33,7 +33,9 @@ class OracleConfig:
     """The grasp-database oracle.
 
     Attributes:
-        sampler: Antipodal mesh sampler of each object's grasps (object frame, no table).
+        sampler: Antipodal mesh sampler of each object's grasps (object frame, no table). Every collision-free
+            approach of a contact pair is kept (``approaches_per_pair = num_approaches``), so objects lying flat
+            still have grasps from above.
         labels: Analytic labels computed on them.
         label: Which label ranks them (a key of ``dataset_gen.analytic.labels.LABEL_KEYS``).
         min_clearance: Grasps that cannot back off this far along the approach are never chosen, m (the physics
@@ -44,7 +46,8 @@ class OracleConfig:
         table_margin: The gripper's boxes may reach this far below the table top at the grasp, m.
     """
 
-    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(num_grasps=60, max_attempts=4000))
+    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(num_grasps=320, approaches_per_pair=8,
+                                                                          max_attempts=6000))
     labels: AnalyticLabelConfig = field(default_factory=lambda: AnalyticLabelConfig(
         norms=("L1",), robust=RobustConfig(num_samples=10), friction_grid=(), volume=False))
     label: str = "analytic/robust_epsilon"
@@ -157,6 +160,7 @@ class GraspDatabaseOracle:
         self.cfg, self.gripper, self.seed = cfg, gripper, int(seed)
         self.cache: dict[str, _Entry] = {}
         self.tried: set[tuple[int, int]] = set()
+        self.last_error = ""
 
     def entry(self, obj: GraspableObject) -> _Entry:
         """The object's labelled grasps (computed on first use, then cached for the run)."""
@@ -219,6 +223,8 @@ class GraspDatabaseOracle:
                     best = (float(score[g]), uid, int(g), T_world_grasp[g], float(e.width[g]))
                 break
         if best is None:
+            self.last_error = (f"no untried grasp with >= {cfg.min_clearance} m approach clearance on the "
+                               f"{len(info.objects)} objects left")
             return None
         score, uid, g, T_world_grasp, width = best
         self.tried.add((uid, g))
