@@ -43,6 +43,7 @@ from dataset_gen.sim.physics import PhysicsConfig
 from models.config import DataRef
 from models.planning.planner import PlannerConfig
 from models.planning.types import PlanningError
+from models.report import json_safe
 
 log = logging.getLogger(__name__)
 
@@ -503,25 +504,12 @@ def evaluate(cfg: Config) -> str:
         "objects": [o.id for o in objects], "gripper": to_dict(gripper), "wall_time_s": time.perf_counter() - t0,
         "config": to_dict(cfg), "trials": [dataclasses.asdict(r) for r in rows],
     }
-    (out / "report.json").write_text(json.dumps(_jsonable(report), indent=1) + "\n")
+    (out / "report.json").write_text(json.dumps(json_safe(report), indent=1) + "\n")
     (out / "report.md").write_text(report_markdown(report, cfg.confidence))
     from models.benchmark.plots import plot_success
 
     plot_success(summary, out / "success.png", cfg.confidence)
     return str(out)
-
-
-def _jsonable(x: Any) -> Any:
-    """NaN -> None recursively (strict JSON)."""
-    if isinstance(x, float):
-        return None if math.isnan(x) else x
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return _jsonable(x.item())
-    return x
 
 
 def _fmt_s(x: float) -> str:

@@ -33,6 +33,7 @@ from models.config import DataRef
 from models.gqcnn.net import GQCNN, KIND, GQCNNInputError
 from models.label_rules import LabelConfig, apply_label, column_key, describe_label
 from models.metrics import binary_report, precision_recall_curve, reliability_bins, roc_curve, spearman
+from models.report import json_safe
 
 __all__ = ["Config", "evaluate", "DEXNET2_ACCURACY", "TARGET_ROC_AUC"]
 
@@ -270,21 +271,6 @@ def _target_lines(report: dict) -> list[str]:
             f"held-out accuracy vs analytic label: {_fmt(acc)} (Dex-Net 2.0 GQ-CNN: {DEXNET2_ACCURACY:.3f})"]
 
 
-def _clean(x: object) -> object:
-    """JSON-safe copy: NaN/inf -> None, numpy scalars/arrays -> Python."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def _write_figures(out: Path, cfg: Config, reader: DatasetReader, scored, arrays: dict, table: dict,
                    reliability: dict) -> None:
     """ROC, precision-recall, reliability, confusion and confident-crop figures of an evaluation (PNGs in ``out``)."""
@@ -364,7 +350,7 @@ def evaluate(cfg: Config) -> str:
 
     _write_figures(out, cfg, reader, scored, arrays, table, reliability)
 
-    clean = _clean(report)
+    clean = json_safe(report)
     atomic_write_json(out / "report.json", clean)
     atomic_write_bytes(out / "report.md", _markdown(clean).encode())
     for line in report["target_lines"]:

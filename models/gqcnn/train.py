@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Literal
 
 import lightning as L
-import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -30,6 +29,7 @@ from models.common import TrainerConfig, build_trainer, resume_path, seed_everyt
 from models.gqcnn.data import ImageDataConfig, ImageDataModule
 from models.gqcnn.net import GQCNN, KIND, GQCNNConfig
 from models.metrics import expected_calibration_error, roc_auc
+from models.report import json_safe
 
 __all__ = ["Config", "GQCNNLitModule", "train"]
 
@@ -123,14 +123,6 @@ def _timer_callbacks(max_minutes: float) -> list:
     return [Timer(duration={"minutes": max_minutes}, interval="step")]
 
 
-def _jsonable(x: object) -> object:
-    if isinstance(x, torch.Tensor):
-        x = x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
-
-
 def train(cfg: Config) -> str:
     """Fit a GQ-CNN as configured; returns the path of the best checkpoint (by ``trainer.monitor``).
 
@@ -164,13 +156,13 @@ def train(cfg: Config) -> str:
     metrics = {
         "best_checkpoint": best,
         "monitor": cfg.trainer.monitor,
-        "best_score": _jsonable(ckpt.best_model_score) if ckpt.best_model_score is not None else None,
+        "best_score": json_safe(ckpt.best_model_score) if ckpt.best_model_score is not None else None,
         "epochs": int(trainer.current_epoch),
         "global_step": int(trainer.global_step),
-        "final": {k: _jsonable(v) for k, v in sorted(trainer.callback_metrics.items())},
+        "final": {k: json_safe(v) for k, v in sorted(trainer.callback_metrics.items())},
         "data": summary,
         "timing": {"setup_s": t_fit - t0, "fit_s": fit_s,
                    "train_crops_per_s": trainer.global_step * cfg.trainer.batch_size / fit_s if fit_s else None},
     }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True, default=_jsonable) + "\n")
+    (out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2, sort_keys=True) + "\n")
     return best

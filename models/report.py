@@ -1,0 +1,28 @@
+"""Strict-JSON values for the reports that training and evaluation write (NaN and inf become null).
+
+Sits at the end of every train/eval task: ``metrics.json``, ``report.json`` (GQ-CNN, sampler, policy benchmarks).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+__all__ = ["json_safe"]
+
+
+def json_safe(x: Any) -> Any:
+    """A copy of ``x`` that ``json.dumps(..., allow_nan=False)`` accepts.
+
+    Dicts (keys as strings), lists and tuples are copied recursively; numpy arrays and torch tensors become
+    lists, their scalars Python numbers (anything with ``tolist``); non-finite floats become None.
+    """
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if hasattr(x, "tolist") and callable(x.tolist):  # numpy arrays / scalars, torch tensors
+        return json_safe(x.tolist())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
