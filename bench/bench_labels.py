@@ -3,7 +3,9 @@
 Run: ``python -m bench.bench_labels`` (or ``python bench/bench_labels.py``); ``--quick`` for a short run.
 Prints, for a ~350-face pybullet_data random_urdfs object: sampling time for N grasps, robust epsilon
 grasps/s (25 samples, contact re-finding included) against a naive per-grasp / per-sample loop in the same
-process, a per-label time breakdown, the end-to-end sampling + labelling time, and peak RSS.
+process, a per-label time breakdown, the grasp-force label (grasps/s with its robust samples, and the
+Clarabel solver's ms per call against the log-barrier SOCP it replaced, read from git history when available),
+the end-to-end sampling + labelling time, and peak RSS.
 Thread pools are pinned to one thread before numpy is imported; times are process CPU seconds, which equal
 wall seconds on an idle machine and stay meaningful on a shared one.
 """
@@ -16,8 +18,11 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUME
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import importlib.util  # noqa: E402
 import resource  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -27,9 +32,11 @@ import numpy as np  # noqa: E402
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dataset_gen.analytic import quality  # noqa: E402
+from dataset_gen.analytic import grasp_force, quality  # noqa: E402
 from dataset_gen.analytic.contacts import ContactConfig, RayCaster, find_contacts  # noqa: E402
+from dataset_gen.analytic.gfo import GfoConfig, ProtocolLoads, gfo_labels, load_capacity, protocol_wrenches  # noqa: E402
 from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels  # noqa: E402
+from dataset_gen.analytic.patches import pad_patches  # noqa: E402
 from dataset_gen.analytic.robust import RobustConfig, perturbed_poses, robust_epsilon  # noqa: E402
 from dataset_gen.gripper import GripperSpec  # noqa: E402
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object  # noqa: E402
@@ -43,8 +50,61 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=25, help="robust epsilon samples per grasp")
     p.add_argument("--naive-grasps", type=int, default=8, help="grasps timed in the naive loop baseline")
     p.add_argument("--quick", action="store_true", help="50 grasps, 4 naive grasps")
+    p.add_argument("--gfo-samples", type=int, default=20, help="robust samples of the grasp-force label")
+    p.add_argument("--grip-force", type=float, default=20.0, help="grip force per finger of the load label, N")
     p.add_argument("--seed", type=int, default=0)
     return p
+
+
+_OLD_SOCP_COMMIT = "c38cec6^"  # the last grasp_force.py with the hand-written log-barrier SOCP
+
+
+def _old_grasp_force():
+    """The pre-Clarabel grasp_force module from git history, or None (no git checkout)."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        text = subprocess.run(["git", "show", f"{_OLD_SOCP_COMMIT}:dataset_gen/analytic/grasp_force.py"], cwd=root,
+                              capture_output=True, text=True, check=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    path = Path(tempfile.mkdtemp()) / "old_grasp_force.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("old_grasp_force", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def bench_gfo(obj, T: np.ndarray, gripper: GripperSpec, samples: int, grip: float) -> None:
+    """Grasp-force label: grasps/s end to end, and per-call solver times (Clarabel vs the old SOCP)."""
+    cfg = GfoConfig(noise=RobustConfig(num_samples=samples), loads=ProtocolLoads(grip_force=grip))
+    res, t_gfo = _timed(lambda: gfo_labels(obj, T, gripper, cfg, np.random.default_rng(3), friction=0.5,
+                                           torsion_radius=0.005))
+    n, solves = len(T), int(np.isfinite(res.margin).sum()) * (samples + 1)
+    print(f"grasp-force    {n} grasps x {samples} samples (+ nominal): {n / t_gfo:.1f} grasps/s, "
+          f"{t_gfo / max(solves, 1) * 1e3:.2f} ms per patch solve; mean margin {np.nanmean(res.margin):.2f}, "
+          f"held {np.nanmean(res.p_hold):.0%}")
+    patches = pad_patches(obj, T, gripper, cfg.patch)
+    com = np.broadcast_to(obj.center_mass, (n, 3))
+    w = protocol_wrenches(T, com, np.full(n, obj.mass), obj.inertia, (0.0, 0.0, -1.0), cfg.loads)
+    _, t_patch = _timed(lambda: load_capacity(patches, w, com, np.full(n, 0.5), grip, 0.005, True, 10.0))
+    k = int(patches.valid.sum())
+    print(f"  patch SOCP   {patches.active[patches.valid].sum() / max(k, 1):.1f} points, {w.shape[1]} loads: "
+          f"{t_patch / max(k, 1) * 1e3:.2f} ms/call (Clarabel)")
+    c = find_contacts(obj, T, gripper)
+    p, nn = c.points[c.valid][:50], c.normals[c.valid][:50]
+    weight = grasp_force.gravity_wrench(obj.mass, center=obj.center_mass, point=obj.center_mass)
+    calls = {"Clarabel": grasp_force}
+    old = _old_grasp_force()
+    if old is not None:
+        calls["old log-barrier SOCP"] = old
+    for name, module in calls.items():
+        _, t = _timed(lambda m=module: [m.min_max_contact_force(p[i], nn[i], 0.5, weight, soft_fingers=True,
+                                                               center=obj.center_mass) for i in range(len(p))])
+        print(f"  2-contact GFO, soft, weight: {t / max(len(p), 1) * 1e3:6.2f} ms/call ({name})")
+    if old is None:
+        print("  (old SOCP baseline skipped: no git history)")
 
 
 _WALL: list[float] = []
@@ -133,6 +193,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     times["robust epsilon"] = t_robust
     for name, t in times.items():
         print(f"  {name:14s} {t:6.2f} s  ({t / n * 1e3:6.1f} ms/grasp)")
+
+    # --- grasp-force label
+    bench_gfo(obj, T, gripper, args.gfo_samples, args.grip_force)
 
     # --- end to end
     labels, t_labels = _timed(lambda: analytic_labels(obj, grasps, gripper, AnalyticLabelConfig(),
