@@ -1,4 +1,7 @@
-"""graspq learned models: GQ-CNN, PointNet++ encoder, 6-DoF VAE sampler and grasp evaluator."""
+"""graspq learned models: GQ-CNN, PointNet++ encoder, 6-DoF VAE sampler and grasp evaluator, planners, benchmarks.
+
+The learning half of the pipeline: train.py / eval.py / predict.py consume the dataset_gen output through here.
+"""
 
 import os as _os
 

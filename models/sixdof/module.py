@@ -1,4 +1,7 @@
-"""What the VAE and evaluator LightningModules share: per-epoch data seeding, AdamW, checkpoint metadata."""
+"""What the VAE and evaluator LightningModules share: per-epoch data seeding, AdamW, checkpoint metadata.
+
+Training side of the 6-DoF sampler (train_vae, train_evaluator build on it); inference never imports it.
+"""
 
 from __future__ import annotations
 
