@@ -43,9 +43,10 @@ def plot_clutter(summary: dict[str, dict], path: str | Path, *, scene: str, conf
                 ax.text(xi, 100 * (hi if np.isfinite(hi) else v) + 2, f"{100 * v:.0f}", ha="center", va="bottom",
                         fontsize=8)
     ax.set_xticks(x, names)
-    ax.set_ylim(0, 115)
+    ax.set_ylim(0, 130)
+    ax.set_yticks(range(0, 101, 20))
     ax.set_ylabel("%")
-    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    ax.legend(loc="upper center", fontsize=8, ncol=2, frameon=False)
     ax.set_title(f"clutter removal ({scene}{f', {rounds} rounds' if rounds else ''}), "
                  f"{int(round(100 * confidence))}% bootstrap CI", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
