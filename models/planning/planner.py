@@ -28,7 +28,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dataset_gen.camera import depth_to_points
+from dataset_gen.camera import depth_to_points, project
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.views import PlanarGrasps, crop_grasps, farthest_point_sampling, planar_grasp_pose
 from models.planning.cem import CEMConfig, cem_maximize
@@ -180,8 +180,7 @@ def project_poses(T_cam_grasp: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, n
     c = T_cam_grasp[:, :3, 3]
     x = T_cam_grasp[:, :3, 0]
     z = c[:, 2]
-    u = K[0, 0] * c[:, 0] / z + K[0, 1] * c[:, 1] / z + K[0, 2]
-    v = K[1, 1] * c[:, 1] / z + K[1, 2]
+    u, v = project(c, K)
     du = K[0, 0] * (x[:, 0] * z - c[:, 0] * x[:, 2]) / z**2 + K[0, 1] * (x[:, 1] * z - c[:, 1] * x[:, 2]) / z**2
     dv = K[1, 1] * (x[:, 1] * z - c[:, 1] * x[:, 2]) / z**2
     return u, v, wrap_angle(np.arctan2(dv, du)), z.copy()
