@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Iterable
+import signal
+from collections.abc import Callable, Iterable, Iterator
 
 from dataset_gen.job.layout import JobError
 
@@ -21,20 +22,55 @@ def _init_worker() -> None:
     logging.basicConfig(level=logging.WARNING)
 
 
-def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]:
+def _describe_exit(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        hint = " (killed, e.g. kill -9 or the out-of-memory killer)" if -code == signal.SIGKILL else ""
+        return f"killed by {name}{hint}"
+    return f"exit code {code}"
+
+
+def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterator[dict]:
+    """Run ``fn(*args)`` for every call, in process (1 worker) or in a spawned process pool.
+
+    Results come back in completion order. When a worker process dies (kill -9, out of memory), the results
+    that finished before are yielded first and then a :class:`JobError` names the dead process.
+    """
     if workers <= 1:
         for args in calls:
             yield fn(*args)
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     ctx = mp.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
     futures = [pool.submit(fn, *args) for args in calls]
+    yielded: set[int] = set()
     try:
-        for fut in as_completed(futures):
-            yield fut.result()
+        try:
+            for fut in as_completed(futures):
+                if fut.exception() is None:
+                    yielded.add(id(fut))
+                    yield fut.result()
+                else:
+                    fut.result()
+        except BrokenProcessPool:
+            processes = list(getattr(pool, "_processes", {}).values())
+            dead = [f"pid {p.pid} {_describe_exit(p.exitcode)}" for p in processes if p.exitcode not in (None, 0)]
+            finished = [f for f in futures if f.done() and not f.cancelled() and f.exception() is None
+                        and id(f) not in yielded]
+            for fut in finished:  # finished before the crash: keep them
+                yield fut.result()
+            lost = sum(1 for f in futures if not (f.done() and not f.cancelled() and f.exception() is None))
+            raise JobError(f"a worker process died ({'; '.join(dead) or 'exit status unknown'}); {lost} unit(s) "
+                           "were not finished and are redone by --resume (finished units are kept)") from None
     except BaseException:
         # Ctrl-C / kill / a failed unit: stop at once. Finished units are already in the manifest; units in
         # flight are redone by --resume (their files are only ever replaced atomically).
@@ -46,19 +82,41 @@ def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]
     pool.shutdown(wait=True)
 
 
-def _ray_map(fn: Callable, calls: list[tuple], workers: int) -> Iterable[dict]:
+def _ray_map(fn: Callable, calls: list[tuple], workers: int) -> Iterator[dict]:
+    """Run ``fn(*args)`` for every call as Ray tasks (one CPU each), results in completion order.
+
+    Tasks are not retried: a crashed worker (kill -9, a lost node) stops the job with a :class:`JobError` after
+    the results that finished before it, like the local pool; ``--resume`` redoes the rest.
+    """
     try:
         import ray
+        from ray.exceptions import NodeDiedError, ObjectLostError, WorkerCrashedError
     except ImportError:
         raise JobError("--backend ray needs the optional dependency: pip install 'graspq[ray]'") from None
     if not ray.is_initialized():
         address = os.environ.get("RAY_ADDRESS")
         ray.init(address=address) if address else ray.init(num_cpus=max(1, workers), include_dashboard=False)
-    remote = ray.remote(num_cpus=1)(fn)
+    remote = ray.remote(num_cpus=1, max_retries=0)(fn)
     pending = [remote.remote(*args) for args in calls]
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(done[0])
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            try:
+                result = ray.get(done[0])
+            except (WorkerCrashedError, NodeDiedError, ObjectLostError) as exc:
+                first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                finished, pending = ray.wait(pending, num_returns=len(pending), timeout=0) if pending else ([], [])
+                for ref in finished:  # finished before the crash: keep them
+                    try:
+                        yield ray.get(ref)
+                    except Exception:  # noqa: BLE001 - only the first failure is reported
+                        pending.append(ref)
+                raise JobError(f"a Ray worker died ({type(exc).__name__}: {first_line}); {len(pending) + 1} unit(s) "
+                               "were not finished and are redone by --resume (finished units are kept)") from None
+            yield result
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
 
 
 EXECUTORS: dict[str, Callable[[Callable, list[tuple], int], Iterable[dict]]] = {

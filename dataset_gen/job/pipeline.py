@@ -260,6 +260,8 @@ def _load_state(out: Path, cfg_hash: str, resume: bool) -> JobState:
         m = Manifest.load(out)
     except StorageError as exc:
         raise JobError(f"cannot resume: {exc}") from None
+    for tmp in out.rglob(".*.tmp"):  # half-written files of a killed run (never referenced by the manifest)
+        tmp.unlink(missing_ok=True)
     if m.config_hash != cfg_hash:
         raise JobError(f"cannot resume {out}: it was made with another config (hash {m.config_hash[:12]} != "
                        f"{cfg_hash[:12]}); use a new --out")
@@ -384,6 +386,7 @@ def run_job(cfg: DatasetConfig, out: str | Path, *, workers: int = 1, resume: bo
             "total_wall_s": time.perf_counter() - t_start, "workers": workers, "backend": backend}
         return _write_manifest(out, cfg, cfg_hash, specs, split, state, timing, final)
 
+    checkpoint()  # a manifest from the start: a job killed before its first unit finishes can still --resume
     todo = [(cfg, i, s, str(out)) for i, s in enumerate(specs) if i not in state.labelled and i not in state.skipped]
     t0 = time.perf_counter()
     log.info("stage label: %d objects to label (%d already done)", len(todo), len(state.labelled))

@@ -14,6 +14,8 @@ manifest, so a truncated or corrupted shard is reported with its path instead of
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import io
 import json
@@ -58,16 +60,34 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder, fsync and rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
+def _write_file(path: Path, data: bytes) -> None:
+    """Write, flush and fsync ``data`` to a new file (the one place the job's bytes reach the disk)."""
+    with open(path, "wb") as fh:
         fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
-    os.replace(tmp, path)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file in the same folder, fsync and rename.
+
+    Either the whole new file is at ``path`` or the old one (if any) is untouched: a failed write (a full disk, a
+    lost mount) removes its temporary file and raises.
+
+    Raises:
+        StorageError: The file could not be written (the message names the path and the OS error).
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _write_file(tmp, data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        hint = " (disk full)" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else ""
+        raise StorageError(f"cannot write {path}: {exc.strerror or exc}{hint}") from None
 
 
 def atomic_write_json(path: str | Path, obj: Any) -> None:

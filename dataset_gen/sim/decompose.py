@@ -6,7 +6,8 @@ built-in V-HACD (``pybullet.vhacd``) for concave meshes and the mesh's own hull 
 
 Decompositions are cached by a SHA-256 of the mesh (vertices and faces) and the V-HACD settings:
     memory: a per-process LRU of :class:`ConvexPieces` (shared by every physics world of the process);
-    disk:   ``<cache_dir>/<key>.obj``, one ``o piece_<i>`` group per convex piece, written atomically.
+    disk:   ``<cache_dir>/<key>.obj``, one ``o piece_<i>`` group per convex piece, written atomically, with the
+            sha256 of its body in the first line: a file that fails the check (or has none) is recomputed.
 The disk file is also what the simulator loads (pybullet turns an OBJ with several groups into a compound of
 convex hulls), so a cached object costs one small file read per body.
 
@@ -176,7 +177,7 @@ def mesh_key(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> str:
 
 def write_pieces_obj(pieces: tuple[np.ndarray, ...], path: Path) -> None:
     """Write convex pieces as one OBJ (``o piece_<i>`` groups of hull triangles), atomically."""
-    lines = ["# graspq convex decomposition"]
+    lines = []
     offset = 1
     for i, verts in enumerate(pieces):
         hull = trimesh.convex.convex_hull(verts)
@@ -185,10 +186,23 @@ def write_pieces_obj(pieces: tuple[np.ndarray, ...], path: Path) -> None:
         lines.extend(f"f {a + offset} {b + offset} {c + offset}" for a, b, c in np.asarray(hull.faces))
         offset += len(hull.vertices)
     path.parent.mkdir(parents=True, exist_ok=True)
+    body = "\n".join(lines) + "\n"
+    header = f"{_HEADER} sha256={hashlib.sha256(body.encode()).hexdigest()}\n"
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     with os.fdopen(fd, "w") as f:
-        f.write("\n".join(lines) + "\n")
+        f.write(header + body)
     os.replace(tmp, path)
+
+
+_HEADER = "# graspq convex decomposition"
+
+
+def _checksum_ok(path: Path) -> bool:
+    """Whether a cache file carries the sha256 header :func:`write_pieces_obj` writes and its body matches it."""
+    data = path.read_bytes()
+    first, _, body = data.partition(b"\n")
+    prefix = f"{_HEADER} sha256=".encode()
+    return first.startswith(prefix) and first[len(prefix):].decode(errors="replace") == hashlib.sha256(body).hexdigest()
 
 
 def read_pieces_obj(path: str | Path) -> tuple[np.ndarray, ...]:
@@ -326,10 +340,14 @@ def convex_pieces(mesh: trimesh.Trimesh, cfg: DecompositionConfig | None = None,
         path = cache_dir / f"{key[:32]}.obj"
         if path.is_file():
             try:
+                if not _checksum_ok(path):
+                    legacy = path.read_bytes().partition(b"\n")[0] == _HEADER.encode()
+                    raise DecompositionError("written before cache checksums" if legacy else "checksum mismatch")
                 pieces = read_pieces_obj(path)
                 source = "disk"
                 _STATS.disk_hits += 1
-            except (DecompositionError, ValueError, OSError):  # corrupt cache entry: recompute
+            except (DecompositionError, ValueError, OSError) as exc:  # corrupt cache entry: recompute
+                log.warning("corrupt decomposition cache file %s (%s); recomputing it", path, exc)
                 pieces = None
         else:
             pieces = None
