@@ -38,6 +38,9 @@ class OracleConfig:
             still have grasps from above.
         labels: Analytic labels computed on them.
         label: Which label ranks them (a key of ``dataset_gen.analytic.labels.LABEL_KEYS``).
+        approach_shifts: Each sampled grasp is also kept backed off along its approach by these distances, m, and
+            labelled on its own (contacts re-found): mesh grasps sit at the contacts' mid-height, so on objects
+            lying flat their fingertips would reach into the table; backed off they grasp higher.
         min_clearance: Grasps that cannot back off this far along the approach are never chosen, m (the physics
             check's pre-grasp offset is 0.05 m).
         clearance_range: Clearance counted up to this, m (the clearance score is ``min(c, range) / range``).
@@ -49,8 +52,9 @@ class OracleConfig:
     sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(num_grasps=320, approaches_per_pair=8,
                                                                           max_attempts=6000))
     labels: AnalyticLabelConfig = field(default_factory=lambda: AnalyticLabelConfig(
-        norms=("L1",), robust=RobustConfig(num_samples=10), friction_grid=(), volume=False))
+        norms=("L1",), robust=RobustConfig(num_samples=5), friction_grid=(), volume=False))
     label: str = "analytic/robust_epsilon"
+    approach_shifts: tuple[float, ...] = (0.0, 0.01, 0.02)
     min_clearance: float = 0.05
     clearance_range: float = 0.10
     cone_angle: float = 0.1
@@ -63,6 +67,8 @@ class OracleConfig:
                               f"{self.min_clearance}, {self.clearance_range}")
         if not 0 <= self.cone_angle < math.pi / 2:
             raise ConfigError(f"oracle.cone_angle: expected in [0, pi/2), got {self.cone_angle}")
+        if not self.approach_shifts or min(self.approach_shifts) < 0:
+            raise ConfigError(f"oracle.approach_shifts: expected non-negative distances, got {self.approach_shifts}")
         if not self.point_spacing > 0:
             raise ConfigError(f"oracle.point_spacing: expected > 0, got {self.point_spacing}")
 
@@ -173,8 +179,13 @@ class GraspDatabaseOracle:
         key = int(hashlib.sha256(obj.id.encode()).hexdigest()[:8], 16)
         rng = np.random.default_rng([self.seed, 11, key])
         batch = sample_antipodal_grasps(obj, self.gripper, self.cfg.sampler, rng)
-        if len(batch):
-            labels = analytic_labels(obj, batch, self.gripper, self.cfg.labels, rng)
+        T_obj_grasp = np.asarray(batch.T_obj_grasp, dtype=float).reshape(-1, 4, 4)
+        back = np.repeat(np.eye(4)[None], len(self.cfg.approach_shifts), axis=0)
+        back[:, 2, 3] = -np.asarray(self.cfg.approach_shifts, dtype=float)
+        T_obj_grasp = np.concatenate([T_obj_grasp @ B for B in back])
+        width = np.tile(np.asarray(batch.width, dtype=float), len(back))
+        if len(T_obj_grasp):
+            labels = analytic_labels(obj, T_obj_grasp, self.gripper, self.cfg.labels, rng)
             if self.cfg.label not in labels:
                 raise ConfigError(f"oracle.label: {self.cfg.label!r} is not computed by oracle.labels "
                                   f"(computed: {sorted(labels)})")
@@ -182,7 +193,7 @@ class GraspDatabaseOracle:
         else:
             label = np.zeros(0)
         pts = surface_points(obj.mesh, self.cfg.point_spacing)
-        entry = _Entry(np.asarray(batch.T_obj_grasp, dtype=float), np.asarray(batch.width, dtype=float), label, pts)
+        entry = _Entry(T_obj_grasp, width, label, pts)
         self.cache[obj.id] = entry
         return entry
 
@@ -198,30 +209,48 @@ class GraspDatabaseOracle:
 
         cfg = self.cfg
         world_pts = {uid: self.entry(obj).points @ T[:3, :3].T + T[:3, 3] for uid, obj, T in info.objects}
-        best: tuple[float, int, int, np.ndarray, float] | None = None
+        # Candidates: untried, labelled, clear of the table; their upper bound is label x table clearance.
+        cand_uid, cand_g, labels, tables, poses, widths = [], [], [], [], [], []
         for uid, obj, T_world_obj in info.objects:
             e = self.entry(obj)
             if len(e.label) == 0:
                 continue
             T_world_grasp = T_world_obj @ e.T_obj_grasp
-            others = [p for u, p in world_pts.items() if u != uid]
             clear = table_clearance(T_world_grasp, self.gripper, margin=cfg.table_margin,
                                     max_distance=cfg.clearance_range)
-            todo = clear >= cfg.min_clearance
-            if others and todo.any():
-                near = approach_clearance(T_world_grasp[todo], np.concatenate(others), self.gripper,
-                                          cone_angle=cfg.cone_angle, max_distance=cfg.clearance_range)
-                clear[todo] = np.minimum(clear[todo], near)
-            score = np.where(np.isfinite(e.label), np.maximum(e.label, 0.0), -np.inf) * (clear / cfg.clearance_range)
-            score[(clear < cfg.min_clearance) | ~np.isfinite(e.label)] = -np.inf
-            for g in np.argsort(-score, kind="stable"):
-                if not np.isfinite(score[g]):
+            ok = (clear >= cfg.min_clearance) & np.isfinite(e.label)
+            ok &= np.array([(uid, g) not in self.tried for g in range(len(ok))], dtype=bool)
+            idx = np.flatnonzero(ok)
+            cand_uid.append(np.full(len(idx), uid))
+            cand_g.append(idx)
+            labels.append(np.maximum(e.label[idx], 0.0))
+            tables.append(clear[idx])
+            poses.append(T_world_grasp[idx])
+            widths.append(e.width[idx])
+        best: tuple[float, int, int, np.ndarray, float] | None = None
+        if cand_uid:
+            uids, gs, lab, tcl = (np.concatenate(x) for x in (cand_uid, cand_g, labels, tables))
+            ub = lab * tcl / cfg.clearance_range
+            T_all, W_all = np.concatenate(poses), np.concatenate(widths)
+            order = np.argsort(-ub, kind="stable")
+            chunk = 32
+            # Branch and bound: neighbour clearance only lowers a score, so stop once no bound beats the best.
+            for start in range(0, len(order), chunk):
+                block = order[start:start + chunk]
+                if best is not None and ub[block[0]] <= best[0]:
                     break
-                if (uid, int(g)) in self.tried:
-                    continue
-                if best is None or score[g] > best[0]:
-                    best = (float(score[g]), uid, int(g), T_world_grasp[g], float(e.width[g]))
-                break
+                for uid in np.unique(uids[block]):
+                    sel = block[uids[block] == uid]
+                    others = [p for u, p in world_pts.items() if u != uid]
+                    near = (approach_clearance(T_all[sel], np.concatenate(others), self.gripper,
+                                               cone_angle=cfg.cone_angle, max_distance=cfg.clearance_range)
+                            if others else np.full(len(sel), cfg.clearance_range))
+                    clear = np.minimum(tcl[sel], near)
+                    score = np.where(clear >= cfg.min_clearance, lab[sel] * clear / cfg.clearance_range, -np.inf)
+                    for k in np.argsort(-score, kind="stable")[:1]:
+                        if np.isfinite(score[k]) and (best is None or score[k] > best[0]):
+                            i = sel[k]
+                            best = (float(score[k]), int(uid), int(gs[i]), T_all[i], float(W_all[i]))
         if best is None:
             self.last_error = (f"no untried grasp with >= {cfg.min_clearance} m approach clearance on the "
                                f"{len(info.objects)} objects left")
