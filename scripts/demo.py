@@ -55,7 +55,8 @@ def render_scene(dataset: Path, out: Path, seed: int = 0) -> tuple[Path, Path, P
     np.save(out / "depth.npy", depth.astype(np.float32))
     cv2.imwrite(str(out / "depth.png"), np.round(depth * 1000.0).astype(np.uint16))
     K = camera.K
-    (out / "K.json").write_text(json.dumps({"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}))
+    (out / "K.json").write_text(json.dumps({"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2],
+                                            "width": camera.width, "height": camera.height}))
     (out / "scene.json").write_text(json.dumps({"object": obj_id, "T_world_cam": camera.T_world_cam.tolist(),
                                                 "T_world_obj": T_world_obj.tolist()}))
     return out / "depth.npy", out / "depth.png", out / "K.json"
