@@ -176,3 +176,42 @@ def test_ray_backend_identical(reference, tmp_path):
     finally:
         ray.shutdown()
     assert _shard_bytes(tmp_path) == _shard_bytes(ref_out)
+
+
+def assert_rows_match_objects(root) -> int:
+    """Every image and cloud row carries the labels, width and pose of the object grasp at its ``grasp_index``.
+
+    Returns:
+        How many rows were checked.
+    """
+    ds = open_dataset(root)
+    objects = {s.object_index: ds.read(s) for s in ds.shards("object")}
+    checked = 0
+    for kind in ("image", "cloud"):
+        for rec in ds.shards(kind):
+            rows = ds.read(rec)
+            obj = objects[rec.object_index]
+            gi = rows["grasp_index"].astype(np.int64)
+            label_keys = sorted(k for k in rows if k.startswith("label/"))
+            obj_keys = sorted("label/" + k[len("grasps/qualities/"):] for k in obj if k.startswith("grasps/qualities/"))
+            assert label_keys == obj_keys, (rec.path, label_keys, obj_keys)
+            for key in label_keys:
+                want = obj["grasps/qualities/" + key[len("label/"):]][gi]
+                assert np.array_equal(rows[key], want, equal_nan=True), (rec.path, key)
+            width = rows["width"] if kind == "image" else rows["grasp_width"]
+            assert np.array_equal(width, obj["grasps/widths"][gi].astype(np.float32)), rec.path
+            if kind == "image":
+                assert np.all(rows["object_index"] == rec.object_index), rec.path
+            else:
+                T = rows["T_cam_obj"][rows["grasp_view"]] @ obj["grasps/transforms"][gi]
+                assert np.allclose(T, rows["grasp_pose"], atol=1e-5), rec.path
+                assert np.all(rows["view_object_index"] == rec.object_index), rec.path
+            checked += len(gi)
+    return checked
+
+
+def test_rows_carry_their_grasps_labels(reference):
+    out, manifest = reference
+    checked = assert_rows_match_objects(out)
+    counts = manifest.stats["counts"]
+    assert checked == counts["image_records"] + counts["cloud_grasps"] > 0
