@@ -248,7 +248,7 @@ def min_max_contact_force(points: Any, normals: Any, friction: float, external_w
     Solves ``min t  s.t.  sum_i G_i f_i + w_ext = 0,  f_i in K_i,  f_i . d_i <= t`` where ``d_i = -n_i`` and
     ``K_i`` is the Coulomb cone ``|f_t| <= mu f_n`` (``exact_cones``: a second-order cone program, solved by a
     log-barrier interior-point method) or its inscribed m-edge polyhedral cone (a linear program). Soft
-    fingers add a torsion ``|tau_i| <= pi r**2 mu f_n`` about ``d_i``. The objective is the normal
+    fingers add a torsion ``|tau_i| <= (2/3) mu r f_n`` about ``d_i``. The objective is the normal
     (squeezing) force, what a gripper's force limit bounds; Boyd & Wegbreit's ``max |f_i|`` differs from it
     by at most the factor ``sqrt(1 + mu**2)``. The exact problem must be strictly feasible (grasps that
     balance the wrench only on the cone boundary are reported infeasible).

@@ -8,7 +8,7 @@ Conventions (DESIGN.md, binding): ``points`` (k, 3) contact positions in metres 
 ``(p - center) x f`` times ``torque_scale`` (pass ``1 / rho`` with rho the largest centre-of-mass to surface
 distance to make epsilon comparable across object sizes). Wrench generators are built by
 :mod:`dataset_gen.analytic.wrench` (m-edge inscribed cones, unit normal force per generator; the soft-finger set is
-"cone edges + normal force with +/- gamma n torsion", m + 2 points a contact, ``gamma = pi r**2 mu``).
+"cone edges + normal force with +/- gamma n torsion", m + 2 points a contact, ``gamma = (2/3) mu r``).
 
 Metrics:
 

@@ -11,7 +11,7 @@ contact model     generators per contact                                        
 frictionless      the normal force ``d``                                                1
 hard finger       the cone edges ``e_j = d + mu (cos t_j t1 + sin t_j t2)``             m
 soft finger       the cone edges (no torsion) plus ``d`` with torsion ``+gamma d`` and   m + 2
-                  ``-gamma d``, ``gamma = pi r**2 mu``
+                  ``-gamma d``, ``gamma = (2/3) mu r``
 ================  ====================================================================  ===========
 
 Every generator has unit normal component (``f . d = 1``). ``t_j = 2 pi j / m`` and the inscribed
@@ -98,8 +98,12 @@ _GENERATOR_COUNT: dict[ContactType, Callable[[int], int]] = {
 
 
 def torsion_coefficient(friction: Any, torsion_radius: float) -> np.ndarray:
-    """Soft-finger torsion per unit normal force, ``gamma = pi r**2 mu`` (the DESIGN.md convention)."""
-    return np.pi * float(torsion_radius) ** 2 * np.asarray(friction, dtype=np.float64)
+    """Soft-finger torsion per unit normal force, ``gamma = (2/3) mu r``, metres (DESIGN.md).
+
+    The torsional friction of a uniformly pressed disc of radius r: ``int_0^r mu p 2 pi s^2 ds / (pi r^2 p)``,
+    the same as the simulator's spinning friction for that pad (``dataset_gen.sim``).
+    """
+    return (2.0 / 3.0) * float(torsion_radius) * np.asarray(friction, dtype=np.float64)
 
 
 # ----------------------------------------------------------------------------------------------- validation
@@ -452,7 +456,7 @@ def contact_wrenches(points: Any, normals: Any, friction: Any, *, soft_fingers: 
         friction: Coulomb mu >= 0 (0 = frictionless).
         soft_fingers: soft-finger torsion (ignored when ``friction == 0``).
         num_cone_edges: m >= 3.
-        torsion_radius: r >= 0 in ``gamma = pi r**2 mu``, metres.
+        torsion_radius: r >= 0 in ``gamma = (2/3) mu r``, metres.
         center: (3,) torque reference point (default origin; pass the centre of mass).
         torque_scale: factor >= 0 on every torque, 1/m (e.g. 1/rho).
         model: overrides the model chosen from ``friction`` and ``soft_fingers``.

@@ -16,19 +16,19 @@ All vertex arrays are in the object (mesh) frame, metres.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import logging
 import os
 import tempfile
 from collections import OrderedDict
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from dataset_gen.sim.quiet import quiet_fds
 
 log = logging.getLogger(__name__)
 
@@ -241,25 +241,6 @@ def read_pieces_obj(path: str | Path) -> tuple[np.ndarray, ...]:
     return tuple(pieces)
 
 
-@contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence C-level stdout (V-HACD prints its progress there)."""
-    try:
-        fd = os.dup(1)
-    except OSError:  # no stdout to silence
-        yield
-        return
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            try:
-                yield
-            finally:
-                os.dup2(fd, 1)
-    finally:
-        os.close(fd)
-
-
 def _solid_piece(verts: np.ndarray) -> bool:
     if len(verts) < 4:
         return False
@@ -297,7 +278,7 @@ def _run_vhacd(mesh: trimesh.Trimesh, cfg: DecompositionConfig, where: str) -> t
     with tempfile.TemporaryDirectory(prefix="graspq_vhacd_") as tmp:
         src, out, log = (os.path.join(tmp, n) for n in ("in.obj", "out.obj", "log.txt"))
         mesh.export(src, file_type="obj")
-        with _quiet_stdout():
+        with quiet_fds():
             pybullet.vhacd(src, out, log, **cfg.vhacd_params())
         if not os.path.isfile(out):
             raise DecompositionError(f"{where}: V-HACD wrote no output")

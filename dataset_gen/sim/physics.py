@@ -44,7 +44,9 @@ the world. ``reset="reuse"`` (default, ~10% faster) keeps the hand and table bod
 from the client's cached collision shape and resets every state (Bullet sorts the overlapping pairs, so no
 history leaks in), and rebuilds the scene every ``rebuild_every`` trials to give back what pybullet leaks per
 removed body; ``reset="rebuild"`` clears the client (``resetSimulation``) and rebuilds the scene every trial.
-Both give identical results.
+Both give identical results: a new collision shape gets the configured ``collision_margin`` through a throwaway
+body before any trial body is made from it, so a body on a freshly created shape and one on a cached shape
+start from the same shape state (before, the first trial on a fresh shape differed in ~3% of the grasps).
 
 Layout: :mod:`~dataset_gen.sim.config` (config, reasons, result), :mod:`~dataset_gen.sim.world` (the client and
 its bodies), :mod:`~dataset_gen.sim.trial` (the phases), :mod:`~dataset_gen.sim.labels` (labels of a batch),

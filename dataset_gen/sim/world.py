@@ -20,6 +20,7 @@ from dataset_gen.sim.decompose import ConvexPieces, convex_pieces
 from dataset_gen.sim.hand import SimGripper, pose_to_pq
 from dataset_gen.sim.poses import check_pose as _check_pose
 from dataset_gen.sim.poses import principal_frame as _principal_frame
+from dataset_gen.sim.quiet import quiet_fds
 from dataset_gen.sim.trial import _draw_perturbation, _Trial
 
 __all__ = ["PhysicsWorld"]
@@ -38,7 +39,8 @@ class PhysicsWorld:
     def __init__(self, cfg: PhysicsConfig | None = None, gripper: GripperSpec | None = None) -> None:
         self.cfg = cfg or PhysicsConfig()
         self.gripper = gripper or GripperSpec()
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        with quiet_fds():  # pybullet prints "argv[0]=" on connect
+            self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self._shapes: OrderedDict[str, int] = OrderedDict()
         self._visuals: dict[str, int] = {}
         self._object_body: int | None = None
@@ -117,6 +119,13 @@ class PhysicsWorld:
             shape = c.createCollisionShape(pybullet.GEOM_MESH, fileName=pieces.path)
         if shape < 0:
             raise PhysicsError(f"pybullet could not create a collision shape from {pieces.path or 'the hull'}")
+        # A body's collisionMargin is a property of its (shared) shape, and a body created from a shape whose
+        # margin is still Bullet's default behaves differently from one created after the margin was set: the
+        # first trial on a fresh shape then differed from later trials on the cached one. Set the margin once
+        # through a throwaway body, so every body is created from a shape in the same state.
+        probe = c.createMultiBody(baseMass=1.0, baseCollisionShapeIndex=shape, basePosition=[0.0, 0.0, -100.0])
+        c.changeDynamics(probe, -1, collisionMargin=self.cfg.collision_margin)
+        c.removeBody(probe)
         self._shapes[pieces.key] = shape
         while len(self._shapes) > self.cfg.max_cached_shapes:
             _, old = self._shapes.popitem(last=False)

@@ -139,7 +139,7 @@ def test_contact_wrenches_soft_set_and_torques():
     assert w.shape == (3, m + 2, 6)
     f, tau = w[..., :3], w[..., 3:]
     np.testing.assert_allclose(np.einsum("kwi,ki->kw", f, -n), 1.0, atol=1e-12)
-    gamma = math.pi * TORSION_R**2 * mu
+    gamma = 2.0 / 3.0 * mu * TORSION_R
     torsion = tau / ts - np.cross((p - c)[:, None, :], f)
     np.testing.assert_allclose(torsion[:, :m], 0.0, atol=1e-15)
     np.testing.assert_allclose(torsion[:, m], gamma * -n, atol=1e-15)
@@ -193,8 +193,24 @@ def test_two_antipodal_soft_fingers_in_closure():
     eps = epsilon(p, n, 0.5, soft_fingers=True, torque_scale=1 / R)
     assert eps > 0.0
     # The torsion bounds the pure torque about the contact line: h(e_tau_x) = gamma / R.
-    assert eps <= math.pi * TORSION_R**2 * 0.5 / R * (1 + 1e-12)
+    assert eps <= 2.0 / 3.0 * 0.5 * TORSION_R / R * (1 + 1e-12)
     assert epsilon(p, n, 0.0, soft_fingers=True) == 0.0  # frictionless: no torsion either
+
+
+def test_symmetric_soft_pair_torsional_epsilon_scales_with_two_thirds_mu_r():
+    p, n = antipodal_pair()
+    ratios = []
+    for mu in (0.3, 0.5, 0.8):
+        for r in (0.0025, 0.005):
+            gamma = 2.0 / 3.0 * mu * r  # DESIGN.md: torsion of a uniformly pressed disc, a length
+            assert wr.torsion_coefficient(mu, r) == pytest.approx(gamma, rel=1e-15)
+            eps = epsilon(p, n, mu, soft_fingers=True, torque_scale=1 / R, torsion_radius=r)
+            # The weakest direction is the pure torque about the jaw axis, whose support is gamma / R.
+            assert 0.99 * gamma / R < eps <= gamma / R * (1 + 1e-12)
+            ratios.append((r, eps / gamma))
+    for r in (0.0025, 0.005):  # at a fixed r / R epsilon is exactly proportional to mu
+        same = [v for rr, v in ratios if rr == r]
+        np.testing.assert_allclose(same, same[0], rtol=1e-9)
 
 
 def test_soft_pair_at_90_degrees_needs_friction_above_one():
@@ -327,12 +343,11 @@ def test_scaling_object_with_torque_scale_one_over_size():
         a = epsilon(pi, ni, 0.5, torque_scale=1 / 0.04)
         b = epsilon(3.0 * pi, ni, 0.5, torque_scale=1 / 0.12)
         assert b == pytest.approx(a, rel=1e-9)
-    # Soft fingers: gamma = pi r^2 mu is an area, so r must scale with sqrt(size) (DESIGN.md convention).
+    # Soft fingers: gamma = (2/3) mu r is a length, so the torsion radius scales with the object.
     ps, ns = closure_grasps(rng, 2, 2, soft=True)
     for pi, ni in zip(ps, ns):
         a = epsilon(pi, ni, 0.5, soft_fingers=True, torque_scale=25.0)
-        r2 = TORSION_R * math.sqrt(2)
-        b = epsilon(2 * pi, ni, 0.5, soft_fingers=True, torque_scale=12.5, torsion_radius=r2)
+        b = epsilon(2 * pi, ni, 0.5, soft_fingers=True, torque_scale=12.5, torsion_radius=2 * TORSION_R)
         assert b == pytest.approx(a, rel=1e-9)
 
 
@@ -482,7 +497,7 @@ def test_gfo_torque_about_the_jaw_axis():
         hard = min_max_contact_force(p, n, 0.5, w, exact_cones=exact)
         assert not hard.feasible and hard.max_force == math.inf and np.isnan(hard.forces).all()
         soft = min_max_contact_force(p, n, 0.5, w, exact_cones=exact, soft_fingers=True)
-        gamma = math.pi * TORSION_R**2 * 0.5
+        gamma = 2.0 / 3.0 * 0.5 * TORSION_R
         assert soft.feasible
         assert soft.max_force == pytest.approx(0.1 / (2 * gamma), rel=1e-7)  # both torsions at their limit
         assert soft.torsion @ np.array([1.0, -1.0]) == pytest.approx(-0.1, rel=1e-7)
