@@ -14,6 +14,16 @@ Keys:
     analytic/min_friction     smallest mu on the friction grid giving closure (inf: none on the grid)
     analytic/volume           6-D volume of the L1 wrench hull
     analytic/force_closure    1.0 / 0.0 (from the L1 epsilon: > 0 iff in force closure)
+    analytic/gfo_margin       robust mean load capacity: how many times the protocol's loads (weight, lift,
+                              shake) the pad patches hold with the gripper's force, capped (:mod:`.gfo`)
+    analytic/gfo_p_hold       fraction of the robust samples that hold the loads (capacity >= 1)
+    analytic/gfo_nominal      load capacity of the nominal grasp (the object's own mass, nominal friction)
+    analytic/com_line_dist    distance of the centre of mass to the line through the two contacts, m
+    analytic/task_epsilon     Li & Sastry: largest scale of the protocol's load ellipsoid inside the L1 wrench
+                              hull squeezed with twice the gripper's force (>= 1: the hull holds the loads)
+    analytic/approach_collision  1.0 where the open gripper collides with the object along the approach
+                              (:mod:`.collision`); the load labels above are NaN there (a collision is not a
+                              grasp quality)
 """
 
 from __future__ import annotations
@@ -24,7 +34,9 @@ from typing import Any, Literal
 import numpy as np
 
 from dataset_gen.analytic import quality
+from dataset_gen.analytic.collision import CollisionChecker, CollisionConfig
 from dataset_gen.analytic.contacts import ContactConfig, find_contacts, mesh_of
+from dataset_gen.analytic.gfo import GfoConfig, com_line_distance, gfo_labels, protocol_wrenches, task_matrix
 from dataset_gen.analytic.robust import RobustConfig, robust_epsilon
 from dataset_gen.analytic.wrench import DEFAULT_FRICTION, ContactModel
 from dataset_gen.grasps import GraspBatch
@@ -32,10 +44,10 @@ from dataset_gen.gripper import GripperSpec
 
 __all__ = ["AnalyticLabelConfig", "analytic_labels", "LABEL_KEYS", "ROBUST_EPSILON_THRESHOLD"]
 
-ROBUST_EPSILON_THRESHOLD = 0.00025
-"""Default positive threshold of ``analytic/robust_epsilon`` (soft fingers, torque scale 1/rho), about its
-median on pybullet_data objects; Dex-Net's 0.002 is for its own scale (docs/metrics.md: epsilon scale).
-Labels are stored continuous; training and reports threshold them with this value unless configured."""
+ROBUST_EPSILON_THRESHOLD = 0.005
+"""Default positive threshold of ``analytic/robust_epsilon`` (soft fingers, torque scale 1/rho, torsion
+``(2/3) mu r``): its median on random_urdfs 100-190 (docs/metrics.md: robust-epsilon threshold). Labels are
+stored continuous; training and reports threshold them with this value unless configured."""
 
 LABEL_KEYS = (
     "analytic/epsilon",
@@ -45,8 +57,16 @@ LABEL_KEYS = (
     "analytic/min_friction",
     "analytic/volume",
     "analytic/force_closure",
+    "analytic/gfo_margin",
+    "analytic/gfo_p_hold",
+    "analytic/gfo_nominal",
+    "analytic/com_line_dist",
+    "analytic/task_epsilon",
+    "analytic/approach_collision",
 )
 
+_LOAD_KEYS = ("analytic/gfo_margin", "analytic/gfo_p_hold", "analytic/gfo_nominal", "analytic/com_line_dist",
+              "analytic/task_epsilon")
 _EPSILON_KEYS = {"L1": "analytic/epsilon", "Linf": "analytic/epsilon_linf"}
 
 
@@ -64,6 +84,10 @@ class AnalyticLabelConfig:
         friction_grid: Friction values of analytic/min_friction (empty: skip the label).
         volume: Label analytic/volume.
         contacts: How contacts are found from the poses.
+        gfo: Grasp-force labels (analytic/gfo_*; None: skip), with the protocol's loads.
+        com_line: Label analytic/com_line_dist.
+        task_epsilon: Label analytic/task_epsilon (needs ``gfo`` for the loads).
+        collision: Approach collision test of analytic/approach_collision (None: skip it and the NaNs).
     """
 
     friction: float = DEFAULT_FRICTION
@@ -75,6 +99,10 @@ class AnalyticLabelConfig:
     friction_grid: tuple[float, ...] = quality.DEFAULT_FRICTION_GRID
     volume: bool = True
     contacts: ContactConfig = field(default_factory=ContactConfig)
+    gfo: GfoConfig | None = field(default_factory=GfoConfig)
+    com_line: bool = True
+    task_epsilon: bool = True
+    collision: CollisionConfig | None = field(default_factory=CollisionConfig)
 
     def __post_init__(self) -> None:
         if not self.friction >= 0:
@@ -95,8 +123,8 @@ def _poses_of(grasps: Any) -> np.ndarray:
 
 
 def analytic_labels(obj: Any, grasps: GraspBatch | np.ndarray, gripper: GripperSpec,
-                    cfg: AnalyticLabelConfig | None = None, rng: np.random.Generator | None = None
-                    ) -> dict[str, np.ndarray]:
+                    cfg: AnalyticLabelConfig | None = None, rng: np.random.Generator | None = None, *,
+                    gravity: Any = (0.0, 0.0, -1.0)) -> dict[str, np.ndarray]:
     """Analytic labels of N grasps on one object (object frame).
 
     Args:
@@ -104,7 +132,9 @@ def analytic_labels(obj: Any, grasps: GraspBatch | np.ndarray, gripper: GripperS
         grasps: GraspBatch or (N, 4, 4) ``T_obj_grasp``.
         gripper: Gripper spec.
         cfg: AnalyticLabelConfig.
-        rng: Random generator for the robust labels (required when ``cfg.robust`` is set).
+        rng: Random generator for the robust labels (required when ``cfg.robust`` or ``cfg.gfo`` is set).
+        gravity: (3,) or (N, 3) gravity direction in the object frame for the load labels (the floating
+            protocol's -z; a stable-pose grasp: minus the table normal in the object frame).
 
     Returns:
         {key: (N,) float32} for the keys selected by ``cfg`` (module docstring), NaN where contacts fail.
@@ -153,4 +183,27 @@ def analytic_labels(obj: Any, grasps: GraspBatch | np.ndarray, gripper: GripperS
                              torque_scale=scale, contacts=cfg.contacts)
         labels["analytic/robust_epsilon"] = rob.robust_epsilon.astype(np.float32)
         labels["analytic/p_force_closure"] = rob.p_force_closure.astype(np.float32)
+    loads_ok = np.ones(n, dtype=bool)
+    if cfg.collision is not None:
+        hit = CollisionChecker(obj, gripper, cfg.collision).object_collisions(T)
+        labels["analytic/approach_collision"] = hit.astype(np.float32)
+        loads_ok = ~hit
+    if cfg.com_line:
+        labels["analytic/com_line_dist"] = com_line_distance(res.points, com).astype(np.float32)
+    if cfg.gfo is not None:
+        g = gfo_labels(obj, T, gripper, cfg.gfo, rng, friction=cfg.friction, torsion_radius=cfg.torsion_radius,
+                       gravity_dir=gravity)
+        labels["analytic/gfo_margin"] = g.margin.astype(np.float32)
+        labels["analytic/gfo_p_hold"] = g.p_hold.astype(np.float32)
+        labels["analytic/gfo_nominal"] = g.nominal.astype(np.float32)
+        if cfg.task_epsilon:
+            grip = float(gripper.max_force if cfg.gfo.loads.grip_force is None else cfg.gfo.loads.grip_force)
+            w = protocol_wrenches(T[ok], np.broadcast_to(com, (int(ok.sum()), 3)), np.full(int(ok.sum()), obj.mass),
+                                  obj.inertia, np.broadcast_to(gravity, (n, 3))[ok], cfg.gfo.loads)
+            task = task_matrix(w, scale)
+            te = quality.epsilon_batch(p, nrm, model, center=com, task=task) if ok.any() else np.zeros(0)
+            labels["analytic/task_epsilon"] = full(2.0 * grip * te)
+    for key in _LOAD_KEYS:
+        if key in labels:
+            labels[key] = np.where(loads_ok, labels[key], np.float32(np.nan))
     return {k: labels[k] for k in LABEL_KEYS if k in labels}
