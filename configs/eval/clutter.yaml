@@ -50,7 +50,8 @@ planner:
   refine_steps: 2
 oracle:
   sampler: {num_grasps: 320, approaches_per_pair: 8, max_attempts: 6000}   # all 8 approaches per contact pair
-  labels: {norms: [L1], robust: {num_samples: 5}, friction_grid: [], volume: false}
+  labels: {norms: [L1], robust: {num_samples: 5}, friction_grid: [], volume: false, gfo: null, com_line: false,
+           task_epsilon: false, collision: null}
   label: analytic/robust_epsilon
   approach_shifts: [0.0, 0.01, 0.02]   # each grasp also backed off 1 and 2 cm along its approach, labelled anew
   min_clearance: 0.05                  # m of free approach (the physics check's pre-grasp offset)

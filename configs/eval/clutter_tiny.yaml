@@ -24,6 +24,7 @@ planner:
   cem: {num_iters: 2, num_samples: 32}
 oracle:
   sampler: {num_grasps: 30, max_attempts: 2000}
-  labels: {norms: [L1], robust: {num_samples: 5}, friction_grid: [], volume: false}
+  labels: {norms: [L1], robust: {num_samples: 5}, friction_grid: [], volume: false, gfo: null, com_line: false,
+           task_epsilon: false, collision: null}
 bootstrap: 500
 threads: 1

@@ -36,7 +36,7 @@ class OracleConfig:
         sampler: Antipodal mesh sampler of each object's grasps (object frame, no table). Every collision-free
             approach of a contact pair is kept (``approaches_per_pair = num_approaches``), so objects lying flat
             still have grasps from above.
-        labels: Analytic labels computed on them.
+        labels: Analytic labels computed on them (by default only what ``label`` needs: the others cost time).
         label: Which label ranks them (a key of ``dataset_gen.analytic.labels.LABEL_KEYS``).
         approach_shifts: Each sampled grasp is also kept backed off along its approach by these distances, m, and
             labelled on its own (contacts re-found): mesh grasps sit at the contacts' mid-height, so on objects
@@ -52,7 +52,8 @@ class OracleConfig:
     sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(num_grasps=320, approaches_per_pair=8,
                                                                           max_attempts=6000))
     labels: AnalyticLabelConfig = field(default_factory=lambda: AnalyticLabelConfig(
-        norms=("L1",), robust=RobustConfig(num_samples=5), friction_grid=(), volume=False))
+        norms=("L1",), robust=RobustConfig(num_samples=5), friction_grid=(), volume=False, gfo=None,
+        com_line=False, task_epsilon=False, collision=None))
     label: str = "analytic/robust_epsilon"
     approach_shifts: tuple[float, ...] = (0.0, 0.01, 0.02)
     min_clearance: float = 0.05
