@@ -1,12 +1,14 @@
-"""How well does the analytic robust epsilon predict the physics check? (A report, not a tuning loop.)
+"""Does the physics protocol discriminate? Outcomes of the antipodal sampler's grasps (a report, not a test).
 
-Run: ``python -m bench.report_physics`` (or ``python bench/report_physics.py``); ``--objects 4 --grasps 10`` for a
-short run. For ``--objects`` pybullet_data random_urdfs objects x ``--grasps`` antipodal grasps
-(:func:`dataset_gen.sample.antipodal.sample_antipodal_grasps`), computes the analytic labels
-(:func:`dataset_gen.analytic.labels.analytic_labels`: epsilon, robust epsilon, probability of force closure) and the
-physics labels (:func:`dataset_gen.sim.physics.physics_labels`), then prints the physics success rates, the robust
-epsilon distribution, and the ROC-AUC of each analytic label as a predictor of physics success, with a bootstrap
-95% interval over objects. Friction matches: analytic mu = ``PhysicsConfig.mu`` x pad friction (1.0).
+Run: ``python bench/report_physics.py`` (``--objects 4 --grasps 10`` for a short run; ``--gripper narrow``;
+``--set grip_force=20 --set shake_cycles=2`` to try protocol fields). For random_urdfs objects ``--first`` ..
+``--first + --objects - 1`` (the held-out range 850-999 is refused: no number is tuned on it), samples
+``--grasps`` antipodal grasps (:func:`dataset_gen.sample.antipodal.sample_antipodal_grasps`) plus ``--topdown``
+top-down grasps of the most probable stable pose (:func:`dataset_gen.sample.aligned.table_aligned_grasps`,
+simulated in that pose), runs :func:`dataset_gen.sim.physics.physics_labels` with the dataset's protocol and
+prints: the nominal success (held and stable) and held rates, the robust ``success_rate``, the failure reasons,
+approach collisions and UNSTABLE as fractions of the trials, per-object spread, the objects' drawn mass and
+friction, and the physics cost (trials/s of process CPU time). ``--json PATH`` writes the figures.
 """
 
 from __future__ import annotations
@@ -17,118 +19,144 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUME
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from scipy.stats import rankdata  # noqa: E402
+import yaml  # noqa: E402
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels  # noqa: E402
-from dataset_gen.gripper import GripperSpec  # noqa: E402
+from dataset_gen.config import from_dict  # noqa: E402
+from dataset_gen.gripper import make_gripper  # noqa: E402
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object  # noqa: E402
+from dataset_gen.sample.aligned import AlignedGraspConfig, table_aligned_grasps  # noqa: E402
 from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps  # noqa: E402
 from dataset_gen.sim.physics import FailureReason, PhysicsConfig, PhysicsWorld, physics_labels  # noqa: E402
 
-PREDICTORS = ("analytic/robust_epsilon", "analytic/epsilon", "analytic/p_force_closure")
+HELD_OUT = range(850, 1000)  # random_urdfs ids kept for the final figures (issue 12)
 
 
 def make_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--objects", type=int, default=20, help="random_urdfs objects 000..")
-    p.add_argument("--grasps", type=int, default=50, help="sampled grasps per object")
-    p.add_argument("--trials", type=int, default=5, help="perturbed physics trials per grasp (success_rate)")
-    p.add_argument("--mode", choices=("floating", "table"), default="floating")
-    p.add_argument("--mu", type=float, default=0.5, help="object friction (analytic friction is mu x pads)")
-    p.add_argument("--bootstrap", type=int, default=1000, help="bootstrap resamples (over objects) of the AUC")
+    p.add_argument("--objects", type=int, default=30, help="random_urdfs objects from --first on")
+    p.add_argument("--first", type=int, default=0, help="first random_urdfs id")
+    p.add_argument("--grasps", type=int, default=30, help="antipodal grasps sampled per object")
+    p.add_argument("--topdown", type=int, default=0, help="top-down grasps of the most probable stable pose")
+    p.add_argument("--trials", type=int, default=0, help="perturbed trials per grasp (success_rate)")
+    p.add_argument("--gripper", default="panda", help="gripper preset")
+    p.add_argument("--config", default="configs/dataset/default.yaml",
+                   help="dataset config whose physics: and objects: material fields are used")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a PhysicsConfig field (YAML value), repeatable")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None, help="write the figures as JSON here")
     return p
 
 
-def roc_auc(score: np.ndarray, label: np.ndarray) -> float:
-    """Area under the ROC curve of ``score`` predicting boolean ``label`` (Mann-Whitney U with average ranks for
-    ties); NaN if only one class is present."""
-    label = np.asarray(label, dtype=bool)
-    n_pos, n_neg = int(label.sum()), int((~label).sum())
-    if n_pos == 0 or n_neg == 0:
-        return float("nan")
-    ranks = rankdata(score)
-    return float((ranks[label].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+def protocol(args) -> tuple[PhysicsConfig, dict]:
+    """The physics config (dataset config's ``physics:`` plus ``--set``) and the objects' material fields."""
+    raw = yaml.safe_load(Path(args.config).read_text()) if args.config else {}
+    phys = dict(raw.get("physics") or {})
+    for item in args.set:
+        key, _, value = item.partition("=")
+        phys[key.strip()] = yaml.safe_load(value)
+    phys["num_trials"] = args.trials
+    objects = raw.get("objects") or {}
+    material = {k: objects[k] for k in ("density", "density_range", "friction", "friction_range", "min_mass")
+                if k in objects}
+    return from_dict(PhysicsConfig, phys), material
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
-    gripper = GripperSpec()
-    pcfg = PhysicsConfig(mode=args.mode, mu=args.mu, num_trials=args.trials)
-    acfg = AnalyticLabelConfig(friction=args.mu * gripper.friction)
-    ocfg = ObjectSetConfig(sources=(ObjectSourceConfig(kind="random_urdfs", range=(0, args.objects)),))
-    rows = {k: [] for k in (*PREDICTORS, "physics/success", "physics/success_rate", "physics/failure_reason")}
-    obj_index: list[np.ndarray] = []
-    t0 = time.perf_counter()
-    t_analytic = t_physics = 0.0
-    n_trials = 0
-    with PhysicsWorld(pcfg, gripper) as world:
+    ids = range(args.first, args.first + args.objects)
+    if set(ids) & set(HELD_OUT):
+        print("report_physics: ids 850-999 are the held-out objects; pick --first/--objects below 850",
+              file=sys.stderr)
+        return 2
+    gripper = make_gripper(args.gripper)
+    cfg, material = protocol(args)
+    ocfg = dataclasses.replace(from_dict(ObjectSetConfig, material), skip_bad=True,
+                               sources=(ObjectSourceConfig(kind="random_urdfs", ids=tuple(ids)),))
+    reasons, objs, succ, held, rate, masses, mus, kinds = [], [], [], [], [], [], [], []
+    t_physics, n_trials, t0 = 0.0, 0, time.perf_counter()
+    with PhysicsWorld(cfg, gripper) as world:
         for i, spec in enumerate(enumerate_objects(ocfg)):
-            obj = load_object(spec, ocfg, gripper)
+            try:
+                obj = load_object(spec, ocfg, gripper)
+            except ValueError as exc:
+                print(f"  {spec.id}: skipped ({exc})")
+                continue
             rng = np.random.default_rng([args.seed, i])
-            pose = obj.stable_poses[0] if args.mode == "table" else None
-            scfg = SamplerConfig(num_grasps=args.grasps, friction=acfg.friction)
-            batch = sample_antipodal_grasps(obj, gripper, scfg, rng, T_table_obj=pose)
+            g = sample_antipodal_grasps(obj, gripper, SamplerConfig(num_grasps=args.grasps), rng)
+            T, W = g.T_obj_grasp[g.valid], g.width[g.valid]
+            poses = [np.eye(4) if cfg.mode == "floating" else obj.stable_poses[0]] * len(T)
+            kind = [0] * len(T)
+            if args.topdown:
+                a, pose = table_aligned_grasps(obj, gripper, AlignedGraspConfig(per_pose=args.topdown, max_poses=1),
+                                               rng)
+                ok = a.valid
+                T, W = np.concatenate([T, a.T_obj_grasp[ok]]), np.concatenate([W, a.width[ok]])
+                poses += [obj.stable_poses[k] for k in pose[ok]]
+                kind += [1] * int(ok.sum())
             t = time.process_time()
-            ana = analytic_labels(obj, batch, gripper, acfg, rng)
-            t_analytic += time.process_time() - t
-            t = time.process_time()
-            phys = physics_labels(obj, batch.T_obj_grasp, batch.width, gripper, pcfg, rng, world=world,
-                                  T_table_obj=pose)
+            lab = physics_labels(obj, T, W, gripper, cfg, rng, world=world, T_table_obj=np.stack(poses))
             t_physics += time.process_time() - t
-            n_trials += len(batch) * (1 + args.trials)
-            for k in PREDICTORS:
-                rows[k].append(ana[k])
-            for k in ("physics/success", "physics/success_rate", "physics/failure_reason"):
-                rows[k].append(phys[k])
-            obj_index.append(np.full(len(batch), i))
-            ok = np.isfinite(phys["physics/success"])
-            print(f"  {obj.id}: {len(batch)} grasps, physics success {np.nanmean(phys['physics/success']):.2f}, "
-                  f"mean success_rate {np.nanmean(phys['physics/success_rate']):.2f}, robust epsilon median "
-                  f"{np.nanmedian(ana['analytic/robust_epsilon']):.4f} ({ok.sum()} simulated)", flush=True)
-    data = {k: np.concatenate(v) for k, v in rows.items()}
-    objs = np.concatenate(obj_index)
-    n = len(objs)
-    succ, rate, reason = data["physics/success"], data["physics/success_rate"], data["physics/failure_reason"]
-    print(f"\nphysics report: {args.objects} random_urdfs objects x {args.grasps} grasps = {n} grasps, "
-          f"{args.mode} mode, mu {args.mu}, {args.trials} perturbed trials per grasp "
-          f"({time.perf_counter() - t0:.0f} s wall; analytic {t_analytic:.0f} s, physics {t_physics:.0f} s CPU, "
-          f"{n_trials / max(t_physics, 1e-9):.1f} trials/s)")
-    counts = np.bincount(reason[np.isfinite(reason)].astype(int), minlength=len(FailureReason))
-    print("  nominal outcomes: " + ", ".join(f"{r.name} {counts[r]}" for r in FailureReason))
-    print(f"  physics success (nominal trial): {np.nanmean(succ):.3f}   mean success_rate: {np.nanmean(rate):.3f}   "
-          f"success_rate > 0.5: {np.nanmean(rate > 0.5):.3f}")
-    eps = data["analytic/robust_epsilon"]
-    q = np.nanpercentile(eps, [10, 25, 50, 75, 90])
-    print(f"  robust epsilon: mean {np.nanmean(eps):.4f}, percentiles 10/25/50/75/90 "
-          + " / ".join(f"{v:.4f}" for v in q) + f", zero for {np.nanmean(eps == 0):.2f}, NaN for "
-          f"{np.mean(np.isnan(eps)):.2f}")
-    boot = np.random.default_rng(args.seed)
-    uniq = np.unique(objs)
-    targets = {"nominal success": succ, "success_rate > 0.5": rate}
-    for tname, target in targets.items():
-        for k in PREDICTORS:
-            x = data[k]
-            ok = np.isfinite(x) & np.isfinite(target)
-            y = target > 0.5
-            auc = roc_auc(x[ok], y[ok])
-            samples = []
-            for _ in range(args.bootstrap):
-                pick = boot.choice(uniq, size=len(uniq), replace=True)
-                sel = np.concatenate([np.flatnonzero((objs == o) & ok) for o in pick])
-                samples.append(roc_auc(x[sel], y[sel]))
-            lo, hi = np.nanpercentile(samples, [2.5, 97.5]) if samples else (np.nan, np.nan)
-            print(f"  ROC-AUC {k:26s} -> {tname:18s}: {auc:.3f}  (95% CI over objects {lo:.3f}..{hi:.3f}; "
-                  f"{ok.sum()} grasps, {y[ok].mean():.2f} positive)")
+            n_trials += len(T) * (1 + cfg.num_trials)
+            r = lab["physics/failure_reason"]
+            reasons.append(r)
+            succ.append(lab["physics/success"])
+            held.append(lab["physics/held"])
+            rate.append(lab["physics/success_rate"])
+            objs.append(np.full(len(r), i))
+            kinds.append(np.asarray(kind))
+            masses.append(obj.mass)
+            mus.append(np.nan if obj.friction is None else obj.friction)
+            print(f"  {obj.id}: mass {1000 * obj.mass:5.0f} g, mu {mus[-1]:.2f}: {len(r)} grasps, success "
+                  f"{np.nanmean(lab['physics/success']):.2f}, held {np.nanmean(lab['physics/held']):.2f}", flush=True)
+    r, s, h = np.concatenate(reasons), np.concatenate(succ), np.concatenate(held)
+    o, k = np.concatenate(objs), np.concatenate(kinds)
+    ran = np.isfinite(r)
+    counts = {fr.name: int((r[ran] == fr).sum()) for fr in FailureReason}
+    n = int(ran.sum())
+    per_obj = np.array([np.nanmean(s[o == j]) for j in np.unique(o) if np.isfinite(s[o == j]).any()])
+    fig = {
+        "objects": int(len(masses)), "ids": [int(ids[0]), int(ids[-1])], "gripper": gripper.name,
+        "trials": n, "nominal_success": float(np.nanmean(s)), "nominal_held": float(np.nanmean(h)),
+        "success_of_trials": counts["SUCCESS"] / max(n, 1),
+        "approach_collision": counts["APPROACH_COLLISION"] / max(n, 1), "unstable": counts["UNSTABLE"] / max(n, 1),
+        "reasons": counts, "per_object_success_p10_p50_p90": [float(v) for v in np.percentile(per_obj, [10, 50, 90])],
+        "mass_g_p10_p50_p90": [float(v) for v in 1000 * np.percentile(masses, [10, 50, 90])],
+        "mu_min_max": [float(np.nanmin(mus)), float(np.nanmax(mus))] if np.isfinite(mus).any() else None,
+        "trials_per_s_cpu": n_trials / max(t_physics, 1e-9), "wall_s": time.perf_counter() - t0,
+        "protocol": {f: getattr(cfg, f) for f in ("mode", "grip_force", "shake_cycles", "max_hand_motion")},
+    }
+    if args.trials:
+        fig["mean_success_rate"] = float(np.nanmean(np.concatenate(rate)))
+    if args.topdown:
+        fig["topdown_success"] = float(np.nanmean(s[k == 1]))
+        fig["sampler_success"] = float(np.nanmean(s[k == 0]))
+    print(f"\nphysics report: random_urdfs {ids[0]:03d}-{ids[-1]:03d} ({fig['objects']} objects), gripper "
+          f"{gripper.name}, {n} nominal trials, {cfg.mode} mode, grip {cfg.squeeze_force(gripper.max_force):g} N")
+    print(f"  nominal success (held and stable) {fig['nominal_success']:.3f}, held {fig['nominal_held']:.3f} "
+          f"(collisions and UNSTABLE excluded); approach collisions {fig['approach_collision']:.3f}, UNSTABLE "
+          f"{fig['unstable']:.3f} of the trials")
+    print("  reasons: " + ", ".join(f"{name} {c}" for name, c in counts.items()))
+    print("  per-object success p10/p50/p90: " + " / ".join(f"{v:.2f}" for v in fig["per_object_success_p10_p50_p90"])
+          + "; mass p10/p50/p90 " + " / ".join(f"{v:.0f}" for v in fig["mass_g_p10_p50_p90"]) + " g")
+    if args.trials:
+        print(f"  mean success_rate over {args.trials} perturbed trials: {fig['mean_success_rate']:.3f}")
+    if args.topdown:
+        print(f"  success: sampler grasps {fig['sampler_success']:.3f}, top-down {fig['topdown_success']:.3f}")
+    print(f"  physics {fig['trials_per_s_cpu']:.1f} trials/s (process CPU), {fig['wall_s']:.0f} s wall")
+    if args.json:
+        Path(args.json).write_text(json.dumps(fig, indent=1, default=list))
     return 0
 
 

@@ -126,9 +126,16 @@ class ObjectSetConfig:
         max_rescale: Largest allowed scale factor (or its inverse) when fitting, to catch unit mistakes.
         gripper_fill: When a gripper is given, objects whose smallest oriented extent exceeds this
             fraction of its opening are shrunk to it (``fit_size``) or rejected.
-        density: kg/m^3, used when ``mass`` is not given.
-        mass: Fixed mass for every object, kg (None: from density).
-        min_mass: Objects lighter than this are given this mass (pybullet misbehaves below ~0.05 kg).
+        density: Fixed density of every object, kg/m^3 (None: drawn per object from ``density_range``).
+        density_range: [low, high] of the per-object density, kg/m^3, drawn log-uniformly with a seed made
+            from ``seed`` and the object id (household objects: foam and hollow plastic ~150, wood ~500-700,
+            solid plastic ~1,000; docs/objects.md).
+        friction: Fixed friction coefficient of every object (None: drawn from ``friction_range``).
+        friction_range: [low, high] of the per-object friction coefficient, drawn uniformly with the density's
+            seed (rubber pads on plastic, wood and cardboard: ~0.3-0.6; docs/objects.md).
+        mass: Fixed mass for every object, kg (None: density x volume).
+        min_mass: Objects lighter than this get this mass, kg (a lower bound for Bullet's contact stability
+            under the grip force; docs/objects.md).
         max_stable_poses: Keep the most probable stable poses (renormalised).
         min_pose_probability: Drop stable poses less likely than this (before renormalising).
         watertight_fallback: What to do with a mesh that stays open after repair.
@@ -143,15 +150,44 @@ class ObjectSetConfig:
     fit_size: bool = True
     max_rescale: float = 50.0
     gripper_fill: float = 0.8
-    density: float = 500.0
+    density: float | None = None
+    density_range: tuple[float, float] = (150.0, 1000.0)
+    friction: float | None = None
+    friction_range: tuple[float, float] = (0.3, 0.6)
     mass: float | None = None
-    min_mass: float = 0.05
+    min_mass: float = 0.02
     max_stable_poses: int = 5
     min_pose_probability: float = 0.02
     watertight_fallback: Literal["convex_hull", "error"] = "convex_hull"
     skip_bad: bool = False
     split: SplitConfig = field(default_factory=SplitConfig)
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("density_range", "friction_range"):
+            lo, hi = getattr(self, name)
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
+                raise ObjectLoadError(f"objects.{name}: expected [low, high] with 0 < low <= high, got {[lo, hi]}")
+        for name in ("density", "friction", "mass"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ObjectLoadError(f"objects.{name}: expected a number > 0 or null, got {v!r}")
+        if not (np.isfinite(self.min_mass) and self.min_mass >= 0):
+            raise ObjectLoadError(f"objects.min_mass: expected a number >= 0, got {self.min_mass!r}")
+
+    def material(self, object_id: str) -> tuple[float, float]:
+        """(density kg/m^3, friction coefficient) of one object: the fixed values or a seeded per-object draw.
+
+        The draw depends only on ``seed`` and ``object_id`` (not on the set or the order), so an object keeps
+        its material in every dataset and report that uses the same seed.
+        """
+        digest = hashlib.sha256(f"{self.seed}:{object_id}:material".encode()).digest()
+        rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
+        lo, hi = self.density_range
+        density = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+        friction = float(rng.uniform(*self.friction_range))
+        return (float(self.density) if self.density is not None else density,
+                float(self.friction) if self.friction is not None else friction)
 
 
 @dataclass(frozen=True)
@@ -188,6 +224,8 @@ class GraspableObject:
         scale: Total scale applied to the raw source mesh.
         source_path: File the mesh came from (None for primitives).
         repair: How the mesh was made watertight: "none", "merged", "filled" or "convex_hull".
+        density: Mean density (mass / volume), kg/m^3 (NaN: unknown, e.g. an object file of an older version).
+        friction: The object's own friction coefficient with the pads (None: the physics config's ``mu``).
     """
 
     id: str
@@ -200,6 +238,8 @@ class GraspableObject:
     scale: float = 1.0
     source_path: str | None = None
     repair: str = "none"
+    density: float = float("nan")
+    friction: float | None = None
 
     @cached_property
     def rho(self) -> float:
@@ -218,6 +258,8 @@ class GraspableObject:
             "source_path": self.source_path,
             "scale": float(self.scale),
             "mass": float(self.mass),
+            "density": float(self.density),
+            "friction": None if self.friction is None else float(self.friction),
             "center_mass": [float(x) for x in self.center_mass],
             "extents": [float(x) for x in self.extents],
             "num_faces": int(len(self.mesh.faces)),
@@ -494,7 +536,8 @@ def load_object(spec: ObjectSpec, cfg: ObjectSetConfig | None = None,
             mesh.apply_scale(shrink)
             factor *= shrink
     volume = float(mesh.volume)
-    mass = cfg.mass if cfg.mass is not None else cfg.density * volume
+    density, friction = cfg.material(spec.id)
+    mass = cfg.mass if cfg.mass is not None else density * volume
     mass = max(mass, cfg.min_mass)
     density = mass / volume
     com = np.asarray(mesh.center_mass, dtype=float)
@@ -505,6 +548,7 @@ def load_object(spec: ObjectSpec, cfg: ObjectSetConfig | None = None,
     return GraspableObject(
         id=spec.id, mesh=mesh, mass=float(mass), center_mass=com, inertia=inertia, stable_poses=poses,
         stable_probs=probs, scale=float(spec.scale * factor), source_path=source_path, repair=repair,
+        density=float(density), friction=friction,
     )
 
 
@@ -555,12 +599,15 @@ def object_to_arrays(obj: GraspableObject) -> dict[str, np.ndarray]:
         "object/stable_poses": np.asarray(obj.stable_poses, dtype=np.float64),
         "object/stable_probs": np.asarray(obj.stable_probs, dtype=np.float64),
         "object/scale": np.float64(obj.scale),
+        "object/density": np.float64(obj.density),
+        "object/friction": np.float64(np.nan if obj.friction is None else obj.friction),
     }
 
 
 def object_from_arrays(arrays: dict[str, np.ndarray], object_id: str, source_path: str | None = None,
                        repair: str = "none") -> GraspableObject:
     """Rebuild a GraspableObject stored by :func:`object_to_arrays` (e.g. from a dataset's object file)."""
+    friction = float(arrays.get("object/friction", np.nan))
     try:
         mesh = trimesh.Trimesh(vertices=arrays["mesh/vertices"], faces=arrays["mesh/faces"], process=False)
         return GraspableObject(
@@ -570,6 +617,8 @@ def object_from_arrays(arrays: dict[str, np.ndarray], object_id: str, source_pat
             stable_poses=np.asarray(arrays["object/stable_poses"], dtype=float),
             stable_probs=np.asarray(arrays["object/stable_probs"], dtype=float),
             scale=float(arrays.get("object/scale", 1.0)), source_path=source_path, repair=repair,
+            density=float(arrays.get("object/density", np.nan)),
+            friction=None if not np.isfinite(friction) else friction,
         )
     except KeyError as exc:
         raise ObjectLoadError(f"object {object_id}: stored arrays lack {exc}") from None

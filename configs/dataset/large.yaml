@@ -23,6 +23,9 @@ objects:
   max_stable_poses: 3
   split: {train: 0.7, val: 0.15, test: 0.15}
   skip_bad: true
+  density_range: [150.0, 1000.0]  # kg/m^3, log-uniform per object (seeded by the id; docs/objects.md)
+  friction_range: [0.3, 0.6]      # pad-object friction per object (pads 1.0; docs/objects.md)
+  min_mass: 0.02                  # kg: lower bound for Bullet's contact stability
 gripper: panda
 sampling:
   num_grasps: 80
@@ -37,6 +40,9 @@ analytic:
 physics:
   mode: floating
   num_trials: 2
+  grip_force: 5.0      # N per finger: the set grasp force, not the gripper's max_force (docs/physics.md)
+  shake_cycles: 3      # 5 Hz: 2 cm along the approach (2 g) and 0.2 rad about the closing axis
+  max_hand_motion: [0.01, 0.25]  # m, rad the object may move in the hand from closing to the end of the shake
 physics_labels:
   enabled: true
 camera:

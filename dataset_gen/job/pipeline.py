@@ -187,8 +187,12 @@ def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) ->
         if cfg.physics_labels.max_grasps > 0:
             sel = sel[: cfg.physics_labels.max_grasps]
         world = _worker_world(cfg)
+        # Top-down grasps of a stable pose are simulated in that pose (gravity along its table normal); the
+        # 6-DoF sampler's grasps have none (floating: the mesh's -z; table: the most probable pose).
+        default = np.eye(4) if cfg.physics.mode == "floating" else obj.stable_poses[0]
+        poses = np.stack([obj.stable_poses[k] if k >= 0 else default for k in aligned_pose[sel]] or [default])
         phys = physics_labels(obj, grasps.T_obj_grasp[sel], grasps.width[sel], cfg.gripper, cfg.physics,
-                              rngs["physics"], world=world)
+                              rngs["physics"], world=world, T_table_obj=poses[: len(sel)])
         for key, values in phys.items():
             full = np.full(n, np.nan, dtype=np.float32)
             full[sel] = values

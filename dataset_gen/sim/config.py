@@ -32,24 +32,27 @@ class FailureReason(enum.IntEnum):
     NO_CONTACT = 2  # the jaws closed without both fingers on the object
     SLIPPED_LIFT = 3  # the object was not held by both fingers (or stayed on the table) after the lift
     DROPPED_SHAKE = 4  # the object was lost during the shake or the final hold
-    UNSTABLE = 5  # the simulation blew up, or the object did not rest in its stable pose
+    UNSTABLE = 5  # the simulation blew up, or the object did not come to rest on the table
+    MOVED_IN_HAND = 6  # held at the end, but it swung or slid in the hand beyond ``max_hand_motion``
 
 
 @dataclass(frozen=True)
 class PhysicsNoiseConfig:
     """Perturbations of the robust (``success_rate``) trials: the noise model of the robust epsilon.
 
-    Same fields, defaults and meaning as :class:`dataset_gen.analytic.robust.RobustConfig` (and drawn by its
-    :func:`~dataset_gen.analytic.robust.perturbed_poses`), so ``physics/success_rate`` and ``analytic/robust_epsilon``
-    average over the same perturbations.
+    The pose, friction and COM fields have the meaning of :class:`dataset_gen.analytic.robust.RobustConfig` (and
+    are drawn by its :func:`~dataset_gen.analytic.robust.perturbed_poses`), so ``physics/success_rate`` and
+    ``analytic/robust_epsilon`` average over the same perturbations; ``mass_sigma`` adds what a depth camera cannot
+    see either (the object's weight). The nominal trial uses the object's own mass, friction and COM.
 
     Attributes:
         trans_sigma: Gripper translation std per axis, m.
         rot_sigma: Gripper rotation std (rotation vector, per axis) about the grasp centre, rad.
         obj_trans_sigma: Object translation std per axis, m.
         obj_rot_sigma: Object rotation std about its centre of mass, rad.
-        friction_sigma: Friction standard deviation about ``PhysicsConfig.mu`` (samples clipped at 0).
+        friction_sigma: Friction standard deviation about the object's friction (samples clipped at 0.05).
         com_sigma: Centre-of-mass std per axis, m.
+        mass_sigma: Relative mass standard deviation (mass x exp(N(0, mass_sigma)), a log-normal factor).
     """
 
     trans_sigma: float = 0.0025
@@ -58,6 +61,7 @@ class PhysicsNoiseConfig:
     obj_rot_sigma: float = 0.05
     friction_sigma: float = 0.1
     com_sigma: float = 0.0025
+    mass_sigma: float = 0.3
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -68,11 +72,13 @@ class PhysicsNoiseConfig:
     @classmethod
     def from_robust(cls, robust: RobustConfig) -> PhysicsNoiseConfig:
         """The same noise model as a robust-epsilon config."""
-        return cls(**{f.name: getattr(robust, f.name) for f in dataclasses.fields(cls)})
+        names = {f.name for f in dataclasses.fields(robust)}
+        return cls(**{f.name: getattr(robust, f.name) for f in dataclasses.fields(cls) if f.name in names})
 
     def as_robust(self) -> RobustConfig:
-        """This noise model as a one-sample :class:`RobustConfig` (for ``perturbed_poses``)."""
-        return RobustConfig(num_samples=1, **dataclasses.asdict(self))
+        """The pose/friction/COM part of this noise model as a one-sample :class:`RobustConfig`."""
+        names = {f.name for f in dataclasses.fields(RobustConfig)}
+        return RobustConfig(num_samples=1, **{k: v for k, v in dataclasses.asdict(self).items() if k in names})
 
 
 @dataclass(frozen=True)
@@ -87,15 +93,24 @@ class PhysicsConfig:
             squeeze on a 50 g object is stiff (see docs/physics.md for the calibration).
         solver_iterations: Constraint-solver iterations per step.
         gravity: m/s^2 (pointing along world -z).
-        mu: Object lateral friction coefficient (effective pad friction: ``mu * gripper.friction``).
+        mu: Object lateral friction coefficient for objects without their own (``GraspableObject.friction``
+            None); effective pad friction: ``friction * gripper.friction``.
         spinning_friction: Object spinning friction, m (None: ``2/3 * torsion_radius * mu``).
         torsion_radius: Soft-finger contact radius used for the default spinning friction, m.
         table_friction: Table lateral friction coefficient (object-table friction: ``mu * table_friction``).
-        settle_time: Rest on the table before the approach (table mode), s.
-        settle_tolerance: Largest (m, rad) motion while settling; more is UNSTABLE.
+        settle_time: Shortest rest on the table before the approach (table mode), s: the object is dropped
+            onto the table and simulated until it has been at rest (``settle_speed``) for ``settle_rest``.
+        settle_timeout: Longest settling, s; an object not at rest by then is UNSTABLE.
+        settle_speed: (m/s, rad/s) below which the object counts as at rest.
+        settle_rest: How long it must stay at rest, s.
+        settle_tolerance: Largest (m, rad) motion while settling; more (it toppled into another pose) is UNSTABLE.
+            The grasp is applied to the settled pose.
         pregrasp_offset: Start of the approach, back along the approach axis from the grasp, m (the sampler's
             collision check uses 0.05 too).
         approach_step: Spacing of the collision checks along the (kinematic) approach sweep, m.
+        approach_tolerance: Hand-object penetration of the simulated (decomposed) shape tolerated on the approach,
+            m: the convex pieces bridge concavities the exact mesh has, so the sampler's exact-mesh collision check
+            and the simulated shape disagree by up to about this; the table is checked without tolerance.
         opening: Pregrasp jaw opening: "max" (fully open, what the sampler's collision check assumes) or
             "width" (``width + open_margin``, capped at ``max_opening``).
         open_margin: Jaw clearance, m: fingers close at ``close_speed`` (time step ``time_step``) until the
@@ -107,7 +122,9 @@ class PhysicsConfig:
         collision_margin: Bullet collision margin of the object's convex pieces, m: the simulated surface sits
             this far outside the pieces (Bullet's default of 1 mm made the jaws close 2 mm wide and turned
             near-misses of the sampler's exact-mesh collision check into approach collisions).
-        force_ramp_time: From the first touch the finger force ramps linearly to ``max_force`` over this, s.
+        grip_force: Force each finger presses with, N (capped at ``GripperSpec.max_force``; None: the cap). The
+            set grasp force of a real parallel gripper, not its limit (docs/physics.md).
+        force_ramp_time: From the first touch the finger force ramps linearly to the grip force over this, s.
         close_timeout: Longest closing phase, s.
         stall_speed: Finger speed below which the jaws count as stalled, m/s.
         stall_time: How long the jaws must be stalled to end the closing, s.
@@ -122,6 +139,8 @@ class PhysicsConfig:
         shake_mode: "combined" (translation and rotation at once, ``shake_cycles`` periods of the slower) or
             "sequential" (translation, then rotation).
         hold_time: Rest after the shake before the final check, s.
+        max_hand_motion: (m, rad) largest motion of the object relative to the hand between the end of the
+            closing and the end of the hold; more (held but swung or slid) is MOVED_IN_HAND, not a success.
         max_object_speed: Object speed above which the simulation counts as blown up, m/s.
         hand_force: Force cap of the constraint driving the hand, N.
         gear_force: Force cap of the finger-coupling gear constraint, N.
@@ -146,15 +165,20 @@ class PhysicsConfig:
     torsion_radius: float = 0.005
     table_friction: float = 1.0
     settle_time: float = 0.05
-    settle_tolerance: tuple[float, float] = (0.005, 0.1)
+    settle_timeout: float = 1.0
+    settle_speed: tuple[float, float] = (0.01, 0.1)
+    settle_rest: float = 0.03
+    settle_tolerance: tuple[float, float] = (0.03, 0.5)
     pregrasp_offset: float = 0.05
     approach_step: float = 0.002
+    approach_tolerance: float = 0.002
     opening: Literal["max", "width"] = "max"
     open_margin: float = 0.01
     close_speed: float = 0.3
     contact_speed: float = 0.1
     contact_tolerance: float = 0.0005
     collision_margin: float = 0.0001
+    grip_force: float | None = 5.0
     force_ramp_time: float = 0.05
     close_timeout: float = 0.5
     stall_speed: float = 0.003
@@ -162,13 +186,14 @@ class PhysicsConfig:
     squeeze_time: float = 0.02
     lift_height: float = 0.15
     lift_speed: float = 0.6
-    shake_translation: float = 0.015
-    shake_translation_freq: float = 4.0
+    shake_translation: float = 0.02
+    shake_translation_freq: float = 5.0
     shake_rotation: float = 0.2
-    shake_rotation_freq: float = 4.0
-    shake_cycles: int = 1
+    shake_rotation_freq: float = 5.0
+    shake_cycles: int = 3
     shake_mode: Literal["combined", "sequential"] = "combined"
     hold_time: float = 0.05
+    max_hand_motion: tuple[float, float] = (0.01, 0.25)
     max_object_speed: float = 5.0
     hand_force: float = 500.0
     gear_force: float = 200.0
@@ -190,7 +215,8 @@ class PhysicsConfig:
         non_negative = ("gravity", "mu", "torsion_radius", "table_friction", "settle_time", "pregrasp_offset",
                         "open_margin", "contact_tolerance", "collision_margin", "force_ramp_time", "stall_time",
                         "squeeze_time", "lift_height", "shake_translation", "shake_translation_freq",
-                        "shake_rotation", "shake_rotation_freq", "hold_time")
+                        "shake_rotation", "shake_rotation_freq", "hold_time", "approach_tolerance", "settle_timeout",
+                        "settle_rest")
         for name in non_negative:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -204,6 +230,12 @@ class PhysicsConfig:
                 raise PhysicsError(f"physics.{name}: expected a non-negative integer, got {v!r}")
         if self.spinning_friction is not None and not self.spinning_friction >= 0:
             raise PhysicsError(f"physics.spinning_friction: expected >= 0 or null, got {self.spinning_friction!r}")
+        for name in ("settle_speed", "settle_tolerance", "max_hand_motion"):
+            pair = getattr(self, name)
+            if len(pair) != 2 or not all(math.isfinite(v) and v > 0 for v in pair):
+                raise PhysicsError(f"physics.{name}: expected [m, rad] (two numbers > 0), got {list(pair)!r}")
+        if self.grip_force is not None and not (math.isfinite(self.grip_force) and self.grip_force > 0):
+            raise PhysicsError(f"physics.grip_force: expected a number > 0 (N) or null, got {self.grip_force!r}")
         if not 0 < self.gear_erp <= 1:
             raise PhysicsError(f"physics.gear_erp: expected in (0, 1], got {self.gear_erp!r}")
 
@@ -211,6 +243,11 @@ class PhysicsConfig:
         """Number of steps of ``time_step`` (default ``self.time_step``) covering ``seconds`` (>= 1 if positive)."""
         dt = self.time_step if time_step is None else time_step
         return max(int(math.ceil(seconds / dt - 1e-9)), 1 if seconds > 0 else 0)
+
+    def squeeze_force(self, gripper_max_force: float) -> float:
+        """Force each finger presses with, N: ``grip_force`` capped at the gripper's ``max_force``."""
+        cap = float(gripper_max_force)
+        return cap if self.grip_force is None else min(float(self.grip_force), cap)
 
     def object_spinning_friction(self, mu: float) -> float:
         """Spinning friction given to the object for lateral friction ``mu``, m."""
@@ -224,32 +261,42 @@ class TrialResult:
     """Outcome of one trial.
 
     Attributes:
-        success: The object is held between both fingers at the end.
+        success: Held and stable: the object is between both fingers at the end and moved less than
+            ``max_hand_motion`` in the hand from the end of the closing.
         reason: Why it failed (``SUCCESS`` when it did not).
+        held: The object is between both fingers at the end (``SUCCESS`` or ``MOVED_IN_HAND``).
         closing_motion_lin: Displacement of the object's COM in the hand frame while closing, m (NaN: the
             closing did not run).
         closing_motion_ang: Rotation of the object in the hand frame while closing, rad (NaN likewise).
         shake_motion_lin: Same over the shake and hold, from the end of the lift, m (NaN: not reached).
         shake_motion_ang: Same, rad.
+        hand_motion_lin: Same from the end of the closing to the end of the hold (what ``max_hand_motion``
+            limits), m (NaN: not reached).
+        hand_motion_ang: Same, rad.
         closed_opening: Jaw opening when the closing ended, m (NaN: not reached).
         grip_force: Mean over the two fingers of the normal force each presses the object with when the
-            closing ended, N (NaN: not reached); ``max_force`` when the squeeze works as specified.
+            closing ended, N (NaN: not reached); the squeeze force when it works as specified.
         sim_steps: Simulation steps run.
         mu: Object friction used (after noise).
+        mass: Object mass used (after noise), kg.
         frames: Debug images (H, W, 3) uint8 at the end of each phase reached (``record=True`` only).
         frame_phases: Phase name of each frame.
     """
 
     success: bool
     reason: FailureReason
+    held: bool = False
     closing_motion_lin: float = math.nan
     closing_motion_ang: float = math.nan
     shake_motion_lin: float = math.nan
     shake_motion_ang: float = math.nan
+    hand_motion_lin: float = math.nan
+    hand_motion_ang: float = math.nan
     closed_opening: float = math.nan
     grip_force: float = math.nan
     sim_steps: int = 0
     mu: float = math.nan
+    mass: float = math.nan
     frames: tuple[np.ndarray, ...] = ()
     frame_phases: tuple[str, ...] = ()
 

@@ -209,6 +209,11 @@ class SimGripper:
         """Whether any part of the hand touches ``body`` (a contact point of the last step within ``tolerance``)."""
         return any(p[8] <= tolerance for p in pybullet.getContactPoints(self.body, body, physicsClientId=self.cid))
 
+    def penetration(self, body: int) -> float:
+        """Deepest penetration of any part of the hand into ``body`` right now, m (0 when apart; no step needed)."""
+        points = pybullet.getClosestPoints(self.body, body, 0.0, physicsClientId=self.cid)
+        return max((-p[8] for p in points), default=0.0)
+
     def overlaps(self, body: int, margin: float = 0.0) -> bool:
         """Whether any part of the hand is within ``margin`` of ``body`` right now (no step needed)."""
         return bool(pybullet.getClosestPoints(self.body, body, margin, physicsClientId=self.cid))

@@ -202,7 +202,8 @@ class ClutterScene:
         self.world.hand.reset(_lifted(50.0), self.world.gripper.max_opening)  # parked far above
 
     def _spawn(self, uid: int, obj: GraspableObject, T_world_obj: np.ndarray) -> int:
-        body, T_obj_base = self.world.spawn_object(obj, T_world_obj, self.physics.mu, replace=False)
+        mu = self.physics.mu if obj.friction is None else float(obj.friction)  # the object's own friction
+        body, T_obj_base = self.world.spawn_object(obj, T_world_obj, mu, replace=False)
         self._bodies[uid] = (body, T_obj_base, obj)
         return body
 

@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     from dataset_gen.sim.world import PhysicsWorld
 
 CHECK_EVERY = 4  # steps between blow-up checks of the object's speed
+DROP_CHECK_EVERY = 16  # steps between "has the object left the hand?" checks while lifting and shaking
 
 
 @dataclass(frozen=True)
@@ -33,16 +34,25 @@ class _Perturbation:
     T_obj_grasp: np.ndarray  # the (perturbed) grasp, object frame
     mu: float
     com_offset: np.ndarray  # (3,) shift of the centre of mass, object frame
+    mass_scale: float = 1.0  # factor on the object's mass (and inertia)
+
+
+MIN_FRICTION = 0.05  # perturbed friction is clipped here: a frictionless draw says nothing about the grasp
 
 
 def _draw_perturbation(T_obj_grasp: np.ndarray, center_mass: np.ndarray, noise: PhysicsNoiseConfig, mu: float,
                        rng: np.random.Generator | None) -> _Perturbation:
-    """The nominal trial (``rng`` None) or one draw of the robust-epsilon noise model."""
+    """The nominal trial (``rng`` None: the object's own values) or one draw of the robust noise model.
+
+    Draw order (fixed, so a seed gives the same perturbation in every version of the caller): the 15 normals of
+    :func:`perturbed_poses`, one for friction, one for the mass factor.
+    """
     if rng is None:
         return _Perturbation(T_obj_grasp, float(mu), np.zeros(3))
     T, com = perturbed_poses(T_obj_grasp[None], center_mass, noise.as_robust(), rng)
-    mu_s = max(float(mu) + noise.friction_sigma * float(rng.standard_normal()), 0.0)
-    return _Perturbation(T[0, 0], mu_s, com[0, 0] - center_mass)
+    mu_s = max(float(mu) + noise.friction_sigma * float(rng.standard_normal()), MIN_FRICTION)
+    mass_scale = float(np.exp(noise.mass_sigma * float(rng.standard_normal())))
+    return _Perturbation(T[0, 0], mu_s, com[0, 0] - center_mass, mass_scale)
 
 
 class _Aborted(Exception):
@@ -72,6 +82,9 @@ class _Trial:
         self.motion = {"closing": (math.nan, math.nan), "shake": (math.nan, math.nan)}
         self.closed_opening = math.nan
         self.grip_force = math.nan
+        self.drop_reason: FailureReason | None = None  # lift / shake: what losing the object is
+        self.T_closed: np.ndarray | None = None  # object (COM frame) in the hand at the end of the closing
+        self.hand_motion = (math.nan, math.nan)
         self.camera: tuple[list[float], list[float]] | None = None
         self.neighbours = neighbours  # clutter: [(object, T_world_obj)] or None
         self.neighbour_bodies: list[tuple[int, np.ndarray]] = []  # (body, T_obj_base)
@@ -88,17 +101,28 @@ class _Trial:
         return np.linalg.inv(self.hand.pose()) @ T_world_base
 
     def step(self, n: int = 1) -> None:
-        """Run ``n`` steps; every ``CHECK_EVERY`` steps the object's speed is checked (UNSTABLE above the cap)."""
+        """Run ``n`` steps, checking the object every ``CHECK_EVERY`` steps.
+
+        Faster than ``max_object_speed`` (or NaN) is UNSTABLE, unless the object is falling free of the hand
+        during the lift or the shake (``drop_reason`` set): then, as when a check every ``DROP_CHECK_EVERY``
+        steps finds it touching no part of the hand, the trial ends with ``drop_reason`` at once.
+        """
         cid, hand = self.cid, self.hand
         vmax2 = self.cfg.max_object_speed ** 2
+        drop, tol = self.drop_reason, self.cfg.contact_tolerance
         for _ in range(n):
             hand.before_step()
             pybullet.stepSimulation(physicsClientId=cid)
             self.steps += 1
             if self.steps % CHECK_EVERY == 0:
                 v, _ = pybullet.getBaseVelocity(self.body, physicsClientId=cid)
-                if not v[0] * v[0] + v[1] * v[1] + v[2] * v[2] <= vmax2:  # also catches NaN
+                v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+                if not v2 <= vmax2:  # also catches NaN
+                    if drop is not None and math.isfinite(v2) and not hand.touches(self.body, tol):
+                        raise _Aborted(drop)
                     raise _Aborted(FailureReason.UNSTABLE)
+                if drop is not None and self.steps % DROP_CHECK_EVERY == 0 and not hand.touches(self.body, tol):
+                    raise _Aborted(drop)
 
     def held(self) -> bool:
         left, right = self.hand.finger_contacts(self.body, self.cfg.contact_tolerance)
@@ -149,19 +173,36 @@ class _Trial:
         c.setGravity(0.0, 0.0, -cfg.gravity if table else 0.0)
         c.setPhysicsEngineParameter(fixedTimeStep=cfg.time_step)
         self.body, self.T_obj_base = self.w.spawn_object(self.obj, T_world_obj, self.pert.mu, self.pert.com_offset,
-                                                         visual=self.record)
+                                                         visual=self.record, mass_scale=self.pert.mass_scale)
         for other, T_world_other in self.neighbours or ():
+            mu = cfg.mu if other.friction is None else float(other.friction)
             self.neighbour_bodies.append(self.w.spawn_object(other, np.asarray(T_world_other, dtype=float),
-                                                             cfg.mu, visual=self.record, replace=False))
+                                                             mu, visual=self.record, replace=False))
         # Park the hand well away while the object settles.
         self.hand.reset(_translation(z=T_world_obj[2, 3] + 10.0), self.opening)
 
     def settle(self) -> None:
-        cfg = self.cfg
-        if cfg.mode != "table" or cfg.settle_time <= 0:
+        """Table mode: let the dropped object come to rest and use the settled pose for the grasp.
+
+        Runs at least ``settle_time`` and until the object has been slower than ``settle_speed`` for
+        ``settle_rest``; not at rest after ``settle_timeout``, or moved more than ``settle_tolerance`` (toppled
+        into another pose), is UNSTABLE.
+        """
+        cfg, cid = self.cfg, self.cid
+        if cfg.mode != "table" or (cfg.settle_time <= 0 and cfg.settle_rest <= 0):
             return
         T0 = self.object_pose()
-        self.step(cfg.steps(cfg.settle_time))
+        v_lin, v_ang = cfg.settle_speed
+        need = cfg.steps(cfg.settle_rest)
+        start, rest = self.steps, 0
+        for _ in range(cfg.steps(cfg.settle_timeout)):
+            self.step()
+            v, w = pybullet.getBaseVelocity(self.body, physicsClientId=cid)
+            rest = rest + 1 if (math.hypot(*v) < v_lin and math.hypot(*w) < v_ang) else 0
+            if rest >= need and (self.steps - start) * cfg.time_step >= cfg.settle_time - 1e-9:
+                break
+        else:
+            raise _Aborted(FailureReason.UNSTABLE)
         T1 = self.object_pose()
         lin, ang = float(np.linalg.norm(T1[:3, 3] - T0[:3, 3])), _relative_motion(T0, T1)[1]
         if lin > cfg.settle_tolerance[0] or ang > cfg.settle_tolerance[1]:
@@ -183,9 +224,10 @@ class _Trial:
         pos, quat = _poses_along(self.T_world_grasp, back * -1.0)
         hand.reset(self.T_world_grasp @ _translation(z=-back[0]), self.opening)
         self.snapshot("pregrasp")
+        tol = cfg.approach_tolerance
         for p, q in zip(pos, quat):
             hand.teleport_pq(p, q)
-            if any(hand.overlaps(b, 0.0) for b in others):
+            if hand.penetration(self.body) > tol or any(hand.overlaps(b, 0.0) for b in others[1:]):
                 raise _Aborted(FailureReason.APPROACH_COLLISION)
         hand.reset(self.T_world_grasp, hand.opening())
         self.snapshot("grasp")
@@ -206,12 +248,13 @@ class _Trial:
         hand.close(cfg.contact_speed)
         ramp = max(cfg.steps(cfg.force_ramp_time, dt), 1)
         stall_needed = cfg.steps(cfg.stall_time, dt)
+        force = cfg.squeeze_force(self.w.gripper.max_force)
         touched, stalled, met = -1, 0, False
         for k in range(cfg.steps(cfg.close_timeout, dt)):
             if touched < 0 and any(hand.finger_contacts(self.body, tol)):
                 touched = k
             if touched >= 0:
-                hand.squeeze(self.w.gripper.max_force * min(1.0, (k - touched + 1) / ramp))
+                hand.squeeze(force * min(1.0, (k - touched + 1) / ramp))
             self.step()
             q, qd = hand.finger_state()
             if q.sum() >= 2 * hand.q_max - 1e-4:  # the jaws met: nothing between them
@@ -223,11 +266,12 @@ class _Trial:
                 if stalled >= stall_needed:
                     break
         if not met:
-            hand.squeeze(self.w.gripper.max_force)
+            hand.squeeze(force)
             self.step(cfg.steps(cfg.squeeze_time, dt))
         self.closed_opening = hand.opening()
         self.grip_force = hand.grip_force(self.body)
-        self.motion["closing"] = _relative_motion(T0, self.object_in_hand())
+        self.T_closed = self.object_in_hand()
+        self.motion["closing"] = _relative_motion(T0, self.T_closed)
         self.snapshot("closed")
         if not self.held():
             raise _Aborted(FailureReason.NO_CONTACT)
@@ -236,6 +280,7 @@ class _Trial:
         cfg, c = self.cfg, self.c
         if cfg.mode == "floating":
             c.setGravity(0.0, 0.0, -cfg.gravity)
+        self.drop_reason = FailureReason.SLIPPED_LIFT
         T_grasp = self.T_world_grasp
         dt = cfg.contact_time_step
         n = cfg.steps(cfg.lift_height / cfg.lift_speed, dt) if cfg.lift_height > 0 else 0
@@ -255,6 +300,7 @@ class _Trial:
 
     def shake(self) -> None:
         cfg = self.cfg
+        self.drop_reason = FailureReason.DROPPED_SHAKE
         T0 = self.object_in_hand()
         T_lifted = self.T_lifted
         dt = cfg.contact_time_step
@@ -274,10 +320,15 @@ class _Trial:
             self.follow(pos, quat)
         self.hand.move_to(T_lifted)
         self.step(cfg.steps(cfg.hold_time, cfg.contact_time_step))
-        self.motion["shake"] = _relative_motion(T0, self.object_in_hand())
+        T_end = self.object_in_hand()
+        self.motion["shake"] = _relative_motion(T0, T_end)
+        self.hand_motion = _relative_motion(self.T_closed, T_end)
         self.snapshot("shaken")
         if not self.held():
             raise _Aborted(FailureReason.DROPPED_SHAKE)
+        lin, ang = self.hand_motion
+        if lin > cfg.max_hand_motion[0] or ang > cfg.max_hand_motion[1]:
+            raise _Aborted(FailureReason.MOVED_IN_HAND)
 
     def execute(self) -> TrialResult:
         reason = FailureReason.SUCCESS
@@ -292,14 +343,18 @@ class _Trial:
             reason = stop.reason
             if reason == FailureReason.UNSTABLE:
                 self.motion = {k: (math.nan, math.nan) for k in self.motion}
+                self.hand_motion = (math.nan, math.nan)
             if self.record and (not self.phases or self.phases[-1] != "end"):
                 self.snapshot("end")
         (cl, ca), (sl, sa) = self.motion["closing"], self.motion["shake"]
         return TrialResult(
-            success=reason == FailureReason.SUCCESS, reason=reason, closing_motion_lin=cl, closing_motion_ang=ca,
-            shake_motion_lin=sl, shake_motion_ang=sa, closed_opening=self.closed_opening, grip_force=self.grip_force,
-            sim_steps=self.steps,
-            mu=self.pert.mu, frames=tuple(self.frames), frame_phases=tuple(self.phases),
+            success=reason == FailureReason.SUCCESS, reason=reason,
+            held=reason in (FailureReason.SUCCESS, FailureReason.MOVED_IN_HAND),
+            closing_motion_lin=cl, closing_motion_ang=ca, shake_motion_lin=sl, shake_motion_ang=sa,
+            hand_motion_lin=self.hand_motion[0], hand_motion_ang=self.hand_motion[1],
+            closed_opening=self.closed_opening, grip_force=self.grip_force, sim_steps=self.steps,
+            mu=self.pert.mu, mass=float(self.obj.mass) * self.pert.mass_scale,
+            frames=tuple(self.frames), frame_phases=tuple(self.phases),
         )
 
     def remove_neighbours(self) -> list[np.ndarray]:

@@ -144,7 +144,7 @@ class PhysicsWorld:
 
     def spawn_object(self, obj: GraspableObject, T_world_obj: np.ndarray, mu: float,
                      com_offset: np.ndarray | None = None, visual: bool = False,
-                     replace: bool = True) -> tuple[int, np.ndarray]:
+                     replace: bool = True, mass_scale: float = 1.0) -> tuple[int, np.ndarray]:
         """Create the object body (replacing any previous one unless ``replace`` is False).
 
         Args:
@@ -154,6 +154,7 @@ class PhysicsWorld:
             com_offset: (3,) shift of the centre of mass, object frame, m (inertia moved by parallel axes).
             visual: Give the body the object's mesh as its visual shape (for rendering).
             replace: False: an extra body (clutter), which the caller removes; the trial's object body stays.
+            mass_scale: Factor on the object's mass and inertia (the robust noise model's mass draw).
 
         Returns:
             (body id, (4, 4) ``T_obj_base``): the base frame sits at the centre of mass along the principal axes.
@@ -166,7 +167,9 @@ class PhysicsWorld:
         shape = self._collision_shape(pieces)
         d = np.zeros(3) if com_offset is None else np.asarray(com_offset, dtype=float)
         com = np.asarray(obj.center_mass, dtype=float) + d
-        inertia = np.asarray(obj.inertia, dtype=float) + obj.mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
+        mass = float(obj.mass) * float(mass_scale)
+        inertia = (np.asarray(obj.inertia, dtype=float) * float(mass_scale)
+                   + mass * (float(d @ d) * np.eye(3) - np.outer(d, d)))
         moments, R = _principal_frame(inertia)
         T_obj_base = np.eye(4)
         T_obj_base[:3, :3] = R
@@ -174,7 +177,7 @@ class PhysicsWorld:
         pos, quat = pose_to_pq(T_world_obj)
         _, q_inertial = pose_to_pq(T_obj_base)
         body = c.createMultiBody(
-            baseMass=float(obj.mass), baseCollisionShapeIndex=shape,
+            baseMass=mass, baseCollisionShapeIndex=shape,
             baseVisualShapeIndex=self._visual_shape(obj, pieces.key) if visual else -1,
             basePosition=pos, baseOrientation=quat,
             baseInertialFramePosition=com.tolist(), baseInertialFrameOrientation=q_inertial,
@@ -207,7 +210,8 @@ class PhysicsWorld:
             width: Jaw opening the grasp needs, m (None: open fully); jaws open to ``width + open_margin``.
             T_table_obj: (4, 4) resting pose on the table (table mode; default the most probable stable pose).
                 In floating mode the object is placed in this orientation (default identity) with no table.
-            rng: Draws the perturbation (grasp pose, friction, COM) from ``cfg.noise``; None: the nominal trial.
+            rng: Draws the perturbation (grasp pose, friction, COM, mass) from ``cfg.noise``; None: the nominal
+                trial with the object's own friction (``obj.friction``, else ``cfg.mu``), mass and COM.
             record: Render a debug frame at the end of each phase (TinyRenderer).
             record_size: (width, height) of the frames, px.
             neighbours: Clutter (table mode): other objects present during the trial, each with its (4, 4)
@@ -230,7 +234,8 @@ class PhysicsWorld:
         if T_table_obj is None:
             T_table_obj = obj.stable_poses[0] if cfg.mode == "table" else np.eye(4)
         T_world_obj = _check_pose(T_table_obj, "T_table_obj").copy()
-        pert = _draw_perturbation(T_obj_grasp, np.asarray(obj.center_mass, dtype=float), cfg.noise, cfg.mu, rng)
+        mu = cfg.mu if obj.friction is None else float(obj.friction)  # the object's own friction when it has one
+        pert = _draw_perturbation(T_obj_grasp, np.asarray(obj.center_mass, dtype=float), cfg.noise, mu, rng)
         T_obj_grasp = pert.T_obj_grasp
         if cfg.reset == "rebuild" or (cfg.rebuild_every and self._since_rebuild >= cfg.rebuild_every):
             self._build_static()

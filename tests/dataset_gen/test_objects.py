@@ -202,3 +202,45 @@ def test_object_array_round_trip(box_object):
     assert np.array_equal(back.mesh.faces, box_object.mesh.faces)
     assert back.mass == box_object.mass and back.rho == pytest.approx(box_object.rho)
     assert np.array_equal(back.stable_poses, box_object.stable_poses)
+    assert back.density == pytest.approx(box_object.density) and back.friction == box_object.friction
+
+
+# --- material: density and friction drawn per object --------------------------------------------------------
+
+
+def test_material_is_drawn_per_object_in_range_and_seeded_by_the_id():
+    cfg = _cfg(ObjectSourceConfig(kind="random_urdfs", range=(0, 40)))
+    draws = [cfg.material(s.id) for s in enumerate_objects(cfg)]
+    density, friction = np.array(draws).T
+    assert np.all((150.0 <= density) & (density <= 1000.0)) and np.all((0.3 <= friction) & (friction <= 0.6))
+    assert density.min() < 250.0 and density.max() > 600.0  # spread over the range, not one value
+    assert np.median(density) == pytest.approx(np.sqrt(150.0 * 1000.0), rel=0.35)  # log-uniform
+    # The same id gives the same material in another set or order; another seed gives another.
+    other = _cfg(ObjectSourceConfig(kind="random_urdfs", ids=(7, 3)))
+    assert other.material("random_urdfs/003") == draws[3]
+    assert _cfg(seed=1).material("random_urdfs/003") != draws[3]
+
+
+def test_mass_from_the_drawn_density_and_the_lower_bound():
+    size = (0.03, 0.05, 0.1)
+    cfg = _cfg(ObjectSourceConfig(kind="primitive", shape="box", size=size))
+    spec = enumerate_objects(cfg)[0]
+    obj = load_object(spec, cfg)
+    rho, mu = cfg.material(spec.id)
+    assert obj.mass == pytest.approx(rho * 0.03 * 0.05 * 0.1) and obj.density == pytest.approx(rho)
+    assert obj.friction == mu and obj.summary()["friction"] == mu
+    fixed = _cfg(ObjectSourceConfig(kind="primitive", shape="box", size=size), density=800.0, friction=0.45)
+    got = load_object(enumerate_objects(fixed)[0], fixed)
+    assert got.mass == pytest.approx(800.0 * 0.03 * 0.05 * 0.1) and got.friction == 0.45
+    tiny = _cfg(ObjectSourceConfig(kind="primitive", shape="box", size=(0.01, 0.01, 0.05)), density=150.0,
+                size_range=(0.01, 0.2))
+    light = load_object(enumerate_objects(tiny)[0], tiny)
+    assert light.mass == cfg.min_mass == 0.02  # 0.75 g raised to the bound; density follows the mass
+    assert light.density == pytest.approx(0.02 / light.mesh.volume)
+
+
+def test_bad_material_configs():
+    with pytest.raises(ObjectLoadError, match="density_range"):
+        _cfg(density_range=(500.0, 100.0))
+    with pytest.raises(ObjectLoadError, match="friction"):
+        _cfg(friction=-0.1)
