@@ -142,7 +142,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | None, *, where: str = "") 
         raise ConfigError(f"{where or cls.__name__}: expected a mapping, got {data!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted((k for k in data if k not in fields), key=str)
     prefix = f"{where}." if where else ""
     if unknown:
         raise ConfigError(
@@ -179,15 +179,22 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line (YAML errors point at the text over several lines)."""
+    return " ".join(str(exc).split())
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """Read a YAML mapping from ``path`` with clear errors for missing, unreadable or malformed files."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        raise ConfigError(f"{path}: not valid YAML: {_one_line(exc)}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the config file ({_one_line(exc)})") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -207,7 +214,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
         try:
             value = yaml.safe_load(raw) if raw != "" else ""
         except yaml.YAMLError as exc:
-            raise ConfigError(f"override {item!r}: value is not valid YAML: {exc}") from None
+            raise ConfigError(f"override {item!r}: value is not valid YAML: {_one_line(exc)}") from None
         node = data
         parts = key.strip().split(".")
         for part in parts[:-1]:

@@ -165,6 +165,34 @@ class ShardRecord:
                 "sha256": self.sha256}
 
 
+_SHARD_FIELDS = {"path": str, "kind": str, "object_index": int, "count": int, "sha256": str}
+_OBJECT_FIELDS = {"index": int, "split": str}
+
+
+def _check_manifest(d: dict, path: Path) -> None:
+    """Raise StorageError naming the first field of a manifest that has the wrong type."""
+    def bad(where: str, expected: str, value: Any) -> StorageError:
+        return StorageError(f"{path}: malformed manifest: {where} must be {expected}, got {value!r:.60}")
+
+    for key, tp, name in (("config", dict, "a mapping"), ("config_hash", str, "a string"),
+                          ("version", str, "a string"), ("objects", list, "a list"), ("shards", list, "a list"),
+                          ("stats", dict, "a mapping"), ("timing", dict, "a mapping")):
+        if key not in d and key in ("stats", "timing"):
+            continue
+        if not isinstance(d.get(key), tp):
+            raise bad(key, name, d.get(key))
+    for where, items, fields in (("shards", d["shards"], _SHARD_FIELDS), ("objects", d["objects"], _OBJECT_FIELDS)):
+        for i, item in enumerate(items):
+            if not isinstance(item, dict):
+                raise bad(f"{where}[{i}]", "a mapping", item)
+            for key, tp in fields.items():
+                value = item.get(key)
+                if not isinstance(value, tp) or isinstance(value, bool):
+                    raise bad(f"{where}[{i}].{key}", tp.__name__, value)
+                if tp is str and key == "path" and (Path(value).is_absolute() or ".." in Path(value).parts):
+                    raise bad(f"{where}[{i}].path", "a path inside the dataset", value)
+
+
 @dataclass
 class Manifest:
     """The dataset's only shared state: what was asked (config) and what is on disk (shards)."""
@@ -197,14 +225,13 @@ class Manifest:
             d = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise StorageError(f"{path}: manifest is not valid JSON ({exc})") from None
-        if d.get("format") != FORMAT:
-            raise StorageError(f"{path}: unknown dataset format {d.get('format')!r}, expected {FORMAT!r}")
-        try:
-            shards = [ShardRecord(**s) for s in d["shards"]]
-            return cls(config=d["config"], config_hash=d["config_hash"], version=d["version"], objects=d["objects"],
-                       shards=shards, stats=d.get("stats", {}), timing=d.get("timing", {}))
-        except (KeyError, TypeError) as exc:
-            raise StorageError(f"{path}: malformed manifest ({exc})") from None
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            got = d.get("format") if isinstance(d, dict) else type(d).__name__
+            raise StorageError(f"{path}: unknown dataset format {got!r}, expected {FORMAT!r}")
+        _check_manifest(d, path)
+        shards = [ShardRecord(**{k: s[k] for k in _SHARD_FIELDS}) for s in d["shards"]]
+        return cls(config=d["config"], config_hash=d["config_hash"], version=d["version"], objects=d["objects"],
+                   shards=shards, stats=d.get("stats", {}), timing=d.get("timing", {}))
 
     def split_of(self) -> dict[int, str]:
         """Object index -> split name."""
