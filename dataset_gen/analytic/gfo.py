@@ -76,6 +76,19 @@ class ProtocolLoads:
             raise ValueError(f"gfo.loads.grip_force: expected a number > 0 or null, got {self.grip_force!r}")
 
     @classmethod
+    def from_protocol(cls, loads: Any, combined: bool = True) -> ProtocolLoads:
+        """From the mapping of ``dataset_gen.sim.loads.protocol_loads`` (grip force, gravity, peaks)."""
+        if isinstance(loads, ProtocolLoads):
+            return loads
+        try:
+            return cls(grip_force=float(loads["grip_force"]), gravity=float(loads["gravity"]),
+                       lift_accel=float(loads["lift_accel"]), shake_accel=float(loads["shake_accel"]),
+                       shake_ang_accel=float(loads["shake_ang_accel"]), combined=combined)
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"loads: expected a ProtocolLoads or a protocol_loads() mapping with grip_force, "
+                             f"gravity, lift_accel, shake_accel, shake_ang_accel; got {loads!r}") from exc
+
+    @classmethod
     def from_physics(cls, physics: Any, grip_force: float | None = None) -> ProtocolLoads:
         """The peak loads of a ``PhysicsConfig`` (lift cosine profile, sine shake)."""
         h, v = float(physics.lift_height), float(physics.lift_speed)

@@ -158,3 +158,13 @@ def test_task_matrix_holds_every_load():
     lev = np.einsum("nli,nij,nlj->nl", ws, inv, ws)
     assert np.all(lev <= 1.0 + 1e-9) and np.all(lev > 0.5)
     np.testing.assert_allclose(a, np.transpose(a, (0, 2, 1)), atol=1e-12)
+
+
+def test_protocol_loads_mapping_of_the_simulator():
+    mapping = {"grip_force": 5.0, "gravity": 9.81, "lift_accel": 11.8, "shake_accel": 19.7, "shake_ang_accel": 197.0,
+               "mu_effective": 0.4}
+    loads = ProtocolLoads.from_protocol(mapping)
+    assert (loads.grip_force, loads.lift_accel, loads.shake_accel, loads.shake_ang_accel) == (5.0, 11.8, 19.7, 197.0)
+    assert ProtocolLoads.from_protocol(loads) is loads
+    with pytest.raises(ValueError, match="protocol_loads"):
+        ProtocolLoads.from_protocol({"grip_force": 5.0})
