@@ -22,7 +22,7 @@ Frames and units: DESIGN.md (camera OpenCV, metres, radians; ``pose`` = ``T_cam_
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -38,11 +38,13 @@ from models.planning.image_sampler import (
     SegmentationConfig,
     fingertip_depth_cap,
     jaw_check,
+    obstacle_image,
     sample_image_antipodal_grasps,
-    segment_object,
     wrap_angle,
 )
+from models.planning.segmentation import WorkspaceBox, roi_mask, segment_objects, split_components
 from models.planning.types import PlanningError, PlanningMode, check_inputs
+from models.sixdof.collision import CollisionCheckConfig
 
 __all__ = [
     "PlannerConfig",
@@ -82,7 +84,9 @@ class PlannerConfig:
     Attributes:
         top_k: Grasps returned by default.
         seed: Seed of each ``plan`` call's random generator (same input, same grasps).
-        segmentation: Table plane and object segmentation.
+        segmentation: Table plane and object segmentation (size filter, border components).
+        workspace: Only surfaces inside this box are grasped (camera frame, or table frame with the plane).
+        roi: Default region of interest, pixels ``(x0, y0, x1, y1)`` (x1, y1 exclusive); ``plan(roi=...)`` overrides.
         sampler: Antipodal image sampler.
         cem: Cross-entropy refinement (planar mode).
         use_cem: Refine the planar candidates with CEM (off: rank the sampled candidates only).
@@ -91,15 +95,20 @@ class PlannerConfig:
         nms_px: Planar grasps closer than this (centre, px) and ``nms_angle`` to a better one are dropped.
         nms_angle: Angle tolerance of that suppression, rad.
         nms_m: 6-DoF grasps whose centres are closer than this to a better one's are dropped, m.
-        num_samples_6dof: VAE samples per plan (100 with 2 refinement steps keeps 6-DoF planning under 0.5 s on
-            2 cores; 200 x 5 takes ~1.2 s, see bench/bench_planner.py).
-        refine_steps: Evaluator refinement steps of the 6-DoF sampler.
+        num_samples_6dof: VAE latents decoded and scored per 6-DoF plan (decoding is cheap: ~16 ms per 200); the
+            colliding ones are dropped before any refinement (``models.sixdof.sampler.PlanConfig.num_decode``).
+        refine_steps: Evaluator refinement steps of the 6-DoF sampler (applied to ``refine_top_k_6dof`` grasps).
+        refine_top_k_6dof: Best-scored collision-free 6-DoF samples refined (the others are ranked unrefined).
+        collision_6dof: 6-DoF gripper collision test: the jaws at the opening the physics check executes
+            (``opening``/``open_margin`` of ``dataset_gen.sim.physics.PhysicsConfig``: fully open by default), swept
+            back along the approach by its ``pregrasp_offset`` (``models.sixdof.collision``); its
+            ``table_clearance`` is replaced by ``table_clearance`` below.
         cloud_points: Points fed to the 6-DoF models (None: the checkpoint's ``inputs.num_points``).
         min_cloud_points: Fewer object points than this is no object (6-DoF mode).
-        table_clearance: 6-DoF grasps whose gripper boxes reach below the table plane by more than this are
+        table_clearance: 6-DoF grasps whose swept gripper boxes reach below the table plane by more than this are
             dropped, m (negative: allow that much penetration).
-        cloud_collision: Drop 6-DoF grasps whose gripper boxes (jaws open to ``width + sampler.open_margin``)
-            contain observed object points.
+        cloud_collision: Drop 6-DoF grasps whose swept gripper boxes (``collision_6dof``) contain observed object
+            points (and refine with a step test that keeps them clear).
         max_depth: Largest plausible depth reading, m (larger values are reported as probably millimetres).
         score_batch: GQ-CNN batch size.
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
@@ -110,6 +119,8 @@ class PlannerConfig:
     top_k: int = 5
     seed: int = 0
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    workspace: WorkspaceBox | None = None
+    roi: tuple[int, int, int, int] | None = None
     sampler: ImageSamplerConfig = field(default_factory=ImageSamplerConfig)
     cem: CEMConfig = field(default_factory=CEMConfig)
     use_cem: bool = True
@@ -118,8 +129,10 @@ class PlannerConfig:
     nms_px: float = 4.0
     nms_angle: float = 0.3
     nms_m: float = 0.01
-    num_samples_6dof: int = 100
-    refine_steps: int = 2
+    num_samples_6dof: int = 200
+    refine_steps: int = 10
+    refine_top_k_6dof: int = 10
+    collision_6dof: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
     cloud_points: int | None = None
     min_cloud_points: int = 32
     table_clearance: float = -0.002
@@ -386,16 +399,27 @@ class GraspPlanner:
 
     # ----------------------------------------------------------------- planning
     def plan(self, depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None, top_k: int | None = None,
-             *, rng: np.random.Generator | None = None, image_size: tuple[int, int] | None = None) -> PlanarGrasps:
-        """Ranked grasps on one depth image.
+             *, rng: np.random.Generator | None = None, image_size: tuple[int, int] | None = None,
+             roi: tuple[int, int, int, int] | np.ndarray | None = None,
+             target: tuple[float, float] | None = None) -> PlanarGrasps:
+        """Ranked grasps on one depth image, over every object in view (or the one at ``target``).
+
+        Objects are the connected components above the RANSAC table plane (or of ``mask``), size-filtered, inside
+        the ROI and ``config.workspace``; segmented components touching the image border are dropped
+        (``config.segmentation.drop_border``). Fingers are checked against every depth pixel, so a grasp whose
+        finger would land on a neighbour is rejected.
 
         Args:
             depth: (H, W) or (H, W, 1) float depth, metres along camera z (0 or NaN = no reading).
             K: (3, 3) intrinsics, px.
-            mask: Optional (H, W) object mask (non-zero = object); default: segment against the table plane.
+            mask: Optional (H, W) object mask (non-zero = object; several blobs = several objects); default:
+                segment against the table plane.
             top_k: How many grasps (default ``config.top_k``); fewer come back when fewer distinct ones exist.
             rng: Random generator (default: a fresh one seeded with ``config.seed``, so plans are repeatable).
             image_size: The (height, width) the intrinsics were calibrated for, when known: must match ``depth``.
+            roi: Region of interest: pixels ``(x0, y0, x1, y1)`` (x1, y1 exclusive) or an (H, W) bool mask
+                (default ``config.roi``); only objects' pixels inside it are grasped.
+            target: Pixel (u, v): plan only on the object under it (or the nearest one).
 
         Returns:
             PlanarGrasps with ``quality``, ``pose`` and ``mode`` set, best first.
@@ -406,15 +430,26 @@ class GraspPlanner:
         k = self.config.top_k if top_k is None else top_k
         d, Km, m = check_inputs(depth, K, mask, k, max_depth=self.config.max_depth, image_size=image_size)
         rng = rng if rng is not None else np.random.default_rng(self.config.seed)
-        seg = segment_object(d, Km, rng, mask=m, cfg=self.config.segmentation)
-        if not seg.mask.any():
-            raise PlanningError("no graspable object: nothing rises above the table plane "
-                                f"(height threshold {self.config.segmentation.height_threshold} m); pass a mask")
-        return self._MODES[self.mode](self, d, Km, seg.mask, seg.plane, int(k), rng)
+        region = roi_mask(self.config.roi if roi is None else roi, d.shape)
+        seg = segment_objects(d, Km, rng, mask=m, roi=region, workspace=self.config.workspace,
+                              cfg=self.config.segmentation)
+        if len(seg) == 0:
+            why = f"; {seg.dropped_border} touching the image border dropped" if seg.dropped_border else ""
+            raise PlanningError("no graspable object: nothing rises above the table plane inside the ROI / workspace "
+                                f"(height threshold {self.config.segmentation.height_threshold} m, at least "
+                                f"{self.config.segmentation.min_object_pixels} px{why}); pass a mask")
+        obj = seg.mask if target is None else seg.object_mask(seg.object_at(*target))
+        return self._MODES[self.mode](self, d, Km, obj, seg.plane, int(k), rng)
 
     def _candidates(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None,
-                    rng: np.random.Generator) -> PlanarGrasps:
-        cands = sample_image_antipodal_grasps(d, K, mask, self.gripper, rng, self.config.sampler, plane=plane)
+                    rng: np.random.Generator, obstacles: np.ndarray | None = None) -> PlanarGrasps:
+        """Antipodal candidates on each object (connected component) of ``mask``, jaw-checked on the whole image."""
+        if obstacles is None:
+            obstacles = obstacle_image(d, K, self.config.sampler, plane)
+        labels, areas = split_components(mask)
+        found = [sample_image_antipodal_grasps(d, K, labels == i + 1, self.gripper, rng, self.config.sampler,
+                                               plane=plane, obstacles=obstacles) for i in range(len(areas))]
+        cands = PlanarGrasps.concat(found) if found else PlanarGrasps.empty()
         if len(cands) == 0:
             raise PlanningError(f"no graspable object: no antipodal grasp candidate fits the {self.gripper.name!r} "
                                 f"gripper ({self.gripper.max_opening} m opening) on the segmented object")
@@ -435,7 +470,8 @@ class GraspPlanner:
 
     def _plan_planar(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
                      rng: np.random.Generator) -> PlanarGrasps:
-        cands = self._candidates(d, K, mask, plane, rng)
+        obstacles = obstacle_image(d, K, self.config.sampler, plane)
+        cands = self._candidates(d, K, mask, plane, rng, obstacles)
         if self.crop.inpaint:  # once per image, as crop_grasps(inpaint=True) would do on every call
             from dataset_gen.observe.views import inpaint_depth
 
@@ -445,7 +481,7 @@ class GraspPlanner:
         scores = self._score(d_crop, cands)
         pool = cands
         if self.config.use_cem and self.config.cem.num_iters > 0:
-            pool, scores = self._refine(d, d_crop, K, plane, cands, scores, rng)
+            pool, scores = self._refine(d, d_crop, K, plane, cands, scores, rng, obstacles)
         axes = np.stack([np.cos(pool.angle), np.sin(pool.angle)], axis=1)
         idx = select_top_k(scores, k, centers=np.stack([pool.u, pool.v], 1), axes=axes, min_dist=self.config.nms_px,
                            max_axis_angle=self.config.nms_angle)
@@ -454,8 +490,9 @@ class GraspPlanner:
         return g.replace(quality=scores[idx], pose=pose, mode="planar")
 
     def _refine(self, d: np.ndarray, d_crop: np.ndarray, K: np.ndarray, plane: Plane | None, seeds: PlanarGrasps,
-                seed_scores: np.ndarray, rng: np.random.Generator) -> tuple[PlanarGrasps, np.ndarray]:
-        """CEM over (u, v, cos 2a, sin 2a, depth); infeasible samples (jaw check) score NaN."""
+                seed_scores: np.ndarray, rng: np.random.Generator, obstacles: np.ndarray | None = None
+                ) -> tuple[PlanarGrasps, np.ndarray]:
+        """CEM over (u, v, cos 2a, sin 2a, depth); infeasible samples (jaw check on every object) score NaN."""
         h, w = d.shape
         lo_d = float(seeds.depth.min()) - self.config.sampler.max_depth_offset
         hi_d = float(seeds.depth.max())
@@ -476,7 +513,7 @@ class GraspPlanner:
 
         def score(x: np.ndarray) -> np.ndarray:
             g = _planar_from_features(x)
-            width, ok = jaw_check(d, K, g, self.gripper, self.config.sampler)
+            width, ok = jaw_check(d, K, g, self.gripper, self.config.sampler, plane=plane, obstacles=obstacles)
             g = g.replace(width=width)
             s = np.full(len(g), np.nan)
             if ok.any():
@@ -497,32 +534,50 @@ class GraspPlanner:
 
     def _plan_6dof(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
                    rng: np.random.Generator) -> PlanarGrasps:
+        """Decode ``num_samples_6dof`` grasps, drop table/cloud collisions, refine the clear top ones, top-k."""
         cfg = self.config
         points = depth_to_points(d, K, mask)
         if len(points) < cfg.min_cloud_points:
             raise PlanningError(f"no graspable object: only {len(points)} object points (need "
                                 f"{cfg.min_cloud_points}); pass a mask or move the camera closer")
         idx = farthest_point_sampling(points, self.cloud_points, rng)
+        cloud = points[idx].astype(np.float32)
+        ccfg = replace(cfg.collision_6dof, table_clearance=cfg.table_clearance)
+        seed = int(rng.integers(2**31 - 1))
         try:
-            T, width, score = self.cloud_sampler.sample(points[idx].astype(np.float32), cfg.num_samples_6dof,
-                                                        rng=int(rng.integers(2**31 - 1)),
-                                                        refine_steps=cfg.refine_steps)
+            if hasattr(self.cloud_sampler, "plan"):  # the collision-aware order (models.sixdof.sampler)
+                from models.sixdof.sampler import PlanConfig, Scene
+
+                pcfg = PlanConfig(num_decode=cfg.num_samples_6dof, refine_top_k=cfg.refine_top_k_6dof,
+                                  refine_steps=cfg.refine_steps, collision=ccfg)
+                scene = Scene(points=cloud if cfg.cloud_collision else np.zeros((0, 3)),
+                              plane_normal=None if plane is None else plane.normal,
+                              plane_offset=0.0 if plane is None else float(plane.offset))
+                res = self.cloud_sampler.plan(cloud, pcfg, seed, scene=scene, gripper=self.gripper)
+                T, width, score = res.T_cam_grasp, res.width, res.score
+                n_decoded = res.num_decoded
+            else:  # a plain sampler: sample (and refine) everything, then filter
+                T, width, score = self.cloud_sampler.sample(cloud, cfg.num_samples_6dof, rng=seed,
+                                                            refine_steps=cfg.refine_steps)
+                n_decoded = cfg.num_samples_6dof
         except ValueError as exc:  # the sampler's CloudError
             raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})") from None
         T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
         width = np.asarray(width, dtype=float).reshape(-1)
         score = np.asarray(score, dtype=float).reshape(-1)
         ok = np.isfinite(score) & (T[:, 2, 3] > 0)
-        if plane is not None and ok.any():
+        if ok.any():  # the final check (the collision-aware order already passed it: a no-op there)
+            from models.sixdof.collision import collision_free
+
             sel = np.flatnonzero(ok)
-            ok[sel] = boxes_clear_of_plane(T[sel], width[sel], self.gripper, plane, cfg.table_clearance)
-        if cfg.cloud_collision and ok.any():
-            sel = np.flatnonzero(ok)
-            ok[sel] = boxes_clear_of_points(T[sel], width[sel], self.gripper, points[idx],
-                                            open_margin=cfg.sampler.open_margin)
+            ok[sel] = collision_free(T[sel], width[sel], self.gripper, ccfg,
+                                     points=cloud if cfg.cloud_collision else None,
+                                     plane_normal=None if plane is None else plane.normal,
+                                     plane_offset=0.0 if plane is None else float(plane.offset))
         if not ok.any():
-            raise PlanningError("no graspable object: every 6-DoF grasp sample collides with the table or the "
-                                "observed object, or is behind the camera")
+            raise PlanningError(f"no graspable object: all {n_decoded} 6-DoF grasp samples collide with the table "
+                                f"or the observed object on the approach (jaws {ccfg.opening} open), or are behind "
+                                f"the camera; try more samples (num_samples_6dof) or better-trained models")
         score = np.where(ok, score, np.nan)
         pick = select_top_k(score, k, centers=T[:, :3, 3], axes=T[:, :3, 0], min_dist=cfg.nms_m,
                             max_axis_angle=cfg.nms_angle)

@@ -12,6 +12,9 @@ does not depend on the cloud frame) and ``t <- t + d`` (``d`` (3,) in the cloud 
   ``min(1, (P_new / P_old) ** (1 / temperature))``.
 
 With ``keep_best`` each grasp ends at the best-scoring pose seen (so refinement never lowers the score).
+With a ``feasible`` test (e.g. the gripper's collision check, :mod:`models.sixdof.collision`) a step that turns a
+feasible pose infeasible is rejected (the grasp keeps its last feasible pose), and a feasible pose always beats an
+infeasible one in ``keep_best``: refinement never adds a collision.
 The per-cloud part of the evaluator (:meth:`GraspEvaluator.encode_cloud`) is computed once by the caller.
 """
 
@@ -27,7 +30,7 @@ import torch.nn.functional as F
 
 from models.sixdof.evaluator import EvaluatorCloud, GraspEvaluator
 
-__all__ = ["RefineConfig", "RefineResult", "hat", "so3_exp", "refine_grasps", "REFINERS"]
+__all__ = ["RefineConfig", "RefineResult", "Feasible", "hat", "so3_exp", "refine_grasps", "REFINERS"]
 
 
 @dataclass(frozen=True)
@@ -106,29 +109,47 @@ def so3_exp(w: torch.Tensor) -> torch.Tensor:
     return eye + a * K + b * (K @ K)
 
 
-Poses = Iterator[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]
+Poses = Iterator[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]]
+Feasible = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+"""(R (B, S, 3, 3), t (B, S, 3)) in the evaluator's centred frame -> (B, S) bool, True = allowed pose."""
+
+
+def _ok(feasible: Feasible | None, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    if feasible is None:
+        return torch.ones(t.shape[:-1], dtype=torch.bool)
+    return torch.as_tensor(feasible(R, t), dtype=torch.bool).reshape(t.shape[:-1])
 
 
 def _gradient(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor, cfg: RefineConfig,
-              generator: torch.Generator | None) -> Poses:
+              generator: torch.Generator | None, feasible: Feasible | None = None) -> Poses:
     step_t, step_r = cfg.step_translation, math.radians(cfg.step_rotation_deg)
+    ok = _ok(feasible, R, t)
     for _ in range(cfg.steps):
         with torch.enable_grad():
             d = torch.zeros_like(t, requires_grad=True)
             w = torch.zeros_like(t, requires_grad=True)
             logit = evaluator.logits(cloud, R + R @ hat(w), t + d)  # R (I + [w]x): R Exp(w) to first order
             g_d, g_w = torch.autograd.grad(F.logsigmoid(logit).sum(), [d, w])
-        yield R, t, logit.detach()
-        t = t + step_t * g_d / g_d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        R = R @ so3_exp(step_r * g_w / g_w.norm(dim=-1, keepdim=True).clamp_min(1e-12))
+        yield R, t, logit.detach(), ok
+        t_new = t + step_t * g_d / g_d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        R_new = R @ so3_exp(step_r * g_w / g_w.norm(dim=-1, keepdim=True).clamp_min(1e-12))
+        if feasible is None:
+            R, t = R_new, t_new
+        else:  # reject a step that makes a feasible pose infeasible
+            ok_new = _ok(feasible, R_new, t_new)
+            take = ok_new | ~ok
+            R = torch.where(take[..., None, None], R_new, R)
+            t = torch.where(take[..., None], t_new, t)
+            ok = torch.where(take, ok_new, ok)
         step_t, step_r = step_t * cfg.decay, step_r * cfg.decay
-    yield R, t, evaluator.logits(cloud, R, t)
+    yield R, t, evaluator.logits(cloud, R, t), ok
 
 
 def _metropolis(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
-                cfg: RefineConfig, generator: torch.Generator | None) -> Poses:
+                cfg: RefineConfig, generator: torch.Generator | None, feasible: Feasible | None = None) -> Poses:
     logit = evaluator.logits(cloud, R, t)
-    yield R, t, logit
+    ok = _ok(feasible, R, t)
+    yield R, t, logit, ok
     sr = math.radians(cfg.sigma_rotation_deg)
     for _ in range(cfg.steps):
         dt = torch.randn(t.shape, generator=generator, dtype=t.dtype) * cfg.sigma_translation
@@ -138,15 +159,19 @@ def _metropolis(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tenso
         log_ratio = (F.logsigmoid(new) - F.logsigmoid(logit)) / cfg.temperature
         u = torch.rand(logit.shape, generator=generator, dtype=t.dtype)
         accept = torch.log(u.clamp_min(1e-12)) < log_ratio
+        if feasible is not None:
+            ok_new = _ok(feasible, R_new, t_new)
+            accept &= ok_new | ~ok
+            ok = torch.where(accept, ok_new, ok)
         R = torch.where(accept[..., None, None], R_new, R)
         t = torch.where(accept[..., None], t_new, t)
         logit = torch.where(accept, new, logit)
-        yield R, t, logit
+        yield R, t, logit, ok
 
 
 def _none(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor, cfg: RefineConfig,
-          generator: torch.Generator | None) -> Poses:
-    yield R, t, evaluator.logits(cloud, R, t)
+          generator: torch.Generator | None, feasible: Feasible | None = None) -> Poses:
+    yield R, t, evaluator.logits(cloud, R, t), _ok(feasible, R, t)
 
 
 REFINERS: dict[str, Callable[..., Poses]] = {
@@ -154,12 +179,13 @@ REFINERS: dict[str, Callable[..., Poses]] = {
     "metropolis": _metropolis,
     "none": _none,
 }
-"""Method -> generator of (R, t, logit) for the input pose and the pose after each step."""
+"""Method -> generator of (R, t, logit, feasible) for the input pose and the pose after each step."""
 
 
 @torch.no_grad()
 def refine_grasps(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
-                  cfg: RefineConfig, generator: torch.Generator | None = None) -> RefineResult:
+                  cfg: RefineConfig, generator: torch.Generator | None = None,
+                  feasible: Feasible | None = None) -> RefineResult:
     """Refine grasps (B, S) on cached clouds with the evaluator (its weights are not changed).
 
     Cost: ``steps`` evaluator forward + backward passes and one forward pass (gradient), ``steps + 1`` forward
@@ -171,34 +197,36 @@ def refine_grasps(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Ten
         R: (B, S, 3, 3) rotations; t: (B, S, 3) centres, m.
         cfg: Method, steps and step sizes (``steps == 0`` or method "none": score only).
         generator: Random source of Metropolis proposals.
+        feasible: Optional pose test (e.g. collision-free); refinement never turns a feasible grasp infeasible.
     """
     method = "none" if cfg.steps == 0 else cfg.method
     S = t.shape[1]
     if method != "none" and 0 < cfg.top_k < S:
-        return _refine_top_k(evaluator, cloud, R, t, cfg, generator)
+        return _refine_top_k(evaluator, cloud, R, t, cfg, generator, feasible)
     history = []
-    best_R = best_t = best = None
-    for cur_R, cur_t, logit in REFINERS[method](evaluator, cloud, R, t, cfg, generator):
+    best_R = best_t = best = best_ok = None
+    for cur_R, cur_t, logit, ok in REFINERS[method](evaluator, cloud, R, t, cfg, generator, feasible):
         history.append(logit)
         if best is None or not cfg.keep_best:
-            best_R, best_t, best = cur_R, cur_t, logit
+            best_R, best_t, best, best_ok = cur_R, cur_t, logit, ok
             continue
-        better = logit > best
+        better = ((logit > best) & (ok | ~best_ok)) | (ok & ~best_ok)  # a feasible pose beats an infeasible one
         best_R = torch.where(better[..., None, None], cur_R, best_R)
         best_t = torch.where(better[..., None], cur_t, best_t)
-        best = torch.maximum(best, logit)
+        best = torch.where(better, logit, best)
+        best_ok = torch.where(better, ok, best_ok)
     assert best_R is not None and best_t is not None and best is not None
     return RefineResult(best_R, best_t, best, torch.stack(history))
 
 
 def _refine_top_k(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
-                  cfg: RefineConfig, generator: torch.Generator | None) -> RefineResult:
+                  cfg: RefineConfig, generator: torch.Generator | None, feasible: Feasible | None) -> RefineResult:
     """Refine the ``cfg.top_k`` best-scored grasps of each cloud; the others keep their pose and score."""
     logit = evaluator.logits(cloud, R, t)
     top = logit.topk(cfg.top_k, dim=1).indices  # (B, k)
     pick = lambda x: torch.gather(x, 1, top.reshape(*top.shape, *[1] * (x.dim() - 2)).expand(  # noqa: E731
         *top.shape, *x.shape[2:]))
-    sub = refine_grasps(evaluator, cloud, pick(R), pick(t), replace(cfg, top_k=0), generator)
+    sub = refine_grasps(evaluator, cloud, pick(R), pick(t), replace(cfg, top_k=0), generator, feasible)
     R_out, t_out, logit_out = R.clone(), t.clone(), logit.clone()
     rows = torch.arange(R.shape[0]).unsqueeze(1)
     R_out[rows, top], t_out[rows, top], logit_out[rows, top] = sub.R, sub.t, sub.logit

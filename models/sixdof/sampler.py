@@ -11,6 +11,11 @@ Python API used by the planner::
 evaluator scores them and (``refine_steps > 0``) refines them; poses are moved back to the camera frame. Results
 are sorted best first: ``T_cam_grasp`` (N, 4, 4) float64 (gripper frame: x closing axis, z approach), ``width``
 (N,) m (VAE prediction, clipped to the gripper range) and ``score`` (N,) the evaluator's P(success).
+
+The planner uses :meth:`GraspSampler6DoF.plan` (the collision-aware order): decode ``num_decode`` latents and
+score them (cheap), drop the ones whose swept gripper collides with the table or the cloud at the opening the
+physics check executes (:mod:`models.sixdof.collision`), refine only the ``refine_top_k`` best collision-free ones
+with a step-rejecting collision test (refinement never adds a collision), check again, return best first.
 """
 
 from __future__ import annotations
@@ -22,12 +27,15 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from dataset_gen.gripper import GripperSpec
+from models.sixdof.collision import CollisionCheckConfig, collision_free
 from models.sixdof.evaluator import GraspEvaluator, load_evaluator
 from models.sixdof.geometry import centre_cloud, resample_points
 from models.sixdof.refine import RefineConfig, refine_grasps
 from models.sixdof.vae import GraspVAE, load_vae, matrix_to_rot6d, rot6d_to_matrix
 
-__all__ = ["CloudError", "SampledGrasps", "SampleDetail", "GraspSampler6DoF", "check_cloud", "as_rng"]
+__all__ = ["CloudError", "SampledGrasps", "SampleDetail", "PlanConfig", "PlanResult", "Scene", "GraspSampler6DoF",
+           "check_cloud", "as_rng"]
 
 MIN_POINTS = 32
 """Fewest finite points a cloud must have (checkpoints may ask for more through ``stats.min_points``)."""
@@ -61,6 +69,69 @@ class SampleDetail:
     T_initial: np.ndarray
     score_initial: np.ndarray
     history: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanConfig:
+    """The 6-DoF planning order (:meth:`GraspSampler6DoF.plan`).
+
+    Attributes:
+        num_decode: Latents decoded and scored per plan (cheap: ~16 ms per 200 on 2 cores); more than the grasps
+            returned, so that enough survive the collision test.
+        refine_top_k: Collision-free grasps refined (the best-scored ones); the other collision-free grasps are
+            returned unrefined behind them.
+        refine_steps: Refinement steps of those (0: none).
+        collision: Gripper collision test (opening, approach sweep, table clearance).
+    """
+
+    num_decode: int = 200
+    refine_top_k: int = 10
+    refine_steps: int = 10
+    collision: CollisionCheckConfig = dataclasses.field(default_factory=CollisionCheckConfig)
+
+    def __post_init__(self) -> None:
+        if self.num_decode < 1 or self.refine_top_k < 0 or self.refine_steps < 0:
+            raise ValueError(f"plan: num_decode >= 1, refine_top_k >= 0 and refine_steps >= 0 expected, got {self}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """What a grasp must not hit, camera frame.
+
+    Attributes:
+        points: (P, 3) observed points, m (None: the object cloud handed to the sampler).
+        plane_normal: (3,) unit normal of the table plane ``n . p + offset = 0``, towards the camera (None: no
+            table).
+        plane_offset: Its offset, m.
+    """
+
+    points: np.ndarray | None = None
+    plane_normal: np.ndarray | None = None
+    plane_offset: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanResult:
+    """Collision-free grasps of one plan, best first (camera frame), and what the order did.
+
+    Attributes:
+        T_cam_grasp: (N, 4, 4) poses; width: (N,) m; score: (N,) evaluator P(success); refined: (N,) bool.
+        num_decoded: Latents decoded.
+        num_clear_decoded: Decoded grasps that were collision-free.
+        num_refined: Grasps refined.
+        num_clear_refined: Refined grasps still collision-free (always ``num_refined``: the step test).
+        score_before: (num_refined,) scores of the refined grasps before refinement.
+    """
+
+    T_cam_grasp: np.ndarray
+    width: np.ndarray
+    score: np.ndarray
+    refined: np.ndarray
+    num_decoded: int
+    num_clear_decoded: int
+    num_refined: int
+    num_clear_refined: int
+    score_before: np.ndarray
 
 
 def check_cloud(points: object, min_points: int = MIN_POINTS, name: str = "points") -> np.ndarray:
@@ -185,6 +256,76 @@ class GraspSampler6DoF:
             T_cam_grasp=_poses(res.R[0], res.t[0], mean_ev), width=w,
             score=torch.sigmoid(res.logit[0]).double().numpy(), T_initial=_poses(R[0], t[0], mean_ev),
             score_initial=history[0], history=history)
+
+    @torch.no_grad()
+    def plan(self, points: np.ndarray, cfg: PlanConfig | None = None, rng: np.random.Generator | int | None = None,
+             *, scene: Scene | None = None, gripper: GripperSpec | None = None) -> PlanResult:
+        """Collision-aware sampling: decode, drop colliding grasps, refine the best clear ones, check again.
+
+        Args:
+            points: (P, 3) object points, camera frame, m.
+            cfg: Counts and collision test (default :class:`PlanConfig`).
+            rng: numpy Generator or seed.
+            scene: Points and table plane the gripper must clear (default: the object cloud, no table).
+            gripper: Gripper whose boxes are checked (default: the evaluator's).
+
+        Raises:
+            CloudError: A bad cloud (see :func:`check_cloud`).
+        """
+        cfg = cfg or PlanConfig()
+        gripper = gripper or self.evaluator.cfg.gripper
+        pts = check_cloud(points, self.min_points)
+        scene = scene or Scene()
+        obstacles = pts if scene.points is None else np.asarray(scene.points, dtype=float).reshape(-1, 3)
+        rng = as_rng(rng)
+        gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        x_vae, mean_vae = self._centred(pts, self.vae_points, rng)
+        z = self.vae.sample_prior(1, cfg.num_decode, gen)
+        R, t, width = self.vae.decode(self.vae.prepare_decoder(x_vae), z)
+        if self.evaluator_points == self.vae_points:
+            x_ev, mean_ev = x_vae, mean_vae
+        else:
+            x_ev, mean_ev = self._centred(pts, self.evaluator_points, rng)
+        t = t + torch.from_numpy((mean_vae - mean_ev).astype(np.float32))
+        cloud = self.evaluator.encode_cloud(x_ev)
+        logit = self.evaluator.logits(cloud, R, t)[0]
+        w = np.clip(width[0].double().numpy(), self.min_width, self.max_width)
+
+        def clear(T: np.ndarray, wid: np.ndarray) -> np.ndarray:
+            return collision_free(T, wid, gripper, cfg.collision, points=obstacles, plane_normal=scene.plane_normal,
+                                  plane_offset=scene.plane_offset)
+
+        T0 = _poses(R[0], t[0], mean_ev)
+        ok = clear(T0, w)
+        sel = np.flatnonzero(ok)
+        sel = sel[np.argsort(-logit.numpy()[sel], kind="stable")]
+        top, rest = sel[: cfg.refine_top_k], sel[cfg.refine_top_k:]
+        T_out, s_out = T0[sel].copy(), torch.sigmoid(logit[sel]).double().numpy()
+        before = s_out[: len(top)].copy()
+        n_clear_ref = 0
+        if len(top) and cfg.refine_steps > 0:
+            w_top = w[top]
+            idx = torch.from_numpy(top)
+
+            def feasible(Rc: torch.Tensor, tc: torch.Tensor) -> torch.Tensor:
+                Tc = _poses(Rc.reshape(-1, 3, 3), tc.reshape(-1, 3), mean_ev)
+                return torch.from_numpy(clear(Tc, w_top)).reshape(tc.shape[:-1])
+
+            rcfg = dataclasses.replace(self.refine, steps=int(cfg.refine_steps), top_k=0)
+            res = refine_grasps(self.evaluator, cloud, R[:, idx], t[:, idx], rcfg, gen, feasible)
+            T_ref = _poses(res.R[0], res.t[0], mean_ev)
+            ok_ref = clear(T_ref, w_top)
+            n_clear_ref = int(ok_ref.sum())
+            T_out[: len(top)] = np.where(ok_ref[:, None, None], T_ref, T_out[: len(top)])
+            s_out[: len(top)] = np.where(ok_ref, torch.sigmoid(res.logit[0]).double().numpy(), before)
+        else:
+            n_clear_ref = len(top)
+        refined = np.zeros(len(sel), dtype=bool)
+        refined[: len(top)] = cfg.refine_steps > 0
+        order = np.argsort(-s_out, kind="stable")
+        return PlanResult(T_cam_grasp=T_out[order], width=w[np.concatenate([top, rest])][order], score=s_out[order],
+                          refined=refined[order], num_decoded=int(cfg.num_decode), num_clear_decoded=int(ok.sum()),
+                          num_refined=int(len(top)), num_clear_refined=n_clear_ref, score_before=before)
 
     @torch.no_grad()
     def score(self, points: np.ndarray, T_cam_grasp: np.ndarray, rng: np.random.Generator | int | None = None

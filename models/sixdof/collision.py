@@ -1,0 +1,123 @@
+"""Gripper collision checks of 6-DoF grasps against an observed cloud and a table plane (vectorised numpy).
+
+Used by the 6-DoF planning order (:mod:`models.sixdof.sampler` ``GraspSampler6DoF.plan``) and the planner: the
+jaws stand at the opening the physics check executes, and the boxes are swept back along the approach.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from dataset_gen.gripper import GripperSpec
+
+__all__ = ["CollisionCheckConfig", "executed_opening", "swept_boxes", "collision_free"]
+
+_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+
+
+@dataclass(frozen=True)
+class CollisionCheckConfig:
+    """How a grasp's gripper is checked against the scene (match the physics protocol that executes it).
+
+    Attributes:
+        opening: Jaw opening on the approach: "max" (fully open; ``PhysicsConfig.opening`` default) or "width"
+            (``width + open_margin``, capped at the gripper's ``max_opening``).
+        open_margin: Opening beyond the grasp width with ``opening: width``, m (``PhysicsConfig.open_margin``).
+        approach_offset: The boxes are swept this far back along the approach axis (the physics check's
+            ``pregrasp_offset``), m; 0 checks the final pose only.
+        table_clearance: Every swept-box corner must stay at least this high above the table plane, m (negative:
+            tolerate that much penetration).
+        max_inside: A grasp collides with the cloud when more than this many points lie inside its swept boxes.
+        margin: The boxes grow by this much on every side for the cloud test, m.
+    """
+
+    opening: Literal["max", "width"] = "max"
+    open_margin: float = 0.01
+    approach_offset: float = 0.05
+    table_clearance: float = 0.0
+    max_inside: int = 0
+    margin: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.opening not in ("max", "width"):
+            raise ValueError(f"collision.opening: expected 'max' or 'width', got {self.opening!r}")
+        if self.open_margin < 0 or self.approach_offset < 0 or self.margin < 0 or self.max_inside < 0:
+            raise ValueError(f"collision: open_margin, approach_offset, margin and max_inside must be >= 0, "
+                             f"got {self}")
+
+
+def executed_opening(width: np.ndarray, gripper: GripperSpec, cfg: CollisionCheckConfig) -> np.ndarray:
+    """Jaw opening (N,) m the physics check executes for grasps of widths (N,) m (NaN width: fully open)."""
+    w = np.asarray(width, dtype=float).reshape(-1)
+    if cfg.opening == "max":
+        return np.full(len(w), gripper.max_opening)
+    o = np.where(np.isfinite(w), w + cfg.open_margin, gripper.max_opening)
+    return np.clip(o, gripper.min_opening, gripper.max_opening)
+
+
+def swept_boxes(opening: np.ndarray, gripper: GripperSpec, approach_offset: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Gripper-frame boxes of N grasps, swept back by ``approach_offset`` along -z (the approach starts there).
+
+    Args:
+        opening: (N,) jaw openings, m.
+        gripper: Gripper (``collision_boxes`` at each opening).
+        approach_offset: Sweep length, m.
+
+    Returns:
+        half extents (N, 3, 3) and centres (N, 3, 3), m, for [left finger, right finger, palm].
+    """
+    ext, cen = gripper.collision_boxes(gripper.max_opening)
+    n = len(opening)
+    half = np.broadcast_to(ext / 2.0, (n, 3, 3)).copy()
+    centre = np.broadcast_to(cen, (n, 3, 3)).copy()
+    t = gripper.finger_thickness
+    centre[:, 0, 0] = -np.asarray(opening) / 2 - t / 2
+    centre[:, 1, 0] = np.asarray(opening) / 2 + t / 2
+    half[:, :, 2] += approach_offset / 2.0
+    centre[:, :, 2] -= approach_offset / 2.0
+    return half, centre
+
+
+def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: CollisionCheckConfig, *,
+                   points: np.ndarray | None = None, plane_normal: np.ndarray | None = None,
+                   plane_offset: float = 0.0) -> np.ndarray:
+    """Which grasps keep their swept gripper boxes clear of the cloud and above the table plane.
+
+    Args:
+        T: (N, 4, 4) grasp poses (gripper frame: x closing, z approach), in the frame of the points and plane.
+        width: (N,) grasp widths, m (only used with ``cfg.opening == "width"``).
+        gripper: Gripper.
+        cfg: Opening, sweep and tolerances.
+        points: (P, 3) observed points (None: no cloud test).
+        plane_normal: (3,) unit normal of the table plane ``n . p + offset = 0``, pointing to the free side
+            (None: no table test).
+        plane_offset: Offset of that plane, m.
+
+    Returns:
+        (N,) bool, True = clear.
+    """
+    T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
+    n = len(T)
+    ok = np.ones(n, dtype=bool)
+    if n == 0:
+        return ok
+    half, centre = swept_boxes(executed_opening(width, gripper, cfg), gripper, cfg.approach_offset)
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    if plane_normal is not None:
+        corners = centre[:, :, None, :] + half[:, :, None, :] * _SIGNS[None, None]  # (N, 3, 8, 3) gripper frame
+        world = np.einsum("nij,nbkj->nbki", R, corners) + t[:, None, None, :]
+        height = world @ np.asarray(plane_normal, dtype=float) + float(plane_offset)
+        ok &= height.reshape(n, -1).min(axis=1) >= cfg.table_clearance
+    if points is not None and len(points):
+        pts = np.asarray(points, dtype=np.float32)
+        local = np.einsum("npj,nji->npi", (pts[None] - t[:, None].astype(np.float32)), R.astype(np.float32))
+        inside = np.zeros(local.shape[:2], dtype=bool)
+        for b in range(3):
+            lim = (half[:, b] + cfg.margin).astype(np.float32)[:, None]
+            inside |= np.all(np.abs(local - centre[:, b].astype(np.float32)[:, None]) <= lim, axis=-1)
+        ok &= inside.sum(axis=1) <= cfg.max_inside
+    return ok
