@@ -44,6 +44,7 @@ __all__ = [
     "object_edge_pixels",
     "sample_image_antipodal_grasps",
     "jaw_check",
+    "obstacle_image",
     "fingertip_depth_cap",
     "wrap_angle",
 ]
@@ -60,6 +61,13 @@ class SegmentationConfig:
         height_threshold: Pixels higher than this above the plane belong to the object, m.
         min_object_pixels: A blob smaller than this is no object.
         min_plane_inliers: Fraction of the sampled points the plane must explain to count as a table.
+        drop_border: Scene segmentation (:func:`models.planning.segmentation.segment_objects`) drops components
+            touching the image border (a robot's own arm in an overhead view; objects cut by the frame).
+        border_px: Width of that border, px.
+        min_inside_fraction: A component with less than this fraction of its pixels inside the ROI / workspace is
+            dropped whole (the rest keep their inside part).
+        mask_min_height: With a given mask and a fitted plane, mask pixels lower than this above the table are
+            dropped (a mask bleeding onto the table), m; 0 = off.
     """
 
     plane_points: int = 3000
@@ -68,6 +76,10 @@ class SegmentationConfig:
     height_threshold: float = 0.006
     min_object_pixels: int = 40
     min_plane_inliers: float = 0.2
+    drop_border: bool = True
+    border_px: int = 2
+    min_inside_fraction: float = 0.5
+    mask_min_height: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -94,6 +106,10 @@ class ImageSamplerConfig:
             pixel quantisation and the simulator's convex pieces).
         obstacle_dilation: The jaw check sees the nearest surface within this many pixels (a min filter).
         roi_margin: Pixels around the object's bounding box searched for edges.
+        denoise_px: Median filter (3 or 5 px; 0 or 1: off) applied to the jaw check's obstacle image, so that single
+            noisy readings (sensor noise of a few mm) do not block the fingers.
+        table_tolerance: With a table plane, pixels less than this above it are table (free space for the jaw
+            check: the fingertip cap already keeps the tips ``table_clearance`` above the plane), m.
     """
 
     friction: float = 0.8
@@ -113,6 +129,8 @@ class ImageSamplerConfig:
     finger_clearance: float = 0.004
     obstacle_dilation: int = 1
     roi_margin: int = 6
+    denoise_px: int = 3
+    table_tolerance: float = 0.004
 
 
 @dataclass(frozen=True)
@@ -251,7 +269,7 @@ def plane_heights(depth: np.ndarray, K: np.ndarray, plane: Plane) -> np.ndarray:
 
 
 def segment_object(depth: np.ndarray, K: np.ndarray, rng: np.random.Generator, *, mask: np.ndarray | None = None,
-                   cfg: SegmentationConfig = SegmentationConfig()) -> Segmentation:
+                   cfg: SegmentationConfig = SegmentationConfig(), all_components: bool = False) -> Segmentation:
     """Find the object's pixels and the table plane.
 
     Args:
@@ -260,6 +278,7 @@ def segment_object(depth: np.ndarray, K: np.ndarray, rng: np.random.Generator, *
         rng: Random generator (plane hypotheses, point subset).
         mask: Optional (H, W) bool object mask; the plane is then fitted to the pixels outside it.
         cfg: Segmentation settings.
+        all_components: Return every (opened) pixel above the table, not only the largest blob.
 
     Returns:
         The object mask (valid-depth pixels only; empty when nothing rises above the table) and the plane.
@@ -285,6 +304,8 @@ def segment_object(depth: np.ndarray, K: np.ndarray, rng: np.random.Generator, *
     with np.errstate(invalid="ignore"):
         above = (plane_heights(d, K, plane) > cfg.height_threshold).astype(np.uint8)
     above = cv2.morphologyEx(above, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    if all_components:
+        return Segmentation(mask=above.astype(bool), plane=plane)
     obj = _largest_component(above)
     if obj.sum() < cfg.min_object_pixels:
         obj[:] = False
@@ -359,22 +380,43 @@ def _metric_to_pixels(dx: np.ndarray, dy: np.ndarray, z: np.ndarray, K: np.ndarr
     return dx * K[0, 0] / z + dy * K[0, 1] / z, dy * K[1, 1] / z
 
 
+def obstacle_image(depth: np.ndarray, K: np.ndarray, cfg: ImageSamplerConfig = ImageSamplerConfig(),
+                   plane: Plane | None = None) -> np.ndarray:
+    """(H, W) float32 depth of everything the fingers may hit, m (inf = free): every object in view, not the table.
+
+    Missing readings are free; the image is median-filtered (``cfg.denoise_px``) and, with a plane, pixels less than
+    ``cfg.table_tolerance`` above it are free (the table is kept clear by :func:`fingertip_depth_cap` instead).
+    """
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
+    if cfg.denoise_px in (3, 5):
+        d = np.where(d > 0, cv2.medianBlur(d, cfg.denoise_px), np.float32(0.0))
+    if plane is not None:
+        with np.errstate(invalid="ignore"):
+            d = np.where(plane_heights(d, K, plane) >= cfg.table_tolerance, d, np.float32(0.0))
+    return np.where(d > 0, d, np.float32(np.inf))
+
+
 def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: GripperSpec,
-              cfg: ImageSamplerConfig = ImageSamplerConfig()) -> tuple[np.ndarray, np.ndarray]:
+              cfg: ImageSamplerConfig = ImageSamplerConfig(), plane: Plane | None = None,
+              obstacles: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Contact width and feasibility of planar grasps by walking the closing line at the grasp depth.
 
     A pixel is *occupied* when its surface lies closer to the camera than the fingertips
-    (``depth_img < depth + gripper.tip_z``). Along three lines (the centre line and the two finger edges, ``+-
-    finger_width/2``) across the full open span plus a finger thickness, the occupied extent must lie inside the
-    open jaws (else a finger lands on the object) and the centre line must meet the surface. Over the palm's
-    footprint no surface may come nearer than the palm face (``depth + palm_z``).
+    (``depth_img < depth + gripper.tip_z``). Every pixel of the image counts (neighbouring objects too, not only the
+    target's mask), on :func:`obstacle_image` (denoised; table pixels free when the plane is given). Along three
+    lines (the centre line and the two finger edges, ``+-finger_width/2``) across the full open span plus a finger
+    thickness, the occupied extent must lie inside the open jaws (else a finger lands on the object) and the centre
+    line must meet the surface. Over the palm's footprint no surface may come nearer than the palm face
+    (``depth + palm_z``).
 
     Args:
         depth: (H, W) depth image, m (0/NaN = no reading, treated as free).
         K: (3, 3) intrinsics.
         grasps: N planar grasps.
         gripper: Gripper (max_opening, tip_z, finger_width, finger_thickness).
-        cfg: ``jaw_samples``, ``width_margin``.
+        cfg: ``jaw_samples``, ``width_margin``, ``denoise_px``, ``table_tolerance``.
+        plane: Table plane (optional): its pixels are free space.
+        obstacles: A precomputed ``obstacle_image(depth, K, cfg, plane)`` (skips recomputing it).
 
     Returns:
         width: (N,) the jaw width the grasp needs, m (NaN where infeasible): the symmetric contact width on the
@@ -386,7 +428,7 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: G
     n = len(grasps)
     if n == 0:
         return np.zeros(0), np.zeros(0, dtype=bool)
-    raw = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf).astype(np.float32)
+    raw = obstacle_image(depth, K, cfg, plane) if obstacles is None else obstacles
     img = raw
     if cfg.obstacle_dilation > 0:  # nearest surface within r px: obstacles grow by r px in every direction
         k = 2 * cfg.obstacle_dilation + 1
@@ -485,7 +527,7 @@ _PAIRINGS = {"ray": _pairs_ray, "uniform": _pairs_uniform}
 
 def sample_image_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, gripper: GripperSpec,
                                   rng: np.random.Generator, cfg: ImageSamplerConfig = ImageSamplerConfig(),
-                                  plane: Plane | None = None) -> PlanarGrasps:
+                                  plane: Plane | None = None, obstacles: np.ndarray | None = None) -> PlanarGrasps:
     """Antipodal planar grasp candidates on the object's depth edges.
 
     Args:
@@ -496,6 +538,7 @@ def sample_image_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.nda
         rng: Random generator (edge subset, pair subset, depth offsets).
         cfg: Sampler settings.
         plane: Table plane; when given, grasp depths are capped so the fingertips stay above it.
+        obstacles: A precomputed ``obstacle_image(depth, K, cfg, plane)`` for the jaw check (every object in view).
 
     Returns:
         Candidates that passed the friction-cone, width, table and jaw checks (possibly none).
@@ -545,7 +588,7 @@ def sample_image_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.nda
         g_depth = np.minimum(g_depth, cap)
     grasps = PlanarGrasps(u=centre[rep, 0], v=centre[rep, 1], angle=angle[rep], depth=g_depth, width=width[rep])
     grasps = grasps[np.nonzero(keep)[0]]
-    jaw_width, feasible = jaw_check(depth, K, grasps, gripper, cfg)
+    jaw_width, feasible = jaw_check(depth, K, grasps, gripper, cfg, plane=plane, obstacles=obstacles)
     return grasps[np.nonzero(feasible)[0]].replace(width=jaw_width[feasible])
 
 
