@@ -1,0 +1,91 @@
+"""Known answers of the 6-DoF collision test and the collision-aware refinement (models.sixdof.collision)."""
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from dataset_gen.gripper import GripperSpec
+from models.sixdof.collision import CollisionCheckConfig, collision_free, executed_opening, swept_boxes
+from models.sixdof.refine import RefineConfig, refine_grasps
+from tests.models.sixdof.test_refine import _Bowl
+from tests.models.synth_cloud import one_thread  # noqa: F401 (autouse fixture)
+
+G = GripperSpec()  # panda: 8 cm opening, 12 mm fingers, 5 cm long, tips at z = 1 cm
+
+
+def test_executed_opening_follows_the_physics_protocol():
+    w = np.array([0.02, 0.075, np.nan])
+    assert np.allclose(executed_opening(w, G, CollisionCheckConfig()), 0.08)  # "max": fully open
+    got = executed_opening(w, G, CollisionCheckConfig(opening="width", open_margin=0.01))
+    assert np.allclose(got, [0.03, 0.08, 0.08])  # width + margin, capped at max_opening; NaN: fully open
+
+
+def test_swept_boxes_extend_back_along_the_approach():
+    half, cen = swept_boxes(np.array([0.04]), G, 0.05)
+    ext, c0 = G.collision_boxes(0.04)
+    assert np.allclose(half[0, :, 2] * 2, ext[:, 2] + 0.05)
+    assert np.allclose(cen[0, :, 2] + half[0, :, 2], c0[:, 2] + ext[:, 2] / 2)  # front faces unchanged
+    assert np.allclose(cen[0, :2, 0], [-0.026, 0.026])  # fingers at +-(opening / 2 + thickness / 2)
+
+
+def test_cloud_collision_at_the_executed_opening():
+    T = np.eye(4)[None]
+    between = np.array([[0.0, 0.0, 0.0]])  # between the jaws
+    at_narrow_finger = np.array([[0.021, 0.0, -0.01]])  # inside the finger of a 3 cm opening, free at 8 cm
+    behind = np.array([[0.0, 0.0, -0.10]])  # behind the palm: hit only by the palm at the pregrasp pose
+    cfg_max = CollisionCheckConfig()
+    cfg_w = CollisionCheckConfig(opening="width", open_margin=0.01)
+    w = np.array([0.02])
+    assert collision_free(T, w, G, cfg_max, points=between)[0]
+    assert collision_free(T, w, G, cfg_max, points=at_narrow_finger)[0]
+    assert not collision_free(T, w, G, cfg_w, points=at_narrow_finger)[0]
+    assert not collision_free(T, w, G, cfg_max, points=behind)[0]
+    assert collision_free(T, w, G, CollisionCheckConfig(approach_offset=0.0), points=behind)[0]
+    assert collision_free(T, w, G, CollisionCheckConfig(max_inside=1), points=behind)[0]
+
+
+def test_table_collision_known_heights():
+    # approach straight down (gripper z = -world z) onto a table z = 0 seen in a frame where n = +z
+    R = np.diag([1.0, -1.0, -1.0])
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[:, :3, :3] = R
+    tip = G.tip_z  # the fingertips stand tip_z ahead of the grasp centre
+    T[:, 2, 3] = [tip + 0.003, tip - 0.003, tip + 0.0005]
+    ok = collision_free(T, np.zeros(3), G, CollisionCheckConfig(), plane_normal=np.array([0, 0, 1.0]))
+    assert ok.tolist() == [True, False, True]
+    ok = collision_free(T, np.zeros(3), G, CollisionCheckConfig(table_clearance=-0.005),
+                        plane_normal=np.array([0, 0, 1.0]))
+    assert ok.tolist() == [True, True, True]
+    side = np.eye(4)  # approach along +x lying on its side, centre 2 cm up: the 6 cm palm reaches below
+    side[:3, :3] = Rotation.from_euler("y", 90, degrees=True).as_matrix()
+    side[2, 3] = 0.02
+    assert not collision_free(side[None], np.zeros(1), G, CollisionCheckConfig(), plane_normal=np.array([0, 0, 1.0]))[0]
+
+
+def test_bad_collision_config_is_a_clear_error():
+    with pytest.raises(ValueError, match="collision.opening"):
+        CollisionCheckConfig(opening="half")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="approach_offset"):
+        CollisionCheckConfig(approach_offset=-0.01)
+
+
+@pytest.mark.parametrize("method", ["gradient", "metropolis"])
+def test_refinement_never_adds_a_collision(method):
+    """The bowl's optimum lies in the forbidden half-space z > 0: without the test refinement walks into it, with
+    it every grasp that started allowed stays allowed, and the count of forbidden grasps never grows."""
+    t_star = torch.tensor([0.0, 0.0, 0.004])
+    R_star = torch.eye(3)[None, None]
+    rng = np.random.default_rng(7)
+    t0 = torch.tensor(rng.normal(0, 0.004, (1, 32, 3)), dtype=torch.float32)
+    R0 = torch.tensor(Rotation.from_rotvec(rng.normal(0, 0.1, (32, 3))).as_matrix(), dtype=torch.float32)[None]
+    feasible = lambda R, t: t[..., 2] <= 0.0  # noqa: E731
+    cfg = RefineConfig(method=method, steps=15, step_translation=0.003, sigma_translation=0.003)
+    ok0 = feasible(R0, t0)
+    free = refine_grasps(_Bowl(R_star, t_star), None, R0, t0, cfg, torch.Generator().manual_seed(0))
+    assert (~feasible(free.R, free.t) & ok0).sum() > 0  # the case is not trivial
+    res = refine_grasps(_Bowl(R_star, t_star), None, R0, t0, cfg, torch.Generator().manual_seed(0), feasible)
+    ok1 = feasible(res.R, res.t)
+    assert torch.all(ok1[ok0]) and (~ok1).sum() <= (~ok0).sum()
+    assert torch.all(res.logit[ok0] >= res.history[0][ok0] - 1e-6)  # still climbs where it may
+    assert res.logit[ok0].mean() > res.history[0][ok0].mean()
