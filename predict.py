@@ -1,5 +1,6 @@
 """Plan grasps on a depth image: ``python predict.py --depth D.npy|D.png --intrinsics K.json|fx,fy,cx,cy
---checkpoint CKPT [--evaluator-checkpoint CKPT2] [--mask M.png] [--top-k K] [--json OUT.json] [--overlay OUT.png]``.
+--checkpoint CKPT [--evaluator-checkpoint CKPT2] [--mask M.png] [--roi x0,y0,x1,y1] [--workspace x0,y0,z0,x1,y1,z1]
+[--target u,v] [--top-k K] [--json OUT.json] [--overlay OUT.png]``.
 
 Inference entry point (the end of the pipeline): depth image + intrinsics -> ranked grasps.
 
@@ -9,9 +10,21 @@ What is read:
                 MILLIMETRES (0 = no reading).
   --intrinsics  a JSON file ``{"fx", "fy", "cx", "cy"}`` or ``{"K": 3x3}`` (pixels), optionally with ``"width"`` and
                 ``"height"`` (pixels), which must then match the depth image; or four numbers ``fx,fy,cx,cy``.
-  --mask        ``.png`` (any bit depth, non-zero = object) or ``.npy`` (H, W) or (H, W, 1), same size as the depth.
+  --mask        ``.png`` (any bit depth, non-zero = object) or ``.npy`` (H, W) or (H, W, 1), same size as the depth;
+                separate blobs are separate objects.
   --checkpoint  a graspq checkpoint (read safely: tensors and plain data only, never code). A ``gqcnn`` checkpoint
                 plans planar grasps; a ``vae`` checkpoint plus ``--evaluator-checkpoint`` plans 6-DoF grasps.
+
+Where it plans (clutter, real overhead views): every object above the RANSAC table plane (connected components of
+at least 40 px), fingers checked against every depth pixel (a finger on a neighbour rejects the grasp). Objects
+touching the image border are dropped (a robot's own arm reaching into the view; ``--keep-border`` keeps them).
+  --roi         pixel rectangle ``x0,y0,x1,y1`` (x1, y1 exclusive), or a mask file (.png / .npy, non-zero = inside).
+  --workspace   box ``x0,y0,z0,x1,y1,z1`` in metres, in the table frame (``--workspace-frame table``, default: origin
+                where the optical axis meets the table, z up = height above it, x along the camera x; e.g.
+                ``--workspace=-0.15,-0.15,0.005,0.15,0.15,0.3``: with ``=`` when it starts with a minus) or the camera
+                frame (``--workspace-frame camera``). Objects mostly outside the ROI / workspace (walls, arms) are
+                dropped whole.
+  --target      pixel ``u,v``: plan only on the object under it (or the nearest one).
 
 ``--json`` writes ``{"grasps": [{"u", "v", "angle", "depth", "width", "quality", "pose"}, ...]}`` best first, with
 ``pose`` the 4x4 gripper pose in the camera frame (metres, radians); ``--overlay`` draws them on the depth image.
@@ -32,7 +45,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 __all__ = ["make_parser", "main", "InputFileError", "load_depth", "load_intrinsics", "load_mask", "draw_overlay",
-           "grasps_json"]
+           "grasps_json", "load_roi"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -58,6 +71,38 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _floats(n: int, form: str) -> Any:
+    """An argparse type: ``n`` comma-separated finite numbers."""
+
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            values = tuple(float(x) for x in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {form} (numbers), got {text!r}") from None
+        if len(values) != n or not all(np.isfinite(values)):
+            raise argparse.ArgumentTypeError(f"expected {form} ({n} finite numbers), got {text!r}")
+        return values
+
+    return parse
+
+
+def load_roi(spec: str, shape: tuple[int, int]) -> tuple[int, int, int, int] | np.ndarray:
+    """``--roi``: ``x0,y0,x1,y1`` pixels, or a mask file (.png / .npy) of the depth's (H, W) shape."""
+    if Path(spec).suffix.lower() in (".png", ".npy"):
+        m = load_mask(spec)
+        if m.shape != shape:
+            raise InputFileError(f"--roi {spec}: expected a {shape[1]} x {shape[0]} mask matching --depth, got "
+                                 f"{m.shape[1]} x {m.shape[0]} (width x height)")
+        return m
+    try:
+        parts = tuple(int(x) for x in spec.split(","))
+    except ValueError:
+        parts = ()
+    if len(parts) != 4:
+        raise InputFileError(f"--roi: expected x0,y0,x1,y1 (4 integer pixels) or a .png/.npy mask, got {spec!r}")
+    return parts
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="predict.py", description=__doc__.split("\n\n", 2)[2].split("\n\nEvery")[0],
                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -69,6 +114,15 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", required=True, help="gqcnn checkpoint (planar) or vae/evaluator checkpoint (6-DoF)")
     p.add_argument("--evaluator-checkpoint", help="6-DoF mode: the partner checkpoint (evaluator or vae)")
     p.add_argument("--mask", help="object mask: .png or .npy, non-zero = object (default: segment the table)")
+    p.add_argument("--roi", help="region of interest: x0,y0,x1,y1 pixels (x1, y1 exclusive) or a mask .png/.npy")
+    p.add_argument("--workspace", type=_floats(6, "x0,y0,z0,x1,y1,z1"),
+                   help="workspace box x0,y0,z0,x1,y1,z1 in metres (frame: --workspace-frame; write "
+                        "--workspace=-0.15,... when it starts with a minus)")
+    p.add_argument("--workspace-frame", choices=("table", "camera"), default="table",
+                   help="frame of --workspace: table (default; z = height above the fitted table plane) or camera")
+    p.add_argument("--target", type=_floats(2, "u,v"), help="plan only on the object at pixel u,v")
+    p.add_argument("--keep-border", action="store_true",
+                   help="keep objects touching the image border (dropped by default: a robot arm in the view)")
     p.add_argument("--top-k", type=_positive_int, default=5, help="grasps to return (default 5)")
     p.add_argument("--json", help="write the grasps as JSON here")
     p.add_argument("--overlay", help="write a PNG of the grasps drawn on the depth image here")
@@ -317,6 +371,7 @@ def _run(args: argparse.Namespace) -> int:
     import torch
 
     from dataset_gen.gripper import make_gripper
+    from models.planning.image_sampler import SegmentationConfig
     from models.planning.planner import GraspPlanner, PlannerConfig
 
     torch.set_num_threads(args.threads)
@@ -326,13 +381,22 @@ def _run(args: argparse.Namespace) -> int:
         raise InputFileError(f"--intrinsics {args.intrinsics}: states a {size[1]} x {size[0]} image but --depth "
                              f"{args.depth} is {depth.shape[1]} x {depth.shape[0]} (width x height)")
     mask = load_mask(args.mask) if args.mask else None
+    shape = depth.shape[:2]
+    roi = load_roi(args.roi, shape) if args.roi else None
+    workspace = None
+    if args.workspace is not None:
+        from models.planning.segmentation import WorkspaceBox
+
+        workspace = WorkspaceBox(lo=args.workspace[:3], hi=args.workspace[3:], frame=args.workspace_frame)
     _require_file(args.checkpoint, "--checkpoint")
     if args.evaluator_checkpoint:
         _require_file(args.evaluator_checkpoint, "--evaluator-checkpoint")
     gripper = make_gripper(args.gripper) if args.gripper else None
+    segmentation = SegmentationConfig(drop_border=not args.keep_border)
     planner = GraspPlanner.from_checkpoint(args.checkpoint, args.evaluator_checkpoint, gripper=gripper,
-                                           config=PlannerConfig(seed=args.seed, jit=False))
-    grasps = planner.plan(depth, K, mask=mask, top_k=args.top_k)
+                                           config=PlannerConfig(seed=args.seed, jit=False, workspace=workspace,
+                                                                segmentation=segmentation))
+    grasps = planner.plan(depth, K, mask=mask, top_k=args.top_k, roi=roi, target=args.target)
     if args.json:
         _write_json(args.json, grasps_json(grasps))
     if args.overlay:

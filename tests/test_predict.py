@@ -96,7 +96,7 @@ def two_box_scene():
 
 
 def test_mask_selects_the_second_object(files, capsys):
-    """Unmasked, the planner picks the larger blob; a mask of the smaller object moves every grasp onto it."""
+    """Unmasked, the planner plans on both boxes; a mask of the smaller object moves every grasp onto it."""
     r = files["root"]
     depth, K, seg = two_box_scene()
     assert (seg == 2).sum() > (seg == 3).sum() > 100
@@ -112,7 +112,35 @@ def test_mask_selects_the_second_object(files, capsys):
         grasps = json.loads((r / f"two_{name}.json").read_text())["grasps"]
         assert grasps
         outcomes[name] = {int(seg[round(g["v"]), round(g["u"])]) for g in grasps}
-    assert outcomes == {"none": {2}, "png": {3}, "npy": {3}}
+    assert outcomes["none"] <= {2, 3} and outcomes["png"] == outcomes["npy"] == {3}
+
+
+def test_roi_target_and_workspace_flags_choose_the_object(files, capsys):
+    """--roi (rectangle or mask file), --target and a camera-frame --workspace each restrict grasps to one box."""
+    r = files["root"]
+    depth, K, seg = two_box_scene()
+    np.save(r / "two.npy", depth)
+    vv, uu = np.nonzero(seg == 3)
+    rect = f"{uu.min() - 2},{vv.min() - 2},{uu.max() + 3},{vv.max() + 3}"
+    cv2.imwrite(str(r / "roi.png"), ((seg == 3) * 255).astype(np.uint8))
+    argv = ["--depth", r / "two.npy", "--intrinsics", f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}",
+            "--checkpoint", r / "g.ckpt"]
+    c3 = np.array([uu.mean(), vv.mean()])
+    z3 = float(np.median(depth[seg == 3]))
+    p3 = np.array([(c3[0] - K[0, 2]) / K[0, 0] * z3, (c3[1] - K[1, 2]) / K[1, 1] * z3, z3])  # camera frame
+    lo, hi = p3 - [0.04, 0.04, 0.05], p3 + [0.04, 0.04, 0.03]
+    box = ",".join(f"{x:.4f}" for x in (*lo, *hi))
+    cases = {"rect": ["--roi", rect], "mask": ["--roi", r / "roi.png"], "target": ["--target", f"{c3[0]},{c3[1]}"],
+             "workspace": [f"--workspace={box}", "--workspace-frame", "camera"],
+             "table workspace": ["--workspace=-1,-1,0.005,1,1,0.3", "--target", f"{c3[0]},{c3[1]}"]}
+    for name, extra in cases.items():
+        rc, _, err = run(argv + extra + ["--json", r / f"sel_{name}.json"], capsys)
+        assert rc == 0, (name, err)
+        grasps = json.loads((r / f"sel_{name}.json").read_text())["grasps"]
+        assert grasps and {int(seg[round(g["v"]), round(g["u"])]) for g in grasps} == {3}, name
+    # a table-frame workspace below both boxes' tops leaves nothing to grasp
+    rc, _, err = run(argv + ["--workspace=-1,-1,0.05,1,1,0.3"], capsys)
+    assert rc == 2 and "no graspable object" in err
 
 
 def _bad_cases(files):
@@ -185,6 +213,14 @@ def _bad_cases(files):
         "json folder": ([*dep, *k, *g, "--json", r / "no" / "dir.json"], "--json .*dir.json: folder .* does not exist"),
         "overlay suffix": ([*dep, *k, *g, "--overlay", r / "o.jpg"], "--overlay .*o.jpg: expected a .png file name"),
         "gripper preset": ([*dep, *k, *g, "--gripper", "octopus"], "octopus"),
+        "roi words": ([*dep, *k, *g, "--roi", "left"], r"--roi: expected x0,y0,x1,y1 \(4 integer pixels\)"),
+        "roi outside": ([*dep, *k, *g, "--roi", f"0,0,{w + 5},{h}"], f"roi: expected 0 <= x0 < x1 <= {w}"),
+        "roi mask size": ([*dep, *k, *g, "--roi", r / "small_mask.png"], "--roi .*small_mask.png: expected a "
+                                                                         f"{w} x {h} mask"),
+        "workspace count": ([*dep, *k, *g, "--workspace", "0,0,1"], "argument --workspace: expected "
+                                                                    r"x0,y0,z0,x1,y1,z1 \(6 finite numbers\)"),
+        "workspace order": ([*dep, *k, *g, "--workspace", "0,0,0.3,1,1,0.0"], "workspace: expected lo < hi"),
+        "target words": ([*dep, *k, *g, "--target", "here"], "argument --target: expected u,v"),
     }
 
 
@@ -192,7 +228,8 @@ BAD = ["missing depth", "depth suffix", "8-bit png", "broken png", "integer npy"
        "three numbers", "words", "bad json", "partial json", "missing json", "other size json", "width only json",
        "principal point", "negative focal", "mask size", "missing mask", "missing ckpt", "corrupt ckpt",
        "malicious ckpt", "old ckpt", "vae alone", "no object", "top-k 0", "top-k word", "no checkpoint flag",
-       "unknown flag", "json folder", "overlay suffix", "gripper preset"]
+       "unknown flag", "json folder", "overlay suffix", "gripper preset", "roi words", "roi outside", "roi mask size",
+       "workspace count", "workspace order", "target words"]
 
 
 @pytest.mark.parametrize("case", BAD)
@@ -223,4 +260,6 @@ def test_depth_with_a_singleton_channel_and_a_matching_size(files, capsys):
 
 def test_help_exits_zero(capsys):
     assert predict.main(["--help"]) == 0
-    assert "--evaluator-checkpoint" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    for flag in ("--evaluator-checkpoint", "--roi", "--workspace", "--workspace-frame", "--target", "--keep-border"):
+        assert flag in out
