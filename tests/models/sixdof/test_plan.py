@@ -1,0 +1,94 @@
+"""A trained tiny 6-DoF sampler plans collision-free grasps on a synthetic box scene (GraspSampler6DoF.plan)."""
+
+import numpy as np
+import pytest
+
+import train as train_cli
+from dataset_gen.gripper import GripperSpec
+from dataset_gen.job.storage import open_dataset
+from models.planning.planner import boxes_clear_of_points
+from models.sixdof.collision import CollisionCheckConfig, collision_free
+from models.sixdof.sampler import GraspSampler6DoF, PlanConfig, Scene
+from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
+
+TRAIN = ["trainer.max_epochs=30", "trainer.batch_size=8"]  # ~20 s per model on one core
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """The tiny VAE and evaluator configs trained (seconds) on the synthetic box/cylinder dataset."""
+    tmp = tmp_path_factory.mktemp("plan")
+    root = make_synthetic_dataset(tmp / "data", num_points=256)
+    ckpt = {}
+    for kind in ("vae", "evaluator"):
+        rc = train_cli.main(["--config", f"configs/train/{kind}_tiny.yaml", f"data.root={root}", f"out={tmp / kind}",
+                             *TRAIN])
+        assert rc == 0
+        ckpt[kind] = tmp / kind / "checkpoints" / "best.ckpt"
+    return GraspSampler6DoF.from_checkpoints(ckpt["vae"], ckpt["evaluator"]), root
+
+
+def _scene(root, index, row):
+    """A synthetic view (object ``index`` on a table, world z = 0): cloud (P, 3), table normal and offset (camera)."""
+    ds = open_dataset(root)
+    d = ds.read(next(s for s in ds.shards("cloud") if s.object_index == index))
+    T_cam_world = np.linalg.inv(d["T_world_cam"][row])
+    normal = T_cam_world[:3, :3] @ np.array([0.0, 0.0, 1.0])
+    return d["points"][row].astype(np.float64), normal, -float(normal @ T_cam_world[:3, 3])
+
+
+def _table_corners_clear(T, gripper, normal, offset, sweep):
+    """Independent check: every corner of the fully open boxes, at the grasp and at the pregrasp, above the table."""
+    ext, cen = gripper.collision_boxes(gripper.max_opening)
+    signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], dtype=float)
+    corners = (cen[:, None] + 0.5 * ext[:, None] * signs[None]).reshape(-1, 3)
+    out = []
+    for Ti in T:
+        for back in (0.0, sweep):
+            p = (corners - [0, 0, back]) @ Ti[:3, :3].T + Ti[:3, 3]
+            out.append(np.all(p @ normal + offset >= -1e-9))
+    return np.array(out).reshape(len(T), 2).all(1)
+
+
+def test_tiny_sampler_plans_a_collision_free_grasp_on_a_box_scene(trained):
+    sampler, root = trained
+    pts, normal, offset = _scene(root, 0, 2)  # the 4 x 6 x 10 cm box standing on the table
+    assert np.all(pts @ normal + offset > -0.002)  # the scene is consistent: the box stands on the plane
+    gripper = GripperSpec()
+    cfg = PlanConfig(num_decode=400, refine_top_k=10, refine_steps=10)
+    res = sampler.plan(pts, cfg, rng=0, scene=Scene(points=pts, plane_normal=normal, plane_offset=offset),
+                       gripper=gripper)
+    assert len(res.T_cam_grasp) >= 1 and res.num_clear_decoded == len(res.T_cam_grasp)
+    assert res.num_decoded == 400 and res.num_refined == min(10, res.num_clear_decoded)
+    assert res.num_clear_refined == res.num_refined  # refinement kept every refined grasp clear
+    assert np.all(np.diff(res.score) <= 0) and np.all((res.score >= 0) & (res.score <= 1))
+    best = res.T_cam_grasp[:1]
+    # independent checks of the best grasp: no observed point in its fully open boxes (old planner helper) nor on
+    # the approach, and no box corner below the table
+    assert boxes_clear_of_points(best, np.zeros(1), gripper, pts, open_margin=1.0)[0]
+    assert collision_free(best, res.width[:1], gripper, CollisionCheckConfig(), points=pts)[0]
+    assert _table_corners_clear(res.T_cam_grasp, gripper, normal, offset, 0.05).all()
+    assert np.linalg.norm(best[0, :3, 3] - pts.mean(0)) < 0.15  # it is a grasp on the box, not far away
+    again = sampler.plan(pts, cfg, rng=0, scene=Scene(points=pts, plane_normal=normal, plane_offset=offset),
+                         gripper=gripper)
+    assert np.array_equal(again.T_cam_grasp, res.T_cam_grasp)  # seeded
+
+
+def test_refinement_in_the_plan_never_adds_a_collision(trained):
+    """Refining every clear sample (top_k = all) on a fixed seed: the count of colliding grasps does not grow."""
+    sampler, root = trained
+    pts, normal, offset = _scene(root, 5, 0)  # a cylinder on the table
+    scene = Scene(points=pts, plane_normal=normal, plane_offset=offset)
+    plain = sampler.plan(pts, PlanConfig(num_decode=120, refine_top_k=120, refine_steps=0), rng=3, scene=scene)
+    refined = sampler.plan(pts, PlanConfig(num_decode=120, refine_top_k=120, refine_steps=10), rng=3, scene=scene)
+    assert refined.num_clear_decoded == plain.num_clear_decoded > 10  # same decoded samples, many clear
+    assert refined.num_clear_refined == refined.num_refined == plain.num_clear_decoded
+    ok = collision_free(refined.T_cam_grasp, refined.width, GripperSpec(), CollisionCheckConfig(), points=pts,
+                        plane_normal=normal, plane_offset=offset)
+    assert ok.all()
+    assert np.sort(refined.score_before).sum() <= np.sort(refined.score).sum() + 1e-6  # keep_best: scores rise
+
+
+def test_plan_config_rejects_bad_counts():
+    with pytest.raises(ValueError, match="num_decode"):
+        PlanConfig(num_decode=0)
