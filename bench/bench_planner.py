@@ -5,10 +5,12 @@ prints p50 / p95 (ms), plus ratios against baselines run in the same process:
 
 * planar: the shipped planner (antipodal sampling + batched GQ-CNN + CEM) vs the same without CEM, vs scoring each
   candidate with its own GQ-CNN call (per-candidate scoring), vs a traced GQ-CNN, and at the other thread count;
+* clutter: the shipped planar planner on 5-object packed scenes (dataset_gen.sim.scene, random_urdfs from 100: the
+  tuning range) vs the single-object scenes above, in the same process (ratio of p95);
 * 6-DoF: the shipped planner (VAE + evaluator + refinement) vs no refinement and vs fewer samples / steps.
 
 Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
-Targets on 2 cores: planar <= 0.25 s p95, 6-DoF <= 0.5 s p95.
+Targets on 2 cores: planar <= 0.25 s p95 (single object and 5-object clutter), 6-DoF <= 0.5 s p95.
 """
 
 from __future__ import annotations
@@ -47,6 +49,30 @@ def scenes(n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
         view = sample_views(cam, 1, rng, target=(T @ np.append(obj.center_mass, 1))[:3])[0]
         depth, _ = render_depth([(mesh, 2)], cam.camera(view))
         out.append((depth, cam.K))
+    return out
+
+
+def clutter_scenes(n: int, objects: int, first_id: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``n`` (depth, K) renders of packed clutter scenes of ``objects`` random_urdfs each (ids from ``first_id``,
+    inside 000-849), settled in pybullet, the dataset's camera (640 x 480, 0.65-0.75 m, 0-10 deg elevation)."""
+    from dataset_gen.gripper import GripperSpec
+    from dataset_gen.objects import enumerate_objects, load_object
+    from dataset_gen.observe.noise import NoiseConfig
+    from dataset_gen.sim.config import PhysicsConfig
+    from dataset_gen.sim.scene import ClutterScene
+
+    ids = tuple(range(first_id, first_id + n * objects))
+    if first_id < 0 or ids[-1] > 849:
+        raise SystemExit("bench_planner: clutter objects must stay inside the tuning range 000-849")
+    cfg = ObjectSetConfig(sources=(ObjectSourceConfig(kind="random_urdfs", ids=ids),), skip_bad=True)
+    gripper = GripperSpec()
+    objs = [load_object(spec, cfg, gripper) for spec in enumerate_objects(cfg)]
+    out = []
+    with ClutterScene(PhysicsConfig(mode="table"), gripper) as scene:
+        for i in range(n):
+            scene.generate("packed", objs[i * objects:(i + 1) * objects], np.random.default_rng([seed, i]))
+            view = scene.render(CameraConfig(), NoiseConfig(), np.random.default_rng([seed, i, 1]))
+            out.append((view.depth, view.K))
     return out
 
 
@@ -124,6 +150,26 @@ def planar(args, data) -> None:
     print(f"  target p95 <= 250 ms: {'met' if p95 <= 0.25 else 'NOT met'}")
 
 
+def clutter(args, data) -> None:
+    from models.gqcnn.net import GQCNN, GQCNNConfig
+
+    if args.gqcnn:
+        planner = GraspPlanner.from_checkpoint(args.gqcnn, config=PlannerConfig())
+    else:
+        torch.manual_seed(0)
+        planner = GraspPlanner("planar", scorer=gqcnn_scorer(GQCNN(GQCNNConfig()).eval()))
+    t0 = time.perf_counter()
+    cl = clutter_scenes(args.clutter_scenes, args.clutter_objects, args.first_id, seed=0)
+    print(f"clutter: {len(cl)} packed scenes of {args.clutter_objects} random_urdfs from {args.first_id:03d} "
+          f"(built in {time.perf_counter() - t0:.0f} s); shipped planar planner:")
+    single = time_plans(planner, data, args.repeats)
+    report("single object (the scenes above)", single)
+    many = time_plans(planner, cl, args.repeats)
+    p95 = report(f"{args.clutter_objects}-object clutter", many, single)
+    print(f"  clutter / single p95 = {p95 / np.percentile(single, 95):.2f}")
+    print(f"  target p95 <= 250 ms in clutter: {'met' if p95 <= 0.25 else 'NOT met'}")
+
+
 def six_dof(args, data) -> None:
     if args.vae and args.evaluator:
         planner = GraspPlanner.from_checkpoint(args.vae, args.evaluator)
@@ -169,12 +215,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small batches)")
     p.add_argument("--skip-6dof", action="store_true")
+    p.add_argument("--skip-planar", action="store_true", help="skip the single-object planar variants")
+    p.add_argument("--skip-clutter", action="store_true")
+    p.add_argument("--clutter-scenes", type=int, default=4)
+    p.add_argument("--clutter-objects", type=int, default=5)
+    p.add_argument("--first-id", type=int, default=100, help="first random_urdfs id of the clutter objects (<= 849)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     data = scenes(args.scenes, seed=0)
     print(f"{len(data)} scenes of 640 x 480, torch threads {torch.get_num_threads()}, "
           f"{args.repeats} repeats")
-    planar(args, data)
+    if not args.skip_planar:
+        planar(args, data)
+    if not args.skip_clutter:
+        clutter(args, data)
     if not args.skip_6dof:
         six_dof(args, data)
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")

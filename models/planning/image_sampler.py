@@ -486,18 +486,18 @@ def _pair_matrix(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: Im
     (``-n_i . a >= cos(atan(mu))`` and ``n_j . a >= cos(atan(mu))``, normals outward) and the metric separation
     (at the contacts' mean depth) lies in ``[min_width, max_opening - width_margin]``.
     """
-    duv = edges.uv[None, :, :] - edges.uv[:, None, :]  # (E, E, 2): from i to j
-    dist = np.hypot(duv[..., 0], duv[..., 1])
-    axis = duv / np.maximum(dist, 1e-9)[..., None]
-    cos_cone = np.cos(np.arctan(cfg.friction))
-    align_i = -(axis[..., 0] * edges.normal[:, None, 0] + axis[..., 1] * edges.normal[:, None, 1])
-    align_j = axis[..., 0] * edges.normal[None, :, 0] + axis[..., 1] * edges.normal[None, :, 1]
-    zc = 0.5 * (edges.depth[:, None] + edges.depth[None, :])
-    dy = duv[..., 1] / K[1, 1]
-    width = np.hypot((duv[..., 0] - K[0, 1] * dy) / K[0, 0], dy) * zc
-    ok = (align_i >= cos_cone) & (align_j >= cos_cone) & (dist > 1.0)
+    uv, nrm, z = (np.asarray(a, dtype=np.float32) for a in (edges.uv, edges.normal, edges.depth))  # float32: 2x faster
+    du = uv[None, :, 0] - uv[:, None, 0]  # (E, E): from i to j
+    dv = uv[None, :, 1] - uv[:, None, 1]
+    dist = np.maximum(np.hypot(du, dv), np.float32(1e-9))
+    au, av = du / dist, dv / dist
+    cos_cone = np.float32(np.cos(np.arctan(cfg.friction)))
+    align_i = -(au * nrm[:, None, 0] + av * nrm[:, None, 1])
+    ok = (align_i >= cos_cone) & (au * nrm[None, :, 0] + av * nrm[None, :, 1] >= cos_cone) & (dist > 1.0)
+    dy = dv / np.float32(K[1, 1])
+    width = np.hypot((du - np.float32(K[0, 1]) * dy) / np.float32(K[0, 0]), dy) * (0.5 * (z[:, None] + z[None, :]))
     ok &= (width >= cfg.min_width) & (width <= gripper.max_opening - cfg.width_margin)
-    return np.where(ok, align_i, -np.inf), axis, width
+    return np.where(ok, align_i, -np.inf), np.stack([au, av], axis=-1), width
 
 
 def _pairs_ray(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: ImageSamplerConfig
@@ -511,7 +511,7 @@ def _pairs_ray(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: Imag
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     _, first = np.unique(lo * len(edges.uv) + hi, return_index=True)
     i, j = lo[first], hi[first]
-    return i, j, axis[i, j], width[i, j]
+    return i, j, axis[i, j].astype(float), width[i, j].astype(float)
 
 
 def _pairs_uniform(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: ImageSamplerConfig
@@ -519,7 +519,7 @@ def _pairs_uniform(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: 
     """Every antipodal pair (i < j), as Dex-Net 2.0's image sampler draws them uniformly."""
     score, axis, width = _pair_matrix(edges, K, gripper, cfg)
     i, j = np.nonzero(np.isfinite(np.triu(score, k=1)))
-    return i, j, axis[i, j], width[i, j]
+    return i, j, axis[i, j].astype(float), width[i, j].astype(float)
 
 
 _PAIRINGS = {"ray": _pairs_ray, "uniform": _pairs_uniform}
@@ -574,8 +574,8 @@ def sample_image_antipodal_grasps(depth: np.ndarray, K: np.ndarray, mask: np.nda
     f = np.linspace(0.0, 1.0, 16)
     lu = p0[:, None, 0] + f[None] * (p1 - p0)[:, None, 0]
     lv = p0[:, None, 1] + f[None] * (p1 - p0)[:, None, 1]
-    line = _sample_line(np.where(np.isfinite(depth) & (depth > 0), depth, np.inf), lu, lv, np.inf)
-    line = np.where(_sample_line(mask.astype(float), lu, lv, 0.0) > 0, line, np.inf)
+    line = _sample_line(depth, lu, lv, np.inf)  # (looked up at the samples only: no full-image copies per object)
+    line = np.where(np.isfinite(line) & (line > 0) & (_sample_line(mask, lu, lv, 0.0) > 0), line, np.inf)
     top = np.minimum(line.min(axis=1), np.minimum(edges.depth[i], edges.depth[j]))
     k = cfg.depth_samples_per_pair
     rep = np.repeat(np.arange(len(i)), k)

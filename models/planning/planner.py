@@ -111,6 +111,9 @@ class PlannerConfig:
             points (and refine with a step test that keeps them clear).
         max_depth: Largest plausible depth reading, m (larger values are reported as probably millimetres).
         score_batch: GQ-CNN batch size.
+        share_budget: With N > 1 objects, each gets ``sampler.max_edge_pixels / sqrt(N)`` edge pixels and
+            ``sampler.num_pairs / sqrt(N)`` pairs: the pair search costs what one object's does and the candidates
+            grow as sqrt(N) (off: every object gets the full budget).
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
             1e-5). About 2x faster on isolated large batches, but no faster inside the planner (bench_planner), so
             off by default.
@@ -140,6 +143,7 @@ class PlannerConfig:
     max_depth: float = 20.0
     score_batch: int = 1024
     jit: bool = False
+    share_budget: bool = True
 
 
 # ---------------------------------------------------------------------------------------------
@@ -447,8 +451,13 @@ class GraspPlanner:
         if obstacles is None:
             obstacles = obstacle_image(d, K, self.config.sampler, plane)
         labels, areas = split_components(mask)
-        found = [sample_image_antipodal_grasps(d, K, labels == i + 1, self.gripper, rng, self.config.sampler,
-                                               plane=plane, obstacles=obstacles) for i in range(len(areas))]
+        sampler = self.config.sampler
+        if self.config.share_budget and len(areas) > 1:  # the pair search costs what one object's does
+            f = 1.0 / np.sqrt(len(areas))
+            sampler = replace(sampler, max_edge_pixels=max(int(np.ceil(sampler.max_edge_pixels * f)), 32),
+                              num_pairs=max(int(np.ceil(sampler.num_pairs * f)), 8))
+        found = [sample_image_antipodal_grasps(d, K, labels == i + 1, self.gripper, rng, sampler, plane=plane,
+                                               obstacles=obstacles) for i in range(len(areas))]
         cands = PlanarGrasps.concat(found) if found else PlanarGrasps.empty()
         if len(cands) == 0:
             raise PlanningError(f"no graspable object: no antipodal grasp candidate fits the {self.gripper.name!r} "
