@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import resource
 import sys
 import time
@@ -77,6 +78,7 @@ def clutter_scenes(n: int, objects: int, first_id: int, seed: int) -> list[tuple
 
 
 QUALITY: dict[int, list[float]] = {}
+CPU: dict[int, np.ndarray] = {}  # process CPU seconds per call: what an unshared core would take (1 torch thread)
 
 
 def time_plans(planner: GraspPlanner, data: list, repeats: int) -> np.ndarray:
@@ -88,18 +90,20 @@ def time_plans(planner: GraspPlanner, data: list, repeats: int) -> np.ndarray:
         planner.plan(*data[0], top_k=5)
     except PlanningError:
         pass
-    times, quality = [], []
+    times, quality, cpu = [], [], []
     for _ in range(repeats):
         for depth, K in data:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 g = planner.plan(depth, K, top_k=5)
                 quality.append(float(g.quality[0]) if len(g) else np.nan)
             except PlanningError:
                 quality.append(np.nan)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
     out = np.array(times)
     QUALITY[id(out)] = quality
+    CPU[id(out)] = np.array(cpu)
     return out
 
 
@@ -108,7 +112,10 @@ def report(name: str, t: np.ndarray, shipped: np.ndarray | None = None) -> float
     ratio = f"  (this / shipped p50 = {p50 / np.percentile(shipped, 50):.2f})" if shipped is not None else ""
     q = np.array(QUALITY.get(id(t), []), dtype=float)
     qs = f"  best quality {np.nanmean(q):.3f}" if len(q) and np.isfinite(q).any() else ""
-    print(f"  {name:<40} p50 {1000 * p50:7.1f} ms   p95 {1000 * p95:7.1f} ms{ratio}{qs}")
+    c = CPU.get(id(t))
+    cs = f"  [cpu p50 {1000 * np.percentile(c, 50):.0f} / p95 {1000 * np.percentile(c, 95):.0f} ms]" if c is not None \
+        else ""
+    print(f"  {name:<40} p50 {1000 * p50:7.1f} ms   p95 {1000 * p95:7.1f} ms{ratio}{qs}{cs}")
     return p95
 
 
@@ -166,7 +173,9 @@ def clutter(args, data) -> None:
     report("single object (the scenes above)", single)
     many = time_plans(planner, cl, args.repeats)
     p95 = report(f"{args.clutter_objects}-object clutter", many, single)
-    print(f"  clutter / single p95 = {p95 / np.percentile(single, 95):.2f}")
+    print(f"  clutter / single p95 = {p95 / np.percentile(single, 95):.2f} (cpu: "
+          f"{np.percentile(CPU[id(many)], 95) / np.percentile(CPU[id(single)], 95):.2f}); load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")
     print(f"  target p95 <= 250 ms in clutter: {'met' if p95 <= 0.25 else 'NOT met'}")
 
 
