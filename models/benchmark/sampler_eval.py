@@ -18,7 +18,13 @@ found (the jaws close on nothing, or start inside the object) fail, and are coun
 
 Coverage: the fraction of the view's labelled positive grasps (cloud shard, ``reference_label``) that have a kept
 sample within ``coverage.max_distance`` and ``coverage.max_angle_deg`` (jaw flip counts as the same grasp).
-Keeping samples with evaluator score >= t for each threshold t gives a success-coverage curve per method.
+Keeping samples with evaluator score >= t for each threshold t gives a success-coverage curve per method, and its
+area (``models.benchmark.sampler_metrics.curve_area``) for the analytic and the physics success.
+
+Planner collisions: each set's share of grasps whose swept gripper (at the opening the physics check executes,
+``plan_collision``) hits the view's observed cloud or the table plane, i.e. what the planner drops
+(``vae`` before refinement, ``vae_refined`` after; with ``refine_collision`` the refinement rejects steps that
+create such a collision). ``plan`` times the planner's order (:meth:`GraspSampler6DoF.plan`) on each view.
 
 Outputs in ``out``: ``report.json``, ``report.md``, ``success_coverage.png`` (analytic), ``physics_coverage.png``
 (physics, when enabled), ``refine_history.png`` and ``grasps_3d_*.png`` (clouds with grasps drawn as grippers).
@@ -44,12 +50,13 @@ from dataset_gen.gripper import GripperSpec
 from dataset_gen.job.storage import DatasetReader, atomic_write_bytes, open_dataset
 from dataset_gen.objects import GraspableObject, object_from_arrays
 from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps
-from models.benchmark.sampler_metrics import Curve, coverage_matrix, pool_curves, success_coverage_curve
+from models.benchmark.sampler_metrics import Curve, coverage_matrix, curve_area, pool_curves, success_coverage_curve
 from models.common import set_threads
 from models.config import DataRef
 from models.label_rules import LabelConfig, apply_label, describe_label
+from models.sixdof.collision import CollisionCheckConfig, collision_free
 from models.sixdof.refine import RefineConfig
-from models.sixdof.sampler import GraspSampler6DoF
+from models.sixdof.sampler import GraspSampler6DoF, PlanConfig, Scene
 
 log = logging.getLogger(__name__)
 
@@ -121,7 +128,10 @@ class Config:
         label: Success definition on the labels computed for the samples (keys of ``analytic``).
         reference_label: Definition of the labelled positives for coverage (stored labels; None: ``label``).
         analytic: Analytic label settings for the samples.
-        collision: Gripper collision test along the approach.
+        collision: Gripper collision test along the approach (on the true mesh, part of success).
+        plan_collision: The planner's collision test (observed cloud + table plane at the executed opening).
+        refine_collision: ``vae_refined`` refines with ``plan_collision`` as a step test (no added collision).
+        plan: The planner's order timed per view (``plan_seconds_per_view`` in the report).
         table: Also fail grasps whose gripper goes through the table (view's stable pose).
         physics: Physics check.
         coverage: Coverage matching.
@@ -150,6 +160,9 @@ class Config:
     reference_label: LabelConfig | None = None
     analytic: AnalyticLabelConfig = field(default_factory=_default_analytic)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
+    plan_collision: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
+    refine_collision: bool = True
+    plan: PlanConfig = field(default_factory=PlanConfig)
     table: bool = True
     physics: PhysicsEvalConfig = field(default_factory=PhysicsEvalConfig)
     coverage: CoverageConfig = field(default_factory=CoverageConfig)
@@ -186,6 +199,7 @@ class GraspSet:
     collision: np.ndarray | None = None
     physics_idx: np.ndarray | None = None
     physics_success: np.ndarray | None = None
+    plan_collision: np.ndarray | None = None
 
 
 @dataclass
@@ -199,18 +213,30 @@ class ViewContext:
     T_ref: np.ndarray
     name: str
 
+    @property
+    def scene(self) -> Scene:
+        """The observed cloud and the table plane (z = 0 of the stable pose) in the camera frame."""
+        T_cam_table = self.T_cam_obj @ np.linalg.inv(self.T_table_obj)
+        n = T_cam_table[:3, 2]
+        return Scene(points=self.points, plane_normal=n, plane_offset=-float(n @ T_cam_table[:3, 3]))
 
-def _vae_sets(ctx: ViewContext, sampler: GraspSampler6DoF, cfg: Config, rng: np.random.Generator
-              ) -> tuple[dict[str, GraspSet], np.ndarray]:
+
+def _vae_sets(ctx: ViewContext, sampler: GraspSampler6DoF, cfg: Config, gripper: GripperSpec,
+              rng: np.random.Generator) -> tuple[dict[str, GraspSet], np.ndarray, float]:
     seed = int(rng.integers(2**31 - 1))
+    scene = ctx.scene
     t0 = time.perf_counter()
     sampler.sample(ctx.points, cfg.num_samples, seed, refine_steps=0)
     t_plain = time.perf_counter() - t0
     t0 = time.perf_counter()
-    d = sampler.sample_detailed(ctx.points, cfg.num_samples, seed, refine_steps=cfg.refine.steps)
+    d = sampler.sample_detailed(ctx.points, cfg.num_samples, seed, refine_steps=cfg.refine.steps, scene=scene,
+                                collision=cfg.plan_collision if cfg.refine_collision else None, gripper=gripper)
     t_ref = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sampler.plan(ctx.points, cfg.plan, seed, scene=scene, gripper=gripper)
+    t_plan = time.perf_counter() - t0
     return {"vae": GraspSet(d.T_initial, d.width, d.score_initial, t_plain),
-            "vae_refined": GraspSet(d.T_cam_grasp, d.width, d.score, t_ref)}, d.history.mean(axis=1)
+            "vae_refined": GraspSet(d.T_cam_grasp, d.width, d.score, t_ref)}, d.history.mean(axis=1), t_plan
 
 
 def _random_set(ctx: ViewContext, sampler: GraspSampler6DoF, cfg: Config, rng: np.random.Generator) -> GraspSet:
@@ -241,6 +267,9 @@ def _label_set(gs: GraspSet, ctx: ViewContext, cfg: Config, gripper: GripperSpec
     labels = analytic_labels(ctx.obj, T_obj, gripper, cfg.analytic, rng)
     res = apply_label({f"label/{k}": v for k, v in labels.items()}, cfg.label, where="sampled grasps")
     gs.no_contact = ~res.defined
+    sc = ctx.scene
+    gs.plan_collision = ~collision_free(gs.T_cam, gs.width, gripper, cfg.plan_collision, points=sc.points,
+                                        plane_normal=sc.plane_normal, plane_offset=sc.plane_offset)
     gs.collision = checker(T_obj, ctx.T_table_obj if cfg.table else None)
     gs.success = res.y & res.defined & ~gs.collision
     if world is not None:
@@ -303,6 +332,10 @@ def _best_at_coverage(c: Curve, coverage: float) -> float:
     return float(np.max(c.success[ok])) if ok.any() else float("nan")
 
 
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
 def _fmt(x: Any) -> str:
     return "n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.3f}"
 
@@ -316,13 +349,15 @@ def _summary(sets: list[GraspSet], curve: Curve, phys: Curve | None, cfg: Config
         "coverage": curve.to_json()["coverage"][0],
         "no_contact_fraction": float(cat("no_contact").mean()) if n else None,
         "collision_fraction": float(cat("collision").mean()) if n else None,
+        "plan_collision_fraction": float(cat("plan_collision").mean()) if n else None,
+        "curve_area": _finite(curve_area(curve)),
         "mean_score": float(cat("score").mean()) if n else None,
         "seconds_per_view": float(np.mean([s.seconds for s in sets])) if sets else None,
         "best_success_at_target_coverage": _best_at_coverage(curve, cfg.targets[0]),
         "curve": curve.to_json(),
     }
     if phys is not None:
-        out["physics"] = {"success_rate": phys.to_json()["success"][0],
+        out["physics"] = {"success_rate": phys.to_json()["success"][0], "curve_area": _finite(curve_area(phys)),
                           "best_success_at_target_coverage": _best_at_coverage(phys, cfg.targets[0]),
                           "curve": phys.to_json()}
     for k in ("best_success_at_target_coverage",):
@@ -344,18 +379,24 @@ def _markdown(report: dict[str, Any]) -> str:
         "labelled positives.",
         "",
         "| method | success (all) | coverage (all) | best success @ cov >= "
-        f"{cfg['targets'][0]:g} | physics success | physics best @ cov | no contact | collision | mean score | "
-        "s / view |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        f"{cfg['targets'][0]:g} | curve area | physics success | physics best @ cov | physics area | no contact | "
+        "collision | planner collision | mean score | s / view |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in report["methods"].items():
         p = m.get("physics", {})
         lines.append(
             f"| {name} | {_fmt(m['success_rate'])} | {_fmt(m['coverage'])} | "
-            f"{_fmt(m['best_success_at_target_coverage'])} | {_fmt(p.get('success_rate'))} | "
-            f"{_fmt(p.get('best_success_at_target_coverage'))} | {_fmt(m['no_contact_fraction'])} | "
-            f"{_fmt(m['collision_fraction'])} | {_fmt(m['mean_score'])} | {_fmt(m['seconds_per_view'])} |")
+            f"{_fmt(m['best_success_at_target_coverage'])} | {_fmt(m['curve_area'])} | "
+            f"{_fmt(p.get('success_rate'))} | {_fmt(p.get('best_success_at_target_coverage'))} | "
+            f"{_fmt(p.get('curve_area'))} | {_fmt(m['no_contact_fraction'])} | {_fmt(m['collision_fraction'])} | "
+            f"{_fmt(m['plan_collision_fraction'])} | {_fmt(m['mean_score'])} | {_fmt(m['seconds_per_view'])} |")
     t = report["target"]
+    if report.get("plan_seconds_per_view"):
+        ps = report["plan_seconds_per_view"]
+        lines += ["", f"Planner order ({cfg['plan']['num_decode']} decoded, top {cfg['plan']['refine_top_k']} "
+                  f"refined {cfg['plan']['refine_steps']} steps): {ps['p50']:.3f} s p50, {ps['p95']:.3f} s p95 "
+                  "per view."]
     lines += ["", f"Target: {t['description']}: measured {_fmt(t['measured'])} ({t['source']}); "
               f"{'met' if t['met'] else 'not met'}.", ""]
     if report.get("refine_history"):
@@ -367,18 +408,19 @@ def _markdown(report: dict[str, Any]) -> str:
 
 
 def _view_sets(ctx: ViewContext, sampler: GraspSampler6DoF, cfg: Config, gripper: GripperSpec,
-               rng: np.random.Generator) -> tuple[dict[str, GraspSet], np.ndarray | None]:
-    """The grasp set of every configured method on one view, and the VAE's refinement history (or None)."""
+               rng: np.random.Generator) -> tuple[dict[str, GraspSet], np.ndarray | None, float | None]:
+    """The grasp set of every configured method on one view, the VAE's refinement history and the planner's
+    time (or None)."""
     view_sets: dict[str, GraspSet] = {}
-    hist = None
+    hist = t_plan = None
     if "vae" in cfg.methods or "vae_refined" in cfg.methods:
-        vs, hist = _vae_sets(ctx, sampler, cfg, rng)
+        vs, hist, t_plan = _vae_sets(ctx, sampler, cfg, gripper, rng)
         view_sets.update({k: v for k, v in vs.items() if k in cfg.methods})
     if "random" in cfg.methods:
         view_sets["random"] = _random_set(ctx, sampler, cfg, rng)
     if "antipodal" in cfg.methods:
         view_sets["antipodal"] = _antipodal_set(ctx, sampler, cfg, gripper, rng)
-    return view_sets, hist
+    return view_sets, hist, t_plan
 
 
 def _figure_panels(view_sets: dict[str, GraspSet], cfg: Config) -> list[tuple]:
@@ -393,7 +435,7 @@ def _figure_panels(view_sets: dict[str, GraspSet], cfg: Config) -> list[tuple]:
 
 
 def _report(cfg: Config, sets: dict[str, list[GraspSet]], pooled: dict, pooled_phys: dict, histories: list,
-            n_objects: int) -> dict:
+            n_objects: int, plan_times: list[float]) -> dict:
     """The JSON report: per-method summaries, refinement history and the target line."""
     methods = {m: _summary(sets[m], pooled[m], pooled_phys.get(m), cfg) for m in pooled}
     target_method = "vae_refined" if "vae_refined" in methods else next(iter(methods))
@@ -406,6 +448,8 @@ def _report(cfg: Config, sets: dict[str, list[GraspSet]], pooled: dict, pooled_p
         "config": to_dict(cfg), "label": describe_label(cfg.label), "num_views": len(next(iter(sets.values()))),
         "num_objects": n_objects, "physics": bool(pooled_phys), "methods": methods,
         "refine_history": np.mean(histories, axis=0).tolist() if histories else None,
+        "plan_seconds_per_view": {"p50": float(np.percentile(plan_times, 50)),
+                                  "p95": float(np.percentile(plan_times, 95))} if plan_times else None,
         "target": {"description": f"success >= {cfg.targets[1]:g} at coverage >= {cfg.targets[0]:g}",
                    "measured": measured, "source": source,
                    "met": bool(measured is not None and measured >= cfg.targets[1])},
@@ -436,15 +480,17 @@ def evaluate(cfg: Config) -> str:
     curves: dict[str, list[Curve]] = {m: [] for m in cfg.methods}
     phys_curves: dict[str, list[Curve]] = {m: [] for m in cfg.methods}
     sets: dict[str, list[GraspSet]] = {m: [] for m in cfg.methods}
-    histories, objects, figures = [], set(), 0
+    histories, plan_times, objects, figures = [], [], set(), 0
     checkers: dict[int, CollisionChecker] = {}
     try:
         for ctx in _views(reader, cfg, gripper):
             objects.add(ctx.obj.id)
             checker = checkers.setdefault(id(ctx.obj), CollisionChecker(ctx.obj, gripper, cfg.collision))
-            view_sets, hist = _view_sets(ctx, sampler, cfg, gripper, rng)
+            view_sets, hist, t_plan = _view_sets(ctx, sampler, cfg, gripper, rng)
             if hist is not None:
                 histories.append(hist)
+            if t_plan is not None:
+                plan_times.append(t_plan)
             for name, gs in view_sets.items():
                 _label_set(gs, ctx, cfg, gripper, checker, world, rng)
                 covers = coverage_matrix(ctx.T_ref, gs.T_cam, cfg.coverage.max_distance, cov_angle)
@@ -466,7 +512,7 @@ def evaluate(cfg: Config) -> str:
         raise SamplerEvalError(f"{cfg.data.root}: no usable cloud view in split {cfg.split!r}")
     pooled = {m: pool_curves(curves[m]) for m in cfg.methods if curves[m]}
     pooled_phys = {m: pool_curves(phys_curves[m]) for m in cfg.methods if phys_curves[m]}
-    report = _report(cfg, sets, pooled, pooled_phys, histories, len(objects))
+    report = _report(cfg, sets, pooled, pooled_phys, histories, len(objects), plan_times)
     atomic_write_bytes(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
     atomic_write_bytes(out / "report.md", _markdown(report).encode())
     plot_success_coverage(pooled, out / "success_coverage.png", "analytic success vs coverage", cfg.targets)

@@ -4,7 +4,8 @@
   flip (rotation by pi about the approach axis) as the same grasp;
 * :func:`coverage_matrix`: which reference grasps are matched by which samples (centre distance and angle);
 * :func:`success_coverage_curve`: success rate and coverage of the samples kept at each score threshold;
-* :func:`pool_curves`: pool per-cloud curves (success pooled over samples, coverage averaged over clouds).
+* :func:`pool_curves`: pool per-cloud curves (success pooled over samples, coverage averaged over clouds);
+* :func:`curve_area`: area under the success-coverage curve (6-DoF GraspNet's figure summarised in one number).
 
 Undefined values are NaN, never 0 (success of an empty selection; coverage of a cloud with no reference grasp).
 """
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["rotation_angle", "coverage_matrix", "Curve", "success_coverage_curve", "pool_curves"]
+__all__ = ["rotation_angle", "coverage_matrix", "Curve", "success_coverage_curve", "pool_curves", "curve_area"]
 
 _FLIP = np.diag([-1.0, -1.0, 1.0])
 
@@ -133,3 +134,28 @@ def pool_curves(curves: Sequence[Curve]) -> Curve:
     with np.errstate(invalid="ignore"):
         cov = np.where(valid.any(0), np.nansum(covs, 0) / np.maximum(valid.sum(0), 1), np.nan)
     return Curve(thr, kept, succ, rate, cov, int(sum(c.num_samples for c in curves)))
+
+
+def curve_area(curve: Curve) -> float:
+    """Area under success (y) against coverage (x), over coverage from 0 to the curve's largest coverage.
+
+    The thresholds' points with finite success and coverage are sorted by coverage and joined by straight lines
+    (trapezoids); left of the smallest coverage the curve is held at that point's success (a stricter threshold
+    would keep fewer samples; their success is taken as the strictest measured one). A method that covers
+    everything with every kept sample successful scores 1; one that covers nothing scores 0. NaN when no point is
+    defined.
+
+    Args:
+        curve: A per-cloud or pooled curve.
+
+    Returns:
+        The area in [0, 1].
+    """
+    c, s = np.asarray(curve.coverage, dtype=float), np.asarray(curve.success, dtype=float)
+    ok = np.isfinite(c) & np.isfinite(s)
+    if not ok.any():
+        return float("nan")
+    order = np.lexsort((-s[ok], c[ok]))  # by coverage; ties: the higher success first
+    x = np.concatenate([[0.0], c[ok][order]])
+    y = np.concatenate([[s[ok][order][0]], s[ok][order]])
+    return float(np.sum(np.diff(x) * (y[1:] + y[:-1]) / 2.0))

@@ -41,13 +41,18 @@ def gripper_lines(gripper: GripperSpec, width: float) -> np.ndarray:
 
 def plot_success_coverage(curves: Mapping[str, Curve], path: str | Path, title: str,
                           target: tuple[float, float] | None = None) -> None:
-    """Success (y) against coverage (x), a point per threshold, one line per method; ``target`` = (cov, succ)."""
+    """Success (y) against coverage (x), a point per threshold, one line per method with its area under the curve
+    in the legend (:func:`models.benchmark.sampler_metrics.curve_area`); ``target`` = (cov, succ)."""
+    from models.benchmark.sampler_metrics import curve_area
+
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     for name, c in curves.items():
         ok = np.isfinite(c.success) & np.isfinite(c.coverage)
         if ok.any():
-            ax.plot(c.coverage[ok], c.success[ok], marker="o", ms=3, label=name)
+            order = np.argsort(c.coverage[ok], kind="stable")
+            ax.plot(c.coverage[ok][order], c.success[ok][order], marker="o", ms=3,
+                    label=f"{name} (area {curve_area(c):.3f})")
     if target is not None:
         ax.axvline(target[0], color="grey", ls=":", lw=1)
         ax.axhline(target[1], color="grey", ls=":", lw=1)

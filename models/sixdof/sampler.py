@@ -231,9 +231,14 @@ class GraspSampler6DoF:
 
     @torch.no_grad()
     def sample_detailed(self, points: np.ndarray, num_samples: int = 200,
-                        rng: np.random.Generator | int | None = None, refine_steps: int | None = None
-                        ) -> SampleDetail:
-        """Like :meth:`sample` (unsorted) but also returns the grasps before refinement and the score history."""
+                        rng: np.random.Generator | int | None = None, refine_steps: int | None = None, *,
+                        scene: Scene | None = None, collision: CollisionCheckConfig | None = None,
+                        gripper: GripperSpec | None = None) -> SampleDetail:
+        """Like :meth:`sample` (unsorted) but also returns the grasps before refinement and the score history.
+
+        With ``collision`` the refinement rejects steps that make a clear grasp collide with ``scene`` (default:
+        the cloud itself) at the executed opening (:func:`models.sixdof.collision.collision_free`).
+        """
         if num_samples < 1:
             raise ValueError(f"num_samples: expected >= 1, got {num_samples}")
         pts = check_cloud(points, self.min_points)
@@ -249,8 +254,24 @@ class GraspSampler6DoF:
         t = t + torch.from_numpy((mean_vae - mean_ev).astype(np.float32))  # into the evaluator's centred frame
         cfg = self.refine if refine_steps is None else dataclasses.replace(self.refine, steps=int(refine_steps))
         cloud = self.evaluator.encode_cloud(x_ev)
-        res = refine_grasps(self.evaluator, cloud, R, t, cfg, gen)
         w = np.clip(width[0].double().numpy(), self.min_width, self.max_width)
+        feasible = None
+        if collision is not None:
+            if collision.opening == "width" and 0 < cfg.top_k < num_samples:
+                raise ValueError("sample_detailed: collision.opening 'width' needs refine.top_k 0 (the widths of a "
+                                 "refined subset are not known to the test); use plan() for top-k refinement")
+            scene = scene or Scene()
+            obstacles = pts if scene.points is None else np.asarray(scene.points, dtype=float).reshape(-1, 3)
+            grip = gripper or self.evaluator.cfg.gripper
+
+            def feasible(Rc: torch.Tensor, tc: torch.Tensor) -> torch.Tensor:
+                Tc = _poses(Rc.reshape(-1, 3, 3), tc.reshape(-1, 3), mean_ev)
+                wid = w if len(Tc) == len(w) else np.full(len(Tc), np.nan)  # a top-k subset: opening "max" only
+                ok = collision_free(Tc, wid, grip, collision, points=obstacles, plane_normal=scene.plane_normal,
+                                    plane_offset=scene.plane_offset)
+                return torch.from_numpy(ok).reshape(tc.shape[:-1])
+
+        res = refine_grasps(self.evaluator, cloud, R, t, cfg, gen, feasible)
         history = torch.sigmoid(res.history[:, 0]).double().numpy()
         return SampleDetail(
             T_cam_grasp=_poses(res.R[0], res.t[0], mean_ev), width=w,

@@ -7,7 +7,13 @@ from scipy.spatial.transform import Rotation
 
 import eval as eval_cli
 import train as train_cli
-from models.benchmark.sampler_metrics import coverage_matrix, pool_curves, rotation_angle, success_coverage_curve
+from models.benchmark.sampler_metrics import (
+    coverage_matrix,
+    curve_area,
+    pool_curves,
+    rotation_angle,
+    success_coverage_curve,
+)
 from models.checkpoint import read_checkpoint
 from models.sixdof.sampler import CloudError, GraspSampler6DoF
 from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
@@ -122,6 +128,11 @@ def test_eval_main_writes_report_with_baselines(trained):
     for name in ("report.md", "success_coverage.png", "refine_history.png", "grasps_3d_0.png", "config.yaml"):
         assert (out / name).is_file(), name
     assert "| antipodal |" in (out / "report.md").read_text()
+    for v in m.values():  # areas and planner collisions are reported for every method
+        assert v["curve_area"] is None or 0 <= v["curve_area"] <= 1
+        assert 0 <= v["plan_collision_fraction"] <= 1
+    ps = report["plan_seconds_per_view"]
+    assert 0 < ps["p50"] <= ps["p95"] and "Planner order" in (out / "report.md").read_text()
 
 
 def test_rotation_angle_and_coverage_known_answers():
@@ -144,3 +155,32 @@ def test_rotation_angle_and_coverage_known_answers():
     pooled = pool_curves([c, empty])
     assert pooled.kept.tolist() == [4, 2, 0] and np.isclose(pooled.success[0], 0.5)
     assert np.allclose(pooled.coverage, [0.5, 0.5, 0.0])  # the cloud without references does not count
+
+
+def test_success_coverage_curve_and_area_on_a_scripted_case():
+    """Four samples each covering one of four references; the two best-scored succeed.
+
+    Thresholds 0, 0.6, 0.8 keep 4, 2, 1 samples: (coverage, success) = (1, 0.5), (0.5, 1), (0.25, 1). The area
+    over coverage [0, 1], held at success 1 left of 0.25: 0.25 * 1 + 0.25 * 1 + 0.5 * (1 + 0.5) / 2 = 0.875.
+    """
+    T_ref = np.tile(np.eye(4), (4, 1, 1))
+    T_ref[:, 0, 3] = [0.0, 0.1, 0.2, 0.3]
+    T_s = T_ref.copy()
+    T_s[:, 1, 3] = 0.005  # 5 mm off: within 2 cm
+    covers = coverage_matrix(T_ref, T_s, 0.02, np.deg2rad(30))
+    assert np.array_equal(covers, np.eye(4, dtype=bool))
+    c = success_coverage_curve(np.array([0.9, 0.7, 0.5, 0.3]), np.array([True, True, False, False]), covers,
+                               [0.0, 0.6, 0.8])
+    assert c.kept.tolist() == [4, 2, 1]
+    assert np.allclose(c.coverage, [1.0, 0.5, 0.25]) and np.allclose(c.success, [0.5, 1.0, 1.0])
+    assert curve_area(c) == pytest.approx(0.875)
+    # a perfect method has area 1, a method that covers nothing area 0, an undefined curve NaN
+    perfect = success_coverage_curve(np.ones(4), np.ones(4, bool), covers, [0.0, 0.5])
+    assert curve_area(perfect) == pytest.approx(1.0)
+    nothing = success_coverage_curve(np.ones(4), np.ones(4, bool), np.zeros((4, 4), bool), [0.0])
+    assert curve_area(nothing) == 0.0
+    assert np.isnan(curve_area(success_coverage_curve(np.ones(1), np.ones(1, bool), np.zeros((0, 1), bool), [0.0])))
+    # thresholds above every score keep nothing (NaN success): those points are left out, the area is unchanged
+    more = success_coverage_curve(np.array([0.9, 0.7, 0.5, 0.3]), np.array([True, True, False, False]), covers,
+                                  [0.0, 0.6, 0.8, 0.95])
+    assert curve_area(more) == pytest.approx(0.875)
