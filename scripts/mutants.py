@@ -80,8 +80,8 @@ MUTANTS = (
            "        except ZeroDivisionError:\n",
            ("tests/dataset_gen/job/test_faults.py::test_worker_killed_local_pool",), slow=True),
     Mutant("decomposition_checksum_ignored", "dataset_gen/sim/decompose.py",
-           "                if not _checksum_ok(path):\n",
-           "                if False:\n",
+           "                elif not _checksum_ok(path):\n",
+           "                elif False:\n",
            ("tests/dataset_gen/job/test_faults.py::test_corrupt_decomposition_cache",), slow=True),
 )
 

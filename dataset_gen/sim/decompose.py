@@ -321,12 +321,15 @@ def convex_pieces(mesh: trimesh.Trimesh, cfg: DecompositionConfig | None = None,
         path = cache_dir / f"{key[:32]}.obj"
         if path.is_file():
             try:
-                if not _checksum_ok(path):
-                    legacy = path.read_bytes().partition(b"\n")[0] == _HEADER.encode()
-                    raise DecompositionError("written before cache checksums" if legacy else "checksum mismatch")
-                pieces = read_pieces_obj(path)
-                source = "disk"
-                _STATS.disk_hits += 1
+                if path.read_bytes().partition(b"\n")[0] == _HEADER.encode():  # written before cache checksums
+                    log.info("decomposition cache file %s has no checksum (older cache); recomputing it", path)
+                    pieces = None
+                elif not _checksum_ok(path):
+                    raise DecompositionError("checksum mismatch")
+                else:
+                    pieces = read_pieces_obj(path)
+                    source = "disk"
+                    _STATS.disk_hits += 1
             except (DecompositionError, ValueError, OSError) as exc:  # corrupt cache entry: recompute
                 log.warning("corrupt decomposition cache file %s (%s); recomputing it", path, exc)
                 pieces = None
