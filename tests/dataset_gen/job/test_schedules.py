@@ -32,9 +32,6 @@ SCHEDULE_CFG = {
     "cloud": {"num_points": 32},
     "shard_size": 8,
 }
-# Until the sim fix for issue 15 lands (a trial on a freshly created collision shape differs from one on a cached
-# shape), a fresh worker process gives other closing/shake motions on obj 1: the pool and Ray schedules fail.
-SHAPE_CACHE_BUG = pytest.mark.xfail(strict=True, reason="issue 15: fresh vs cached collision shape (sim fix pending)")
 REBUILD_EVERY = 3  # a world rebuild every 3 trials: boundaries fall inside every object, at offsets per schedule
 
 
@@ -100,14 +97,12 @@ def test_objects_in_another_order_in_a_used_world(reference, tmp_path, monkeypat
     assert_same_dataset(tmp_path / "out", reference, "objects backwards in a world that already ran them")
 
 
-@SHAPE_CACHE_BUG
 @pytest.mark.parametrize("workers", [2, 3])
 def test_local_pool(reference, tmp_path, workers):
     run_job(schedule_cfg(REBUILD_EVERY), tmp_path, workers=workers, progress=False)
     assert_same_dataset(tmp_path, reference, f"{workers} local workers")
 
 
-@SHAPE_CACHE_BUG
 def test_ray(reference, tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
