@@ -3,7 +3,10 @@
     python bench/bench_vae.py [--vae CKPT --evaluator CKPT] [--threads 2] [--samples 200] [--steps 10]
                               [--points 1024] [--repeats 5] [--baseline-samples 10] [--json OUT.json]
 
-Prints the median time of one ``GraspSampler6DoF.sample`` call (target <= 0.5 s on 2 cores), a breakdown
+Prints the planner's order first (``GraspSampler6DoF.plan``: decode ``--samples``, score, drop collisions with the
+cloud and a table under it, refine the clear top ``--plan-top-k`` by ``--steps``; target <= 0.5 s p95 on 2 cores)
+with p50/p95 over ``--repeats`` and its ratio against the old order in the same process (``sample()``: refine all
+``--samples`` samples, then filter). Then the median time of one ``GraspSampler6DoF.sample`` call, a breakdown
 (cloud encodings, VAE decode, evaluator scoring, refinement), grasps/s, the peak RSS, and the ratio against an
 unbatched baseline run in the same process: the same models used one grasp at a time, re-encoding the cloud for
 every grasp as a per-sample implementation does (timed on ``--baseline-samples`` grasps and scaled to
@@ -36,7 +39,7 @@ from dataset_gen.gripper import GripperSpec  # noqa: E402
 from models.sixdof.evaluator import EvaluatorModelConfig, GraspEvaluator  # noqa: E402
 from models.sixdof.geometry import centre_cloud  # noqa: E402
 from models.sixdof.refine import RefineConfig, refine_grasps  # noqa: E402
-from models.sixdof.sampler import GraspSampler6DoF  # noqa: E402
+from models.sixdof.sampler import GraspSampler6DoF, PlanConfig, Scene  # noqa: E402
 from models.sixdof.vae import GraspVAE, VAEModelConfig  # noqa: E402
 
 TARGET_S = 0.5
@@ -53,6 +56,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--baseline-samples", type=int, default=10)
     p.add_argument("--top-k", type=int, default=50, help="also time refining only the top-k scored samples")
+    p.add_argument("--plan-top-k", type=int, default=10, help="collision-free samples the planner's order refines")
+    p.add_argument("--plan-repeats", type=int, default=20, help="plans timed for the p50/p95")
     p.add_argument("--json", help="also write the figures to this JSON file")
     return p
 
@@ -64,6 +69,17 @@ def box_cloud(num: int, rng: np.random.Generator) -> np.ndarray:
     pts = rng.uniform(-0.5, 0.5, (num, 3)) * ext
     pts[np.arange(num), faces] = -ext[faces] / 2
     return pts + np.array([0.0, 0.0, 0.5])
+
+
+def _percentiles(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """(p50, p95) wall time of ``fn`` over ``repeats`` calls (after a warm-up), s."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.percentile(times, 50)), float(np.percentile(times, 95))
 
 
 def _models(args: argparse.Namespace) -> GraspSampler6DoF:
@@ -137,6 +153,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     sampler = _models(args)
     rng = np.random.default_rng(0)
     pts = box_cloud(args.points, rng)
+    scene = Scene(points=pts, plane_normal=np.array([0.0, -1.0, 0.0]), plane_offset=0.03)  # table under the box
+    pcfg = PlanConfig(num_decode=args.samples, refine_top_k=args.plan_top_k, refine_steps=args.steps)
+    plan_p50, plan_p95 = _percentiles(lambda: sampler.plan(pts, pcfg, rng=1, scene=scene), args.plan_repeats)
+    old_p50, old_p95 = _percentiles(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps),
+                                    max(3, args.plan_repeats // 4))
     cpu: list[float] = []
     call = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps), args.repeats, cpu)
     plain = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=0), args.repeats)
@@ -154,14 +175,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         "sample_no_refine_s": plain, "grasps_per_s": args.samples / call,
         "sample_refine_top_k_s": top, "top_k": args.top_k, "reference_gflops": reference_gflops(args.threads),
         "unbatched_baseline_s": base, "speedup_vs_unbatched": base / call, "peak_rss_mb": peak_mb,
-        "target_s": TARGET_S, "target_met": call <= TARGET_S, **parts,
+        "target_s": TARGET_S, "target_met": plan_p95 <= TARGET_S, **parts,
+        "plan_p50_s": plan_p50, "plan_p95_s": plan_p95, "plan_top_k": args.plan_top_k,
+        "old_order_p50_s": old_p50, "old_order_p95_s": old_p95, "plan_speedup_p95": old_p95 / plan_p95,
         "vae_params": sum(p.numel() for p in sampler.vae.parameters()),
         "evaluator_params": sum(p.numel() for p in sampler.evaluator.parameters()),
     }
     print(f"bench_vae: {args.samples} samples + scores + {args.steps} refinement steps on a {args.points}-point "
           f"cloud, {args.threads} thread(s)")
-    print(f"  sample() call            {call * 1000:8.1f} ms  ({res['grasps_per_s']:.0f} grasps/s; target "
-          f"<= {TARGET_S * 1000:.0f} ms: {'met' if res['target_met'] else 'NOT met'})")
+    print(f"  planner order: {args.samples} decoded + scored, collisions dropped, clear top {args.plan_top_k} refined "
+          f"{args.steps} steps: p50 {plan_p50 * 1000:.1f} ms, p95 {plan_p95 * 1000:.1f} ms (target p95 <= "
+          f"{TARGET_S * 1000:.0f} ms: {'met' if res['target_met'] else 'NOT met'})")
+    print(f"  old order (refine all {args.samples}): p50 {old_p50 * 1000:.1f} ms, p95 {old_p95 * 1000:.1f} ms "
+          f"-> new/old p95 ratio {plan_p95 / old_p95:.3f} (x{old_p95 / plan_p95:.1f} faster)")
+    print(f"  sample() call            {call * 1000:8.1f} ms  ({res['grasps_per_s']:.0f} grasps/s)")
     print(f"  process CPU time         {cpu[0] * 1000:8.1f} ms  (on a loaded machine the 1-thread CPU time is close to "
           f"the idle wall time; load average {res['load_average_1min']:.1f})")
     print(f"  refining the top {args.top_k:<4d}    {top * 1000:8.1f} ms")

@@ -17,6 +17,16 @@ refine:
   step_translation: 0.002        # first step, m (normalised gradient steps)
   step_rotation_deg: 2.0         # first step, deg
   decay: 0.9                     # step-size factor per step
+plan_collision:                 # the planner's collision test (models/sixdof/collision.py), as the physics check runs
+  opening: max                  # PhysicsConfig.opening: the jaws approach fully open ("width": width + open_margin)
+  open_margin: 0.01
+  approach_offset: 0.05         # PhysicsConfig.pregrasp_offset: boxes swept back along the approach
+  table_clearance: 0.0
+refine_collision: true          # vae_refined: reject refinement steps that create a planner collision
+plan:                           # the planner's order, timed per view: decode -> drop collisions -> refine top-k
+  num_decode: 200
+  refine_top_k: 10
+  refine_steps: 10
 label:                          # analytic success of a sampled grasp (labels computed on the true mesh)
   rules:
     analytic/p_force_closure: {">=": 0.5}   # robust force closure under the label noise model

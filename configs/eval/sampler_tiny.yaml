@@ -14,6 +14,16 @@ views_per_object: 2
 refine:
   method: gradient
   steps: 3
+plan_collision:                 # the planner's collision test (models/sixdof/collision.py), as the physics check runs
+  opening: max                  # PhysicsConfig.opening: the jaws approach fully open ("width": width + open_margin)
+  open_margin: 0.01
+  approach_offset: 0.05         # PhysicsConfig.pregrasp_offset: boxes swept back along the approach
+  table_clearance: 0.0
+refine_collision: true          # vae_refined: reject refinement steps that create a planner collision
+plan:                           # the planner's order, timed per view: decode -> drop collisions -> refine top-k
+  num_decode: 200
+  refine_top_k: 10
+  refine_steps: 10
 label:                          # nominal force closure (robust labels off for speed)
   rules:
     analytic/force_closure: {">": 0.5}
