@@ -109,7 +109,7 @@ def test_tiny_end_to_end_run(tmp_path):
     for t in range(2):  # the same scene for every policy
         assert len({(r["object_id"], r["pose_index"]) for r in rows if r["trial"] == t}) == 1
     known = {"SUCCESS", "NO_PLAN", "EXEC_ERROR", "APPROACH_COLLISION", "NO_CONTACT", "SLIPPED_LIFT",
-             "DROPPED_SHAKE", "UNSTABLE"}
+             "DROPPED_SHAKE", "UNSTABLE", "MOVED_IN_HAND"}
     assert all(r["reason"] in known and (r["reason"] == "SUCCESS") == r["success"] for r in rows)
     for name, s in report["summary"].items():
         assert s["trials"] == 2 and s["successes"] == sum(r["success"] for r in rows if r["policy"] == name)
