@@ -171,6 +171,39 @@ def split_components(mask: np.ndarray, min_pixels: int = 1) -> tuple[np.ndarray,
     return labels, areas[order].astype(int)
 
 
+def _split_at_depth_jumps(region: np.ndarray, depth: np.ndarray, jump: float, min_pixels: int
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Components of ``region`` after cutting it where the depth jumps by more than ``jump`` m between 4-neighbours
+    (objects lying on or against each other); the cut pixels then rejoin the component next to them."""
+    if not jump > 0:
+        return split_components(region, min_pixels)
+    d = depth.astype(np.float32)
+    cut = np.zeros(region.shape, dtype=bool)
+    jv = np.abs(np.diff(d, axis=0)) > jump
+    jh = np.abs(np.diff(d, axis=1)) > jump
+    cut[:-1] |= jv
+    cut[1:] |= jv
+    cut[:, :-1] |= jh
+    cut[:, 1:] |= jh
+    core = region & ~cut
+    labels, areas = split_components(core, 1)
+    rest = region & cut
+    for _ in range(3):  # give the cut pixels back: the largest neighbouring label, three rings
+        if not rest.any():
+            break
+        grown = cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.int32)
+        take = rest & (grown > 0)
+        labels[take] = grown[take]
+        rest &= ~take
+    if len(areas) == 0:
+        return labels, areas
+    areas = np.bincount(labels.ravel(), minlength=len(areas) + 1)[1:]
+    order = [i for i in np.argsort(-areas, kind="stable") if areas[i] >= min_pixels]
+    remap = np.zeros(len(areas) + 1, dtype=np.int32)
+    remap[np.asarray(order, dtype=int) + 1] = np.arange(1, len(order) + 1, dtype=np.int32)
+    return remap[labels], areas[order].astype(int)
+
+
 def _touches_border(labels: np.ndarray, n: int, px: int) -> np.ndarray:
     """(n,) bool: component i + 1 has a pixel within ``px`` of the image border."""
     p = max(px, 1)
@@ -219,7 +252,7 @@ def segment_objects(depth: np.ndarray, K: np.ndarray, rng: np.random.Generator, 
         frac = np.bincount(whole[inside].ravel(), minlength=len(whole_areas) + 1)[1:] / np.maximum(whole_areas, 1)
         keep = np.concatenate([[False], frac >= cfg.min_inside_fraction])
         region = keep[whole] & inside
-    labels, areas = split_components(region, cfg.min_object_pixels)
+    labels, areas = _split_at_depth_jumps(region, depth, cfg.split_depth_jump, cfg.min_object_pixels)
     dropped = 0
     if mask is None and cfg.drop_border and len(areas):
         touch = _touches_border(labels, len(areas), cfg.border_px)

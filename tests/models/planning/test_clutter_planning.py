@@ -206,3 +206,17 @@ def test_low_thin_object_gets_candidates(noise, elevation, gripper):
         assert len(g) > 0
         if noise is PRIMESENSE:  # and without the mask, segmented against the table
             assert len(planner().plan(d, K)) > 0
+
+
+def test_touching_objects_split_at_a_depth_jump(rng):
+    """Two boxes side by side without a gap (4 and 8 cm tall): one blob, or two with split_depth_jump."""
+    a = ((0.03, 0.06, 0.04), (-0.015, 0.0), 0.0)
+    b = ((0.03, 0.06, 0.08), (0.015, 0.0), 0.0)
+    depth, K, seg, _ = boxes_scene([a, b], elevation=math.radians(5), azimuth=0.3)
+    assert len(segment_objects(depth, K, rng)) == 1
+    out = segment_objects(depth, K, rng, cfg=SegmentationConfig(split_depth_jump=0.01))
+    assert len(out) == 2
+    for i in range(2):
+        truth = seg == 2 + i
+        m = out.object_mask(out.object_at(*np.argwhere(truth).mean(axis=0)[::-1]))
+        assert (m & truth).sum() / (m | truth).sum() > 0.85
