@@ -66,8 +66,8 @@ class SegmentationConfig:
         border_px: Width of that border, px.
         split_depth_jump: Scene segmentation cuts the pixels above the table where the depth jumps by more than this
             between neighbours (objects lying on or against each other become separate objects), m; 0 = off (the
-            default: on 4 packed and 4 pile scenes of random_urdfs 100-139, 1 cm split some piles but cut 4 of 19
-            packed objects into pieces, 2-4 cm split little; see docs/predict.md).
+            default: on 4 packed and 4 pile scenes of random_urdfs 100-139, 1 cm split some piles but gave 29
+            components for 19 packed objects, 2-4 cm split little; see docs/predict.md).
         min_inside_fraction: A component with less than this fraction of its pixels inside the ROI / workspace is
             dropped whole (the rest keep their inside part).
         mask_min_height: With a given mask and a fitted plane, mask pixels lower than this above the table are
