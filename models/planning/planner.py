@@ -442,7 +442,16 @@ class GraspPlanner:
             raise PlanningError("no graspable object: nothing rises above the table plane inside the ROI / workspace "
                                 f"(height threshold {self.config.segmentation.height_threshold} m, at least "
                                 f"{self.config.segmentation.min_object_pixels} px{why}); pass a mask")
-        obj = seg.mask if target is None else seg.object_mask(seg.object_at(*target))
+        if target is None:
+            obj = seg.mask
+        else:
+            try:
+                tu, tv = (float(c) for c in target)
+            except (TypeError, ValueError):
+                raise PlanningError(f"target: expected a pixel (u, v), got {target!r}") from None
+            if not (np.isfinite(tu) and np.isfinite(tv)):
+                raise PlanningError(f"target: expected finite pixel coordinates, got {target!r}")
+            obj = seg.object_mask(seg.object_at(tu, tv))
         return self._MODES[self.mode](self, d, Km, obj, seg.plane, int(k), rng)
 
     def _candidates(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None,

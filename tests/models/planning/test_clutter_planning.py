@@ -220,3 +220,10 @@ def test_touching_objects_split_at_a_depth_jump(rng):
         truth = seg == 2 + i
         m = out.object_mask(out.object_at(*np.argwhere(truth).mean(axis=0)[::-1]))
         assert (m & truth).sum() / (m | truth).sum() > 0.85
+
+
+@pytest.mark.parametrize("target", ["left", (1.0,), (np.nan, 3.0)])
+def test_bad_target_raises_planning_error(five, target):
+    depth, K, _, _ = five
+    with pytest.raises(PlanningError, match="target"):
+        planner().plan(depth, K, target=target)
