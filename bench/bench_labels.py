@@ -50,7 +50,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=25, help="robust epsilon samples per grasp")
     p.add_argument("--naive-grasps", type=int, default=8, help="grasps timed in the naive loop baseline")
     p.add_argument("--quick", action="store_true", help="50 grasps, 4 naive grasps")
-    p.add_argument("--gfo-samples", type=int, default=20, help="robust samples of the grasp-force label")
+    p.add_argument("--gfo-samples", type=int, default=40, help="robust samples of the grasp-force label")
     p.add_argument("--grip-force", type=float, default=20.0, help="grip force per finger of the load label, N")
     p.add_argument("--seed", type=int, default=0)
     return p

@@ -105,7 +105,8 @@ class GfoConfig:
 
     Attributes:
         loads: The protocol's loads.
-        noise: Pose, friction and centre-of-mass noise of the robust samples (``num_samples`` of them).
+        noise: Pose, friction and centre-of-mass noise of the robust samples (``num_samples`` of them; 40: two
+            independent draws agree on ``margin >= 1`` for 95.7 % of the tiny dataset's grasps, 20: 93.3 %).
         mass_sigma: Standard deviation of the log mass of the samples (0.25: about +-25 %).
         friction_range: Sample friction uniformly in [lo, hi] (None: ``N(analytic.friction, noise.friction_sigma)``).
         patch: Pad patches.
@@ -114,7 +115,7 @@ class GfoConfig:
     """
 
     loads: ProtocolLoads = field(default_factory=ProtocolLoads)
-    noise: RobustConfig = field(default_factory=lambda: RobustConfig(num_samples=20))
+    noise: RobustConfig = field(default_factory=lambda: RobustConfig(num_samples=40))
     mass_sigma: float = 0.25
     friction_range: tuple[float, float] | None = (0.3, 0.6)
     patch: PatchConfig = field(default_factory=PatchConfig)
