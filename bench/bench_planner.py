@@ -202,16 +202,22 @@ def six_dof(args, data) -> None:
                                                config=PlannerConfig(table_clearance=-1.0))
         src = "random-init default VAE + evaluator"
     cfg = planner.config
-    print(f"6-DoF planner ({src}; {planner.cloud_points} points, {cfg.num_samples_6dof} samples, "
-          f"{cfg.refine_steps} refinement steps):")
+    print(f"6-DoF planner ({src}; {planner.cloud_points} points, {cfg.num_samples_6dof} samples decoded, "
+          f"collisions dropped, the clear top {cfg.refine_top_k_6dof} refined {cfg.refine_steps} steps):")
     t = time_plans(planner, data, args.repeats)
     p95 = report("shipped (VAE + evaluator + refinement)", t)
     base = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
                         gripper=planner.gripper, config=dataclasses.replace(cfg, refine_steps=0))
     report("baseline: no refinement", time_plans(base, data, args.repeats), t)
-    heavy = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
-                         gripper=planner.gripper, config=dataclasses.replace(cfg, num_samples_6dof=200, refine_steps=5))
-    report("variant: 200 samples, 5 refinement steps", time_plans(heavy, data, args.repeats), t)
+    sampler = planner.cloud_sampler
+
+    class OldOrder:  # only ``sample``: the planner refines all samples, then drops the colliding ones
+        def sample(self, points, num_samples=200, rng=None, refine_steps=None):
+            return sampler.sample(points, num_samples, rng=rng, refine_steps=refine_steps)
+
+    old = GraspPlanner("6dof", cloud_sampler=OldOrder(), cloud_points=planner.cloud_points, gripper=planner.gripper,
+                       config=cfg)
+    report(f"old order: refine all {cfg.num_samples_6dof}, then filter", time_plans(old, data, args.repeats), t)
     print(f"  target p95 <= 500 ms: {'met' if p95 <= 0.5 else 'NOT met'}")
 
 

@@ -156,6 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     scene = Scene(points=pts, plane_normal=np.array([0.0, -1.0, 0.0]), plane_offset=0.03)  # table under the box
     pcfg = PlanConfig(num_decode=args.samples, refine_top_k=args.plan_top_k, refine_steps=args.steps)
     plan_p50, plan_p95 = _percentiles(lambda: sampler.plan(pts, pcfg, rng=1, scene=scene), args.plan_repeats)
+    last = sampler.plan(pts, pcfg, rng=1, scene=scene)
     old_p50, old_p95 = _percentiles(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps),
                                     max(3, args.plan_repeats // 4))
     cpu: list[float] = []
@@ -177,6 +178,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "unbatched_baseline_s": base, "speedup_vs_unbatched": base / call, "peak_rss_mb": peak_mb,
         "target_s": TARGET_S, "target_met": plan_p95 <= TARGET_S, **parts,
         "plan_p50_s": plan_p50, "plan_p95_s": plan_p95, "plan_top_k": args.plan_top_k,
+        "plan_clear_decoded": last.num_clear_decoded, "plan_refined": last.num_refined,
         "old_order_p50_s": old_p50, "old_order_p95_s": old_p95, "plan_speedup_p95": old_p95 / plan_p95,
         "vae_params": sum(p.numel() for p in sampler.vae.parameters()),
         "evaluator_params": sum(p.numel() for p in sampler.evaluator.parameters()),
@@ -185,7 +187,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"cloud, {args.threads} thread(s)")
     print(f"  planner order: {args.samples} decoded + scored, collisions dropped, clear top {args.plan_top_k} refined "
           f"{args.steps} steps: p50 {plan_p50 * 1000:.1f} ms, p95 {plan_p95 * 1000:.1f} ms (target p95 <= "
-          f"{TARGET_S * 1000:.0f} ms: {'met' if res['target_met'] else 'NOT met'})")
+          f"{TARGET_S * 1000:.0f} ms: {'met' if res['target_met'] else 'NOT met'}); {last.num_clear_decoded} of "
+          f"{args.samples} clear, {last.num_refined} refined")
     print(f"  old order (refine all {args.samples}): p50 {old_p50 * 1000:.1f} ms, p95 {old_p95 * 1000:.1f} ms "
           f"-> new/old p95 ratio {plan_p95 / old_p95:.3f} (x{old_p95 / plan_p95:.1f} faster)")
     print(f"  sample() call            {call * 1000:8.1f} ms  ({res['grasps_per_s']:.0f} grasps/s)")
