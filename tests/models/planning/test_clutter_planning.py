@@ -227,3 +227,28 @@ def test_bad_target_raises_planning_error(five, target):
     depth, K, _, _ = five
     with pytest.raises(PlanningError, match="target"):
         planner().plan(depth, K, target=target)
+
+
+def test_packed_scene_of_real_objects(gripper):
+    """5 random_urdfs (100-104, tuning range) packed and settled in pybullet, Primesense-like noise: candidates on
+    several objects, every fingertip above the table (random_urdfs 101 lies with a 12 x 9 cm face up: too wide)."""
+    from dataset_gen.camera import back_project
+    from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object
+    from dataset_gen.observe.camera import CameraConfig as SceneCamera
+    from dataset_gen.sim.config import PhysicsConfig
+    from dataset_gen.sim.scene import ClutterScene
+    from models.planning.image_sampler import plane_depth
+
+    cfg = ObjectSetConfig(sources=(ObjectSourceConfig(kind="random_urdfs", ids=(100, 101, 102, 103, 104)),),
+                          skip_bad=True)
+    objs = [load_object(s, cfg, gripper) for s in enumerate_objects(cfg)]
+    with ClutterScene(PhysicsConfig(mode="table"), gripper) as scene:
+        scene.generate("packed", objs, np.random.default_rng(0))
+        view = scene.render(SceneCamera(), PRIMESENSE, np.random.default_rng(1))
+    out = segment_objects(view.depth, view.K, np.random.default_rng(0))
+    assert len(out) == len(np.unique(view.segmentation[view.segmentation >= 2]))
+    g = GraspPlanner("planar", scorer=const_scorer, config=PlannerConfig(top_k=1000, use_cem=False)).plan(
+        view.depth, view.K)
+    assert len(set(owner(view.segmentation, g).tolist())) >= 3
+    rays = np.stack([*back_project(g.u, g.v, view.K), np.ones(len(g))], axis=1)
+    assert np.all(g.depth + gripper.tip_z < plane_depth(out.plane, rays))
