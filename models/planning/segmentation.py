@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from dataset_gen.camera import back_project
-from models.planning.image_sampler import Plane, SegmentationConfig, plane_heights, segment_object
+from models.planning.table import Plane, SegmentationConfig, plane_heights, segment_object
 from models.planning.types import PlanningError
 
 __all__ = ["WorkspaceBox", "SceneSegmentation", "segment_objects", "roi_mask", "table_frame", "split_components"]
