@@ -50,7 +50,7 @@ from dataset_gen.analytic.wrench import DEFAULT_FRICTION, ContactModel
 from dataset_gen.grasps import GraspBatch
 from dataset_gen.gripper import GripperSpec
 
-__all__ = ["AnalyticLabelConfig", "analytic_labels", "LABEL_KEYS", "ROBUST_EPSILON_THRESHOLD"]
+__all__ = ["AnalyticLabelConfig", "analytic_labels", "LABEL_KEYS", "ROBUST_EPSILON_THRESHOLD", "gravity_directions"]
 
 ROBUST_EPSILON_THRESHOLD = 0.005
 """Default positive threshold of ``analytic/robust_epsilon`` (soft fingers, torque scale 1/rho, torsion
@@ -124,6 +124,26 @@ class AnalyticLabelConfig:
         return ContactModel(friction=self.friction, soft_fingers=self.soft_fingers,
                             num_cone_edges=self.num_cone_edges, torsion_radius=self.torsion_radius,
                             torque_scale=torque_scale, norm=norm)
+
+
+def gravity_directions(stable_poses: Any, pose_index: Any) -> np.ndarray:
+    """Per-grasp gravity direction in the object frame, for ``analytic_labels(gravity=...)``.
+
+    Args:
+        stable_poses: (K, 4, 4) ``T_table_obj`` of the object's stable poses (table z up).
+        pose_index: (N,) int, the stable pose a grasp belongs to, -1 for none (the floating protocol's -z).
+
+    Returns:
+        (N, 3) unit vectors: ``R_table_obj^T (0, 0, -1)`` for a stable-pose grasp, else ``(0, 0, -1)``.
+    """
+    idx = np.asarray(pose_index, dtype=np.int64).reshape(-1)
+    poses = np.asarray(stable_poses, dtype=np.float64).reshape(-1, 4, 4)
+    if idx.size and idx.max(initial=-1) >= len(poses):
+        raise ValueError(f"pose_index: {int(idx.max())} out of range for {len(poses)} stable poses")
+    out = np.tile([0.0, 0.0, -1.0], (idx.size, 1))
+    on = idx >= 0
+    out[on] = -poses[idx[on], 2, :3]  # row 2 of R_table_obj = R^T e_z
+    return out
 
 
 def _poses_of(grasps: Any) -> np.ndarray:

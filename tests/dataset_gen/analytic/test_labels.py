@@ -103,3 +103,17 @@ def test_config_selects_labels(box_object, gripper):
         from_dict(AnalyticLabelConfig, {"norms": ["L2"]})
     with pytest.raises(ValueError, match="rng"):
         analytic_labels(box_object, _grasps(), gripper, AnalyticLabelConfig(norms=()), rng=None)
+
+
+def test_gravity_directions_of_stable_poses():
+    from dataset_gen.analytic.labels import gravity_directions
+
+    R = Rotation.from_rotvec([0.4, -0.2, 1.0]).as_matrix()
+    T = np.eye(4)
+    T[:3, :3] = R
+    g = gravity_directions(np.stack((np.eye(4), T)), [-1, 0, 1])
+    np.testing.assert_allclose(g[0], [0, 0, -1])
+    np.testing.assert_allclose(g[1], [0, 0, -1])
+    np.testing.assert_allclose(R @ g[2], [0, 0, -1], atol=1e-12)  # back in the table frame: straight down
+    with pytest.raises(ValueError, match="pose_index"):
+        gravity_directions(np.stack((np.eye(4),)), [1])
