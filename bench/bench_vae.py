@@ -58,6 +58,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--top-k", type=int, default=50, help="also time refining only the top-k scored samples")
     p.add_argument("--plan-top-k", type=int, default=10, help="collision-free samples the planner's order refines")
     p.add_argument("--plan-repeats", type=int, default=20, help="plans timed for the p50/p95")
+    p.add_argument("--plan-only", action="store_true", help="only the planner order against the old order")
     p.add_argument("--json", help="also write the figures to this JSON file")
     return p
 
@@ -71,15 +72,17 @@ def box_cloud(num: int, rng: np.random.Generator) -> np.ndarray:
     return pts + np.array([0.0, 0.0, 0.5])
 
 
-def _percentiles(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
-    """(p50, p95) wall time of ``fn`` over ``repeats`` calls (after a warm-up), s."""
+def _percentiles(fn: Callable[[], object], repeats: int) -> tuple[float, float, float, float]:
+    """(p50, p95) wall and (p50, p95) process CPU time of ``fn`` over ``repeats`` calls (after a warm-up), s."""
     fn()
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return float(np.percentile(times, 50)), float(np.percentile(times, 95))
+        cpu.append(time.process_time() - c0)
+    return (float(np.percentile(times, 50)), float(np.percentile(times, 95)), float(np.percentile(cpu, 50)),
+            float(np.percentile(cpu, 95)))
 
 
 def _models(args: argparse.Namespace) -> GraspSampler6DoF:
@@ -147,6 +150,17 @@ def _unbatched(s: GraspSampler6DoF, pts: np.ndarray, n: int, steps: int) -> floa
     return time.perf_counter() - t0
 
 
+def _print_plan(args: argparse.Namespace, last: object, plan: tuple, plan_w: tuple, old: tuple, met: bool) -> None:
+    print(f"  planner order on the box + table ({last.num_clear_decoded} of {args.samples} clear, {last.num_refined} "
+          f"refined): p50 {plan[0] * 1000:.1f} ms, p95 {plan[1] * 1000:.1f} ms [cpu p95 {plan[3] * 1000:.1f} ms]")
+    print(f"  planner order, worst case (every sample clear, top {args.plan_top_k} refined {args.steps} steps): "
+          f"p50 {plan_w[0] * 1000:.1f} ms, p95 {plan_w[1] * 1000:.1f} ms [cpu p95 {plan_w[3] * 1000:.1f} ms] (target "
+          f"p95 <= {TARGET_S * 1000:.0f} ms: {'met' if met else 'NOT met'})")
+    print(f"  old order (refine all {args.samples}): p50 {old[0] * 1000:.1f} ms, p95 {old[1] * 1000:.1f} ms [cpu p95 "
+          f"{old[3] * 1000:.1f} ms] -> worst-case new / old p95 {plan_w[1] / old[1]:.3f} (x{old[1] / plan_w[1]:.1f} "
+          "faster)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -155,10 +169,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     pts = box_cloud(args.points, rng)
     scene = Scene(points=pts, plane_normal=np.array([0.0, -1.0, 0.0]), plane_offset=0.03)  # table under the box
     pcfg = PlanConfig(num_decode=args.samples, refine_top_k=args.plan_top_k, refine_steps=args.steps)
-    plan_p50, plan_p95 = _percentiles(lambda: sampler.plan(pts, pcfg, rng=1, scene=scene), args.plan_repeats)
+    # worst case: every sample counts as clear (points checked but tolerated), so the top-k is always refined
+    worst = dataclasses.replace(pcfg, collision=dataclasses.replace(pcfg.collision, max_inside=10**9))
     last = sampler.plan(pts, pcfg, rng=1, scene=scene)
-    old_p50, old_p95 = _percentiles(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps),
-                                    max(3, args.plan_repeats // 4))
+    plan = _percentiles(lambda: sampler.plan(pts, pcfg, rng=1, scene=scene), args.plan_repeats)
+    plan_w = _percentiles(lambda: sampler.plan(pts, worst, rng=1, scene=Scene(points=pts)), args.plan_repeats)
+    old = _percentiles(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps),
+                       max(3, args.plan_repeats // 4))
+    if args.plan_only:
+        print(f"bench_vae --plan-only: {args.points}-point box cloud, {args.threads} thread(s), load average "
+              f"{os.getloadavg()[0]:.1f}")
+        _print_plan(args, last, plan, plan_w, old, plan_w[1] <= TARGET_S)
+        return 0
     cpu: list[float] = []
     call = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=args.steps), args.repeats, cpu)
     plain = _median(lambda: sampler.sample(pts, args.samples, rng=1, refine_steps=0), args.repeats)
@@ -176,21 +198,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         "sample_no_refine_s": plain, "grasps_per_s": args.samples / call,
         "sample_refine_top_k_s": top, "top_k": args.top_k, "reference_gflops": reference_gflops(args.threads),
         "unbatched_baseline_s": base, "speedup_vs_unbatched": base / call, "peak_rss_mb": peak_mb,
-        "target_s": TARGET_S, "target_met": plan_p95 <= TARGET_S, **parts,
-        "plan_p50_s": plan_p50, "plan_p95_s": plan_p95, "plan_top_k": args.plan_top_k,
-        "plan_clear_decoded": last.num_clear_decoded, "plan_refined": last.num_refined,
-        "old_order_p50_s": old_p50, "old_order_p95_s": old_p95, "plan_speedup_p95": old_p95 / plan_p95,
+        "target_s": TARGET_S, "target_met": plan_w[1] <= TARGET_S, **parts,
+        "plan_p50_s": plan[0], "plan_p95_s": plan[1], "plan_cpu_p50_s": plan[2], "plan_cpu_p95_s": plan[3],
+        "plan_worst_p50_s": plan_w[0], "plan_worst_p95_s": plan_w[1], "plan_worst_cpu_p95_s": plan_w[3],
+        "plan_top_k": args.plan_top_k, "plan_clear_decoded": last.num_clear_decoded, "plan_refined": last.num_refined,
+        "old_order_p50_s": old[0], "old_order_p95_s": old[1], "old_order_cpu_p95_s": old[3],
+        "plan_speedup_p95": old[1] / plan_w[1],
         "vae_params": sum(p.numel() for p in sampler.vae.parameters()),
         "evaluator_params": sum(p.numel() for p in sampler.evaluator.parameters()),
     }
     print(f"bench_vae: {args.samples} samples + scores + {args.steps} refinement steps on a {args.points}-point "
           f"cloud, {args.threads} thread(s)")
-    print(f"  planner order: {args.samples} decoded + scored, collisions dropped, clear top {args.plan_top_k} refined "
-          f"{args.steps} steps: p50 {plan_p50 * 1000:.1f} ms, p95 {plan_p95 * 1000:.1f} ms (target p95 <= "
-          f"{TARGET_S * 1000:.0f} ms: {'met' if res['target_met'] else 'NOT met'}); {last.num_clear_decoded} of "
-          f"{args.samples} clear, {last.num_refined} refined")
-    print(f"  old order (refine all {args.samples}): p50 {old_p50 * 1000:.1f} ms, p95 {old_p95 * 1000:.1f} ms "
-          f"-> new/old p95 ratio {plan_p95 / old_p95:.3f} (x{old_p95 / plan_p95:.1f} faster)")
+    _print_plan(args, last, plan, plan_w, old, res["target_met"])
     print(f"  sample() call            {call * 1000:8.1f} ms  ({res['grasps_per_s']:.0f} grasps/s)")
     print(f"  process CPU time         {cpu[0] * 1000:8.1f} ms  (on a loaded machine the 1-thread CPU time is close to "
           f"the idle wall time; load average {res['load_average_1min']:.1f})")
