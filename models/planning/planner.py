@@ -10,7 +10,9 @@ Modes (picked by the checkpoint's kind):
     (non-maximum suppressed) with poses from :func:`dataset_gen.observe.views.planar_grasp_pose`.
 ``6dof`` (a ``vae`` + an ``evaluator`` checkpoint; 6-DoF GraspNet policy)
     segment -> back-project (:func:`depth_to_points`) -> farthest point sampling to the model's cloud size ->
-    VAE samples scored and refined by the evaluator -> grasps whose gripper boxes clear the table plane -> top-k;
+    ``num_samples_6dof`` VAE samples scored by the evaluator -> those whose swept gripper boxes (at the opening the
+    physics check executes) hit the table plane or the cloud dropped -> the clear top ``refine_top_k_6dof`` refined
+    without entering a collision -> checked again -> top-k (``models.sixdof.sampler.GraspSampler6DoF.plan``);
     (u, v, depth) by projecting the grasp centre, angle = the closing axis projected into the image.
 ``random`` (no checkpoint; the benchmark's baseline)
     a uniformly random antipodal image candidate (quality NaN).
@@ -71,7 +73,8 @@ class PlanarScorer(Protocol):
 
 class CloudGraspSampler(Protocol):
     """6-DoF sampler + evaluator (``models.sixdof.sampler.GraspSampler6DoF``): camera-frame points (P, 3) ->
-    (T_cam_grasp (N, 4, 4), width (N,), score (N,)); ``rng`` a seed; a bad cloud raises a ValueError."""
+    (T_cam_grasp (N, 4, 4), width (N,), score (N,)); ``rng`` a seed; a bad cloud raises a ValueError. A sampler
+    that also has ``plan`` (as GraspSampler6DoF does) is used through it: the collision-aware order."""
 
     def sample(self, points: np.ndarray, num_samples: int = ..., rng: int | None = ...,
                refine_steps: int | None = ...) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
