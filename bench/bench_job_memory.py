@@ -59,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--objects", type=int, default=60, help="objects in the run (default 60)")
     p.add_argument("--first-id", type=int, default=100, help="first random_urdfs id (default 100; < 850)")
     p.add_argument("--rebuild-every", type=int, default=250, help="physics.rebuild_every (default 250)")
+    p.add_argument("--every", type=int, default=10, help="print RSS after every N-th unit while running (default 10)")
     args = p.parse_args(argv)
     if args.first_id + args.objects > 850:
         p.error("ids 850-999 are the held-out objects: choose --first-id + --objects <= 850")
@@ -69,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
         def unit(*a):
             out = real[stage](*a)
             samples[stage].append((len(samples[stage]) + 1, rss_mib()))
+            if len(samples[stage]) % args.every == 0:
+                print(f"  ... {stage} unit {len(samples[stage])}: RSS {samples[stage][-1][1]:.0f} MiB", flush=True)
             return out
         return unit
 
