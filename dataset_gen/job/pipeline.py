@@ -30,7 +30,7 @@ import numpy as np
 from dataset_gen import __version__
 from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels
 from dataset_gen.config import ConfigError, config_hash, save_config, to_dict
-from dataset_gen.grasps import concatenate
+from dataset_gen.grasps import GraspBatch, concatenate
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.job.executors import EXECUTORS
 from dataset_gen.job.layout import STREAMS, JobError, object_file, object_seed
@@ -38,6 +38,7 @@ from dataset_gen.job.layout import stage_rngs as _stage_rngs
 from dataset_gen.job.render_stage import render_object
 from dataset_gen.job.storage import Manifest, ShardRecord, StorageError, read_shard, sha256_file, write_shard
 from dataset_gen.objects import (
+    GraspableObject,
     ObjectLoadError,
     ObjectSetConfig,
     ObjectSpec,
@@ -149,6 +150,31 @@ class DatasetConfig:
 # ---------------------------------------------------------------------------------------------
 
 
+def grasp_rest_poses(cfg: DatasetConfig, obj: GraspableObject, aligned_pose: np.ndarray) -> np.ndarray:
+    """The object's pose in the world of each grasp's physics trial, (N, 4, 4) ``T_table_obj``.
+
+    Top-down grasps of a stable pose are simulated in that pose (gravity along its table normal); the 6-DoF
+    sampler's grasps (``aligned_pose`` -1) have none: floating mode keeps the mesh frame (gravity along its -z),
+    table mode uses the most probable stable pose.
+    """
+    default = np.eye(4) if cfg.physics.mode == "floating" else obj.stable_poses[0]
+    return np.stack([obj.stable_poses[k] if k >= 0 else default for k in aligned_pose] or [default])[
+        : len(aligned_pose)]
+
+
+def job_analytic_labels(cfg: DatasetConfig, obj: GraspableObject, grasps: GraspBatch, aligned_pose: np.ndarray,
+                        rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """The analytic labels of one object's grasps as the dataset stores them: the grasp-force labels ask the
+    physics protocol's question (its grip force and loads, the object's own friction, and for each grasp the
+    gravity of its physics trial, in the object frame)."""
+    from dataset_gen.sim.loads import protocol_loads
+
+    T_table_obj = grasp_rest_poses(cfg, obj, aligned_pose)
+    gravity = -T_table_obj[:, 2, :3]  # world -z in the object frame: - R_table_obj^T e_z
+    return analytic_labels(obj, grasps, cfg.gripper, cfg.analytic, rng, gravity=gravity,
+                           loads=protocol_loads(cfg.physics, cfg.gripper, obj))
+
+
 def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) -> dict[str, Any]:
     """Work unit of stage 1: sample and label one object's grasps; write its object file.
 
@@ -176,7 +202,7 @@ def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) ->
     timings["sample"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    labels = analytic_labels(obj, grasps, cfg.gripper, cfg.analytic, rngs["analytic"])
+    labels = job_analytic_labels(cfg, obj, grasps, aligned_pose, rngs["analytic"])
     timings["analytic"] = time.perf_counter() - t0
 
     n = len(grasps)
@@ -187,10 +213,7 @@ def label_object(cfg: DatasetConfig, index: int, spec: ObjectSpec, root: str) ->
         if cfg.physics_labels.max_grasps > 0:
             sel = sel[: cfg.physics_labels.max_grasps]
         world = _worker_world(cfg)
-        # Top-down grasps of a stable pose are simulated in that pose (gravity along its table normal); the
-        # 6-DoF sampler's grasps have none (floating: the mesh's -z; table: the most probable pose).
-        default = np.eye(4) if cfg.physics.mode == "floating" else obj.stable_poses[0]
-        poses = np.stack([obj.stable_poses[k] if k >= 0 else default for k in aligned_pose[sel]] or [default])
+        poses = grasp_rest_poses(cfg, obj, aligned_pose[sel])
         phys = physics_labels(obj, grasps.T_obj_grasp[sel], grasps.width[sel], cfg.gripper, cfg.physics,
                               rngs["physics"], world=world, T_table_obj=poses[: len(sel)])
         for key, values in phys.items():

@@ -32,10 +32,17 @@ from typing import Any, Literal
 
 import numpy as np
 
-from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels
+from dataset_gen.analytic.labels import ROBUST_EPSILON_THRESHOLD, AnalyticLabelConfig
 from dataset_gen.config import ConfigError, save_config
 from dataset_gen.gripper import GripperSpec
-from dataset_gen.job.pipeline import EXECUTORS, DatasetConfig, PhysicsLabelConfig, label_object, object_file
+from dataset_gen.job.pipeline import (
+    EXECUTORS,
+    DatasetConfig,
+    PhysicsLabelConfig,
+    job_analytic_labels,
+    label_object,
+    object_file,
+)
 from dataset_gen.job.storage import StorageError, read_shard
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, object_from_arrays
 from dataset_gen.sample.aligned import AlignedGraspConfig
@@ -97,10 +104,18 @@ class Config:
     physics: PhysicsConfig = field(default_factory=lambda: PhysicsConfig(num_trials=0))
     physics_labels: PhysicsLabelConfig = field(default_factory=PhysicsLabelConfig)
     labels: tuple[str, ...] = ("analytic/epsilon", "analytic/robust_epsilon", "analytic/p_force_closure",
-                               "analytic/min_friction", "analytic/volume", "analytic/force_closure")
-    lower_is_better: tuple[str, ...] = ("analytic/min_friction",)
-    agreement_keys: tuple[str, ...] = ("analytic/robust_epsilon", "analytic/p_force_closure")
-    agreement_thresholds: dict[str, float] = field(default_factory=dict)
+                               "analytic/min_friction", "analytic/volume", "analytic/force_closure",
+                               "analytic/gfo_margin", "analytic/gfo_p_hold", "analytic/gfo_nominal",
+                               "analytic/com_line_dist", "analytic/task_epsilon")
+    lower_is_better: tuple[str, ...] = ("analytic/min_friction", "analytic/com_line_dist")
+    agreement_keys: tuple[str, ...] = ("analytic/robust_epsilon", "analytic/p_force_closure", "analytic/gfo_margin",
+                                       "analytic/gfo_p_hold")
+    agreement_thresholds: dict[str, float] = field(default_factory=lambda: {
+        "analytic/robust_epsilon": ROBUST_EPSILON_THRESHOLD,  # the training threshold
+        "analytic/p_force_closure": 0.5,
+        "analytic/gfo_margin": 1.0,  # holds the protocol's loads on average
+        "analytic/gfo_p_hold": 0.5,
+    })
     bootstrap: int = 1000
     confidence: float = 0.95
 
@@ -222,7 +237,7 @@ def _second_draw(cfg: DatasetConfig, index: int, object_id: str, path: str, keys
     obj = object_from_arrays(arrays, object_id)
     grasps = GraspBatch.from_arrays(arrays)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, index, 0x5EC0D]))
-    labels = analytic_labels(obj, grasps, cfg.gripper, cfg.analytic, rng)
+    labels = job_analytic_labels(cfg, obj, grasps, np.asarray(arrays["grasps/aligned_pose"]), rng)
     return {"index": index, "labels": {k: np.asarray(labels[k]).tolist() for k in keys if k in labels}}
 
 
