@@ -1,7 +1,7 @@
 """The pinhole model, once: intrinsics checks, pixel rays, back-projection and projection (pure numpy).
 
 Shared vocabulary under every stage that turns pixels into camera-frame points or back: the dataset's views and
-clouds (``observe.views``), the renderer's rays (``observe.camera``) and the planners (``models.planning``).
+clouds (``observe.views``), the renderer's rays (``observe.viewpoints``) and the planners (``models.planning``).
 
 Camera frame (DESIGN.md): OpenCV, x right, y down, z forward; metres. Pixel (row i, column j) has its centre at
 (u, v) = (j, i). Intrinsics ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (px; ``s`` the skew, usually 0)::

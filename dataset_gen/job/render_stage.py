@@ -17,7 +17,7 @@ import numpy as np
 from dataset_gen.job.layout import STREAMS, cloud_file, image_file, object_file, preview_file, stage_rngs
 from dataset_gen.job.storage import ShardRecord, read_shard, write_shard
 from dataset_gen.objects import GraspableObject, object_from_arrays
-from dataset_gen.observe.camera import Camera
+from dataset_gen.observe.viewpoints import Camera
 
 if TYPE_CHECKING:
     from dataset_gen.job.pipeline import DatasetConfig
@@ -246,7 +246,7 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
     """
     import trimesh
 
-    from dataset_gen.observe.camera import sample_views
+    from dataset_gen.observe.viewpoints import sample_views
     from dataset_gen.observe.views import grasps_above_table
 
     rng = stage_rngs(cfg.seed, object_id, STREAMS)["render"]

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dataset_gen.observe.camera import RenderError
+from dataset_gen.observe.viewpoints import RenderError
 
 __all__ = ["NoiseConfig", "apply_depth_noise", "depth_edges"]
 

@@ -1,4 +1,4 @@
-"""CPU depth rendering with segmentation of meshes on a table, seen by the cameras of ``observe.camera``.
+"""CPU depth rendering with segmentation of meshes on a table, seen by the cameras of ``observe.viewpoints``.
 
 Observation stage: the dataset job renders each stable pose here, adds ``observe.noise`` and cuts crops and
 clouds (``observe.views``). Cameras, views and noise are re-exported from here for older imports.
@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 import trimesh
 
-from dataset_gen.observe.camera import (
+from dataset_gen.observe.viewpoints import (
     Camera,
     CameraConfig,
     RenderError,

@@ -29,7 +29,7 @@ import pybullet
 
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import GraspableObject
-from dataset_gen.observe.camera import CameraConfig, sample_views
+from dataset_gen.observe.viewpoints import CameraConfig, sample_views
 from dataset_gen.observe.noise import NoiseConfig, apply_depth_noise
 from dataset_gen.observe.render import OBJECT_ID_START, render_depth
 from dataset_gen.sim.config import PhysicsConfig, PhysicsError

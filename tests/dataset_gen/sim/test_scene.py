@@ -8,7 +8,7 @@ import pytest
 
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object
-from dataset_gen.observe.camera import CameraConfig
+from dataset_gen.observe.viewpoints import CameraConfig
 from dataset_gen.observe.noise import NoiseConfig
 from dataset_gen.observe.render import OBJECT_ID_START
 from dataset_gen.sim.config import FailureReason, PhysicsConfig, PhysicsError

@@ -234,7 +234,7 @@ def test_packed_scene_of_real_objects(gripper):
     several objects, every fingertip above the table (random_urdfs 101 lies with a 12 x 9 cm face up: too wide)."""
     from dataset_gen.camera import back_project
     from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object
-    from dataset_gen.observe.camera import CameraConfig as SceneCamera
+    from dataset_gen.observe.viewpoints import CameraConfig as SceneCamera
     from dataset_gen.sim.config import PhysicsConfig
     from dataset_gen.sim.scene import ClutterScene
     from models.planning.image_sampler import plane_depth

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dataset_gen.camera import pixel_rays
+
 __all__ = ["RenderError", "CameraConfig", "Camera", "look_at", "sphere_view", "sample_views"]
 
 
@@ -131,15 +133,8 @@ class Camera:
         return _inv_rigid(self.T_world_cam)
 
     def pixel_rays(self) -> np.ndarray:
-        """(H, W, 3) camera-frame ray directions ``K^-1 [u, v, 1]`` of the pixel centres (z = 1)."""
-        K = self.K
-        u = (np.arange(self.width) - K[0, 2]) / K[0, 0]
-        v = (np.arange(self.height) - K[1, 2]) / K[1, 1]
-        rays = np.empty((self.height, self.width, 3))
-        rays[..., 0] = u[None, :] - K[0, 1] / K[0, 0] * v[:, None]
-        rays[..., 1] = v[:, None]
-        rays[..., 2] = 1.0
-        return rays
+        """(H, W, 3) camera-frame ray directions ``K^-1 [u, v, 1]`` of the pixel centres (z = 1), skew included."""
+        return pixel_rays((self.height, self.width), self.K)
 
 
 def _inv_rigid(T: np.ndarray) -> np.ndarray:
