@@ -1,4 +1,7 @@
-"""``python -m dataset_gen inspect DIR``: a dataset's statistics and pictures a person can check."""
+"""``python -m dataset_gen inspect DIR``: a dataset's statistics and pictures a person can check.
+
+Dataset stage, after the job: reads the manifest and a few shards (read-only) and writes PNG previews.
+"""
 
 from __future__ import annotations
 

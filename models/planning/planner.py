@@ -30,10 +30,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dataset_gen.camera import depth_to_points, project
+from dataset_gen.camera import depth_to_points
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.views import PlanarGrasps, crop_grasps, farthest_point_sampling, planar_grasp_pose
 from models.planning.cem import CEMConfig, cem_maximize
+from models.planning.geometry import boxes_clear_of_plane, boxes_clear_of_points, project_poses, select_top_k
 from models.planning.image_sampler import (
     ImageSamplerConfig,
     Plane,
@@ -147,120 +148,6 @@ class PlannerConfig:
     score_batch: int = 1024
     jit: bool = False
     share_budget: bool = True
-
-
-# ---------------------------------------------------------------------------------------------
-# Selection and geometry helpers (pure)
-# ---------------------------------------------------------------------------------------------
-
-
-def select_top_k(scores: np.ndarray, k: int, *, centers: np.ndarray, axes: np.ndarray, min_dist: float,
-                 max_axis_angle: float) -> np.ndarray:
-    """Greedy non-maximum suppression: indices of up to ``k`` best grasps, none a near-duplicate of a better one.
-
-    Args:
-        scores: (N,) higher is better; NaN entries are never picked.
-        k: How many to return.
-        centers: (N, D) grasp centres (pixels or metres).
-        axes: (N, D') closing-axis unit vectors (sign-free comparison: the jaws are symmetric).
-        min_dist: Grasps closer than this to a picked one ...
-        max_axis_angle: ... and with closing axes within this angle (rad) are duplicates.
-
-    Returns:
-        (<= k,) int indices, best first.
-    """
-    order = np.argsort(-np.where(np.isnan(scores), -np.inf, scores), kind="stable")
-    order = order[~np.isnan(scores[order])]
-    cos_tol = np.cos(max_axis_angle)
-    picked: list[int] = []
-    for i in order:
-        if picked:
-            p = np.asarray(picked)
-            near = np.linalg.norm(centers[p] - centers[i], axis=1) < min_dist
-            aligned = np.abs(axes[p] @ axes[i]) >= cos_tol
-            if np.any(near & aligned):
-                continue
-        picked.append(int(i))
-        if len(picked) == k:
-            break
-    return np.asarray(picked, dtype=int)
-
-
-def project_poses(T_cam_grasp: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Image description of 6-DoF grasps: centre pixel, closing-axis angle in the image, depth.
-
-    Args:
-        T_cam_grasp: (N, 4, 4) gripper poses in the camera frame.
-        K: (3, 3) intrinsics.
-
-    Returns:
-        u, v (N,) px; angle (N,) rad in [-pi/2, pi/2) of the image of the closing axis through the centre (the
-        derivative of the projection); depth (N,) m along camera z.
-    """
-    c = T_cam_grasp[:, :3, 3]
-    x = T_cam_grasp[:, :3, 0]
-    z = c[:, 2]
-    u, v = project(c, K)
-    du = K[0, 0] * (x[:, 0] * z - c[:, 0] * x[:, 2]) / z**2 + K[0, 1] * (x[:, 1] * z - c[:, 1] * x[:, 2]) / z**2
-    dv = K[1, 1] * (x[:, 1] * z - c[:, 1] * x[:, 2]) / z**2
-    return u, v, wrap_angle(np.arctan2(dv, du)), z.copy()
-
-
-def boxes_clear_of_plane(T_cam_grasp: np.ndarray, width: np.ndarray, gripper: GripperSpec, plane: Plane,
-                         clearance: float = 0.0) -> np.ndarray:
-    """Which grasps keep every corner of the gripper's collision boxes at least ``clearance`` above a plane.
-
-    Args:
-        T_cam_grasp: (N, 4, 4) camera-frame poses.
-        width: (N,) jaw openings, m (clipped into the gripper's range).
-        gripper: Gripper (``collision_boxes``).
-        plane: Table plane in the camera frame.
-        clearance: Smallest allowed corner height, m.
-
-    Returns:
-        (N,) bool.
-    """
-    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-    out = np.ones(len(T_cam_grasp), dtype=bool)
-    w = np.clip(np.asarray(width, dtype=float), gripper.min_opening, gripper.max_opening)
-    for i in range(len(T_cam_grasp)):
-        ext, cen = gripper.collision_boxes(float(w[i]))
-        corners = (cen[:, None] + 0.5 * ext[:, None] * signs[None]).reshape(-1, 3)
-        pts = corners @ T_cam_grasp[i, :3, :3].T + T_cam_grasp[i, :3, 3]
-        out[i] = bool(np.all(plane.height(pts) >= clearance))
-    return out
-
-
-def boxes_clear_of_points(T_cam_grasp: np.ndarray, width: np.ndarray, gripper: GripperSpec, points: np.ndarray,
-                          *, open_margin: float = 0.01, margin: float = 0.0, max_inside: int = 0) -> np.ndarray:
-    """Which grasps keep the observed points out of the gripper's collision boxes (jaws open to width + margin).
-
-    Args:
-        T_cam_grasp: (N, 4, 4) camera-frame poses.
-        width: (N,) jaw widths, m; the fingers stand at ``min(width + open_margin, max_opening)``.
-        gripper: Gripper (``collision_boxes``).
-        points: (P, 3) camera-frame points of the scene (e.g. the segmented object).
-        open_margin: Opening beyond the width, m (the physics check's ``open_margin``).
-        margin: Boxes are grown by this much on every side, m.
-        max_inside: A grasp collides when more than this many points lie inside its boxes.
-
-    Returns:
-        (N,) bool, True = clear.
-    """
-    T = np.asarray(T_cam_grasp, dtype=float)
-    out = np.ones(len(T), dtype=bool)
-    if len(T) == 0 or len(points) == 0:
-        return out
-    pts = np.asarray(points, dtype=np.float32)
-    opening = np.minimum(np.asarray(width, dtype=float) + open_margin, gripper.max_opening)
-    for i in range(len(T)):
-        ext, cen = gripper.collision_boxes(float(np.clip(opening[i], gripper.min_opening, gripper.max_opening)))
-        local = (pts - T[i, :3, 3].astype(np.float32)) @ T[i, :3, :3].astype(np.float32)  # into the gripper frame
-        inside = np.zeros(len(pts), dtype=bool)
-        for e, c in zip(ext, cen):
-            inside |= np.all(np.abs(local - c.astype(np.float32)) <= e.astype(np.float32) / 2 + margin, axis=1)
-        out[i] = int(inside.sum()) <= max_inside
-    return out
 
 
 def _planar_features(g: PlanarGrasps) -> np.ndarray:
