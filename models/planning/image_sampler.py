@@ -29,6 +29,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from dataset_gen.analytic.wrench import DEFAULT_FRICTION
 from dataset_gen.camera import back_project
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.views import PlanarGrasps
@@ -61,12 +62,19 @@ __all__ = [
 ]
 
 
+IMAGE_FRICTION_WIDENING = 1.6
+"""The image sampler's friction cone is the labels' ``DEFAULT_FRICTION`` widened by this factor (0.5 -> 0.8, Dex-Net
+2.0's 0.6-0.8): normals estimated from noisy depth edges scatter, so a cone as narrow as the labels' would drop
+grasps the label calls good; the GQ-CNN, not the cone, decides (docs/metrics.md: the friction chain)."""
+
+
 @dataclass(frozen=True)
 class ImageSamplerConfig:
     """Antipodal depth-image sampler settings (defaults follow Dex-Net 2.0's image sampler).
 
     Attributes:
-        friction: Friction coefficient defining the cone the contact normals must fall into.
+        friction: Friction coefficient defining the cone the contact normals must fall into (default
+            ``DEFAULT_FRICTION * IMAGE_FRICTION_WIDENING``).
         pairing: ``ray``: each edge pixel pairs with the partner best aligned with its inward normal (near
             perpendicular grasps, like a mesh antipodal sampler's ray cast); ``uniform``: any pair in the cone.
         depth_grad_threshold: Depth change per pixel that makes an edge, m/px.
@@ -91,7 +99,7 @@ class ImageSamplerConfig:
             check: the fingertip cap already keeps the tips ``table_clearance`` above the plane), m.
     """
 
-    friction: float = 0.8
+    friction: float = round(DEFAULT_FRICTION * IMAGE_FRICTION_WIDENING, 6)
     pairing: Literal["ray", "uniform"] = "ray"
     depth_grad_threshold: float = 0.0025
     smooth_sigma: float = 1.0
