@@ -46,8 +46,8 @@ planner:
   top_k: 1
   use_cem: true
   cem: {num_iters: 3, num_samples: 50, elite_frac: 0.25, num_components: 3}
-  num_samples_6dof: 100
-  refine_steps: 2
+  num_samples_6dof: 200              # decode 200, drop collisions, refine the 10 best clear (docs/sampler.md)
+  refine_steps: 10
 oracle:
   sampler: {num_grasps: 320, approaches_per_pair: 8, max_attempts: 6000}   # all 8 approaches per contact pair
   labels: {norms: [L1], robust: {num_samples: 5}, friction_grid: [], volume: false, gfo: null, com_line: false,

@@ -33,8 +33,8 @@ planner:
   top_k: 1
   use_cem: true
   cem: {num_iters: 3, num_samples: 50, elite_frac: 0.25, num_components: 3}
-  num_samples_6dof: 100              # 100 x 2 steps: < 0.5 s per plan (200 x 5: ~1.2 s)
-  refine_steps: 2
+  num_samples_6dof: 200              # decode 200, drop collisions, refine the 10 best clear (docs/sampler.md)
+  refine_steps: 10
 oracle:
   sampler: {num_grasps: 60, max_attempts: 4000}
   robust: {num_samples: 10}
