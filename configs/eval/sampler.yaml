@@ -33,8 +33,7 @@ label:                          # analytic success of a sampled grasp (labels co
 reference_label:                # the view's labelled positives (coverage): the training label
   combine: all
   rules:
-    physics/success_rate: {">=": 0.5}
-    analytic/force_closure: {">": 0.5}
+    analytic/gfo_margin: {">=": 1.0}
 analytic:
   norms: [L1]
   robust: {num_samples: 10}

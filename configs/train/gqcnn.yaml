@@ -6,10 +6,10 @@ seed: 0
 max_minutes: 18.0
 data:
   root: data/default
-  label:
+  label:                 # the label report's best predictor of physics success (docs/labels.md): holds 1x the loads
     combine: all
     rules:
-      analytic/robust_epsilon: {">": 0.00025}
+      analytic/gfo_margin: {">=": 1.0}
   balance: pos_weight
   augment:
     rotate_180: 0.5

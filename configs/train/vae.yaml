@@ -7,9 +7,8 @@ data:
   root: data/default            # python -m dataset_gen output
   label:                        # positives for the VAE = successful grasps
     combine: all
-    rules:
-      physics/success_rate: {">=": 0.5}
-      analytic/force_closure: {">": 0.5}
+    rules:                      # the label report's best predictor of physics success (docs/labels.md)
+      analytic/gfo_margin: {">=": 1.0}
   num_points: 1024
   grasps_per_cloud: 16
   repeats: 4

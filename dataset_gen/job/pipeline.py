@@ -28,7 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from dataset_gen import __version__
-from dataset_gen.analytic.labels import AnalyticLabelConfig, analytic_labels
+from dataset_gen.analytic.labels import ROBUST_EPSILON_THRESHOLD, AnalyticLabelConfig, analytic_labels
 from dataset_gen.config import ConfigError, config_hash, save_config, to_dict
 from dataset_gen.grasps import GraspBatch, concatenate
 from dataset_gen.gripper import GripperSpec
@@ -139,7 +139,8 @@ class DatasetConfig:
     shard_size: int = 2000
     summary_thresholds: dict[str, float] = field(default_factory=lambda: {
         "analytic/force_closure": 0.5,
-        "analytic/robust_epsilon": 0.00025,  # ~ the median on pybullet_data objects (docs: epsilon scale)
+        "analytic/robust_epsilon": ROBUST_EPSILON_THRESHOLD,
+        "analytic/gfo_margin": 1.0,  # holds the physics protocol's loads (docs/labels.md: the best label)
         "analytic/p_force_closure": 0.5,
         "physics/success_rate": 0.5,
     })
