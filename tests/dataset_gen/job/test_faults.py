@@ -71,7 +71,10 @@ def test_worker_killed_local_pool(reference, tmp_path, monkeypatch, stage):
     out = tmp_path / "out"
     killer = killing_label if stage == "label" else killing_render
     monkeypatch.setattr(job_mod, f"{stage}_object", killer)
-    with pytest.raises(JobError, match=r"worker process died \(pid \d+ killed by SIGKILL.*--resume"):
+    # the pool names the dead pid when it still holds it; on a loaded machine its manager thread may have
+    # reaped the workers first, and the message says the exit status is unknown
+    died = r"worker process died \((pid \d+ killed by SIGKILL|exit status unknown).*--resume"
+    with pytest.raises(JobError, match=died):
         run_job(small_cfg(), out, workers=2, progress=False)
     assert (tmp_path / "killed_out").exists()
     _recorded_shards_intact(out)
