@@ -24,8 +24,8 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from dataset_gen.gripper import GripperSpec
     from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object
-    from dataset_gen.observe.viewpoints import CameraConfig
     from dataset_gen.observe.noise import NoiseConfig
+    from dataset_gen.observe.viewpoints import CameraConfig
     from dataset_gen.sim.config import PhysicsConfig
     from dataset_gen.sim.scene import ClutterScene
     from dataset_gen.sim.world import PhysicsWorld

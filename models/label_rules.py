@@ -6,7 +6,7 @@ computed). A :class:`LabelConfig` turns those columns into one binary label at t
     label:
       combine: all                      # all | any
       rules:
-        analytic/robust_epsilon: {">": 0.00025}
+        analytic/gfo_margin: {">=": 1.0}
         physics/success_rate: {">=": 0.5}
 
 Each ``(key, op, threshold)`` is one condition; conditions are combined with ``all`` (and) or ``any`` (or).
@@ -29,6 +29,7 @@ import numpy as np
 __all__ = [
     "LabelError",
     "LabelConfig",
+    "DEFAULT_RULES",
     "LabelResult",
     "OPS",
     "column_key",
@@ -60,6 +61,11 @@ def column_key(key: str) -> str:
     return key if key.startswith("label/") else f"label/{key}"
 
 
+DEFAULT_RULES: dict[str, dict[str, float]] = {"analytic/gfo_margin": {">=": 1.0}}
+"""The default training label: the label report's best predictor of physics success (docs/labels.md), positive
+when the grasp holds the physics protocol's loads (capacity >= 1)."""
+
+
 @dataclass(frozen=True)
 class LabelConfig:
     """A binary label defined by thresholds on stored label columns.
@@ -71,8 +77,7 @@ class LabelConfig:
         nan_policy: ``strict`` (a NaN in any referenced column leaves the row undefined) or ``kleene``.
     """
 
-    rules: dict[str, dict[str, float]] = field(
-        default_factory=lambda: {"analytic/robust_epsilon": {">": 0.00025}})
+    rules: dict[str, dict[str, float]] = field(default_factory=lambda: dict(DEFAULT_RULES))
     combine: Literal["all", "any"] = "all"
     nan_policy: Literal["strict", "kleene"] = "strict"
 
@@ -163,6 +168,6 @@ def apply_label(columns: Mapping[str, np.ndarray], cfg: LabelConfig, *, where: s
 
 
 def describe_label(cfg: LabelConfig) -> str:
-    """Human-readable form, e.g. ``analytic/robust_epsilon > 0.00025 and physics/success_rate >= 0.5``."""
+    """Human-readable form, e.g. ``analytic/gfo_margin >= 1.0 and physics/success_rate >= 0.5``."""
     joiner = " and " if cfg.combine == "all" else " or "
     return joiner.join(f"{c.removeprefix('label/')} {op} {thr:g}" for c, op, thr in cfg.conditions())

@@ -6,17 +6,17 @@ data:
 split: test
 out: runs/gqcnn_tiny_eval
 labels:
-  analytic:
+  analytic:               # the training label
     rules:
-      analytic/robust_epsilon: {">": 0.00025}
+      analytic/gfo_margin: {">=": 1.0}
   physics:
     rules:
       physics/success_rate: {">=": 0.5}
 primary_label: analytic
 threshold: 0.5
-analytic_score: analytic/robust_epsilon
-analytic_threshold: 0.00025
-spearman_keys: [analytic/robust_epsilon, physics/success_rate]
+analytic_score: analytic/gfo_margin
+analytic_threshold: 1.0
+spearman_keys: [analytic/gfo_margin, analytic/robust_epsilon, physics/success_rate]
 reliability_bins: 10
 threads: 2
 grid_crops: 8

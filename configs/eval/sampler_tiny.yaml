@@ -27,11 +27,10 @@ plan:                           # the planner's order, timed per view: decode ->
 label:                          # nominal force closure (robust labels off for speed)
   rules:
     analytic/force_closure: {">": 0.5}
-reference_label:
+reference_label:                # the view's labelled positives (coverage): the training label
   combine: all
   rules:
-    physics/success_rate: {">=": 0.5}
-    analytic/force_closure: {">": 0.5}
+    analytic/gfo_margin: {">=": 1.0}
 analytic:
   norms: [L1]
   robust: null

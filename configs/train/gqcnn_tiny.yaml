@@ -9,7 +9,7 @@ data:
   label:
     combine: all
     rules:
-      analytic/robust_epsilon: {">": 0.00025}
+      analytic/gfo_margin: {">=": 1.0}      # the label report's best label (docs/labels.md)
   balance: pos_weight
   augment:
     rotate_180: 0.5

@@ -7,9 +7,8 @@ data:
   root: data/tiny
   label:
     combine: all
-    rules:
-      physics/success_rate: {">=": 0.5}
-      analytic/force_closure: {">": 0.5}
+    rules:                      # the label report's best label (docs/labels.md)
+      analytic/gfo_margin: {">=": 1.0}
   num_points: 256
   grasps_per_cloud: 8
   augment: z

@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 import trimesh
 
+from dataset_gen.observe.noise import NoiseConfig, apply_depth_noise, depth_edges
 from dataset_gen.observe.viewpoints import (
     Camera,
     CameraConfig,
@@ -39,7 +40,6 @@ from dataset_gen.observe.viewpoints import (
     sample_views,
     sphere_view,
 )
-from dataset_gen.observe.noise import NoiseConfig, apply_depth_noise, depth_edges
 
 __all__ = [
     "BACKGROUND_ID",

@@ -29,9 +29,9 @@ import pybullet
 
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import GraspableObject
-from dataset_gen.observe.viewpoints import CameraConfig, sample_views
 from dataset_gen.observe.noise import NoiseConfig, apply_depth_noise
 from dataset_gen.observe.render import OBJECT_ID_START, render_depth
+from dataset_gen.observe.viewpoints import CameraConfig, sample_views
 from dataset_gen.sim.config import PhysicsConfig, PhysicsError
 from dataset_gen.sim.hand import pose_to_pq, pq_to_pose
 from dataset_gen.sim.world import PhysicsWorld

@@ -38,8 +38,8 @@ import numpy as np
 from dataset_gen.config import ConfigError, to_dict
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import GraspableObject, ObjectSetConfig, ObjectSourceConfig
-from dataset_gen.observe.viewpoints import CameraConfig
 from dataset_gen.observe.noise import NoiseConfig
+from dataset_gen.observe.viewpoints import CameraConfig
 from dataset_gen.sim.config import PhysicsConfig
 from dataset_gen.sim.scene import SceneConfig, SceneObject
 from models.benchmark.clutter_oracle import OracleConfig

@@ -31,7 +31,7 @@ from models.checkpoint import read_checkpoint, require_dataset_root
 from models.common import set_threads
 from models.config import DataRef
 from models.gqcnn.net import GQCNN, KIND, GQCNNInputError
-from models.label_rules import LabelConfig, apply_label, column_key, describe_label
+from models.label_rules import DEFAULT_RULES, LabelConfig, apply_label, column_key, describe_label
 from models.metrics import binary_report, precision_recall_curve, reliability_bins, roc_curve, spearman
 from models.report import json_safe
 
@@ -45,7 +45,7 @@ GQCNN_NAME = "gqcnn"
 
 
 def _default_labels() -> dict[str, LabelConfig]:
-    return {"analytic": LabelConfig(rules={"analytic/robust_epsilon": {">": 0.00025}}),
+    return {"analytic": LabelConfig(rules=dict(DEFAULT_RULES)),
             "physics": LabelConfig(rules={"physics/success_rate": {">=": 0.5}})}
 
 
@@ -62,7 +62,7 @@ class Config:
         labels: Name -> binary label definition; each is a column of the report.
         primary_label: Label used for the crop grid (falls back to the first available one).
         threshold: GQ-CNN probability at or above which a grasp is predicted good.
-        analytic_score: Stored label column used as the analytic predictor (robust epsilon).
+        analytic_score: Stored label column used as the analytic predictor (the best label of docs/labels.md).
         analytic_threshold: Analytic score at or above which a grasp is predicted good.
         spearman_keys: Continuous label columns each score is rank-correlated with.
         reliability_bins: Equal-width bins of the reliability diagram and ECE.
@@ -79,8 +79,8 @@ class Config:
     labels: dict[str, LabelConfig] = field(default_factory=_default_labels)
     primary_label: str = "analytic"
     threshold: float = 0.5
-    analytic_score: str = "analytic/robust_epsilon"
-    analytic_threshold: float = 0.00025
+    analytic_score: str = "analytic/gfo_margin"
+    analytic_threshold: float = 1.0
     spearman_keys: tuple[str, ...] = ("analytic/robust_epsilon", "physics/success_rate")
     reliability_bins: int = 10
     batch_size: int = 2048

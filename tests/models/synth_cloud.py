@@ -189,6 +189,7 @@ def make_synthetic_dataset(root: str | Path, *, splits: Sequence[str] = ("train"
         n = len(T)
         labels = {
             "analytic/robust_epsilon": good * 0.01,
+            "analytic/gfo_margin": 0.5 + 1.5 * good,
             "analytic/epsilon": good * 0.02,
             "analytic/force_closure": good.copy(),
             "physics/success_rate": good.copy(),

@@ -96,6 +96,8 @@ def write_synthetic_image_dataset(root: str | Path, *, splits: tuple[str, ...] =
                 "object_index": np.full(m, obj, np.int32), "pose_index": np.zeros(m, np.int32),
                 "view_index": np.full(m, k, np.int32), "grasp_index": np.arange(m, dtype=np.int32),
                 "label/analytic/robust_epsilon": eps,
+                "label/analytic/gfo_margin": np.where(np.isnan(eps), np.nan,
+                                                      np.where(pos, 2.0, 0.5)).astype(np.float32),
                 "label/analytic/epsilon": (eps * 1.3).astype(np.float32),
             }
             if physics:

@@ -77,6 +77,7 @@ def test_monotone_in_friction_and_soft_dominates_hard(g, extra):
     p, n, mu, soft, c = g
     kw = {"center": c, "torque_scale": 20.0}
     hard = epsilon(p, n, mu, **kw)
+    assume(hard > 0.0)  # 0 >= 0 would pass whatever the code does
     assert epsilon(p, n, mu + extra, **kw) >= hard * (1 - 1e-12)
     assert epsilon(p, n, mu, soft_fingers=True, **kw) >= hard * (1 - 1e-12)
     assert volume(p, n, mu, soft_fingers=True, **kw) >= volume(p, n, mu, **kw) * (1 - 1e-9)
@@ -88,6 +89,7 @@ def test_linf_dominates_l1(g):
     p, n, mu, soft, c = g
     kw = {"soft_fingers": soft, "center": c, "torque_scale": 20.0, "num_cone_edges": 4}
     l1 = epsilon(p, n, mu, **kw)
+    assume(l1 > 0.0)
     assert epsilon(p, n, mu, norm="Linf", **kw) >= l1 * (1 - 1e-12)
 
 
@@ -99,6 +101,7 @@ def test_rigid_motion_invariance(g, seed, shift):
     t = np.array([shift, -0.5 * shift, 0.25])
     kw = {"soft_fingers": soft, "torque_scale": 20.0}
     a_eps, a_vol = epsilon(p, n, mu, center=c, **kw), volume(p, n, mu, center=c, **kw)
+    assume(a_eps > 0.0)  # an invariance of 0 == 0 proves nothing
     moved = (p @ rot.T + t, n @ rot.T, mu)
     b_eps, b_vol = epsilon(*moved, center=c @ rot.T + t, **kw), volume(*moved, center=c @ rot.T + t, **kw)
     assert math.isclose(a_eps, b_eps, rel_tol=1e-9, abs_tol=1e-15)
@@ -110,6 +113,7 @@ def test_rigid_motion_invariance(g, seed, shift):
 def test_size_scaling_with_torque_scale(g, s):
     p, n, mu, _, c = g
     a = epsilon(p, n, mu, center=c, torque_scale=20.0)
+    assume(a > 0.0)
     b = epsilon(s * p, n, mu, center=s * c, torque_scale=20.0 / s)
     assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-15)
 

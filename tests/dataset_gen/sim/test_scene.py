@@ -8,9 +8,9 @@ import pytest
 
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object
-from dataset_gen.observe.viewpoints import CameraConfig
 from dataset_gen.observe.noise import NoiseConfig
 from dataset_gen.observe.render import OBJECT_ID_START
+from dataset_gen.observe.viewpoints import CameraConfig
 from dataset_gen.sim.config import FailureReason, PhysicsConfig, PhysicsError
 from dataset_gen.sim.scene import ClutterScene, SceneConfig, SceneObject, random_rotation
 from dataset_gen.sim.world import PhysicsWorld

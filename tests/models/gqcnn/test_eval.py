@@ -107,7 +107,13 @@ def _test_rows(root):
 
 def test_eval_report_values_and_files(setup):
     tmp, root, model, ckpt = setup
-    cfg = from_dict(gqcnn_eval.Config, {"checkpoint": str(ckpt), "out": str(tmp / "rep"), "threads": 1})
+    # the synthetic set is on the robust-epsilon scale of old: score it with robust epsilon as the analytic baseline
+    cfg = from_dict(gqcnn_eval.Config, {
+        "checkpoint": str(ckpt), "out": str(tmp / "rep"), "threads": 1,
+        "labels": {"analytic": {"rules": {"analytic/robust_epsilon": {">": 0.00025}}},
+                   "physics": {"rules": {"physics/success_rate": {">=": 0.5}}}},
+        "analytic_score": "analytic/robust_epsilon", "analytic_threshold": 0.00025,
+        "spearman_keys": ["analytic/robust_epsilon", "physics/success_rate"]})
     path = gqcnn_eval.evaluate(cfg)
     rep = json.loads(open(path).read())
     for name in PNGS + ("report.md",):

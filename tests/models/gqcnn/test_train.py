@@ -203,7 +203,7 @@ def test_checkpoint_embeds_config_args_and_stats(run):
     ckpt = torch.load(best, map_location="cpu", weights_only=True)
     meta = ckpt["graspq"]
     assert meta["kind"] == "gqcnn" and meta["config"]["seed"] == 7
-    assert meta["config"]["data"]["label"]["rules"] == {"analytic/robust_epsilon": {">": 0.00025}}
+    assert meta["config"]["data"]["label"]["rules"] == {"analytic/gfo_margin": {">=": 1.0}}
     assert meta["model_args"]["conv_channels"] == [8, 8, 16, 16]
     metrics = json.loads((Path(cfg.out) / "metrics.json").read_text())
     assert meta["stats"] == metrics["data"]["stats"]
@@ -267,5 +267,6 @@ def test_read_shard_is_what_training_reads(data_root):
     arrays = read_shard(data_root / rec.path, rec.sha256)
     assert arrays["crop"].dtype == np.float32 and arrays["crop"].shape == (64, 32, 32)
     assert arrays["grasp_depth"].shape == (64,) and arrays["object_index"].dtype == np.int32
-    assert ds.label_keys("image") == ["label/analytic/epsilon", "label/analytic/robust_epsilon",
+    assert ds.label_keys("image") == ["label/analytic/epsilon", "label/analytic/gfo_margin",
+                                      "label/analytic/robust_epsilon",
                                       "label/physics/success", "label/physics/success_rate"]
