@@ -44,6 +44,7 @@ from dataset_gen.sim.config import PhysicsConfig
 from dataset_gen.sim.scene import SceneConfig, SceneObject
 from models.benchmark.clutter_oracle import OracleConfig
 from models.planning.planner import PlannerConfig
+from models.report import json_safe
 
 log = logging.getLogger(__name__)
 
@@ -496,18 +497,6 @@ def run_benchmark(cfg: Config, policies: dict[str, Policy],
     return rows
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, float):
-        return None if math.isnan(x) else x
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return _jsonable(x.item())
-    return x
-
-
 def evaluate(cfg: Config) -> str:
     """Run the benchmark; write report.json, report.md and clutter.png into ``cfg.out``; returns the folder."""
     from models.benchmark.clutter_plots import plot_clutter
@@ -530,7 +519,7 @@ def evaluate(cfg: Config) -> str:
         "wall_time_s": time.perf_counter() - t0, "config": to_dict(cfg),
         "round_rows": [asdict(r) for r in rows],
     }
-    (out / "report.json").write_text(json.dumps(_jsonable(report), indent=1) + "\n")
+    (out / "report.json").write_text(json.dumps(json_safe(report), indent=1) + "\n")
     (out / "report.md").write_text(report_markdown(report))
     plot_clutter(summary, out / "clutter.png", scene=cfg.scene, confidence=cfg.confidence, rounds=cfg.rounds)
     return str(out)

@@ -49,6 +49,7 @@ from dataset_gen.sample.aligned import AlignedGraspConfig
 from dataset_gen.sample.antipodal import SamplerConfig
 from dataset_gen.sim.physics import FailureReason, PhysicsConfig
 from models.metrics import roc_auc, roc_curve
+from models.report import json_safe
 
 __all__ = ["Config", "AucStats", "auc_stats", "agreement", "label_table", "build_report", "report_markdown",
            "evaluate"]
@@ -375,16 +376,6 @@ def report_markdown(report: Mapping[str, Any], cfg: Config) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def evaluate(cfg: Config) -> str:
     """Run the label report; returns a one-line summary. Writes ``report.json``, ``report.md`` and PNGs to
     ``cfg.out``."""
@@ -411,7 +402,7 @@ def evaluate(cfg: Config) -> str:
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xB007]))
     report = build_report(table, cfg, rng, second)
     report["timing_s"] = {"labelling": t_label, "total": time.perf_counter() - t0}
-    (out / "report.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")
+    (out / "report.json").write_text(json.dumps(json_safe(report), indent=2) + "\n")
     (out / "report.md").write_text(report_markdown(report, cfg))
     curves = {}
     reasons = table.get(REASON, np.full(len(table["object"]), np.nan))
