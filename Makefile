@@ -1,10 +1,13 @@
-# graspq: `make demo` sets up and runs the pipeline on the tiny defaults; `make test` sets up and runs the tests.
+# graspq: `make demo` sets up and runs the pipeline on the tiny defaults; `make test` sets up and runs the tests;
+# `make pretrained` reproduces the models of pretrained/ (options: PRETRAINED_ARGS="--workers 8"; see
+# .venv/bin/python -m scripts.pretrained --help).
 PYTHON ?= python3.11
 VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= runs/demo
+PRETRAINED_ARGS ?=
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo pretrained test lint bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,6 +19,9 @@ setup: $(VENV)/.installed
 
 demo: setup
 	$(PY) -m scripts.demo --out $(OUT)
+
+pretrained: setup
+	$(PY) -m scripts.pretrained $(PRETRAINED_ARGS)
 
 test: setup
 	$(PY) -m pytest -q tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc

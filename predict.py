@@ -1,6 +1,6 @@
 """Plan grasps on a depth image: ``python predict.py --depth D.npy|D.png --intrinsics K.json|fx,fy,cx,cy
---checkpoint CKPT [--evaluator-checkpoint CKPT2] [--mask M.png] [--roi x0,y0,x1,y1] [--workspace x0,y0,z0,x1,y1,z1]
-[--target u,v] [--top-k K] [--json OUT.json] [--overlay OUT.png]``.
+[--checkpoint CKPT [--evaluator-checkpoint CKPT2]] [--mode planar|6dof|random] [--mask M.png] [--roi x0,y0,x1,y1]
+[--workspace x0,y0,z0,x1,y1,z1] [--target u,v] [--top-k K] [--json OUT.json] [--overlay OUT.png]``.
 
 Inference entry point (the end of the pipeline): depth image + intrinsics -> ranked grasps.
 
@@ -14,6 +14,11 @@ What is read:
                 separate blobs are separate objects.
   --checkpoint  a graspq checkpoint (read safely: tensors and plain data only, never code). A ``gqcnn`` checkpoint
                 plans planar grasps; a ``vae`` checkpoint plus ``--evaluator-checkpoint`` plans 6-DoF grasps.
+                Optional: without it, the pretrained models of ``pretrained/`` (or ``$GRASPQ_PRETRAINED_DIR``) plan:
+                ``gqcnn.ckpt`` (``--mode planar``, the default) or ``vae.ckpt`` + ``evaluator.ckpt`` (``--mode 6dof``);
+                ``make pretrained`` makes them.
+  --mode        planar, 6dof or random (the antipodal baseline, no model). With ``--checkpoint`` it defaults to what
+                the checkpoint's kind plans, and a contradicting ``--mode`` is an error.
 
 Where it plans (clutter, real overhead views): every object above the RANSAC table plane (connected components of
 at least 40 px), fingers checked against every depth pixel (a finger on a neighbour rejects the grasp). Objects
@@ -48,6 +53,8 @@ __all__ = ["make_parser", "main", "InputFileError", "load_depth", "load_intrinsi
            "grasps_json", "load_roi"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+MODES = ("planar", "6dof", "random")
+_KIND_MODE = {"gqcnn": "planar", "vae": "6dof", "evaluator": "6dof"}
 
 
 class InputFileError(ValueError):
@@ -111,8 +118,12 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--intrinsics", required=True,
                    help="K.json ({fx,fy,cx,cy} or {K: 3x3}, px; optional width/height must match the depth) or "
                         "fx,fy,cx,cy")
-    p.add_argument("--checkpoint", required=True, help="gqcnn checkpoint (planar) or vae/evaluator checkpoint (6-DoF)")
+    p.add_argument("--checkpoint", help="gqcnn checkpoint (planar) or vae/evaluator checkpoint (6-DoF); default: the "
+                                        "pretrained models in pretrained/ (make pretrained)")
     p.add_argument("--evaluator-checkpoint", help="6-DoF mode: the partner checkpoint (evaluator or vae)")
+    p.add_argument("--mode", choices=MODES,
+                   help="planar (GQ-CNN), 6dof (VAE + evaluator) or random (no model); default: planar, or what "
+                        "--checkpoint's kind plans (a contradicting --mode is an error)")
     p.add_argument("--mask", help="object mask: .png or .npy, non-zero = object (default: segment the table)")
     p.add_argument("--roi", help="region of interest: x0,y0,x1,y1 pixels (x1, y1 exclusive) or a mask .png/.npy")
     p.add_argument("--workspace", type=_floats(6, "x0,y0,z0,x1,y1,z1"),
@@ -367,6 +378,19 @@ def _summary(grasps: Any) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
+def _check_mode(mode: str | None, checkpoint: str) -> None:
+    """A ``--mode`` given with ``--checkpoint`` must be the one the checkpoint's kind plans."""
+    if mode is None:
+        return
+    from models.checkpoint import read_checkpoint
+
+    kind = read_checkpoint(checkpoint, tuple(_KIND_MODE))["graspq"]["kind"]
+    if _KIND_MODE[kind] != mode:
+        raise InputFileError(f"--mode {mode} contradicts --checkpoint {checkpoint}: a {kind!r} checkpoint plans "
+                             f"{_KIND_MODE[kind]} grasps (drop --mode, or drop --checkpoint to use the pretrained "
+                             f"models)")
+
+
 def _run(args: argparse.Namespace) -> int:
     import torch
 
@@ -388,14 +412,21 @@ def _run(args: argparse.Namespace) -> int:
         from models.planning.segmentation import WorkspaceBox
 
         workspace = WorkspaceBox(lo=args.workspace[:3], hi=args.workspace[3:], frame=args.workspace_frame)
-    _require_file(args.checkpoint, "--checkpoint")
-    if args.evaluator_checkpoint:
-        _require_file(args.evaluator_checkpoint, "--evaluator-checkpoint")
     gripper = make_gripper(args.gripper) if args.gripper else None
-    segmentation = SegmentationConfig(drop_border=not args.keep_border)
-    planner = GraspPlanner.from_checkpoint(args.checkpoint, args.evaluator_checkpoint, gripper=gripper,
-                                           config=PlannerConfig(seed=args.seed, jit=False, workspace=workspace,
-                                                                segmentation=segmentation))
+    config = PlannerConfig(seed=args.seed, jit=False, workspace=workspace,
+                           segmentation=SegmentationConfig(drop_border=not args.keep_border))
+    if args.checkpoint:
+        _require_file(args.checkpoint, "--checkpoint")
+        if args.evaluator_checkpoint:
+            _require_file(args.evaluator_checkpoint, "--evaluator-checkpoint")
+        _check_mode(args.mode, args.checkpoint)
+        planner = GraspPlanner.from_checkpoint(args.checkpoint, args.evaluator_checkpoint, gripper=gripper,
+                                               config=config)
+    else:
+        if args.evaluator_checkpoint:
+            raise InputFileError("--evaluator-checkpoint needs --checkpoint (the vae checkpoint); without both, "
+                                 "--mode 6dof uses the pretrained pair")
+        planner = GraspPlanner.pretrained(args.mode or "planar", config=config, gripper=gripper)
     grasps = planner.plan(depth, K, mask=mask, top_k=args.top_k, roi=roi, target=args.target)
     if args.json:
         _write_json(args.json, grasps_json(grasps))

@@ -4,7 +4,9 @@
 
 Every step calls the same entry point a user would (``python -m dataset_gen``, ``train.py``, ``eval.py``,
 ``predict.py``) with the tiny configs and output folders under ``--out``; steps whose outputs exist are
-resumed or skipped, so a second run is quick. Ends by printing where the reports and pictures are.
+resumed or skipped, so a second run is quick. The last step plans on the same depth image with the shipped
+pretrained models (``predict.py --mode planar|6dof`` without ``--checkpoint``), or says they are absent. Ends by
+printing where the reports and pictures are.
 """
 
 from __future__ import annotations
@@ -62,6 +64,45 @@ def render_scene(dataset: Path, out: Path, seed: int = 0) -> tuple[Path, Path, P
     return out / "depth.npy", out / "depth.png", out / "K.json"
 
 
+def plan_pretrained(folder: Path) -> int:
+    """Plan on the demo's depth image (``folder``/depth.npy, K.json) with the pretrained models, if present.
+
+    Each mode runs ``predict.py --mode planar|6dof`` without ``--checkpoint`` (so on ``pretrained/``), writes
+    ``grasps_pretrained_<mode>.json`` and ``overlay_pretrained_<mode>.png`` beside the demo's own and prints its top
+    grasp; a mode whose files are absent is skipped with one line. A 6-DoF plan without a feasible grasp is an answer.
+    """
+    import predict as predict_cli
+    from models.pretrained import pretrained_dir, pretrained_paths
+
+    paths, where = pretrained_paths(), pretrained_dir()
+    try:
+        where = where.resolve().relative_to(Path.cwd().resolve())
+    except ValueError:
+        pass
+    if not any(p.is_file() for p in paths.values()):
+        print(f"pretrained models not found in {where}/: skipping (make pretrained)")
+        return 0
+    for mode, kinds in (("planar", ("gqcnn",)), ("6dof", ("vae", "evaluator"))):
+        absent = [paths[k].name for k in kinds if not paths[k].is_file()]
+        if absent:
+            print(f"pretrained {mode} model not found in {where}/ ({', '.join(absent)}): skipping (make pretrained)")
+            continue
+        out_json = folder / f"grasps_pretrained_{mode}.json"
+        rc = predict_cli.main(["--depth", str(folder / "depth.npy"), "--intrinsics", str(folder / "K.json"),
+                               "--mode", mode, "--top-k", "5", "--json", str(out_json),
+                               "--overlay", str(folder / f"overlay_pretrained_{mode}.png")])
+        if rc and mode == "planar":
+            return rc
+        if rc:
+            print("demo: the pretrained 6-DoF models proposed no feasible grasp on this image (see the message above)")
+            continue
+        g = json.loads(out_json.read_text())["grasps"][0]
+        q = "n/a" if g["quality"] is None else f"{g['quality']:.3f}"
+        print(f"pretrained {mode}: top grasp u={g['u']:.1f} v={g['v']:.1f} angle={np.degrees(g['angle']):.1f}deg "
+              f"depth={g['depth']:.4f}m width={g['width']:.4f}m quality={q}")
+    return 0
+
+
 def _step(name: str, fn: Callable[[], int], timings: dict[str, float]) -> None:
     print(f"\n=== {name} ===", flush=True)
     t0 = time.perf_counter()
@@ -88,17 +129,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return dataset_cli(["--config", args.dataset_config, "--out", str(data), "--workers", str(args.workers),
                             *resume])
 
-    _step("1/7 dataset (tiny)", dataset, timings)
-    _step("2/7 train GQ-CNN", lambda: train_cli.main(
+    _step("1/8 dataset (tiny)", dataset, timings)
+    _step("2/8 train GQ-CNN", lambda: train_cli.main(
         ["--config", "configs/train/gqcnn_tiny.yaml", f"data.root={data}", f"out={runs['gqcnn']}"]), timings)
-    _step("3/7 train VAE sampler", lambda: train_cli.main(
+    _step("3/8 train VAE sampler", lambda: train_cli.main(
         ["--config", "configs/train/vae_tiny.yaml", f"data.root={data}", f"out={runs['vae']}"]), timings)
-    _step("4/7 train grasp evaluator", lambda: train_cli.main(
+    _step("4/8 train grasp evaluator", lambda: train_cli.main(
         ["--config", "configs/train/evaluator_tiny.yaml", f"data.root={data}", f"out={runs['evaluator']}"]), timings)
     gq = runs["gqcnn"] / "checkpoints" / "best.ckpt"
     vae = runs["vae"] / "checkpoints" / "best.ckpt"
     ev = runs["evaluator"] / "checkpoints" / "best.ckpt"
-    _step("5/7 evaluate GQ-CNN and 6-DoF sampler", lambda: eval_cli.main(
+    _step("5/8 evaluate GQ-CNN and 6-DoF sampler", lambda: eval_cli.main(
         ["--config", "configs/eval/gqcnn_tiny.yaml", f"checkpoint={gq}", f"out={runs['eval_gqcnn']}"])
         or eval_cli.main(["--config", "configs/eval/sampler_tiny.yaml", f"data.root={data}",
                           f"vae_checkpoint={vae}", f"evaluator_checkpoint={ev}", f"out={runs['eval_sampler']}"]),
@@ -120,11 +161,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                   "train on configs/dataset/default.yaml for a usable sampler")
         return 0
 
-    _step("6/7 plan grasps on a rendered depth image (predict.py)", predict, timings)
+    _step("6/8 plan grasps on a rendered depth image (predict.py)", predict, timings)
     if not args.skip_policy:
-        _step("7/7 closed-loop policy benchmark (tiny)", lambda: eval_cli.main(
+        _step("7/8 closed-loop policy benchmark (tiny)", lambda: eval_cli.main(
             ["--config", "configs/eval/policy_tiny.yaml", f"data.root={data}", f"gqcnn_checkpoint={gq}",
              f"vae_checkpoint={vae}", f"evaluator_checkpoint={ev}", f"out={runs['eval_policy']}"]), timings)
+
+    _step("8/8 plan with the pretrained models (pretrained/)", lambda: plan_pretrained(runs["predict"]), timings)
 
     print("\n=== demo finished ===")
     for name, seconds in timings.items():
@@ -137,6 +180,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"  planned grasps + overlays: {runs['predict']}/grasps_planar.json, overlay_planar.png, overlay_6dof.png")
     if not args.skip_policy:
         print(f"  closed-loop benchmark:     {runs['eval_policy']}/report.md")
+    print(f"  pretrained models' grasps: {runs['predict']}/grasps_pretrained_planar.json, "
+          f"overlay_pretrained_planar.png, overlay_pretrained_6dof.png (when pretrained/ holds them)")
     return 0
 
 

@@ -208,7 +208,8 @@ def _bad_cases(files):
         "no object": (["--depth", r / "table.npy", *k, *g], "no graspable object: nothing rises above the table"),
         "top-k 0": ([*dep, *k, *g, "--top-k", "0"], "argument --top-k: expected an integer >= 1, got 0"),
         "top-k word": ([*dep, *k, *g, "--top-k", "many"], "argument --top-k: expected an integer >= 1, got 'many'"),
-        "no checkpoint flag": ([*dep, *k], "the following arguments are required: --checkpoint"),
+        "no checkpoint flag": ([*dep, *k], r"pretrained gqcnn model not found: .*no_pretrained.gqcnn.ckpt; run `make "
+                                           r"pretrained` or pass --checkpoint"),
         "unknown flag": ([*dep, *k, *g, "--frobnicate"], "unrecognized arguments: --frobnicate"),
         "json folder": ([*dep, *k, *g, "--json", r / "no" / "dir.json"], "--json .*dir.json: folder .* does not exist"),
         "overlay suffix": ([*dep, *k, *g, "--overlay", r / "o.jpg"], "--overlay .*o.jpg: expected a .png file name"),
@@ -233,7 +234,8 @@ BAD = ["missing depth", "depth suffix", "8-bit png", "broken png", "integer npy"
 
 
 @pytest.mark.parametrize("case", BAD)
-def test_bad_input_names_the_error_in_one_line(files, capsys, case):
+def test_bad_input_names_the_error_in_one_line(files, capsys, case, monkeypatch):
+    monkeypatch.setenv("GRASPQ_PRETRAINED_DIR", str(files["root"] / "no_pretrained"))  # without --checkpoint
     cases = _bad_cases(files)
     assert sorted(cases) == sorted(BAD)
     argv, expected = cases[case]

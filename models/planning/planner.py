@@ -17,6 +17,8 @@ Modes (picked by the checkpoint's kind):
 ``random`` (no checkpoint; the benchmark's baseline)
     a uniformly random antipodal image candidate (quality NaN).
 
+``GraspPlanner.pretrained(mode)`` builds a mode on the shipped models of ``pretrained/`` (:mod:`models.pretrained`).
+
 Every bad input raises :class:`PlanningError` (a ``ValueError``): see :func:`check_inputs` for the contract.
 Frames and units: DESIGN.md (camera OpenCV, metres, radians; ``pose`` = ``T_cam_grasp``).
 """
@@ -184,8 +186,8 @@ class CropSpec:
 class GraspPlanner:
     """Plans grasps on depth images in one of three modes (see the module docstring).
 
-    Build it with :meth:`from_checkpoint` (or :meth:`random`); the constructor takes the parts directly (tests,
-    custom scorers).
+    Build it with :meth:`from_checkpoint`, :meth:`pretrained` (the shipped models) or :meth:`random`; the
+    constructor takes the parts directly (tests, custom scorers).
 
     Args:
         mode: "planar", "6dof" or "random".
@@ -255,6 +257,39 @@ class GraspPlanner:
                                     f"planning needs one vae and one evaluator")
             vae, ev = (checkpoint, evaluator_checkpoint) if kind == "vae" else (evaluator_checkpoint, checkpoint)
             return cls._6dof_from_checkpoints(vae, ev, meta, config, gripper)
+        except CheckpointError as exc:
+            raise PlanningError(str(exc)) from None
+
+    @classmethod
+    def pretrained(cls, mode: PlanningMode = "planar", *, config: PlannerConfig | None = None,
+                   gripper: GripperSpec | None = None, root: str | Path | None = None) -> GraspPlanner:
+        """A planner on the shipped pretrained models (:mod:`models.pretrained`: ``pretrained/``,
+        ``$GRASPQ_PRETRAINED_DIR`` or ``root``), built as :meth:`from_checkpoint` builds it from the same files.
+
+        Args:
+            mode: "planar" (``gqcnn.ckpt``), "6dof" (``vae.ckpt`` + ``evaluator.ckpt``) or "random" (no file).
+            config: Planner settings.
+            gripper: Gripper (default: the one recorded in the checkpoint).
+            root: Folder of the pretrained files (default: :func:`models.pretrained.pretrained_dir`).
+
+        Raises:
+            PlanningError: Unknown mode; a missing file (``models.pretrained.PretrainedError``: "run `make
+                pretrained` or pass --checkpoint"); a file of another kind, corrupt, unsafe or incomplete.
+        """
+        from models.checkpoint import CheckpointError, read_checkpoint
+        from models.pretrained import require_pretrained
+
+        if mode == "random":
+            return cls.random(gripper, config)
+        if mode not in ("planar", "6dof"):
+            raise PlanningError(f"mode: expected one of {sorted(cls._MODES)}, got {mode!r}")
+        config = config or PlannerConfig()
+        try:
+            if mode == "planar":
+                path = require_pretrained("gqcnn", root)
+                return cls._planar_from_checkpoint(path, read_checkpoint(path, ("gqcnn",))["graspq"], config, gripper)
+            vae, evaluator = require_pretrained("vae", root), require_pretrained("evaluator", root)
+            return cls._6dof_from_checkpoints(vae, evaluator, {}, config, gripper)
         except CheckpointError as exc:
             raise PlanningError(str(exc)) from None
 

@@ -1,0 +1,238 @@
+"""Reproduce the pretrained models of ``pretrained/``: dataset -> train GQ-CNN, VAE, evaluator -> export.
+
+    python -m scripts.pretrained [--workers N] [--data DIR] [--skip-dataset] [--steps dataset,gqcnn,...]
+                                                                                  (what ``make pretrained`` runs)
+
+Steps, in this order, each resumable and skipped when its output is already there:
+
+``dataset``   ``python -m dataset_gen --config configs/dataset/pretrained.yaml --out DATA --workers N --resume``
+              (skipped when DATA holds a finished dataset of that config).
+``gqcnn``, ``vae``, ``evaluator``
+              ``python train.py --config configs/train/<kind>_pretrained.yaml data.root=DATA out=RUNS/<kind>``
+              (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
+              ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``).
+``export``    each run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
+              :func:`models.pretrained.export_checkpoint` (weights + graspq metadata, <= 5 MB, verified), then
+              ``OUT/manifest.json``: per file its size, sha256, source run and checkpoint, the dataset's config hash and
+              the training wall time (skipped per file when the manifest already records that source and file).
+
+Nothing is evaluated here (the model card's figures come from eval.py, run separately). Every command is printed
+before it runs, with this interpreter (``sys.executable``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+KINDS = ("gqcnn", "vae", "evaluator")
+STEPS = ("dataset", *KINDS, "export")
+DATASET_CONFIG = "configs/dataset/pretrained.yaml"
+TRAIN_MARKER = "pretrained_train.json"
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "graspq-pretrained/1"
+
+
+class StepError(RuntimeError):
+    """A step cannot run or failed (the message says which and why)."""
+
+
+def make_parser() -> argparse.ArgumentParser:
+    from models.pretrained import pretrained_dir
+
+    p = argparse.ArgumentParser(prog="python -m scripts.pretrained", description=__doc__.split("\n\n", 2)[2],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--workers", type=int, default=2, help="dataset worker processes (default 2)")
+    p.add_argument("--data", default="data/pretrained", help="dataset folder (default data/pretrained)")
+    p.add_argument("--runs", default="runs/pretrained", help="training runs folder (default runs/pretrained)")
+    p.add_argument("--out", default=str(pretrained_dir()),
+                   help="where the exported models go (default pretrained/, or $GRASPQ_PRETRAINED_DIR)")
+    p.add_argument("--skip-dataset", action="store_true", help="do not run the dataset step (DATA must exist)")
+    p.add_argument("--steps", default=",".join(STEPS),
+                   help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all)")
+    return p
+
+
+def _steps(text: str, skip_dataset: bool) -> list[str]:
+    asked = [s.strip() for s in text.split(",") if s.strip()]
+    unknown = [s for s in asked if s not in STEPS]
+    if unknown or not asked:
+        raise StepError(f"--steps: expected a comma-separated subset of {','.join(STEPS)}, got {text!r}")
+    return [s for s in STEPS if s in asked and not (s == "dataset" and skip_dataset)]
+
+
+def _rel(path: str | Path) -> str:
+    """``path`` relative to the working directory when it lies under it (shorter printed commands)."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
+def run_command(cmd: list[str]) -> int:
+    """Print and run one command (inheriting stdout/stderr); returns its exit code."""
+    print(f"+ {shlex.join(cmd)}", flush=True)
+    return subprocess.run(cmd, check=False).returncode
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Atomic JSON write (a temporary file in the same folder, then a rename)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def dataset_finished(data: Path, config: str | Path = ROOT / DATASET_CONFIG) -> bool:
+    """Whether ``data`` holds a finished dataset of ``config`` (same config hash, every object done or skipped)."""
+    m = _read_json(data / "manifest.json")
+    if m is None or "labels" not in m.get("stats", {}):  # the label statistics are written by the final save only
+        return False
+    if any(o.get("status") not in ("done", "skipped") for o in m.get("objects", [])):
+        return False
+    from dataset_gen.config import from_dict, load_yaml
+    from dataset_gen.job.pipeline import DatasetConfig, dataset_hashes
+
+    cfg = from_dict(DatasetConfig, load_yaml(config), where=str(config))
+    return m.get("config_hash") == dataset_hashes(cfg)[0]
+
+
+def step_dataset(data: Path, workers: int) -> None:
+    if dataset_finished(data):
+        print(f"dataset: {_rel(data)} is finished (config {DATASET_CONFIG}): skipped", flush=True)
+        return
+    rc = run_command([sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / DATASET_CONFIG), "--out", _rel(data),
+              "--workers", str(workers), "--resume"])
+    if rc:
+        raise StepError(f"dataset: python -m dataset_gen failed with exit code {rc}")
+
+
+def run_dir(runs: Path, kind: str) -> Path:
+    return runs / kind
+
+
+def best_checkpoint(run: Path) -> Path:
+    """``<run>/checkpoints/best.ckpt`` (train.py's best by the monitored metric), else its ``last.ckpt``."""
+    best = run / "checkpoints" / "best.ckpt"
+    return best if best.is_file() else run / "checkpoints" / "last.ckpt"
+
+
+def train_finished(run: Path) -> bool:
+    return best_checkpoint(run).is_file() and ((run / TRAIN_MARKER).is_file() or (run / "metrics.json").is_file())
+
+
+def step_train(kind: str, data: Path, runs: Path) -> None:
+    out = run_dir(runs, kind)
+    if train_finished(out):
+        print(f"{kind}: {_rel(out)} is trained: skipped", flush=True)
+        return
+    config = ROOT / "configs" / "train" / f"{kind}_pretrained.yaml"
+    if not config.is_file():
+        raise StepError(f"{kind}: train config {_rel(config)} not found")
+    t0 = time.time()
+    rc = run_command([sys.executable, _rel(ROOT / "train.py"), "--config", _rel(config), f"data.root={_rel(data)}",
+              f"out={_rel(out)}"])
+    if rc:
+        raise StepError(f"{kind}: train.py failed with exit code {rc} (rerun to resume from its last.ckpt)")
+    if not best_checkpoint(out).is_file():
+        raise StepError(f"{kind}: train.py wrote no checkpoint under {_rel(out)}/checkpoints")
+    _write_json(out / TRAIN_MARKER, {"config": _rel(config), "data": _rel(data), "wall_s": round(time.time() - t0, 1),
+                                     "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+
+
+def _train_time(run: Path) -> dict[str, float | None]:
+    """What the run records about its training time: this script's wall time of the (last) train.py call, and
+    train.py's own fit time (GQ-CNN ``metrics.json``)."""
+    marker = _read_json(run / TRAIN_MARKER) or {}
+    fit = ((_read_json(run / "metrics.json") or {}).get("timing") or {}).get("fit_s")
+    wall = marker.get("wall_s")
+    return {"train_wall_s": float(wall) if isinstance(wall, (int, float)) else None,
+            "fit_s": float(fit) if isinstance(fit, (int, float)) else None}
+
+
+def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
+    """Export every kind's best checkpoint into ``out`` and write ``out/manifest.json``; returns the manifest."""
+    from dataset_gen import __version__
+    from models.checkpoint import read_checkpoint
+    from models.pretrained import MAX_BYTES, export_checkpoint, sha256_file
+
+    sources = {kind: best_checkpoint(run_dir(runs, kind)) for kind in KINDS}
+    missing = [f"{k} ({_rel(p)})" for k, p in sources.items() if not p.is_file()]
+    if missing:
+        raise StepError(f"export: no trained checkpoint for {', '.join(missing)}; run those steps first")
+    dm = _read_json(data / "manifest.json")
+    data_hash = dm.get("config_hash") if dm else None
+    out.mkdir(parents=True, exist_ok=True)
+    old = (_read_json(out / MANIFEST) or {}).get("files", {})
+    files: dict[str, Any] = {}
+    for kind, src in sources.items():
+        name, dst = f"{kind}.ckpt", out / f"{kind}.ckpt"
+        meta = read_checkpoint(src, (kind,))["graspq"]
+        recorded = (meta.get("dataset") or {}).get("config_hash")
+        if data_hash is None:
+            print(f"export: {_rel(data)}/manifest.json not found: using the hash {kind} records", flush=True)
+        elif recorded != data_hash:
+            raise StepError(f"export: {_rel(src)} was trained on a dataset of config hash {str(recorded)[:12]}, "
+                            f"not {_rel(data)} ({str(data_hash)[:12]}); retrain it or pass the right --data")
+        src_sha = sha256_file(src)
+        prev = old.get(name) or {}
+        if dst.is_file() and prev.get("source_sha256") == src_sha and prev.get("sha256") == sha256_file(dst):
+            print(f"export: {_rel(dst)} is up to date with {_rel(src)}: skipped", flush=True)
+            files[name] = prev
+            continue
+        print(f"export: {_rel(src)} -> {_rel(dst)}", flush=True)
+        written = export_checkpoint(src, dst, max_bytes=MAX_BYTES)
+        print(f"  {written['size_bytes'] / 1e6:.2f} MB (source {src.stat().st_size / 1e6:.2f} MB), "
+              f"sha256 {written['sha256'][:16]}...", flush=True)
+        files[name] = {"kind": kind, **written, "source_run": _rel(run_dir(runs, kind)), "source_checkpoint": _rel(src),
+                       "source_sha256": src_sha, "train_config": f"configs/train/{kind}_pretrained.yaml",
+                       "dataset": _rel(data), "dataset_config_hash": data_hash or recorded,
+                       **_train_time(run_dir(runs, kind))}
+    manifest = {"format": MANIFEST_FORMAT, "version": __version__, "dataset_config": DATASET_CONFIG, "files": files}
+    _write_json(out / MANIFEST, manifest)
+    print(f"export: wrote {_rel(out / MANIFEST)}", flush=True)
+    return manifest
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the asked steps; returns 0, or 2 with one line on stderr when a step cannot run or fails."""
+    args = make_parser().parse_args(argv)
+    data, runs, out = Path(args.data), Path(args.runs), Path(args.out)
+    try:
+        steps = _steps(args.steps, args.skip_dataset)
+        for step in steps:
+            print(f"\n=== pretrained: {step} ===", flush=True)
+            if step == "dataset":
+                step_dataset(data, args.workers)
+            elif step in KINDS:
+                if not (data / "manifest.json").is_file():
+                    raise StepError(f"{step}: no dataset in {_rel(data)} (run the dataset step, or pass --data)")
+                step_train(step, data, runs)
+            else:
+                step_export(data, runs, out)
+    except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
+        print(f"scripts.pretrained: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"\npretrained: done ({', '.join(steps)}); models in {_rel(out)}/", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

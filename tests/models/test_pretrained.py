@@ -1,0 +1,275 @@
+"""Pretrained models: export of inference-only checkpoints, where the files are found, GraspPlanner.pretrained,
+predict.py without --checkpoint, and scripts/pretrained.py (make pretrained) with its training commands stubbed."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import predict
+from models.checkpoint import CheckpointError, safe_load
+from models.planning.planner import GraspPlanner, PlannerConfig, PlanningError
+from models.pretrained import (
+    ENV_VAR,
+    PRETRAINED_DIR,
+    PretrainedError,
+    export_checkpoint,
+    pretrained_dir,
+    pretrained_paths,
+    require_pretrained,
+)
+from tests.models.gqcnn.test_train import data_root, run  # noqa: F401 (fixtures: a real Lightning GQ-CNN run)
+from tests.models.planning.test_planner import (  # noqa: F401 (scene: fixture)
+    scene,
+    write_6dof_checkpoints,
+    write_gqcnn_checkpoint,
+    write_malicious_checkpoint,
+)
+from tests.models.synth_cloud import one_thread  # noqa: F401 (autouse fixture)
+from tests.test_predict import files  # noqa: F401 (fixture: a rendered box scene + a GQ-CNN checkpoint)
+
+CFG_6DOF = PlannerConfig(num_samples_6dof=64, refine_steps=1, table_clearance=-0.05)  # untrained: allow the table
+
+
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory):
+    """Source checkpoints written by the real training modules (gqcnn, vae, evaluator) and their exports."""
+    root = tmp_path_factory.mktemp("pretrained_src")
+    write_gqcnn_checkpoint(root / "gqcnn.ckpt")
+    vae, ev = write_6dof_checkpoints(root)
+    out = root / "pretrained"
+    out.mkdir()
+    src = {"gqcnn": root / "gqcnn.ckpt", "vae": vae, "evaluator": ev}
+    for kind, path in src.items():
+        export_checkpoint(path, out / f"{kind}.ckpt")
+    return src, out
+
+
+# ------------------------------------------------------------------------------------------------ export
+def test_export_drops_training_state_and_predicts_identically(run, tmp_path):  # noqa: F811
+    from models.gqcnn.net import GQCNN
+
+    _, best = run
+    src = safe_load(best)
+    assert {"optimizer_states", "loops", "callbacks", "lr_schedulers"} <= set(src)  # a real Lightning checkpoint
+    info = export_checkpoint(best, tmp_path / "gqcnn.ckpt")
+    data = (tmp_path / "gqcnn.ckpt").read_bytes()
+    assert info == {"size_bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    assert info["size_bytes"] < 0.6 * Path(best).stat().st_size
+    out = safe_load(tmp_path / "gqcnn.ckpt")
+    assert set(out) == {"state_dict", "graspq"} and out["graspq"] == src["graspq"]
+    assert set(out["state_dict"]) == {k for k in src["state_dict"] if k.startswith("model.")}
+    rng = np.random.default_rng(0)
+    crops = rng.uniform(0.55, 0.65, (16, 32, 32)).astype(np.float32)
+    depths = rng.uniform(0.55, 0.65, 16).astype(np.float32)
+    assert np.array_equal(GQCNN.from_checkpoint(best).predict(crops, depths),
+                          GQCNN.from_checkpoint(tmp_path / "gqcnn.ckpt").predict(crops, depths))
+    # the bytes do not depend on the file name; exporting an export changes nothing
+    assert export_checkpoint(best, tmp_path / "other.ckpt") == info
+    assert export_checkpoint(tmp_path / "gqcnn.ckpt", tmp_path / "gqcnn.ckpt") == info
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary file left
+
+
+def test_export_6dof_checkpoints_rebuild_the_same_models(sources):
+    from models.sixdof.evaluator import load_evaluator
+    from models.sixdof.vae import load_vae
+
+    src, out = sources
+    for kind, load in (("vae", load_vae), ("evaluator", load_evaluator)):
+        a, b = load(str(src[kind]))[0].state_dict(), load(str(out / f"{kind}.ckpt"))[0].state_dict()
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_export_refuses_bad_sources_and_oversized_results(tmp_path, sources):
+    src, _ = sources
+    with pytest.raises(CheckpointError, match="over the 0.00 MB limit"):
+        export_checkpoint(src["gqcnn"], tmp_path / "g.ckpt", max_bytes=1000)
+    assert not (tmp_path / "g.ckpt").exists()
+    write_malicious_checkpoint(tmp_path / "evil.ckpt", tmp_path / "ran")
+    with pytest.raises(CheckpointError, match="refused"):
+        export_checkpoint(tmp_path / "evil.ckpt", tmp_path / "e.ckpt")
+    assert not (tmp_path / "ran").exists() and not (tmp_path / "e.ckpt").exists()
+    with pytest.raises(CheckpointError, match="does not exist"):
+        export_checkpoint(src["gqcnn"], tmp_path / "no" / "g.ckpt")
+
+
+# ------------------------------------------------------------------------------------------------ where they are
+def test_paths_follow_the_env_var_and_missing_files_say_what_to_do(tmp_path, monkeypatch):
+    monkeypatch.delenv(ENV_VAR, raising=False)
+    assert PRETRAINED_DIR == Path(__file__).resolve().parents[2] / "pretrained" == pretrained_dir()
+    monkeypatch.setenv(ENV_VAR, str(tmp_path))
+    assert pretrained_paths() == {k: tmp_path / f"{k}.ckpt" for k in ("gqcnn", "vae", "evaluator")}
+    assert pretrained_dir(tmp_path / "x") == tmp_path / "x"  # an explicit root wins
+    with pytest.raises(PretrainedError, match=r"gqcnn model not found: .*gqcnn.ckpt; run `make pretrained` or pass "
+                                              r"--checkpoint") as info:
+        require_pretrained("gqcnn")
+    assert isinstance(info.value, PlanningError) and isinstance(info.value, ValueError)
+    assert str(tmp_path) in str(info.value) and len(str(info.value).splitlines()) == 1
+    with pytest.raises(PretrainedError, match="expected one of"):
+        require_pretrained("resnet")
+    (tmp_path / "vae.ckpt").write_bytes(b"x")
+    assert require_pretrained("vae") == tmp_path / "vae.ckpt"
+
+
+# ------------------------------------------------------------------------------------------------ the planner
+def test_planner_pretrained_plans_as_from_checkpoint(sources, scene, monkeypatch):  # noqa: F811
+    src, out = sources
+    depth, K = scene[0], scene[1]
+    monkeypatch.setenv(ENV_VAR, str(out))
+    planar = GraspPlanner.pretrained()
+    assert planar.mode == "planar"
+    a, b = planar.plan(depth, K, top_k=3), GraspPlanner.from_checkpoint(src["gqcnn"]).plan(depth, K, top_k=3)
+    assert len(a) == 3 and a.to_dicts() == b.to_dicts()
+    six = GraspPlanner.pretrained("6dof", config=CFG_6DOF)
+    assert six.mode == "6dof" and six.cloud_points == 128
+    a = six.plan(depth, K, top_k=3)
+    b = GraspPlanner.from_checkpoint(src["vae"], src["evaluator"], config=CFG_6DOF).plan(depth, K, top_k=3)
+    assert len(a) >= 1 and a.to_dicts() == b.to_dicts()
+    monkeypatch.delenv(ENV_VAR)
+    assert GraspPlanner.pretrained("planar", root=out).plan(depth, K, top_k=3).to_dicts() \
+        == planar.plan(depth, K, top_k=3).to_dicts()
+    assert GraspPlanner.pretrained("random", root=out / "none").mode == "random"  # needs no file
+
+
+def test_planner_pretrained_errors(sources, tmp_path):
+    src, _ = sources
+    with pytest.raises(PlanningError, match="vae model not found.*make pretrained"):
+        GraspPlanner.pretrained("6dof", root=tmp_path)
+    with pytest.raises(PlanningError, match="mode: expected one of"):
+        GraspPlanner.pretrained("7dof", root=tmp_path)
+    shutil.copy(src["vae"], tmp_path / "gqcnn.ckpt")  # a file of another kind under the gqcnn name
+    with pytest.raises(PlanningError, match=r"gqcnn.ckpt: checkpoint is a 'vae' model, expected one of \['gqcnn'\]"):
+        GraspPlanner.pretrained(root=tmp_path)
+    write_malicious_checkpoint(tmp_path / "gqcnn.ckpt", tmp_path / "ran")
+    with pytest.raises(PlanningError, match="refused"):
+        GraspPlanner.pretrained(root=tmp_path)
+    assert not (tmp_path / "ran").exists()
+
+
+# ------------------------------------------------------------------------------------------------ predict.py
+def _predict(argv, capsys):
+    rc = predict.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_predict_without_checkpoint_uses_the_pretrained_models(files, tmp_path, monkeypatch, capsys):  # noqa: F811
+    r = files["root"]
+    (tmp_path / "pre").mkdir()
+    export_checkpoint(r / "g.ckpt", tmp_path / "pre" / "gqcnn.ckpt")
+    base = ["--depth", r / "depth.npy", "--intrinsics", r / "K.json", "--top-k", 3]
+    rc, _, err = _predict(base + ["--checkpoint", r / "g.ckpt", "--json", tmp_path / "ref.json"], capsys)
+    assert rc == 0, err
+    monkeypatch.setenv(ENV_VAR, str(tmp_path / "pre"))
+    for extra in ([], ["--mode", "planar"]):
+        rc, out, err = _predict(base + extra + ["--json", tmp_path / "pre.json"], capsys)
+        assert rc == 0 and "3 planar grasp(s)" in out, err
+        assert json.loads((tmp_path / "pre.json").read_text()) == json.loads((tmp_path / "ref.json").read_text())
+    rc, out, err = _predict(base + ["--mode", "random", "--json", tmp_path / "rnd.json"], capsys)
+    assert rc == 0 and "random grasp(s)" in out, err
+    for argv, msg in (
+            (["--mode", "6dof"], r"^predict.py: error: pretrained vae model not found: .*vae.ckpt; run `make "
+                                 r"pretrained` or pass --checkpoint"),
+            (["--evaluator-checkpoint", r / "g.ckpt"], "--evaluator-checkpoint needs --checkpoint")):
+        rc, _, err = _predict(base + argv, capsys)
+        assert rc == 2 and len(err.strip().splitlines()) == 1 and re.search(msg, err), err
+    monkeypatch.setenv(ENV_VAR, str(tmp_path / "empty"))
+    rc, _, err = _predict(base, capsys)
+    assert rc == 2 and err.count("\n") == 1 and "gqcnn model not found" in err and "make pretrained" in err
+
+
+def test_predict_mode_contradicting_the_checkpoint_is_an_error(files, capsys):  # noqa: F811
+    r = files["root"]
+    base = ["--depth", r / "depth.npy", "--intrinsics", r / "K.json", "--checkpoint", r / "g.ckpt"]
+    for mode in ("6dof", "random"):
+        rc, _, err = _predict(base + ["--mode", mode], capsys)
+        assert rc == 2 and err.count("\n") == 1, err
+        assert f"--mode {mode} contradicts --checkpoint" in err and "a 'gqcnn' checkpoint plans planar" in err
+    rc, out, err = _predict(base + ["--mode", "planar", "--top-k", 1], capsys)
+    assert rc == 0 and "1 planar grasp(s)" in out, err
+    rc, out, _ = _predict(["--help"], capsys)
+    assert rc == 0 and "--mode {planar,6dof,random}" in out and "make pretrained" in out
+
+
+# ------------------------------------------------------------------------------------------------ make pretrained
+def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tmp_path, monkeypatch, capsys):
+    import scripts.pretrained as sp
+
+    src, _ = sources
+    fake_root = tmp_path / "repo"  # the train configs of the real repository may not exist yet
+    (fake_root / "configs" / "train").mkdir(parents=True)
+    for kind in src:
+        (fake_root / "configs" / "train" / f"{kind}_pretrained.yaml").write_text(f"kind: {kind}\n")
+    monkeypatch.setattr(sp, "ROOT", fake_root)
+    data, runs, out = tmp_path / "data", tmp_path / "runs", tmp_path / "pretrained"
+    calls = []
+
+    def fake_run(cmd):
+        calls.append(cmd)
+        if "dataset_gen" in cmd:  # what the dataset job leaves: a manifest with the config hash
+            data.mkdir(exist_ok=True)
+            (data / "manifest.json").write_text(json.dumps({"config_hash": "synthetic", "objects": []}))
+        else:
+            kind = Path(cmd[cmd.index("--config") + 1]).name.split("_")[0]
+            run_out = Path(next(a for a in cmd if a.startswith("out="))[4:])
+            (run_out / "checkpoints").mkdir(parents=True)
+            shutil.copy(src[kind], run_out / "checkpoints" / "best.ckpt")
+        return 0
+
+    monkeypatch.setattr(sp, "run_command", fake_run)
+    argv = ["--data", str(data), "--runs", str(runs), "--out", str(out), "--workers", "3"]
+    assert sp.main(argv) == 0, capsys.readouterr().err
+    train_py = [sys.executable, str(fake_root / "train.py"), "--config"]
+    assert [c[:3] for c in calls] == [[sys.executable, "-m", "dataset_gen"]] + [train_py] * 3
+    assert calls[0][-3:] == ["--workers", "3", "--resume"]
+    assert [Path(c[3]).name for c in calls[1:]] == [f"{k}_pretrained.yaml" for k in ("gqcnn", "vae", "evaluator")]
+    assert all(c[4:] == [f"data.root={data}", f"out={runs / Path(c[3]).name.split('_')[0]}"] for c in calls[1:])
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert sorted(manifest["files"]) == ["evaluator.ckpt", "gqcnn.ckpt", "vae.ckpt"]
+    for name, entry in manifest["files"].items():
+        body = (out / name).read_bytes()
+        assert entry["size_bytes"] == len(body) <= 5_000_000 and entry["sha256"] == hashlib.sha256(body).hexdigest()
+        assert entry["dataset_config_hash"] == "synthetic" and entry["train_wall_s"] is not None
+        assert entry["source_checkpoint"].endswith("checkpoints/best.ckpt")
+        assert set(safe_load(out / name)) == {"state_dict", "graspq"}
+    # a second run trains nothing and re-exports nothing
+    calls.clear()
+    assert sp.main(argv + ["--skip-dataset"]) == 0
+    text = capsys.readouterr().out
+    assert calls == [] and text.count("is trained: skipped") == 3 and text.count("is up to date") == 3
+    assert json.loads((out / "manifest.json").read_text()) == manifest
+    assert sp.main(argv + ["--steps", "export,train"]) == 2
+    assert "--steps: expected a comma-separated subset" in capsys.readouterr().err
+
+
+def test_demo_plans_with_the_pretrained_models_or_says_they_are_absent(files, sources, tmp_path, monkeypatch,  # noqa: F811
+                                                                        capsys):
+    from scripts.demo import plan_pretrained
+
+    r = files["root"]
+    monkeypatch.setenv(ENV_VAR, str(tmp_path / "none"))
+    assert plan_pretrained(r) == 0
+    assert f"pretrained models not found in {tmp_path / 'none'}/: skipping (make pretrained)" in capsys.readouterr().out
+    _, out = sources
+    monkeypatch.setenv(ENV_VAR, str(out))
+    assert plan_pretrained(r) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"pretrained planar: top grasp u=\S+ v=\S+ angle=\S+deg depth=\S+m width=\S+m quality=0\.\d+",
+                     text)
+    assert (r / "overlay_pretrained_planar.png").is_file() and (r / "grasps_pretrained_planar.json").is_file()
+    # the untrained 6-DoF pair may find no clear grasp: either a top grasp or the demo's note, never a failure
+    assert "pretrained 6dof: top grasp" in text or "pretrained 6-DoF models proposed no feasible grasp" in text
+    (out / "vae.ckpt").rename(tmp_path / "vae.ckpt")
+    try:
+        assert plan_pretrained(r) == 0
+        assert "pretrained 6dof model not found in" in capsys.readouterr().out
+    finally:
+        (tmp_path / "vae.ckpt").rename(out / "vae.ckpt")
