@@ -13,6 +13,7 @@ import numpy as np
 
 __all__ = [
     "JobError", "STREAMS", "object_seed", "stage_rngs", "object_file", "image_file", "cloud_file", "preview_file",
+    "scene_image_file", "scene_cloud_file",
 ]
 
 
@@ -54,3 +55,13 @@ def cloud_file(index: int, part: int) -> str:
 def preview_file(index: int) -> str:
     """Path of object ``index``'s preview (one full depth image and its grasps)."""
     return f"previews/obj_{index:05d}.npz"
+
+
+def scene_image_file(scene: int) -> str:
+    """Path of scene ``scene``'s GQ-CNN crop shard (stage 3)."""
+    return f"image/scene_{scene:05d}.npz"
+
+
+def scene_cloud_file(scene: int) -> str:
+    """Path of scene ``scene``'s point-cloud shard (stage 3)."""
+    return f"cloud/scene_{scene:05d}.npz"

@@ -1,11 +1,18 @@
 """The dataset generation job: objects -> grasps -> labels -> observations -> sharded datasets.
 
-Two stages, each a set of independent work units (one per object):
+Two stages, each a set of independent work units (one per object), and an optional third (one unit per scene):
 
 1. ``label``: load the object, sample antipodal grasps, compute analytic and physics labels in the object
    frame, write ``objects/obj_<i>.npz``.
 2. ``render`` (``job.render_stage``): for each stable pose and camera view, render depth + segmentation, write
    GQ-CNN crops (``image/``) and partial clouds with camera-frame 6-DoF grasps (``cloud/``).
+3. ``scenes`` (``job.scene_stage``, when ``scenes.count`` > 0): cluttered scenes of labelled objects, settled in
+   pybullet and rendered; their crops and scene clouds carry the objects' labels, grasps that hit a neighbour
+   are negatives.
+
+``config_hash`` covers the whole config (without the ``scenes`` section while it asks for no scenes, so adding
+scenes to a finished dataset with ``--resume`` reuses stages 1-2 and runs stage 3 only; scene records carry a
+hash of their own section, without ``count``, so raising the count adds scenes).
 
 Executors (in process, process pool, Ray) are in ``job.executors``; file names and seeds in ``job.layout``.
 
@@ -36,6 +43,7 @@ from dataset_gen.job.executors import EXECUTORS
 from dataset_gen.job.layout import STREAMS, JobError, object_file, object_seed
 from dataset_gen.job.layout import stage_rngs as _stage_rngs
 from dataset_gen.job.render_stage import render_object
+from dataset_gen.job.scene_stage import SceneDatasetConfig, render_scene, scene_members
 from dataset_gen.job.storage import Manifest, ShardRecord, StorageError, read_shard, sha256_file, write_shard
 from dataset_gen.objects import (
     GraspableObject,
@@ -119,6 +127,7 @@ class DatasetConfig:
         image: Image dataset options.
         cloud: Cloud dataset options.
         shard_size: Records per image shard / views per cloud shard.
+        scenes: Cluttered scenes of stage 3 (none by default).
         summary_thresholds: Label -> threshold used for the positive rates in the summary.
     """
 
@@ -137,6 +146,7 @@ class DatasetConfig:
     image: ImageDatasetConfig = field(default_factory=ImageDatasetConfig)
     cloud: CloudDatasetConfig = field(default_factory=CloudDatasetConfig)
     shard_size: int = 2000
+    scenes: SceneDatasetConfig = field(default_factory=SceneDatasetConfig)
     summary_thresholds: dict[str, float] = field(default_factory=lambda: {
         "analytic/force_closure": 0.5,
         "analytic/robust_epsilon": ROBUST_EPSILON_THRESHOLD,
@@ -264,6 +274,25 @@ class JobState:
     labelled: dict[int, dict] = field(default_factory=dict)
     rendered: dict[int, dict] = field(default_factory=dict)
     skipped: dict[int, str] = field(default_factory=dict)
+    scenes: dict[int, dict] = field(default_factory=dict)
+
+
+def dataset_hashes(cfg: DatasetConfig) -> tuple[str, str, str]:
+    """``(config_hash, base_hash, scenes_hash)`` of a dataset config (module docstring).
+
+    ``base_hash`` covers everything but ``scenes`` (stages 1-2); ``scenes_hash`` the base and the scenes section
+    without its ``count``; ``config_hash`` is the base hash while ``scenes.count`` is 0, else the whole config's.
+    """
+    import hashlib
+    import json
+
+    def digest(d: Any) -> str:
+        return hashlib.sha256(json.dumps(d, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+    full = to_dict(cfg)
+    base = digest({k: v for k, v in full.items() if k != "scenes"})
+    scenes = digest({"base": base, **{k: v for k, v in full["scenes"].items() if k != "count"}})
+    return (base if cfg.scenes.count == 0 else digest(full)), base, scenes
 
 
 def _check_output(out: Path) -> None:
@@ -276,7 +305,7 @@ def _check_output(out: Path) -> None:
         raise JobError(f"output directory {out} is not writable: {exc.strerror or exc}") from None
 
 
-def _load_state(out: Path, cfg_hash: str, resume: bool) -> JobState:
+def _load_state(out: Path, cfg: DatasetConfig, resume: bool) -> JobState:
     manifest_path = out / "manifest.json"
     if not manifest_path.exists():
         return JobState()
@@ -290,11 +319,12 @@ def _load_state(out: Path, cfg_hash: str, resume: bool) -> JobState:
         raise JobError(f"cannot resume: {exc}") from None
     for tmp in out.rglob(".*.tmp"):  # half-written files of a killed run (never referenced by the manifest)
         tmp.unlink(missing_ok=True)
-    if m.config_hash != cfg_hash:
+    cfg_hash, base_hash, scenes_hash = dataset_hashes(cfg)
+    job = m.stats.get("job", {})
+    if job.get("base_config_hash", m.config_hash) != base_hash:
         raise JobError(f"cannot resume {out}: it was made with another config (hash {m.config_hash[:12]} != "
                        f"{cfg_hash[:12]}); use a new --out")
     state = JobState()
-    job = m.stats.get("job", {})
     for rec in job.get("labelled", []):
         p = out / rec["shard"]["path"]
         if p.is_file() and sha256_file(p) == rec["shard"]["sha256"]:
@@ -305,6 +335,10 @@ def _load_state(out: Path, cfg_hash: str, resume: bool) -> JobState:
         if ok:
             state.rendered[rec["index"]] = rec
     state.skipped = {int(k): v for k, v in job.get("skipped", {}).items()}
+    for rec in job.get("scenes", []):  # scenes of another scenes section are made anew
+        if rec.get("scenes_hash") == scenes_hash and rec["index"] < cfg.scenes.count and all(
+                (out / s["path"]).is_file() and sha256_file(out / s["path"]) == s["sha256"] for s in rec["shards"]):
+            state.scenes[rec["index"]] = rec
     return state
 
 
@@ -331,8 +365,9 @@ def _label_stats(out: Path, state: JobState, thresholds: dict[str, float]) -> di
     return stats
 
 
-def _write_manifest(out: Path, cfg: DatasetConfig, cfg_hash: str, specs: list[ObjectSpec], split: dict[str, str],
+def _write_manifest(out: Path, cfg: DatasetConfig, specs: list[ObjectSpec], split: dict[str, str],
                     state: JobState, timing: dict[str, Any], final: bool) -> Manifest:
+    cfg_hash, base_hash, _ = dataset_hashes(cfg)
     objects = []
     for i, spec in enumerate(specs):
         entry: dict[str, Any] = {"index": i, "id": spec.id, "split": split[spec.id]}
@@ -348,6 +383,8 @@ def _write_manifest(out: Path, cfg: DatasetConfig, cfg_hash: str, specs: list[Ob
     shards = [ShardRecord(**state.labelled[i]["shard"]) for i in sorted(state.labelled)]
     for i in sorted(state.rendered):
         shards.extend(ShardRecord(**s) for s in state.rendered[i]["shards"])
+    for i in sorted(state.scenes):
+        shards.extend(ShardRecord(**s) for s in state.scenes[i]["shards"])
     counts = {
         "objects": len(specs), "objects_done": len(state.rendered), "objects_skipped": len(state.skipped),
         "grasps": int(sum(r["num_grasps"] for r in state.labelled.values())),
@@ -355,14 +392,20 @@ def _write_manifest(out: Path, cfg: DatasetConfig, cfg_hash: str, specs: list[Ob
         "image_records": int(sum(s.count for s in shards if s.kind == "image")),
         "cloud_grasps": int(sum(s.count for s in shards if s.kind == "cloud")),
         "physics_trials": int(sum(r.get("physics_trials", 0) for r in state.labelled.values())),
+        "scenes": len(state.scenes),
+        "scene_image_records": int(sum(s.count for s in shards if s.kind == "image" and s.scene is not None)),
+        "scene_cloud_grasps": int(sum(s.count for s in shards if s.kind == "cloud" and s.scene is not None)),
+        "scene_neighbour_collisions": int(sum(r.get("neighbour_collisions", 0) for r in state.scenes.values())),
         "split_objects": {s: sum(1 for o in objects if o["split"] == s and o["status"] == "done")
                           for s in ("train", "val", "test")},
     }
     stats: dict[str, Any] = {
         "counts": counts,
-        "job": {"labelled": [state.labelled[i] for i in sorted(state.labelled)],
+        "job": {"base_config_hash": base_hash,
+                "labelled": [state.labelled[i] for i in sorted(state.labelled)],
                 "rendered": [state.rendered[i] for i in sorted(state.rendered)],
-                "skipped": {str(k): v for k, v in sorted(state.skipped.items())}},
+                "skipped": {str(k): v for k, v in sorted(state.skipped.items())},
+                "scenes": [state.scenes[i] for i in sorted(state.scenes)]},
     }
     if final:
         stats["labels"] = _label_stats(out, state, cfg.summary_thresholds)
@@ -397,12 +440,11 @@ def run_job(cfg: DatasetConfig, out: str | Path, *, workers: int = 1, resume: bo
         raise JobError(f"--workers must be >= 1, got {workers}")
     out = Path(out)
     _check_output(out)
-    cfg_hash = config_hash(cfg)
     specs = enumerate_objects(cfg.objects)
     if not specs:
         raise ConfigError("objects: the object set is empty")
     split = split_objects([s.id for s in specs], cfg.objects.split, cfg.objects.seed)
-    state = _load_state(out, cfg_hash, resume)
+    state = _load_state(out, cfg, resume)
     save_config(cfg, out / "config.yaml")
     mapper = EXECUTORS[backend]
     t_start = time.perf_counter()
@@ -410,9 +452,9 @@ def run_job(cfg: DatasetConfig, out: str | Path, *, workers: int = 1, resume: bo
 
     def checkpoint(final: bool = False) -> Manifest:
         timing = {"stage_wall_s": dict(stage_wall), "worker_s": _sum_timings(
-            list(state.labelled.values()) + list(state.rendered.values())),
+            list(state.labelled.values()) + list(state.rendered.values()) + list(state.scenes.values())),
             "total_wall_s": time.perf_counter() - t_start, "workers": workers, "backend": backend}
-        return _write_manifest(out, cfg, cfg_hash, specs, split, state, timing, final)
+        return _write_manifest(out, cfg, specs, split, state, timing, final)
 
     checkpoint()  # a manifest from the start: a job killed before its first unit finishes can still --resume
     todo = [(cfg, i, s, str(out)) for i, s in enumerate(specs) if i not in state.labelled and i not in state.skipped]
@@ -439,6 +481,27 @@ def run_job(cfg: DatasetConfig, out: str | Path, *, workers: int = 1, resume: bo
             checkpoint()
             bar.update(1)
     stage_wall["render"] = time.perf_counter() - t0
+
+    if cfg.scenes.count:
+        _, _, scenes_hash = dataset_hashes(cfg)
+        by_split: dict[str, list[int]] = {}
+        for i in sorted(state.rendered):
+            by_split.setdefault(split[specs[i].id], []).append(i)
+        todo = []
+        for k in range(cfg.scenes.count):
+            if k in state.scenes:
+                continue
+            sp, idx = scene_members(cfg.seed, k, by_split, cfg.scenes.objects_per_scene)
+            members = [(i, specs[i].id, state.labelled[i]["shard"]["sha256"]) for i in idx]
+            todo.append((cfg, k, members, sp, str(out)))
+        t0 = time.perf_counter()
+        log.info("stage scenes: %d scenes to build (%d already done)", len(todo), len(state.scenes))
+        with tqdm(total=len(todo), desc="scenes (settle + render)", unit="scene", disable=not progress) as bar:
+            for res in mapper(render_scene, todo, workers):
+                state.scenes[res["index"]] = {**res, "scenes_hash": scenes_hash}
+                checkpoint()
+                bar.update(1)
+        stage_wall["scenes"] = time.perf_counter() - t0
     return checkpoint(final=True)
 
 

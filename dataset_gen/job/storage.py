@@ -152,20 +152,30 @@ def read_shard(path: str | Path, sha256: str | None = None, keys: list[str] | No
 
 @dataclass
 class ShardRecord:
-    """One shard in the manifest (path relative to the dataset root)."""
+    """One shard in the manifest (path relative to the dataset root).
+
+    Object shards name their object (``object_index``); scene shards (stage 3) have ``object_index`` -1, their
+    ``scene`` index and the ``split`` of their objects.
+    """
 
     path: str
     kind: str
     object_index: int
     count: int
     sha256: str
+    split: str | None = None
+    scene: int | None = None
 
     def to_json(self) -> dict:
-        return {"path": self.path, "kind": self.kind, "object_index": self.object_index, "count": self.count,
-                "sha256": self.sha256}
+        d = {"path": self.path, "kind": self.kind, "object_index": self.object_index, "count": self.count,
+             "sha256": self.sha256}
+        if self.scene is not None:
+            d.update(split=self.split, scene=self.scene)
+        return d
 
 
 _SHARD_FIELDS = {"path": str, "kind": str, "object_index": int, "count": int, "sha256": str}
+_SCENE_FIELDS = {"split": str, "scene": int}  # scene shards only
 _OBJECT_FIELDS = {"index": int, "split": str}
 
 
@@ -191,6 +201,10 @@ def _check_manifest(d: dict, path: Path) -> None:
                     raise bad(f"{where}[{i}].{key}", tp.__name__, value)
                 if tp is str and key == "path" and (Path(value).is_absolute() or ".." in Path(value).parts):
                     raise bad(f"{where}[{i}].path", "a path inside the dataset", value)
+            if where == "shards":
+                for key, tp in _SCENE_FIELDS.items():
+                    if key in item and (not isinstance(item[key], tp) or isinstance(item[key], bool)):
+                        raise bad(f"{where}[{i}].{key}", tp.__name__, item[key])
 
 
 @dataclass
@@ -229,7 +243,8 @@ class Manifest:
             got = d.get("format") if isinstance(d, dict) else type(d).__name__
             raise StorageError(f"{path}: unknown dataset format {got!r}, expected {FORMAT!r}")
         _check_manifest(d, path)
-        shards = [ShardRecord(**{k: s[k] for k in _SHARD_FIELDS}) for s in d["shards"]]
+        shards = [ShardRecord(**{k: s[k] for k in _SHARD_FIELDS}, **{k: s[k] for k in _SCENE_FIELDS if k in s})
+                  for s in d["shards"]]
         return cls(config=d["config"], config_hash=d["config_hash"], version=d["version"], objects=d["objects"],
                    shards=shards, stats=d.get("stats", {}), timing=d.get("timing", {}))
 
@@ -247,9 +262,10 @@ class DatasetReader:
         self._split = self.manifest.split_of()
 
     def shards(self, kind: str, split: str | None = None) -> list[ShardRecord]:
-        """Shards of one kind ("image", "cloud", "object"), optionally only objects of one split."""
+        """Shards of one kind ("image", "cloud", "object"), optionally only those of one split (an object shard
+        has its object's split, a scene shard its objects')."""
         return [s for s in self.manifest.shards
-                if s.kind == kind and (split is None or self._split.get(s.object_index) == split)]
+                if s.kind == kind and (split is None or (s.split or self._split.get(s.object_index)) == split)]
 
     def read(self, shard: ShardRecord, keys: list[str] | None = None) -> dict[str, np.ndarray]:
         """Load one shard (checksum verified)."""

@@ -143,7 +143,7 @@ class CloudView:
         width: (G,) jaw widths, m.
         label: (G,) bool binary label (False where undefined).
         defined: (G,) bool, False where the label could not be decided.
-        object_index: Object index in the manifest.
+        object_index: Object index in the manifest (-1: a scene view of several objects, stage 3).
         T_cam_obj: (4, 4) object pose.
         shard: Shard path (for messages) and ``row``: view row inside it.
         pose_index: Stable pose of the object in this view (``object/stable_poses`` row).
@@ -312,7 +312,7 @@ def load_collision_checkers(reader: DatasetReader, object_indices: Sequence[int]
 
     by_index = {s.object_index: s for s in reader.shards("object")}
     out = {}
-    for i in sorted(set(object_indices)):
+    for i in sorted(set(object_indices) - {-1}):  # -1: a scene view (hard negatives by distance only)
         if i not in by_index:
             raise CloudDataError(f"{reader.root}: object {i} has no object file (needed by hard_negatives."
                                  "collision_check; set it to false to train without meshes)")

@@ -1,0 +1,113 @@
+"""Stage 3 of the dataset job: cluttered scenes of labelled objects (real meshes, pybullet, rendering)."""
+
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+
+from dataset_gen.analytic.collision import CollisionChecker
+from dataset_gen.gripper import GripperSpec
+from dataset_gen.job.pipeline import JobError, dataset_hashes, run_job
+from dataset_gen.job.scene_stage import FAIL_VALUES, SceneDatasetConfig, neighbour_collisions, scene_members
+from dataset_gen.job.storage import open_dataset
+from tests.dataset_gen.job.test_pipeline import small_cfg
+
+SCENES = {"count": 2, "objects_per_scene": 3, "views_per_scene": 1}
+
+
+def test_scene_members_are_seeded_per_scene_and_stay_in_one_split():
+    by_split = {"train": [0, 2, 3, 5, 7], "val": [1], "test": [4, 6]}
+    draws = [scene_members(0, k, by_split, 3) for k in range(40)]
+    assert draws == [scene_members(0, k, by_split, 3) for k in range(40)]
+    for split, idx in draws:
+        assert set(idx) <= set(by_split[split]) and len(idx) == min(3, len(by_split[split]))
+        assert idx == sorted(set(idx))
+    counts = {s: sum(d[0] == s for d in draws) for s in by_split}
+    assert counts["train"] > counts["test"] > 0  # in proportion to the splits' sizes
+    assert draws != [scene_members(1, k, by_split, 3) for k in range(40)]
+    with pytest.raises(JobError, match="no labelled object"):
+        scene_members(0, 0, {"train": []}, 3)
+
+
+def test_scene_config_rejects_bad_values():
+    for bad in ({"count": -1}, {"objects_per_scene": 0}, {"kinds": ("heap",)}, {"kinds": ()},
+                {"views_per_scene": 0}):
+        with pytest.raises(JobError):
+            SceneDatasetConfig(**bad)
+
+
+def test_neighbour_collision_of_a_finger_sweeping_through_a_box():
+    g = GripperSpec()
+    box = trimesh.creation.box((0.04, 0.04, 0.04))
+    checker = CollisionChecker(box, g)
+    radius = float(np.linalg.norm(box.vertices, axis=1).max())
+    T_box = np.eye(4)
+    T_box[:3, 3] = [0.0, 0.0, 0.02]
+    # Top-down grasps (approach -z in the world: gripper z points down) at the box's side: the finger at
+    # +-x half the opening lands on the box when the grasp centre is beside it, and not when it is far.
+    R_down = np.diag([1.0, -1.0, -1.0])
+    T = np.repeat(np.eye(4)[None], 3, axis=0)
+    T[:, :3, :3] = R_down
+    half = g.max_opening / 2
+    T[0, :3, 3] = [-half, 0.0, 0.03]   # the +x finger comes down on the box's centre
+    T[1, :3, 3] = [0.5, 0.0, 0.03]     # far away
+    T[2, :3, 3] = [-half - 0.05, 0.0, 0.03]  # 5 cm further: clear
+    hit = neighbour_collisions(T, [(checker, T_box, radius)], reach=0.2)
+    assert hit.tolist() == [True, False, False]
+    assert not neighbour_collisions(T[:0], [(checker, T_box, radius)], reach=0.2).any()
+
+
+@pytest.fixture(scope="module")
+def scened(tmp_path_factory):
+    out = tmp_path_factory.mktemp("objects")
+    run_job(small_cfg(), out, workers=1, progress=False)
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*.npz"))}
+    manifest = run_job(small_cfg(scenes=SCENES), out, workers=1, resume=True, progress=False)
+    return out, before, manifest
+
+
+def test_scenes_added_by_resume_reuse_the_objects_and_carry_their_labels(scened):
+    out, before, manifest = scened
+    after = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*.npz"))}
+    assert all(after[k] == v for k, v in before.items())  # stages 1-2 untouched
+    assert manifest.stats["counts"]["scenes"] == 2
+    assert manifest.config_hash == dataset_hashes(small_cfg(scenes=SCENES))[0] != dataset_hashes(small_cfg())[0]
+    ds = open_dataset(out)
+    assert ds.verify() == []
+    scene_shards = [s for s in ds.shards("cloud") if s.scene is not None]
+    assert scene_shards and all(s.object_index == -1 and s.split in ("train", "val", "test") for s in scene_shards)
+    for s in scene_shards:
+        assert s in ds.shards("cloud", s.split)
+    split_of = manifest.split_of()
+    objects = {s.object_index: ds.read(s) for s in ds.shards("object")}
+    for s in scene_shards:
+        c = ds.read(s)
+        assert c["view_object_index"].tolist() == [-1] * len(c["points"])
+        assert {split_of[int(i)] for i in np.unique(c["grasp_object_index"])} == {s.split}
+        hit = c["label/scene/neighbour_collision"] > 0
+        for key in ("analytic/gfo_margin", "physics/success", "analytic/com_line_dist"):
+            ref = np.array([objects[int(o)][f"grasps/qualities/{key}"][int(g)]
+                            for o, g in zip(c["grasp_object_index"], c["grasp_index"])])
+            got = c[f"label/{key}"]
+            np.testing.assert_array_equal(got[~hit], ref[~hit])  # the object's own labels, carried over
+            if key in FAIL_VALUES:
+                assert np.all(got[hit] == FAIL_VALUES[key])
+            else:
+                np.testing.assert_array_equal(got[hit], ref[hit])
+        # grasps are in the camera frame of their view: the points lie in front of the camera
+        assert np.all(c["points"][..., 2] > 0.3)
+
+
+def test_scene_stage_is_deterministic_and_grows_with_count(scened, tmp_path):
+    out, _, _ = scened
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    for p in copy.glob("*/scene_*.npz"):
+        p.unlink()
+    ref = {p.name: p.read_bytes() for p in sorted(out.glob("*/scene_*.npz"))}
+    run_job(small_cfg(scenes=SCENES), copy, workers=2, resume=True, progress=False)  # missing files: redone
+    assert {p.name: p.read_bytes() for p in sorted(copy.glob("*/scene_*.npz"))} == ref
+    m = run_job(small_cfg(scenes={**SCENES, "count": 3}), copy, workers=1, resume=True, progress=False)
+    assert m.stats["counts"]["scenes"] == 3
+    assert {p.name: p.read_bytes() for p in sorted(copy.glob("*/scene_*.npz")) if p.name in ref} == ref
