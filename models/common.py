@@ -19,6 +19,7 @@ __all__ = [
     "build_trainer",
     "resume_path",
     "set_threads",
+    "time_limit_callbacks",
 ]
 
 
@@ -63,6 +64,15 @@ def set_threads(n: int) -> None:
     """Use ``n`` CPU threads for torch (and BLAS via the environment for child processes)."""
     torch.set_num_threads(max(1, int(n)))
     os.environ.setdefault("OMP_NUM_THREADS", str(n))
+
+
+def time_limit_callbacks(max_minutes: float) -> list:
+    """Lightning callbacks that stop a fit after ``max_minutes`` of wall clock (at the end of a step; 0: none)."""
+    if max_minutes <= 0:
+        return []
+    from lightning.pytorch.callbacks import Timer
+
+    return [Timer(duration={"minutes": max_minutes}, interval="step")]
 
 
 def seed_everything(seed: int) -> np.random.Generator:

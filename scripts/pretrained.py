@@ -57,6 +57,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=str(pretrained_dir()),
                    help="where the exported models go (default pretrained/, or $GRASPQ_PRETRAINED_DIR)")
     p.add_argument("--skip-dataset", action="store_true", help="do not run the dataset step (DATA must exist)")
+    p.add_argument("--sequential", action="store_true",
+                   help="train the three models one after the other (default: side by side, one thread each, each "
+                        "logging to RUNS/<kind>/train.log)")
     p.add_argument("--steps", default=",".join(STEPS),
                    help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all)")
     return p
@@ -79,10 +82,14 @@ def _rel(path: str | Path) -> str:
         return str(p)
 
 
-def run_command(cmd: list[str]) -> int:
-    """Print and run one command (inheriting stdout/stderr); returns its exit code."""
-    print(f"+ {shlex.join(cmd)}", flush=True)
-    return subprocess.run(cmd, check=False).returncode
+def run_command(cmd: list[str], log: Path | None = None) -> int:
+    """Print and run one command (inheriting stdout/stderr, or appending both to ``log``); returns its exit code."""
+    print(f"+ {shlex.join(cmd)}" + (f" > {_rel(log)}" if log else ""), flush=True)
+    if log is None:
+        return subprocess.run(cmd, check=False).returncode
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a") as f:
+        return subprocess.run(cmd, check=False, stdout=f, stderr=subprocess.STDOUT).returncode
 
 
 def _read_json(path: Path) -> dict | None:
@@ -138,7 +145,7 @@ def train_finished(run: Path) -> bool:
     return best_checkpoint(run).is_file() and ((run / TRAIN_MARKER).is_file() or (run / "metrics.json").is_file())
 
 
-def step_train(kind: str, data: Path, runs: Path) -> None:
+def step_train(kind: str, data: Path, runs: Path, log: bool = False) -> None:
     out = run_dir(runs, kind)
     if train_finished(out):
         print(f"{kind}: {_rel(out)} is trained: skipped", flush=True)
@@ -148,7 +155,7 @@ def step_train(kind: str, data: Path, runs: Path) -> None:
         raise StepError(f"{kind}: train config {_rel(config)} not found")
     t0 = time.time()
     rc = run_command([sys.executable, _rel(ROOT / "train.py"), "--config", _rel(config), f"data.root={_rel(data)}",
-              f"out={_rel(out)}"])
+              f"out={_rel(out)}"], log=out / "train.log" if log else None)
     if rc:
         raise StepError(f"{kind}: train.py failed with exit code {rc} (rerun to resume from its last.ckpt)")
     if not best_checkpoint(out).is_file():
@@ -217,16 +224,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     data, runs, out = Path(args.data), Path(args.runs), Path(args.out)
     try:
         steps = _steps(args.steps, args.skip_dataset)
-        for step in steps:
-            print(f"\n=== pretrained: {step} ===", flush=True)
-            if step == "dataset":
-                step_dataset(data, args.workers)
-            elif step in KINDS:
-                if not (data / "manifest.json").is_file():
-                    raise StepError(f"{step}: no dataset in {_rel(data)} (run the dataset step, or pass --data)")
-                step_train(step, data, runs)
-            else:
-                step_export(data, runs, out)
+        if "dataset" in steps:
+            print("\n=== pretrained: dataset ===", flush=True)
+            step_dataset(data, args.workers)
+        kinds = [s for s in steps if s in KINDS]
+        if kinds and not (data / "manifest.json").is_file():
+            raise StepError(f"{kinds[0]}: no dataset in {_rel(data)} (run the dataset step, or pass --data)")
+        if args.sequential or len(kinds) < 2:
+            for kind in kinds:
+                print(f"\n=== pretrained: {kind} ===", flush=True)
+                step_train(kind, data, runs)
+        elif kinds:
+            from concurrent.futures import ThreadPoolExecutor
+
+            print(f"\n=== pretrained: {', '.join(kinds)} side by side ===", flush=True)
+            with ThreadPoolExecutor(len(kinds)) as pool:
+                for fut in [pool.submit(step_train, kind, data, runs, True) for kind in kinds]:
+                    fut.result()  # the first failure raises its StepError (the others finish first)
+        if "export" in steps:
+            print("\n=== pretrained: export ===", flush=True)
+            step_export(data, runs, out)
     except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
         print(f"scripts.pretrained: error: {exc}", file=sys.stderr)
         return 2

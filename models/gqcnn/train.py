@@ -25,7 +25,14 @@ import torch.nn.functional as F
 
 from dataset_gen.config import save_config, to_dict
 from models.checkpoint import attach_metadata
-from models.common import TrainerConfig, build_trainer, resume_path, seed_everything, set_threads
+from models.common import (
+    TrainerConfig,
+    build_trainer,
+    resume_path,
+    seed_everything,
+    set_threads,
+    time_limit_callbacks,
+)
 from models.gqcnn.data import ImageDataConfig, ImageDataModule
 from models.gqcnn.net import GQCNN, KIND, GQCNNConfig
 from models.metrics import expected_calibration_error, roc_auc
@@ -115,14 +122,6 @@ class GQCNNLitModule(L.LightningModule):
                         stats=self.model.stats().to_dict(), **self.rebuild)
 
 
-def _timer_callbacks(max_minutes: float) -> list:
-    if max_minutes <= 0:
-        return []
-    from lightning.pytorch.callbacks import Timer
-
-    return [Timer(duration={"minutes": max_minutes}, interval="step")]
-
-
 def train(cfg: Config) -> str:
     """Fit a GQ-CNN as configured; returns the path of the best checkpoint (by ``trainer.monitor``).
 
@@ -147,7 +146,7 @@ def train(cfg: Config) -> str:
     model.set_stats(dm.stats)
     module = GQCNNLitModule(model, rebuild=dm.rebuild_metadata(), lr=cfg.trainer.lr,
                             weight_decay=cfg.trainer.weight_decay, pos_weight=dm.pos_weight, config=to_dict(cfg))
-    trainer, ckpt = build_trainer(cfg.trainer, out, extra_callbacks=_timer_callbacks(cfg.max_minutes))
+    trainer, ckpt = build_trainer(cfg.trainer, out, extra_callbacks=time_limit_callbacks(cfg.max_minutes))
     resume = resume_path(cfg.trainer, out)
     t_fit = time.perf_counter()
     trainer.fit(module, datamodule=dm, ckpt_path=resume, weights_only=True)  # resuming never runs code

@@ -44,6 +44,7 @@ class Config:
         model: Architecture (its ``gripper`` is replaced by ``gripper``).
         gripper: Gripper geometry.
         trainer: Shared trainer settings (``batch_size`` counts clouds).
+        max_minutes: Wall-clock limit of the fit in minutes (0: none); the best checkpoint so far is kept.
     """
 
     kind: Literal["evaluator"] = "evaluator"
@@ -53,6 +54,7 @@ class Config:
     model: EvaluatorModelConfig = field(default_factory=EvaluatorModelConfig)
     gripper: GripperSpec = field(default_factory=GripperSpec)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    max_minutes: float = 0.0
 
 
 class EvaluatorModule(CloudTaskModule):
@@ -105,4 +107,4 @@ def train(cfg: Config) -> str:
     model_cfg = dataclasses.replace(cfg.model, gripper=cfg.gripper)
     dm = CloudDataModule(cfg.data, "evaluator", cfg.gripper, cfg.seed, cfg.trainer.batch_size)
     log.info("evaluator: %d train / %d val views", len(dm.train_set.views), len(dm.val_set.views))
-    return run_training(EvaluatorModule(cfg, model_cfg), dm, cfg.trainer, out)
+    return run_training(EvaluatorModule(cfg, model_cfg), dm, cfg.trainer, out, cfg.max_minutes)

@@ -23,7 +23,14 @@ import torch
 
 from dataset_gen.config import save_config
 from dataset_gen.gripper import GripperSpec
-from models.common import TrainerConfig, build_trainer, resume_path, seed_everything, set_threads
+from models.common import (
+    TrainerConfig,
+    build_trainer,
+    resume_path,
+    seed_everything,
+    set_threads,
+    time_limit_callbacks,
+)
 from models.sixdof.data import CloudDataConfig, CloudDataModule
 from models.sixdof.losses import KLSchedule, grasp_control_point_l1, kl_divergence, kl_weight
 from models.sixdof.module import CloudTaskModule, cloud_stats
@@ -49,6 +56,7 @@ class Config:
         prior_samples: Prior samples per validation cloud for ``val/prior_min_cp``.
         trainer: Shared trainer settings (``batch_size`` counts clouds; grasps per batch are
             ``batch_size * data.grasps_per_cloud``).
+        max_minutes: Wall-clock limit of the fit in minutes (0: none); the best checkpoint so far is kept.
     """
 
     kind: Literal["vae"] = "vae"
@@ -60,6 +68,7 @@ class Config:
     kl: KLSchedule = field(default_factory=KLSchedule)
     prior_samples: int = 32
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    max_minutes: float = 0.0
 
 
 class VAEModule(CloudTaskModule):
@@ -108,10 +117,12 @@ class VAEModule(CloudTaskModule):
                       batch_size=batch["points"].shape[0], prog_bar=True)
 
 
-def run_training(module, datamodule: CloudDataModule, trainer_cfg: TrainerConfig, out: Path) -> str:
-    """Fit ``module`` (resuming from ``out/checkpoints/last.ckpt`` when configured) and return the best checkpoint."""
+def run_training(module, datamodule: CloudDataModule, trainer_cfg: TrainerConfig, out: Path,
+                 max_minutes: float = 0.0) -> str:
+    """Fit ``module`` (resuming from ``out/checkpoints/last.ckpt`` when configured, stopping after ``max_minutes``
+    when > 0) and return the best checkpoint."""
     module.use_data(datamodule)
-    trainer, ckpt = build_trainer(trainer_cfg, out)
+    trainer, ckpt = build_trainer(trainer_cfg, out, extra_callbacks=time_limit_callbacks(max_minutes))
     resume = resume_path(trainer_cfg, out)
     if resume:
         log.info("resuming from %s", resume)
@@ -134,4 +145,4 @@ def train(cfg: Config) -> str:
     model_cfg = dataclasses.replace(cfg.model, max_width=cfg.gripper.max_opening)
     dm = CloudDataModule(cfg.data, "vae", cfg.gripper, cfg.seed, cfg.trainer.batch_size)
     log.info("vae: %d train / %d val views", len(dm.train_set.views), len(dm.val_set.views))
-    return run_training(VAEModule(cfg, model_cfg), dm, cfg.trainer, out)
+    return run_training(VAEModule(cfg, model_cfg), dm, cfg.trainer, out, cfg.max_minutes)
