@@ -48,11 +48,14 @@ planner:
   cem: {num_iters: 3, num_samples: 50, elite_frac: 0.25, num_components: 3}
   num_samples_6dof: 200              # decode 200, drop collisions, refine the 10 best clear (docs/sampler.md)
   refine_steps: 10
-oracle:
+oracle:                                  # the grasp-database oracle (docs/clutter.md): true objects and poses
   sampler: {num_grasps: 320, approaches_per_pair: 8, max_attempts: 6000}   # all 8 approaches per contact pair
-  labels: {norms: [L1], robust: {num_samples: 5}, friction_grid: [], volume: false, gfo: null, com_line: false,
-           task_epsilon: false, collision: null}
-  label: analytic/robust_epsilon
+  labels: {norms: [], robust: null, friction_grid: [], volume: false, gfo: {noise: {num_samples: 1}},
+           com_line: false, task_epsilon: false, collision: null}   # only gfo's pads, soft fingers and cap matter
+  label: analytic/gfo_nominal          # load capacity at the object's current pose, its own mass and friction
+  label_cap: 10.0                      # score: hold + min(s, 10) / 10 x clearance; hold = s >= hold_threshold
+  hold_threshold: 1.0                  # grasps that cannot hold the protocol's loads rank after all that can
+  gravity_quantum: 0.1745              # rad (10 deg): poses whose gravity (object frame) differs more relabel
   approach_shifts: [0.0, 0.01, 0.02]   # each grasp also backed off 1 and 2 cm along its approach, labelled anew
   min_clearance: 0.05                  # m of free approach (the physics check's pre-grasp offset)
 max_consecutive_failures: 2

@@ -24,7 +24,8 @@ planner:
   cem: {num_iters: 2, num_samples: 32}
 oracle:
   sampler: {num_grasps: 30, max_attempts: 2000}
-  labels: {norms: [L1], robust: {num_samples: 5}, friction_grid: [], volume: false, gfo: null, com_line: false,
-           task_epsilon: false, collision: null}
+  labels: {norms: [], robust: null, friction_grid: [], volume: false, gfo: {noise: {num_samples: 1}},
+           com_line: false, task_epsilon: false, collision: null}
+  label: analytic/gfo_nominal
 bootstrap: 500
 threads: 1
