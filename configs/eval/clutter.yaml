@@ -19,7 +19,7 @@ objects:                        # the dataset config's objects schema; 850-999 a
   skip_bad: true
 policies: [gqcnn, vae, random, oracle]
 checkpoints:
-  gqcnn: null                   # e.g. runs/gqcnn/checkpoints/best.ckpt
+  gqcnn: null                   # null: pretrained/gqcnn.ckpt (vae, evaluator: pretrained/vae.ckpt, evaluator.ckpt)
   vae: null
   evaluator: null
 seed: 0

@@ -60,7 +60,8 @@ HELD_OUT = ObjectSetConfig(name="random_urdfs_held_out",
 
 @dataclass(frozen=True)
 class Checkpoints:
-    """Checkpoint files of the learned policies (null: that policy is skipped)."""
+    """Checkpoint files of the learned policies (null: the shipped ``pretrained/`` file, and the policy is skipped
+    when that is missing too)."""
 
     gqcnn: str | None = None
     vae: str | None = None
@@ -207,25 +208,30 @@ def build_policies(cfg: Config) -> tuple[dict[str, Policy], dict[str, str]]:
     from models.planning.planner import GraspPlanner
     from models.planning.types import PlanningError
 
-    ck, policies, skipped = cfg.checkpoints, {}, {}
+    from models.pretrained import pretrained_paths
+
+    shipped = {k: str(p) for k, p in pretrained_paths().items() if p.is_file()}
+    ck = Checkpoints(**{k: getattr(cfg.checkpoints, k) or shipped.get(k) for k in ("gqcnn", "vae", "evaluator")})
+    policies, skipped = {}, {}
     for name in cfg.policies:
         try:
             if name == "gqcnn":
                 if not ck.gqcnn:
-                    skipped[name] = "no checkpoints.gqcnn given"
+                    skipped[name] = "no checkpoints.gqcnn given and no pretrained/gqcnn.ckpt"
                     continue
                 policies[name] = ImagePolicy(GraspPlanner.from_checkpoint(ck.gqcnn, config=cfg.planner,
                                                                           gripper=cfg.gripper))
             elif name == "vae":
                 if not (ck.vae and ck.evaluator):
-                    skipped[name] = "checkpoints.vae and checkpoints.evaluator are both needed"
+                    skipped[name] = ("checkpoints.vae and checkpoints.evaluator are both needed (or pretrained/vae.ckpt "
+                                     "and evaluator.ckpt)")
                     continue
                 policies[name] = ImagePolicy(GraspPlanner.from_checkpoint(ck.vae, ck.evaluator, config=cfg.planner,
                                                                           gripper=cfg.gripper))
             elif name == "random":
                 policies[name] = ImagePolicy(GraspPlanner.random(cfg.gripper, cfg.planner))
             else:
-                policies[name] = GraspDatabaseOracle(cfg.oracle, cfg.gripper, cfg.seed)
+                policies[name] = GraspDatabaseOracle(cfg.oracle, cfg.gripper, cfg.seed, physics=cfg.physics)
         except PlanningError as exc:
             raise ConfigError(f"checkpoints.{name}: {exc}") from None
     for name, why in skipped.items():
@@ -385,6 +391,9 @@ def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: A
         present = scene.objects()
         info = SceneInfo(round_index, step, view.T_world_cam, tuple((o.uid, o.obj, o.T_world_obj) for o in present),
                          np.random.default_rng([cfg.seed, round_index, step, policy_index + 1]))
+        observe = getattr(policy, "observe", None)  # the oracle labels moved objects here, outside the timer
+        if observe is not None:
+            observe(info)
         t0 = time.perf_counter()
         grasp = policy(view.depth, view.K, view.mask if cfg.use_true_mask else None, info)
         times.append(time.perf_counter() - t0)

@@ -246,7 +246,8 @@ def test_configs_load_and_reject_unknown_keys():
         from_dict(Config, {"kind": "clutter", "physics": {"mode": "floating"}})
 
 
-def test_tiny_run_end_to_end(tmp_path):
+def test_tiny_run_end_to_end(tmp_path, monkeypatch):
+    monkeypatch.setenv("GRASPQ_PRETRAINED_DIR", str(tmp_path / "no_pretrained"))  # null checkpoints: skipped
     objects = {"name": "t", "sources": [{"kind": "primitive", "shape": "box", "size": [0.03, 0.05, 0.07]},
                                         {"kind": "primitive", "shape": "cylinder", "size": [0.02, 0.06]}]}
     data = load_yaml("configs/eval/clutter_tiny.yaml")
