@@ -207,7 +207,6 @@ def build_policies(cfg: Config) -> tuple[dict[str, Policy], dict[str, str]]:
     from models.benchmark.clutter_oracle import GraspDatabaseOracle
     from models.planning.planner import GraspPlanner
     from models.planning.types import PlanningError
-
     from models.pretrained import pretrained_paths
 
     shipped = {k: str(p) for k, p in pretrained_paths().items() if p.is_file()}
@@ -223,8 +222,8 @@ def build_policies(cfg: Config) -> tuple[dict[str, Policy], dict[str, str]]:
                                                                           gripper=cfg.gripper))
             elif name == "vae":
                 if not (ck.vae and ck.evaluator):
-                    skipped[name] = ("checkpoints.vae and checkpoints.evaluator are both needed (or pretrained/vae.ckpt "
-                                     "and evaluator.ckpt)")
+                    skipped[name] = ("checkpoints.vae and checkpoints.evaluator are both needed (or "
+                                     "pretrained/vae.ckpt and evaluator.ckpt)")
                     continue
                 policies[name] = ImagePolicy(GraspPlanner.from_checkpoint(ck.vae, ck.evaluator, config=cfg.planner,
                                                                           gripper=cfg.gripper))
