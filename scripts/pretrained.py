@@ -11,13 +11,16 @@ Steps, in this order, each resumable and skipped when its output is already ther
               ``python train.py --config configs/train/<kind>_pretrained.yaml data.root=DATA out=RUNS/<kind>``
               (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
               ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``).
+``evaluate``  the held-out dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-999, never trained or tuned
+              on) into HELDOUT, then ``eval.py`` with ``configs/eval/{gqcnn,sampler,policy}_pretrained.yaml`` and the
+              clutter benchmark (packed and pile, 20 rounds) into ``RUNS/eval/<name>`` (each skipped once it finished).
 ``export``    each run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
               :func:`models.pretrained.export_checkpoint` (weights + graspq metadata, <= 5 MB, verified), then
               ``OUT/manifest.json``: per file its size, sha256, source run and checkpoint, the dataset's config hash and
               the training wall time (skipped per file when the manifest already records that source and file).
 
-Nothing is evaluated here (the model card's figures come from eval.py, run separately). Every command is printed
-before it runs, with this interpreter (``sys.executable``).
+The model card's figures come from the ``evaluate`` step (``--steps evaluate`` reruns only that). Every command is
+printed before it runs, with this interpreter (``sys.executable``).
 """
 
 from __future__ import annotations
@@ -35,7 +38,16 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("gqcnn", "vae", "evaluator")
-STEPS = ("dataset", *KINDS, "export")
+STEPS = ("dataset", *KINDS, "export", "evaluate")
+HELDOUT_CONFIG = "configs/dataset/heldout.yaml"
+EVAL_MARKER = "pretrained_eval.json"
+EVALUATIONS = (  # name, eval config, overrides: the model card's figures (pretrained/README.md)
+    ("gqcnn", "configs/eval/gqcnn_pretrained.yaml", ()),
+    ("sampler", "configs/eval/sampler_pretrained.yaml", ()),
+    ("policy", "configs/eval/policy_pretrained.yaml", ()),
+    ("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=20")),
+    ("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=20")),
+)
 DATASET_CONFIG = "configs/dataset/pretrained.yaml"
 TRAIN_MARKER = "pretrained_train.json"
 MANIFEST = "manifest.json"
@@ -56,6 +68,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", default="runs/pretrained", help="training runs folder (default runs/pretrained)")
     p.add_argument("--out", default=str(pretrained_dir()),
                    help="where the exported models go (default pretrained/, or $GRASPQ_PRETRAINED_DIR)")
+    p.add_argument("--heldout", default="data/heldout", help="held-out dataset folder (default data/heldout)")
     p.add_argument("--skip-dataset", action="store_true", help="do not run the dataset step (DATA must exist)")
     p.add_argument("--sequential", action="store_true",
                    help="train the three models one after the other (default: side by side, one thread each, each "
@@ -218,6 +231,41 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
     return manifest
 
 
+def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int) -> None:
+    """The held-out dataset, then every evaluation of :data:`EVALUATIONS` into ``runs/eval/<name>``."""
+    if dataset_finished(heldout, ROOT / HELDOUT_CONFIG):
+        print(f"evaluate: {_rel(heldout)} is finished (config {HELDOUT_CONFIG}): skipped", flush=True)
+    else:
+        rc = run_command([sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out",
+                          _rel(heldout), "--workers", str(workers), "--resume"])
+        if rc:
+            raise StepError(f"evaluate: the held-out dataset job failed with exit code {rc}")
+    ckpt = {k: _rel(out / f"{k}.ckpt") for k in KINDS}
+    for name, config, extra in EVALUATIONS:
+        dest = runs / "eval" / name
+        if (dest / EVAL_MARKER).is_file():
+            print(f"evaluate: {_rel(dest)} is done: skipped", flush=True)
+            continue
+        if name == "gqcnn":
+            paths = [f"checkpoint={ckpt['gqcnn']}", f"data.root={_rel(heldout)}"]
+        elif name == "sampler":
+            paths = [f"vae_checkpoint={ckpt['vae']}", f"evaluator_checkpoint={ckpt['evaluator']}",
+                     f"data.root={_rel(heldout)}"]
+        elif name == "policy":
+            paths = [f"gqcnn_checkpoint={ckpt['gqcnn']}", f"vae_checkpoint={ckpt['vae']}",
+                     f"evaluator_checkpoint={ckpt['evaluator']}", f"data.root={_rel(heldout)}"]
+        else:
+            paths = [f"checkpoints.{k}={ckpt[k]}" for k in KINDS]
+        t0 = time.time()
+        rc = run_command([sys.executable, _rel(ROOT / "eval.py"), "--config", _rel(ROOT / config), *extra, *paths,
+                          f"out={_rel(dest)}"])
+        if rc:
+            raise StepError(f"evaluate: {name} failed with exit code {rc}")
+        dest.mkdir(parents=True, exist_ok=True)
+        _write_json(dest / EVAL_MARKER, {"config": config, "overrides": [*extra, *paths],
+                                         "wall_s": round(time.time() - t0, 1)})
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the asked steps; returns 0, or 2 with one line on stderr when a step cannot run or fails."""
     args = make_parser().parse_args(argv)
@@ -244,6 +292,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if "export" in steps:
             print("\n=== pretrained: export ===", flush=True)
             step_export(data, runs, out)
+        if "evaluate" in steps:
+            print("\n=== pretrained: evaluate ===", flush=True)
+            step_evaluate(Path(args.heldout), runs, out, args.workers)
     except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
         print(f"scripts.pretrained: error: {exc}", file=sys.stderr)
         return 2

@@ -212,7 +212,7 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     data, runs, out = tmp_path / "data", tmp_path / "runs", tmp_path / "pretrained"
     calls = []
 
-    def fake_run(cmd):
+    def fake_run(cmd, log=None):
         calls.append(cmd)
         if "dataset_gen" in cmd:  # what the dataset job leaves: a manifest with the config hash
             data.mkdir(exist_ok=True)
@@ -225,7 +225,8 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
         return 0
 
     monkeypatch.setattr(sp, "run_command", fake_run)
-    argv = ["--data", str(data), "--runs", str(runs), "--out", str(out), "--workers", "3"]
+    argv = ["--data", str(data), "--runs", str(runs), "--out", str(out), "--workers", "3", "--sequential",
+            "--steps", "dataset,gqcnn,vae,evaluator,export"]
     assert sp.main(argv) == 0, capsys.readouterr().err
     train_py = [sys.executable, str(fake_root / "train.py"), "--config"]
     assert [c[:3] for c in calls] == [[sys.executable, "-m", "dataset_gen"]] + [train_py] * 3
@@ -248,6 +249,29 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     assert json.loads((out / "manifest.json").read_text()) == manifest
     assert sp.main(argv + ["--steps", "export,train"]) == 2
     assert "--steps: expected a comma-separated subset" in capsys.readouterr().err
+    # side by side (the default): the same three runs, each logging to its own file
+    shutil.rmtree(runs)
+    calls.clear()
+    assert sp.main([a for a in argv if a != "--sequential"][:-2] + ["--steps", "gqcnn,vae,evaluator"]) == 0
+    assert sorted(Path(c[3]).name for c in calls) == [f"{k}_pretrained.yaml" for k in ("evaluator", "gqcnn", "vae")]
+
+
+def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, monkeypatch, capsys):
+    import scripts.pretrained as sp
+
+    calls = []
+    monkeypatch.setattr(sp, "run_command", lambda cmd, log=None: calls.append(cmd) or 0)
+    monkeypatch.setattr(sp, "dataset_finished", lambda data, config=None: False)
+    runs, out, heldout = tmp_path / "runs", tmp_path / "pretrained", tmp_path / "heldout"
+    argv = ["--runs", str(runs), "--out", str(out), "--heldout", str(heldout), "--steps", "evaluate"]
+    assert sp.main(argv) == 0, capsys.readouterr().err
+    assert "heldout.yaml" in calls[0][calls[0].index("--config") + 1] and calls[0][-1] == "--resume"
+    names = [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in calls[1:]]
+    assert names == [e[0] for e in sp.EVALUATIONS]
+    assert all(any(a.startswith(("checkpoint=", "vae_checkpoint=", "gqcnn_checkpoint=", "checkpoints."))
+                   and str(out) in a for a in c) for c in calls[1:])
+    calls.clear()  # a second run skips what finished
+    assert sp.main(argv) == 0 and [c for c in calls if "eval.py" in c[1]] == []
 
 
 def test_demo_plans_with_the_pretrained_models_or_says_they_are_absent(files, sources, tmp_path, monkeypatch,  # noqa: F811

@@ -1,0 +1,45 @@
+# Closed-loop single-object benchmark of the pretrained models on the held-out random_urdfs 850-999
+# (configs/dataset/heldout.yaml), harder than policy.yaml: depth noise on, execution under the physics noise model.
+#   python eval.py --config configs/eval/policy_pretrained.yaml       (make pretrained runs it; pretrained/README.md)
+# Each trial renders one test object on the table in a random stable pose from a random view; every policy plans
+# on the same scene and its best grasp is executed in pybullet (table mode). Keys: models/benchmark/policy_eval.py (Config).
+kind: policy
+out: runs/pretrained/eval/policy
+data:
+  root: data/heldout            # every object in its test split
+split: test
+max_objects: 0                  # 0: every test object (trials cycle through them)
+policies: [gqcnn, vae, random, oracle]
+gqcnn_checkpoint: pretrained/gqcnn.ckpt
+vae_checkpoint: pretrained/vae.ckpt
+evaluator_checkpoint: pretrained/evaluator.ckpt
+trials: 100                     # per policy (95% Wilson interval at most +-10 points; 200 for +-7)
+seed: 0
+gripper: null                   # null: the dataset's gripper
+camera:                         # Dex-Net 2.0 view sphere: 0.65-0.75 m, within 10 degrees of vertical
+  width: 640
+  height: 480
+  fx: 525.0
+  fy: 525.0
+  radius_range: [0.65, 0.75]
+  elevation_range: [0.0, 0.1745]
+noise:                          # a structured-light sensor: 1 mm correlated noise, dropped pixels at edges (training: clean)
+  gamma_shape: null
+  gaussian_sigma: 0.001
+  edge_dropout_prob: 0.3
+  dropout_prob: 0.005
+physics:
+  mode: table
+perturb_execution: true         # execute with the physics noise model (pose, friction, COM)
+use_true_mask: false            # false: the planners segment the object against the table themselves
+planner:
+  top_k: 1
+  use_cem: true
+  cem: {num_iters: 3, num_samples: 50, elite_frac: 0.25, num_components: 3}
+  num_samples_6dof: 200              # decode 200, drop collisions, refine the 10 best clear (docs/sampler.md)
+  refine_steps: 10
+oracle:
+  sampler: {num_grasps: 60, max_attempts: 4000}
+  robust: {num_samples: 10}
+confidence: 0.95
+threads: 1                      # torch threads: 1 is fastest for the planners' small batches
