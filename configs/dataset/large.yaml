@@ -1,4 +1,8 @@
-# Large dataset: all ~1000 pybullet_data random_urdfs objects. Hours on 2 cores; spread it with --workers N or --backend ray.
+# Large dataset: all ~1000 pybullet_data random_urdfs objects, sized for <= 2 h on 2 cores (--workers 2): the
+# label-truth protocol with 10 grasp-force robust samples (the default 40 costs ~11 s of the ~29 s per object) and the
+# nominal physics trial only (no perturbed trials: physics/success_rate is NaN, physics/success is set). Estimated from
+# the per-stage worker times of the pretrained job (~10 s per object on one core: ~85 min on 2); spread it with
+# --workers N or --backend ray (same bytes). For the full protocol use configs/dataset/pretrained.yaml's settings.
 # Every key is documented in dataset_gen/job/pipeline.py (DatasetConfig) and the modules it names.
 name: large
 seed: 0
@@ -37,9 +41,12 @@ analytic:
   norms: [L1]
   robust:
     num_samples: 10
+  gfo:
+    noise:
+      num_samples: 10
 physics:
   mode: floating
-  num_trials: 2
+  num_trials: 0        # nominal trial only (the perturbed ones triple the physics time)
   grip_force: 5.0      # N per finger: the set grasp force, not the gripper's max_force (docs/physics.md)
   shake_cycles: 3      # 5 Hz: 2 cm along the approach (2 g) and 0.2 rad about the closing axis
   max_hand_motion: [0.01, 0.25]  # m, rad the object may move in the hand from closing to the end of the shake
