@@ -111,3 +111,27 @@ def test_scene_stage_is_deterministic_and_grows_with_count(scened, tmp_path):
     m = run_job(small_cfg(scenes={**SCENES, "count": 3}), copy, workers=1, resume=True, progress=False)
     assert m.stats["counts"]["scenes"] == 3
     assert {p.name: p.read_bytes() for p in sorted(copy.glob("*/scene_*.npz")) if p.name in ref} == ref
+
+
+def test_training_readers_take_scene_shards_with_their_split(scened):
+    from models.gqcnn.data import scan_image_split
+    from models.label_rules import LabelConfig
+    from models.sixdof.data import CloudDataConfig, EvaluatorGraspDataset, load_collision_checkers, load_views
+
+    out, _, _ = scened
+    ds = open_dataset(out)
+    label = LabelConfig(rules={"analytic/gfo_margin": {">=": 1.0}})
+    for split in ("train", "val", "test"):
+        scene = [s for s in ds.shards("image", split) if s.scene is not None]
+        if not scene:
+            continue
+        sp, _ = scan_image_split(ds, split, label)
+        assert sp.n_rows == sum(s.count for s in ds.shards("image", split)) and sp.n > 0  # scene rows included
+    views = [v for s in ("train", "val", "test") for v in load_views(ds, s, label)]
+    scene_views = [v for v in views if v.object_index == -1]
+    assert scene_views and all(len(v.points) > 0 for v in scene_views)
+    checkers = load_collision_checkers(ds, [v.object_index for v in views], GripperSpec())
+    assert -1 not in checkers
+    item = EvaluatorGraspDataset(scene_views, CloudDataConfig(root=str(out), label=label, grasps_per_cloud=8),
+                                 GripperSpec(), 0, True, checkers)[0]
+    assert item["points"].shape[1] == 3 and item["label"].shape == (8,)
