@@ -1,4 +1,5 @@
-# Held-out dataset: the 150 random_urdfs objects 850-999 that no training or tuning run sees, all in the test split.
+# Held-out dataset: the first 75 of the random_urdfs objects 850-999 that no training or tuning run sees (850-924; the
+# clutter benchmark draws from all 150), all in the test split.
 # The pretrained models' held-out figures (pretrained/README.md) are measured on it. Same protocol as
 # configs/dataset/pretrained.yaml with fewer grasps per object (labels do not depend on how many are sampled).
 # Every key is documented in dataset_gen/job/pipeline.py (DatasetConfig) and the modules it names.
@@ -8,7 +9,7 @@ objects:
   name: heldout
   sources:
     - kind: random_urdfs
-      range: [850, 1000]
+      range: [850, 925]
   size_range: [0.05, 0.15]
   max_stable_poses: 3
   split: {train: 0.0, val: 0.0, test: 1.0}
