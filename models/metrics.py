@@ -19,6 +19,7 @@ __all__ = [
     "confusion",
     "roc_curve",
     "roc_auc",
+    "per_object_auc",
     "precision_recall_curve",
     "average_precision",
     "Reliability",
@@ -131,6 +132,23 @@ def roc_auc(y: np.ndarray, score: np.ndarray) -> float:
     if fpr.size < 2 or np.isnan(fpr[-1]) or np.isnan(tpr[-1]):
         return float("nan")
     return float(np.trapezoid(tpr, fpr))
+
+
+def per_object_auc(y: np.ndarray, score: np.ndarray, groups: np.ndarray) -> tuple[float, int]:
+    """Mean ROC-AUC over the groups (objects) that have both outcomes, and how many such groups there are.
+
+    Args:
+        y: (N,) bool labels; score: (N,) scores; groups: (N,) group id of each row.
+
+    Returns:
+        (mean AUC, number of groups averaged); NaN and 0 when no group has both outcomes.
+    """
+    aucs = []
+    for g in np.unique(groups):
+        sel = groups == g
+        if 0 < int(y[sel].sum()) < int(sel.sum()):
+            aucs.append(roc_auc(y[sel], score[sel]))
+    return (float(np.mean(aucs)) if aucs else float("nan")), len(aucs)
 
 
 def precision_recall_curve(y: np.ndarray, score: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

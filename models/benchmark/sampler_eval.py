@@ -54,6 +54,7 @@ from models.benchmark.sampler_metrics import Curve, coverage_matrix, curve_area,
 from models.common import set_threads
 from models.config import DataRef
 from models.label_rules import LabelConfig, apply_label, describe_label
+from models.metrics import per_object_auc, roc_auc
 from models.sixdof.collision import CollisionCheckConfig, collision_free
 from models.sixdof.refine import RefineConfig
 from models.sixdof.sampler import GraspSampler6DoF, PlanConfig, Scene
@@ -212,6 +213,9 @@ class ViewContext:
     T_table_obj: np.ndarray
     T_ref: np.ndarray
     name: str
+    T_labelled: np.ndarray | None = None  # (G, 4, 4) every labelled grasp of the view (evaluator ranking)
+    y_label: np.ndarray | None = None  # (G,) 1/0 reference label, NaN where undefined
+    y_physics: np.ndarray | None = None  # (G,) physics/success 1/0, NaN where undefined
 
     @property
     def scene(self) -> Scene:
@@ -315,12 +319,18 @@ def _views(reader: DatasetReader, cfg: Config, gripper: GripperSpec):
                 pts = pts[np.all(np.isfinite(pts), axis=1)]
                 if len(pts) < 32:
                     continue
-                sel = (data["grasp_view"] == row) & ref.y & ref.defined
+                in_view = data["grasp_view"] == row
+                sel = in_view & ref.y & ref.defined
                 pose = int(data["view_pose_index"][row]) if "view_pose_index" in data else 0
                 pose = min(pose, len(obj.stable_poses) - 1)
+                phys = data.get("label/physics/success")
                 yield ViewContext(obj=obj, points=pts, T_cam_obj=data["T_cam_obj"][row].astype(np.float64),
                                   T_table_obj=obj.stable_poses[pose], T_ref=data["grasp_pose"][sel].astype(np.float64),
-                                  name=f"{o.get('id', index)} view {row}")
+                                  name=f"{o.get('id', index)} view {row}",
+                                  T_labelled=data["grasp_pose"][in_view].astype(np.float64),
+                                  y_label=np.where(ref.defined[in_view], ref.y[in_view], np.nan),
+                                  y_physics=(np.asarray(phys[in_view], np.float64) if phys is not None
+                                             else np.full(int(in_view.sum()), np.nan)))
                 done += 1
 
 
@@ -402,6 +412,11 @@ def _markdown(report: dict[str, Any]) -> str:
     if report.get("refine_history"):
         hist = ", ".join(f"{x:.3f}" for x in report["refine_history"])
         lines += [f"Mean evaluator score per refinement step ({cfg['refine']['method']}): {hist}", ""]
+    er = report.get("evaluator_ranking")
+    if er:
+        lines += ["Evaluator on the views' labelled grasps: " + "; ".join(
+            f"vs {k[3:]} ROC-AUC {_fmt(v['auc'])} pooled, {_fmt(v['auc_per_object'])} per object "
+            f"({v['n']} grasps, {v['n_objects']} objects)" for k, v in er.items()), ""]
     lines += ["Figures: `success_coverage.png`" + (", `physics_coverage.png`" if report["physics"] else "")
               + ", `refine_history.png`, `grasps_3d_*.png`.", ""]
     return "\n".join(lines)
@@ -456,6 +471,22 @@ def _report(cfg: Config, sets: dict[str, list[GraspSet]], pooled: dict, pooled_p
     }
 
 
+def evaluator_ranking(scores: list[np.ndarray], labels: list[np.ndarray], groups: list[np.ndarray]) -> dict:
+    """Pooled and per-object ROC-AUC of the evaluator's scores on labelled grasps (NaN labels left out).
+
+    Args:
+        scores, labels, groups: Per view, (G,) scores, (G,) 1/0/NaN labels and (G,) object ids.
+    """
+    s, y, g = (np.concatenate(x) if x else np.zeros(0) for x in (scores, labels, groups))
+    ok = np.isfinite(y) & np.isfinite(s)
+    s, y, g = s[ok], y[ok].astype(bool), g[ok]
+    if not (0 < y.sum() < len(y)):
+        return {"n": int(len(y)), "positives": int(y.sum()), "auc": None, "auc_per_object": None, "n_objects": 0}
+    per, n_obj = per_object_auc(y, s, g)
+    return {"n": int(len(y)), "positives": int(y.sum()), "auc": float(roc_auc(y, s)),
+            "auc_per_object": _finite(per), "n_objects": n_obj}
+
+
 def evaluate(cfg: Config) -> str:
     """Run the evaluation and return the path of ``report.json``."""
     from models.benchmark.sampler_plots import plot_grasps_3d, plot_refine_history, plot_success_coverage
@@ -481,10 +512,16 @@ def evaluate(cfg: Config) -> str:
     phys_curves: dict[str, list[Curve]] = {m: [] for m in cfg.methods}
     sets: dict[str, list[GraspSet]] = {m: [] for m in cfg.methods}
     histories, plan_times, objects, figures = [], [], set(), 0
+    ranked: dict[str, list[np.ndarray]] = {"score": [], "label": [], "physics": [], "group": []}
     checkers: dict[int, CollisionChecker] = {}
     try:
         for ctx in _views(reader, cfg, gripper):
             objects.add(ctx.obj.id)
+            if ctx.T_labelled is not None and len(ctx.T_labelled):
+                ranked["score"].append(sampler.score(ctx.points, ctx.T_labelled, int(rng.integers(2**31 - 1))))
+                ranked["label"].append(ctx.y_label)
+                ranked["physics"].append(ctx.y_physics)
+                ranked["group"].append(np.full(len(ctx.T_labelled), len(objects)))
             checker = checkers.setdefault(id(ctx.obj), CollisionChecker(ctx.obj, gripper, cfg.collision))
             view_sets, hist, t_plan = _view_sets(ctx, sampler, cfg, gripper, rng)
             if hist is not None:
@@ -513,6 +550,9 @@ def evaluate(cfg: Config) -> str:
     pooled = {m: pool_curves(curves[m]) for m in cfg.methods if curves[m]}
     pooled_phys = {m: pool_curves(phys_curves[m]) for m in cfg.methods if phys_curves[m]}
     report = _report(cfg, sets, pooled, pooled_phys, histories, len(objects), plan_times)
+    report["evaluator_ranking"] = {  # the evaluator on the views' labelled grasps (issue: AUC >= 0.85 vs physics)
+        "vs_label": evaluator_ranking(ranked["score"], ranked["label"], ranked["group"]),
+        "vs_physics": evaluator_ranking(ranked["score"], ranked["physics"], ranked["group"])}
     atomic_write_bytes(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
     atomic_write_bytes(out / "report.md", _markdown(report).encode())
     plot_success_coverage(pooled, out / "success_coverage.png", "analytic success vs coverage", cfg.targets)

@@ -32,7 +32,14 @@ from models.common import set_threads
 from models.config import DataRef
 from models.gqcnn.net import GQCNN, KIND, GQCNNInputError
 from models.label_rules import DEFAULT_RULES, LabelConfig, apply_label, column_key, describe_label
-from models.metrics import binary_report, precision_recall_curve, reliability_bins, roc_curve, spearman
+from models.metrics import (
+    binary_report,
+    per_object_auc,
+    precision_recall_curve,
+    reliability_bins,
+    roc_curve,
+    spearman,
+)
 from models.report import json_safe
 
 __all__ = ["Config", "evaluate", "DEXNET2_ACCURACY", "TARGET_ROC_AUC"]
@@ -157,8 +164,12 @@ def _predictors(cfg: Config, scored: _Scored) -> dict[str, dict]:
     return preds
 
 
-def _pair_report(pred: dict, lab: dict, label_cfg: LabelConfig, n_bins: int) -> tuple[dict, dict | None]:
-    """Metrics of one predictor against one label, and the arrays needed for plots (None when unavailable)."""
+def _pair_report(pred: dict, lab: dict, label_cfg: LabelConfig, n_bins: int,
+                 groups: np.ndarray | None = None) -> tuple[dict, dict | None]:
+    """Metrics of one predictor against one label, and the arrays needed for plots (None when unavailable).
+
+    With ``groups`` (each row's object index) the report also has ``roc_auc_per_object`` (:func:`per_object_auc`).
+    """
     if not lab["available"]:
         return {"available": False, "reason": f"label unavailable: {lab['reason']}"}, None
     if pred["column"] is not None and pred["column"] in label_cfg.columns:
@@ -170,6 +181,8 @@ def _pair_report(pred: dict, lab: dict, label_cfg: LabelConfig, n_bins: int) -> 
     rep = binary_report(y, s, threshold=pred["threshold"], is_probability=pred["probability"], n_bins=n_bins)
     dropped = int((lab["mask"] & ~np.isfinite(pred["score"])).sum())
     out = {"available": True, **rep.to_dict(), "score_nan_dropped": dropped}
+    if groups is not None:
+        out["roc_auc_per_object"], out["n_objects_auc"] = per_object_auc(y.astype(bool), s, groups[mask])
     arrays = {"y": y, "score": s, "mask": mask}
     return out, arrays
 
@@ -239,15 +252,15 @@ def _markdown(report: dict) -> str:
         avail = "yes" if lab["available"] else f"no: {lab['reason']}"
         lines.append(f"| {name} | {lab['definition']} | {avail} | {_fmt(lab.get('defined'))} | "
                      f"{_fmt(lab.get('dropped_nan'))} | {_fmt(lab.get('positives'))} |")
-    cols = ["n", "pos_rate", "threshold", "accuracy", "precision", "recall", "f1", "roc_auc", "average_precision",
-            "ece"]
+    cols = ["n", "pos_rate", "threshold", "accuracy", "precision", "recall", "f1", "roc_auc", "roc_auc_per_object",
+            "average_precision", "ece"]
     lines += ["", "## Scores against labels", "",
               "| predictor | label | " + " | ".join(c.replace("_", " ") for c in cols) + " |",
               "|---|---|" + "---|" * len(cols)]
     for pname, per_label in report["predictors"].items():
         for lname, rep in per_label.items():
             if rep["available"]:
-                lines.append(f"| {pname} | {lname} | " + " | ".join(_fmt(rep[c]) for c in cols) + " |")
+                lines.append(f"| {pname} | {lname} | " + " | ".join(_fmt(rep.get(c)) for c in cols) + " |")
             else:
                 lines.append(f"| {pname} | {lname} | unavailable: {rep['reason']} |" + " |" * (len(cols) - 1))
     lines += ["", "## Rank correlation (Spearman)", "", "| score | against | n | rho |", "|---|---|---|---|"]
@@ -267,7 +280,9 @@ def _target_lines(report: dict) -> list[str]:
         return ["GQ-CNN vs analytic label: unavailable"]
     auc, acc = rep["roc_auc"], rep["accuracy"]
     met = "met" if auc is not None and auc >= TARGET_ROC_AUC else "NOT met"
-    return [f"held-out ROC-AUC vs analytic label: {_fmt(auc)} (target >= {TARGET_ROC_AUC:.2f}: {met})",
+    per = rep.get("roc_auc_per_object")
+    return [f"held-out ROC-AUC vs analytic label: {_fmt(auc)} (target >= {TARGET_ROC_AUC:.2f}: {met}); per object "
+            f"{_fmt(per)} over {rep.get('n_objects_auc', 0)} objects with both outcomes",
             f"held-out accuracy vs analytic label: {_fmt(acc)} (Dex-Net 2.0 GQ-CNN: {DEXNET2_ACCURACY:.3f})"]
 
 
@@ -310,7 +325,7 @@ def evaluate(cfg: Config) -> str:
     train_cfg = ckpt["graspq"].get("config") or {}
     root = cfg.data.root or require_dataset_root(ckpt["graspq"], cfg.checkpoint)
     reader = open_dataset(root)
-    columns = sorted({c for lab in cfg.labels.values() for c in lab.columns}
+    columns = sorted({c for lab in cfg.labels.values() for c in lab.columns} | {"object_index"}
                      | {column_key(cfg.analytic_score)} | {column_key(k) for k in cfg.spearman_keys})
     scored = _score_split(model, reader, cfg.split, columns, cfg.batch_size)
     if scored.score.size == 0:
@@ -323,7 +338,8 @@ def evaluate(cfg: Config) -> str:
     for pname, pred in preds.items():
         table[pname] = {}
         for lname, lab in labels.items():
-            table[pname][lname], arr = _pair_report(pred, lab, cfg.labels[lname], cfg.reliability_bins)
+            table[pname][lname], arr = _pair_report(pred, lab, cfg.labels[lname], cfg.reliability_bins,
+                                                    scored.columns.get("object_index"))
             if arr is not None:
                 arrays[(pname, lname)] = arr
 

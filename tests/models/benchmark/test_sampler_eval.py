@@ -133,6 +133,22 @@ def test_eval_main_writes_report_with_baselines(trained):
         assert 0 <= v["plan_collision_fraction"] <= 1
     ps = report["plan_seconds_per_view"]
     assert 0 < ps["p50"] <= ps["p95"] and "Planner order" in (out / "report.md").read_text()
+    er = report["evaluator_ranking"]  # the evaluator scored every labelled grasp of the evaluated views
+    assert set(er) == {"vs_label", "vs_physics"} and er["vs_label"]["n"] > 0
+    assert "Evaluator on the views' labelled grasps" in (out / "report.md").read_text()
+
+
+def test_evaluator_ranking_pools_and_averages_per_object():
+    from models.benchmark.sampler_eval import evaluator_ranking
+
+    scores = [np.array([0.1, 0.9, 0.5]), np.array([0.8, 0.2, 0.7])]
+    labels = [np.array([0.0, 1.0, np.nan]), np.array([0.0, 1.0, 1.0])]
+    groups = [np.zeros(3), np.ones(3)]
+    r = evaluator_ranking(scores, labels, groups)  # object 0: perfect (1.0); object 1: 0.8 > 0.2, 0.7 -> 0.0
+    assert r["n"] == 5 and r["positives"] == 3 and r["n_objects"] == 2
+    assert r["auc_per_object"] == pytest.approx(0.5)
+    assert r["auc"] == pytest.approx(4 / 6)  # pooled: positives 0.9, 0.2, 0.7 vs negatives 0.1, 0.8
+    assert evaluator_ranking([np.ones(2)], [np.ones(2)], [np.zeros(2)])["auc"] is None  # one class only
 
 
 def test_rotation_angle_and_coverage_known_answers():

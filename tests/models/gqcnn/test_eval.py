@@ -133,6 +133,10 @@ def test_eval_report_values_and_files(setup):
     got = rep["predictors"]["gqcnn"]["analytic"]
     for k, v in direct.items():
         assert got[k] == pytest.approx(v), k
+    per = [skm.roc_auc_score(eps[ok & (rows["object_index"] == o)] > 0.00025, p[ok & (rows["object_index"] == o)])
+           for o in np.unique(rows["object_index"])
+           if 0 < (eps[ok & (rows["object_index"] == o)] > 0.00025).sum() < (ok & (rows["object_index"] == o)).sum()]
+    assert got["n_objects_auc"] == len(per) > 0 and got["roc_auc_per_object"] == pytest.approx(np.mean(per))
     # the analytic score against physics: robust epsilon as a score, thresholded at analytic_threshold, no ECE
     ok = np.isfinite(eps) & np.isfinite(sr)
     direct = metrics.binary_report(sr[ok] >= 0.5, eps[ok], threshold=0.00025, is_probability=False)
@@ -189,3 +193,12 @@ def test_eval_cli_and_errors(setup, tmp_path, capsys):
                                         "out": str(tmp_path / "s")})
     with pytest.raises(GQCNNInputError, match=r"obj_00001_000.npz: crop: expected shape \(N, 32, 32\)"):
         gqcnn_eval.evaluate(cfg)
+
+
+def test_per_object_auc_known_answers():
+    y = np.array([0, 1, 0, 1, 1, 1, 0, 0], bool)
+    s = np.array([0.1, 0.9, 0.8, 0.2, 0.5, 0.6, 0.3, 0.4])
+    g = np.array([0, 0, 1, 1, 2, 2, 3, 3])  # object 0 perfect (1), 1 inverted (0); 2 and 3 single-class: skipped
+    assert metrics.per_object_auc(y, s, g) == (0.5, 2)
+    auc, n = metrics.per_object_auc(y[4:], s[4:], g[4:])
+    assert np.isnan(auc) and n == 0
