@@ -11,9 +11,11 @@ Steps, in this order, each resumable and skipped when its output is already ther
               ``python train.py --config configs/train/<kind>_pretrained.yaml data.root=DATA out=RUNS/<kind>``
               (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
               ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``).
-``evaluate``  the held-out dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-999, never trained or tuned
-              on) into HELDOUT, then ``eval.py`` with ``configs/eval/{gqcnn,sampler,policy}_pretrained.yaml`` and the
-              clutter benchmark (packed and pile, 20 rounds) into ``RUNS/eval/<name>`` (each skipped once it finished).
+``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
+              finished): the clutter benchmark (packed and pile, 20 rounds, random_urdfs 850-999), then the
+              held-out dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on)
+              into HELDOUT and ``configs/eval/{gqcnn,sampler,policy}_pretrained.yaml`` on it.
+``card``      ``OUT/README.md``, the model card, written from those files by :mod:`scripts.model_card`.
 ``export``    each run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
               :func:`models.pretrained.export_checkpoint` (weights + graspq metadata, <= 5 MB, verified), then
               ``OUT/manifest.json``: per file its size, sha256, source run and checkpoint, the dataset's config hash and
@@ -38,15 +40,15 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("gqcnn", "vae", "evaluator")
-STEPS = ("dataset", *KINDS, "export", "evaluate")
+STEPS = ("dataset", *KINDS, "export", "evaluate", "card")
 HELDOUT_CONFIG = "configs/dataset/heldout.yaml"
 EVAL_MARKER = "pretrained_eval.json"
 EVALUATIONS = (  # name, eval config, overrides: the model card's figures (pretrained/README.md)
-    ("gqcnn", "configs/eval/gqcnn_pretrained.yaml", ()),
+    ("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=20")),  # objects from their meshes
+    ("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=20")),
+    ("gqcnn", "configs/eval/gqcnn_pretrained.yaml", ()),  # these three read the held-out dataset
     ("sampler", "configs/eval/sampler_pretrained.yaml", ()),
     ("policy", "configs/eval/policy_pretrained.yaml", ()),
-    ("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=20")),
-    ("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=20")),
 )
 DATASET_CONFIG = "configs/dataset/pretrained.yaml"
 TRAIN_MARKER = "pretrained_train.json"
@@ -232,20 +234,32 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
 
 
 def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int) -> None:
-    """The held-out dataset, then every evaluation of :data:`EVALUATIONS` into ``runs/eval/<name>``."""
-    if dataset_finished(heldout, ROOT / HELDOUT_CONFIG):
-        print(f"evaluate: {_rel(heldout)} is finished (config {HELDOUT_CONFIG}): skipped", flush=True)
-    else:
-        rc = run_command([sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out",
-                          _rel(heldout), "--workers", str(workers), "--resume"])
-        if rc:
-            raise StepError(f"evaluate: the held-out dataset job failed with exit code {rc}")
+    """Every evaluation of :data:`EVALUATIONS` into ``runs/eval/<name>``.
+
+    The held-out dataset job (when not finished) runs in the background with ``workers - 1`` workers (at least one)
+    while the clutter evaluations run (one thread each), and is waited for before the first evaluation that reads it.
+    """
     ckpt = {k: _rel(out / f"{k}.ckpt") for k in KINDS}
+    todo = [e for e in EVALUATIONS if not (runs / "eval" / e[0] / EVAL_MARKER).is_file()]
+    job = None
+    if any(not n.startswith("clutter") for n, _, _ in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG):
+        cmd = [sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out", _rel(heldout),
+               "--workers", str(max(1, workers - 1)), "--resume"]
+        log = runs / "eval" / "heldout_dataset.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        print(f"+ {shlex.join(cmd)} > {_rel(log)} &", flush=True)
+        job = subprocess.Popen(cmd, stdout=open(log, "a"), stderr=subprocess.STDOUT)
     for name, config, extra in EVALUATIONS:
         dest = runs / "eval" / name
         if (dest / EVAL_MARKER).is_file():
             print(f"evaluate: {_rel(dest)} is done: skipped", flush=True)
             continue
+        if not name.startswith("clutter") and job is not None:
+            print(f"evaluate: waiting for the held-out dataset job ({_rel(heldout)})", flush=True)
+            if job.wait():
+                raise StepError(f"evaluate: the held-out dataset job failed with exit code {job.returncode} "
+                                f"(see {_rel(runs / 'eval' / 'heldout_dataset.log')})")
+            job = None
         if name == "gqcnn":
             paths = [f"checkpoint={ckpt['gqcnn']}", f"data.root={_rel(heldout)}"]
         elif name == "sampler":
@@ -264,6 +278,8 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int) -> None:
         dest.mkdir(parents=True, exist_ok=True)
         _write_json(dest / EVAL_MARKER, {"config": config, "overrides": [*extra, *paths],
                                          "wall_s": round(time.time() - t0, 1)})
+    if job is not None and job.wait():
+        raise StepError(f"evaluate: the held-out dataset job failed with exit code {job.returncode}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -295,6 +311,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if "evaluate" in steps:
             print("\n=== pretrained: evaluate ===", flush=True)
             step_evaluate(Path(args.heldout), runs, out, args.workers)
+        if "card" in steps:
+            from scripts.model_card import write_card
+
+            print("\n=== pretrained: card ===", flush=True)
+            print(f"card: wrote {_rel(write_card(out, runs, data, Path(args.heldout)))}", flush=True)
     except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
         print(f"scripts.pretrained: error: {exc}", file=sys.stderr)
         return 2

@@ -260,16 +260,29 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
     import scripts.pretrained as sp
 
     calls = []
+
+    class FakeJob:  # the held-out dataset job, started in the background
+        def __init__(self, cmd, **kw):
+            calls.append(cmd)
+            self.returncode = 0
+
+        def wait(self):
+            calls.append(["waited"])
+            return 0
+
     monkeypatch.setattr(sp, "run_command", lambda cmd, log=None: calls.append(cmd) or 0)
+    monkeypatch.setattr(sp.subprocess, "Popen", FakeJob)
     monkeypatch.setattr(sp, "dataset_finished", lambda data, config=None: False)
     runs, out, heldout = tmp_path / "runs", tmp_path / "pretrained", tmp_path / "heldout"
     argv = ["--runs", str(runs), "--out", str(out), "--heldout", str(heldout), "--steps", "evaluate"]
     assert sp.main(argv) == 0, capsys.readouterr().err
-    assert "heldout.yaml" in calls[0][calls[0].index("--config") + 1] and calls[0][-1] == "--resume"
-    names = [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in calls[1:]]
+    assert "heldout.yaml" in calls[0][calls[0].index("--config") + 1]  # started first, in the background
+    evals = [c for c in calls[1:] if c != ["waited"]]
+    names = [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in evals]
     assert names == [e[0] for e in sp.EVALUATIONS]
+    assert calls.index(["waited"]) == 1 + names.index("gqcnn")  # waited for before its first reader
     assert all(any(a.startswith(("checkpoint=", "vae_checkpoint=", "gqcnn_checkpoint=", "checkpoints."))
-                   and str(out) in a for a in c) for c in calls[1:])
+                   and str(out) in a for a in c) for c in evals)
     calls.clear()  # a second run skips what finished
     assert sp.main(argv) == 0 and [c for c in calls if "eval.py" in c[1]] == []
 
@@ -297,3 +310,22 @@ def test_demo_plans_with_the_pretrained_models_or_says_they_are_absent(files, so
         assert "pretrained 6dof model not found in" in capsys.readouterr().out
     finally:
         (tmp_path / "vae.ckpt").rename(out / "vae.ckpt")
+
+
+def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_path):
+    from scripts.model_card import write_card
+
+    out, runs = tmp_path / "pretrained", tmp_path / "runs"
+    (runs / "eval" / "clutter_packed").mkdir(parents=True)
+    out.mkdir()
+    (out / "manifest.json").write_text(json.dumps({"files": {"gqcnn.ckpt": {
+        "size_bytes": 1_234_567, "sha256": "ab" * 32, "train_config": "configs/train/gqcnn_pretrained.yaml",
+        "train_wall_s": 600.0}}}))
+    (runs / "eval" / "clutter_packed" / "report.json").write_text(json.dumps({"policies": {
+        "gqcnn": {"gsr": 0.8125, "gsr_ci": [0.7, 0.9], "dr": 0.75, "dr_ci": [0.6, 0.85], "attempts": 32,
+                  "plan_p50_s": 0.1, "plan_p95_s": 0.2}}, "skipped": {"vae": "no checkpoints"}}))
+    text = write_card(out, runs, tmp_path / "no_data", tmp_path / "no_heldout").read_text()
+    assert "| `gqcnn.ckpt` | 1.23 MB | `abababababababab...` |" in text and "10.0 min" in text
+    assert "| packed | gqcnn | 81.2% | 70.0-90.0 | 75.0% | 60.0-85.0 | 32 | 100 ms / 200 ms |" in text
+    assert "| packed | vae: skipped (no checkpoints)" in text and "| pile | not measured |" in text
+    assert "training dataset: not found" in text and text.count("Not measured") == 3

@@ -1,0 +1,223 @@
+"""Write the pretrained models' model card (``pretrained/README.md``) from what the runs recorded.
+
+    python -m scripts.model_card [--out pretrained] [--runs runs/pretrained] [--data data/pretrained]
+                                 [--heldout data/heldout]                  (the ``card`` step of make pretrained)
+
+Every figure comes from a file: ``pretrained/manifest.json`` (files, sizes, training times), the training and
+held-out datasets' ``manifest.json`` (objects, counts, config hashes, generation time) and the ``report.json`` of
+each evaluation under ``RUNS/eval/`` (``scripts.pretrained``'s ``evaluate`` step). An evaluation that has not run
+is listed as "not measured", never filled in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m scripts.model_card", description=__doc__.split("\n\n", 2)[2])
+    p.add_argument("--out", default="pretrained", help="folder of the exported models and of README.md")
+    p.add_argument("--runs", default="runs/pretrained", help="training runs and RUNS/eval/ reports")
+    p.add_argument("--data", default="data/pretrained", help="training dataset")
+    p.add_argument("--heldout", default="data/heldout", help="held-out dataset")
+    return p
+
+
+def _json(path: Path) -> dict | None:
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return d if isinstance(d, dict) else None
+
+
+def _pct(x: Any) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * float(x):.1f}%"
+
+
+def _ci(ci: Any) -> str:
+    if not ci or any(v is None for v in ci):
+        return "n/a"
+    return f"{100 * float(ci[0]):.1f}-{100 * float(ci[1]):.1f}"
+
+
+def _num(x: Any, fmt: str = ".3f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(float(x), fmt)
+
+
+def _ms(x: Any) -> str:
+    return "n/a" if x is None else f"{1000 * float(x):.0f} ms"
+
+
+def files_section(manifest: dict | None) -> list[str]:
+    if not manifest:
+        return ["No `manifest.json`: run `make pretrained`."]
+    lines = ["| file | size | sha256 | trained | train wall time |", "|---|---|---|---|---|"]
+    for name, f in sorted(manifest.get("files", {}).items()):
+        wall = f.get("train_wall_s")
+        lines.append(f"| `{name}` | {f['size_bytes'] / 1e6:.2f} MB | `{f['sha256'][:16]}...` | "
+                     f"`{f.get('train_config', '')}` | {_num(wall / 60, '.1f') + ' min' if wall else 'n/a'} |")
+    return lines
+
+
+def data_section(data: dict | None, heldout: dict | None) -> list[str]:
+    lines = []
+    for title, m in (("training", data), ("held-out", heldout)):
+        if not m:
+            lines.append(f"- {title} dataset: not found")
+            continue
+        c, t = m.get("stats", {}).get("counts", {}), m.get("timing", {})
+        lab = m.get("stats", {}).get("labels", {})
+        succ = lab.get("physics/success", {}).get("mean")
+        gfo = lab.get("analytic/gfo_margin", {}).get("positive_rate")
+        lines.append(
+            f"- {title}: `{m['config'].get('name')}` (config hash `{m['config_hash'][:12]}`): {c.get('objects_done')} "
+            f"objects ({c.get('objects_skipped', 0)} skipped, split {c.get('split_objects')}), {c.get('grasps')} "
+            f"grasps, {c.get('physics_trials')} physics trials, {c.get('image_records')} crops, "
+            f"{c.get('cloud_grasps')} cloud grasps, {c.get('scenes', 0)} clutter scenes "
+            f"({c.get('scene_image_records', 0)} crops, {c.get('scene_neighbour_collisions', 0)} grasps hitting a "
+            f"neighbour); physics success {_pct(succ)}, `gfo_margin >= 1` {_pct(gfo)}; "
+            f"{_num(sum(t.get('worker_s', {}).values()) / 3600, '.2f')} core-hours of work units (wall time about "
+            f"that over the number of workers)")
+    return lines
+
+
+def gqcnn_section(rep: dict | None) -> list[str]:
+    if not rep:
+        return ["Not measured (run `python -m scripts.pretrained --steps evaluate`)."]
+    lines = [f"{rep['n_crops']} crops of {rep['n_objects']} held-out objects (`{rep['dataset']}`), trained on "
+             f"`{rep.get('trained_label')}`.", "",
+             "| score | label | ROC-AUC | per object | accuracy | AP |", "|---|---|---|---|---|---|"]
+    for pname, per in rep["predictors"].items():
+        for lname, r in per.items():
+            if r.get("available"):
+                lines.append(f"| {pname} | {lname} | {_num(r['roc_auc'])} | {_num(r.get('roc_auc_per_object'))} | "
+                             f"{_num(r['accuracy'])} | {_num(r['average_precision'])} |")
+    return lines
+
+
+def sampler_section(rep: dict | None) -> list[str]:
+    if not rep:
+        return ["Not measured."]
+    lines = [f"{rep.get('num_views')} views of {rep.get('num_objects')} held-out objects; success = "
+             f"{rep.get('label')}.", "",
+             "| method | samples | success | coverage | curve area | collide (plan test) | s / view |",
+             "|---|---|---|---|---|---|---|"]
+    for name, m in rep.get("methods", {}).items():
+        lines.append(f"| {name} | {m.get('num_samples')} | {_pct(m.get('success_rate'))} | {_pct(m.get('coverage'))} | "
+                     f"{_num(m.get('curve_area'))} | {_pct(m.get('plan_collision_fraction'))} | "
+                     f"{_num(m.get('seconds_per_view'), '.2f')} |")
+    t, p = rep.get("target", {}), rep.get("plan_seconds_per_view", {})
+    lines += ["", f"Target {t.get('description')}: measured {_num(t.get('measured'))} ({t.get('source')}): "
+                  f"{'met' if t.get('met') else 'not met'}. Planner order per view: p50 {_ms(p.get('p50'))}, "
+                  f"p95 {_ms(p.get('p95'))}."]
+    return lines
+
+
+def policy_section(rep: dict | None) -> list[str]:
+    if not rep:
+        return ["Not measured."]
+    lines = ["| policy | trials | success | 95% CI | plan p50 / p95 |", "|---|---|---|---|---|"]
+    for name, s in rep.get("summary", {}).items():
+        lines.append(f"| {name} | {s['trials']} | {_pct(s['success_rate'])} | {_ci(s.get('ci'))} | "
+                     f"{_ms(s.get('plan_time_p50_s'))} / {_ms(s.get('plan_time_p95_s'))} |")
+    return lines
+
+
+def clutter_section(reps: dict[str, dict | None]) -> list[str]:
+    lines = ["| scene | policy | GSR | 95% CI | DR | 95% CI | attempts | plan p50 / p95 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for scene, rep in reps.items():
+        if not rep:
+            lines.append(f"| {scene} | not measured | | | | | | |")
+            continue
+        for name, s in rep["policies"].items():
+            lines.append(f"| {scene} | {name} | {_pct(s.get('gsr'))} | {_ci(s.get('gsr_ci'))} | {_pct(s.get('dr'))} | "
+                         f"{_ci(s.get('dr_ci'))} | {s.get('attempts')} | {_ms(s.get('plan_p50_s'))} / "
+                         f"{_ms(s.get('plan_p95_s'))} |")
+        for name, why in (rep.get("skipped") or {}).items():
+            lines.append(f"| {scene} | {name}: skipped ({why}) | | | | | | |")
+    return lines
+
+
+TEMPLATE = """# Pretrained models: model card
+
+Three models trained on CPU from `random_urdfs` 000-299 (the training dataset below, with its own object-wise
+train / val / test split); **850-999 never enter any training or tuning run**: every figure here is measured on them.
+Reproduce everything with `make pretrained` (dataset, training, export, evaluation, this card); each step resumes.
+This card is written by `python -m scripts.model_card` from the files the runs left: nothing is typed in.
+
+## Files
+{files}
+
+Checkpoints hold weights and graspq metadata only (no optimizer state, no pickled code: they load with
+`weights_only=True`); `manifest.json` records each file's source run and checkpoint and the dataset config hash.
+Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or `predict.py` without `--checkpoint`.
+
+## Data and label
+{data}
+
+- Label of all three models: `analytic/gfo_margin >= 1`: the grasp-force optimisation of seed 002 over pad-patch
+  contacts, averaged over 40 robust samples of pose, friction, mass and centre of mass, holds the physics protocol's
+  weight + lift + shake loads with the set 5 N grip (docs/labels.md: the analytic label that best predicts the
+  pybullet check, AUC 0.86 on tuning objects 700-739). Grasps that hit a neighbour in a clutter scene are negatives.
+- Training configs: `configs/train/{{gqcnn,vae,evaluator}}_pretrained.yaml` (the three side by side, one thread each,
+  15 min each at most; the best validation checkpoint is kept).
+
+## GQ-CNN on held-out objects (`configs/eval/gqcnn_pretrained.yaml`)
+{gqcnn}
+
+## 6-DoF sampler on held-out objects (`configs/eval/sampler_pretrained.yaml`)
+{sampler}
+
+## Single held-out objects in the closed loop (`configs/eval/policy_pretrained.yaml`)
+Noisy depth (1 mm correlated noise, edge dropout), execution under the physics noise model, panda gripper.
+
+{policy}
+
+## Clutter removal on random_urdfs 850-999 (`configs/eval/clutter.yaml`, 20 rounds x 5 objects)
+{clutter}
+
+## Limitations
+- Trained and measured in simulation only (pybullet, rendered depth); the label is analytic (grasp-force
+  optimisation), the physics check is the judge of every closed-loop figure.
+- CPU budget: 300 objects and 15 minutes of training per model; more data and time are the obvious next step
+  (`configs/dataset/large.yaml`).
+- The panda gripper (8 cm opening); other grippers need their own dataset.
+"""
+
+
+def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
+    """Render the card into ``out/README.md``; returns its path."""
+    ev = runs / "eval"
+    text = TEMPLATE.format(
+        files="\n".join(files_section(_json(out / "manifest.json"))),
+        data="\n".join(data_section(_json(data / "manifest.json"), _json(heldout / "manifest.json"))),
+        gqcnn="\n".join(gqcnn_section(_json(ev / "gqcnn" / "report.json"))),
+        sampler="\n".join(sampler_section(_json(ev / "sampler" / "report.json"))),
+        policy="\n".join(policy_section(_json(ev / "policy" / "report.json"))),
+        clutter="\n".join(clutter_section({s: _json(ev / f"clutter_{s}" / "report.json") for s in ("packed", "pile")})),
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "README.md"
+    path.write_text(text)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    path = write_card(Path(args.out), Path(args.runs), Path(args.data), Path(args.heldout))
+    print(f"model card: wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
