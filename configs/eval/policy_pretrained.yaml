@@ -13,7 +13,7 @@ policies: [gqcnn, vae, random, oracle]
 gqcnn_checkpoint: pretrained/gqcnn.ckpt
 vae_checkpoint: pretrained/vae.ckpt
 evaluator_checkpoint: pretrained/evaluator.ckpt
-trials: 100                     # per policy (95% Wilson interval at most +-10 points; 200 for +-7)
+trials: 60                      # per policy (95% Wilson interval at most +-13 points; 200 for +-7) to fit the session
 seed: 0
 gripper: null                   # null: the dataset's gripper
 camera:                         # Dex-Net 2.0 view sphere: 0.65-0.75 m, within 10 degrees of vertical

@@ -9,7 +9,7 @@ split: test
 vae_checkpoint: pretrained/vae.ckpt
 evaluator_checkpoint: pretrained/evaluator.ckpt
 num_samples: 200
-max_objects: 40                 # of the 75 held-out objects (time: physics trials per sampled set)
+max_objects: 12                 # of the 75 held-out objects (time: ~20 s a view with physics trials per sampled set)
 views_per_object: 2
 methods: [vae, vae_refined, random, antipodal]
 refine:
