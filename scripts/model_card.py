@@ -109,16 +109,22 @@ def sampler_section(rep: dict | None) -> list[str]:
         return ["Not measured."]
     lines = [f"{rep.get('num_views')} views of {rep.get('num_objects')} held-out objects; success = "
              f"{rep.get('label')}.", "",
-             "| method | samples | success | coverage | curve area | collide (plan test) | s / view |",
-             "|---|---|---|---|---|---|---|"]
+             "| method | samples | success | coverage | curve area | physics success | physics best @ cov | "
+             "physics curve area | collide (plan test) | s / view |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in rep.get("methods", {}).items():
+        p = m.get("physics") or {}
         lines.append(f"| {name} | {m.get('num_samples')} | {_pct(m.get('success_rate'))} | {_pct(m.get('coverage'))} | "
-                     f"{_num(m.get('curve_area'))} | {_pct(m.get('plan_collision_fraction'))} | "
-                     f"{_num(m.get('seconds_per_view'), '.2f')} |")
+                     f"{_num(m.get('curve_area'))} | {_pct(p.get('success_rate'))} | "
+                     f"{_num(p.get('best_success_at_target_coverage'))} | {_num(p.get('curve_area'))} | "
+                     f"{_pct(m.get('plan_collision_fraction'))} | {_num(m.get('seconds_per_view'), '.2f')} |")
     t, p = rep.get("target", {}), rep.get("plan_seconds_per_view", {})
     lines += ["", f"Target {t.get('description')}: measured {_num(t.get('measured'))} ({t.get('source')}): "
                   f"{'met' if t.get('met') else 'not met'}. Planner order per view: p50 {_ms(p.get('p50'))}, "
                   f"p95 {_ms(p.get('p95'))}."]
+    for key, r in (rep.get("evaluator_ranking") or {}).items():
+        lines.append(f"Evaluator on the views' labelled grasps, {key.replace('_', ' ')}: ROC-AUC {_num(r.get('auc'))} "
+                     f"pooled, {_num(r.get('auc_per_object'))} per object ({r.get('n')} grasps).")
     return lines
 
 
@@ -192,6 +198,7 @@ Noisy depth (1 mm correlated noise, edge dropout), execution under the physics n
 - CPU budget: 300 objects and 15 minutes of training per model; more data and time are the obvious next step
   (`configs/dataset/large.yaml`).
 - The panda gripper (8 cm opening); other grippers need their own dataset.
+- The targets these figures are held to, and which are met: the README's "Where we stand".
 """
 
 
