@@ -12,12 +12,13 @@ is listed as "not measured", never filled in.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from scripts.pretrained import read_json
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -29,14 +30,6 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", default="data/pretrained", help="training dataset")
     p.add_argument("--heldout", default="data/heldout", help="held-out dataset")
     return p
-
-
-def _json(path: Path) -> dict | None:
-    try:
-        d = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return d if isinstance(d, dict) else None
 
 
 def _pct(x: Any) -> str:
@@ -206,12 +199,13 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
     """Render the card into ``out/README.md``; returns its path."""
     ev = runs / "eval"
     text = TEMPLATE.format(
-        files="\n".join(files_section(_json(out / "manifest.json"))),
-        data="\n".join(data_section(_json(data / "manifest.json"), _json(heldout / "manifest.json"))),
-        gqcnn="\n".join(gqcnn_section(_json(ev / "gqcnn" / "report.json"))),
-        sampler="\n".join(sampler_section(_json(ev / "sampler" / "report.json"))),
-        policy="\n".join(policy_section(_json(ev / "policy" / "report.json"))),
-        clutter="\n".join(clutter_section({s: _json(ev / f"clutter_{s}" / "report.json") for s in ("packed", "pile")})),
+        files="\n".join(files_section(read_json(out / "manifest.json"))),
+        data="\n".join(data_section(read_json(data / "manifest.json"), read_json(heldout / "manifest.json"))),
+        gqcnn="\n".join(gqcnn_section(read_json(ev / "gqcnn" / "report.json"))),
+        sampler="\n".join(sampler_section(read_json(ev / "sampler" / "report.json"))),
+        policy="\n".join(policy_section(read_json(ev / "policy" / "report.json"))),
+        clutter="\n".join(clutter_section({s: read_json(ev / f"clutter_{s}" / "report.json")
+                                           for s in ("packed", "pile")})),
     )
     out.mkdir(parents=True, exist_ok=True)
     path = out / "README.md"

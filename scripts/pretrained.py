@@ -107,7 +107,8 @@ def run_command(cmd: list[str], log: Path | None = None) -> int:
         return subprocess.run(cmd, check=False, stdout=f, stderr=subprocess.STDOUT).returncode
 
 
-def _read_json(path: Path) -> dict | None:
+def read_json(path: Path) -> dict | None:
+    """The JSON object in ``path``, or None when it is missing, unreadable or not an object."""
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError):
@@ -124,7 +125,7 @@ def _write_json(path: Path, data: dict) -> None:
 
 def dataset_finished(data: Path, config: str | Path = ROOT / DATASET_CONFIG) -> bool:
     """Whether ``data`` holds a finished dataset of ``config`` (same config hash, every object done or skipped)."""
-    m = _read_json(data / "manifest.json")
+    m = read_json(data / "manifest.json")
     if m is None or "labels" not in m.get("stats", {}):  # the label statistics are written by the final save only
         return False
     if any(o.get("status") not in ("done", "skipped") for o in m.get("objects", [])):
@@ -182,8 +183,8 @@ def step_train(kind: str, data: Path, runs: Path, log: bool = False) -> None:
 def _train_time(run: Path) -> dict[str, float | None]:
     """What the run records about its training time: this script's wall time of the (last) train.py call, and
     train.py's own fit time (GQ-CNN ``metrics.json``)."""
-    marker = _read_json(run / TRAIN_MARKER) or {}
-    fit = ((_read_json(run / "metrics.json") or {}).get("timing") or {}).get("fit_s")
+    marker = read_json(run / TRAIN_MARKER) or {}
+    fit = ((read_json(run / "metrics.json") or {}).get("timing") or {}).get("fit_s")
     wall = marker.get("wall_s")
     return {"train_wall_s": float(wall) if isinstance(wall, (int, float)) else None,
             "fit_s": float(fit) if isinstance(fit, (int, float)) else None}
@@ -199,10 +200,10 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
     missing = [f"{k} ({_rel(p)})" for k, p in sources.items() if not p.is_file()]
     if missing:
         raise StepError(f"export: no trained checkpoint for {', '.join(missing)}; run those steps first")
-    dm = _read_json(data / "manifest.json")
+    dm = read_json(data / "manifest.json")
     data_hash = dm.get("config_hash") if dm else None
     out.mkdir(parents=True, exist_ok=True)
-    old = (_read_json(out / MANIFEST) or {}).get("files", {})
+    old = (read_json(out / MANIFEST) or {}).get("files", {})
     files: dict[str, Any] = {}
     for kind, src in sources.items():
         name, dst = f"{kind}.ckpt", out / f"{kind}.ckpt"
