@@ -516,6 +516,10 @@ def summary_lines(manifest: Manifest) -> list[str]:
         f"views: {c.get('views', 0)}; image records: {c.get('image_records', 0)}; "
         f"cloud grasps: {c.get('cloud_grasps', 0)}",
     ]
+    if c.get("scenes"):
+        lines.append(f"clutter scenes: {c['scenes']}; their crops: {c.get('scene_image_records', 0)}; their cloud "
+                     f"grasps: {c.get('scene_cloud_grasps', 0)}; grasps hitting a neighbour (negatives): "
+                     f"{c.get('scene_neighbour_collisions', 0)}")
     for k, s in manifest.stats.get("labels", {}).items():
         pr = f", positive rate {s['positive_rate']:.3f} (> {s['threshold']:g})" if "positive_rate" in s else ""
         mean = f"mean {s['mean']:.4g}" if "mean" in s else "no finite values"
