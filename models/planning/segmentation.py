@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from dataset_gen.camera import back_project
+from dataset_gen.observe.noise import depth_edges
 from models.planning.table import Plane, SegmentationConfig, plane_heights, segment_object
 from models.planning.types import PlanningError
 
@@ -177,14 +178,7 @@ def _split_at_depth_jumps(region: np.ndarray, depth: np.ndarray, jump: float, mi
     (objects lying on or against each other); the cut pixels then rejoin the component next to them."""
     if not jump > 0:
         return split_components(region, min_pixels)
-    d = depth.astype(np.float32)
-    cut = np.zeros(region.shape, dtype=bool)
-    jv = np.abs(np.diff(d, axis=0)) > jump
-    jh = np.abs(np.diff(d, axis=1)) > jump
-    cut[:-1] |= jv
-    cut[1:] |= jv
-    cut[:, :-1] |= jh
-    cut[:, 1:] |= jh
+    cut = depth_edges(depth, jump)
     core = region & ~cut
     labels, areas = split_components(core, 1)
     rest = region & cut
