@@ -283,16 +283,10 @@ def dataset_hashes(cfg: DatasetConfig) -> tuple[str, str, str]:
     ``base_hash`` covers everything but ``scenes`` (stages 1-2); ``scenes_hash`` the base and the scenes section
     without its ``count``; ``config_hash`` is the base hash while ``scenes.count`` is 0, else the whole config's.
     """
-    import hashlib
-    import json
-
-    def digest(d: Any) -> str:
-        return hashlib.sha256(json.dumps(d, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-
     full = to_dict(cfg)
-    base = digest({k: v for k, v in full.items() if k != "scenes"})
-    scenes = digest({"base": base, **{k: v for k, v in full["scenes"].items() if k != "count"}})
-    return (base if cfg.scenes.count == 0 else digest(full)), base, scenes
+    base = config_hash({k: v for k, v in full.items() if k != "scenes"})
+    scenes = config_hash({"base": base, **{k: v for k, v in full["scenes"].items() if k != "count"}})
+    return (base if cfg.scenes.count == 0 else config_hash(cfg)), base, scenes
 
 
 def _check_output(out: Path) -> None:
