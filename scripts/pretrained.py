@@ -249,7 +249,8 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int) -> None:
         log = runs / "eval" / "heldout_dataset.log"
         log.parent.mkdir(parents=True, exist_ok=True)
         print(f"+ {shlex.join(cmd)} > {_rel(log)} &", flush=True)
-        job = subprocess.Popen(cmd, stdout=open(log, "a"), stderr=subprocess.STDOUT)
+        with open(log, "a") as f:  # the child keeps its own descriptor
+            job = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
     for name, config, extra in EVALUATIONS:
         dest = runs / "eval" / name
         if (dest / EVAL_MARKER).is_file():
