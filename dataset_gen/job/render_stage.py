@@ -28,6 +28,8 @@ __all__ = [
     "render_view",
     "image_rows",
     "cloud_rows",
+    "cloud_view",
+    "cloud_grasps",
     "write_image_shards",
     "write_cloud_shards",
     "write_preview",
@@ -93,6 +95,19 @@ def render_view(cfg: DatasetConfig, mesh_world: Any, T_world_cam: np.ndarray,
 
 def _label_columns(labels: dict[str, np.ndarray], sel: np.ndarray) -> dict[str, np.ndarray]:
     return {f"label/{k}": v[sel].astype(np.float32) for k, v in labels.items()}
+
+
+def cloud_view(points: np.ndarray, T_cam_obj: np.ndarray, T_world_cam: np.ndarray,
+               ids: dict[str, int]) -> dict[str, np.ndarray]:
+    """The view columns of a cloud shard row: ``points`` (1, P, 3) float32, poses (1, 4, 4), ``view_<id>`` (1,)."""
+    return {"points": points[None].astype(np.float32), "T_cam_obj": T_cam_obj[None], "T_world_cam": T_world_cam[None],
+            **{f"view_{k}": np.array([v], np.int32) for k, v in ids.items()}}
+
+
+def cloud_grasps(T_cam_grasp: np.ndarray, lab: LabelledObject, sel: np.ndarray) -> dict[str, np.ndarray]:
+    """The grasp columns of a cloud shard: ``grasp_index``, ``grasp_pose`` (camera frame), ``grasp_width``, labels."""
+    return {"grasp_index": sel.astype(np.int32), "grasp_pose": T_cam_grasp[sel].astype(np.float32),
+            "grasp_width": lab.widths[sel].astype(np.float32), **_label_columns(lab.labels, sel)}
 
 
 def image_rows(cfg: DatasetConfig, camera: Camera, depth: np.ndarray, T_cam_grasp: np.ndarray,
@@ -167,20 +182,10 @@ def cloud_rows(cfg: DatasetConfig, camera: Camera, depth: np.ndarray, seg: np.nd
     if len(points) < 16 or not len(sel):
         return None
     idx = farthest_point_sampling(points, cfg.cloud.num_points, rng)
-    view = {
-        "points": points[idx][None].astype(np.float32),
-        "T_cam_obj": T_cam_obj[None], "T_world_cam": T_world_cam[None],
-        "view_object_index": np.array([ids["object_index"]], np.int32),
-        "view_pose_index": np.array([ids["pose_index"]], np.int32),
-        "view_index": np.array([ids["view_index"]], np.int32),
-    }
-    grasps = {
-        "grasp_index": sel.astype(np.int32),
-        "grasp_pose": T_cam_grasp[sel].astype(np.float32),
-        "grasp_width": lab.widths[sel].astype(np.float32),
-        **_label_columns(lab.labels, sel),
-    }
-    return view, grasps
+    view = cloud_view(points[idx], T_cam_obj, T_world_cam, {"object_index": ids["object_index"],
+                                                             "pose_index": ids["pose_index"],
+                                                             "index": ids["view_index"]})
+    return view, cloud_grasps(T_cam_grasp, lab, sel)
 
 
 def write_image_shards(root: str | Path, index: int, rows: Rows, shard_size: int) -> list[dict]:

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from dataset_gen.job.layout import JobError, object_seed, scene_cloud_file, scene_image_file
-from dataset_gen.job.render_stage import LabelledObject, image_rows, load_labelled_object
+from dataset_gen.job.render_stage import LabelledObject, cloud_grasps, cloud_view, image_rows, load_labelled_object
 from dataset_gen.job.storage import ShardRecord, write_shard
 
 if TYPE_CHECKING:
@@ -223,22 +223,14 @@ def render_scene(cfg: DatasetConfig, k: int, members: Sequence[tuple[int, str, s
                         image_parts.append(rows)
                 sel = np.flatnonzero(clear)
                 if len(sel):
-                    view_grasps.append({
-                        "grasp_index": sel.astype(np.int32), "grasp_object_index": np.full(len(sel), idx, np.int32),
-                        "grasp_pose": T_cam_grasp[sel].astype(np.float32),
-                        "grasp_width": lab.widths[sel].astype(np.float32),
-                        **{f"label/{key}": v[sel].astype(np.float32) for key, v in lab.labels.items()},
-                    })
+                    view_grasps.append({**cloud_grasps(T_cam_grasp, lab, sel),
+                                        "grasp_object_index": np.full(len(sel), idx, np.int32)})
             points = depth_to_points(view.depth, view.K, mask=view.segmentation >= OBJECT_ID_START)
             if cfg.cloud.enabled and len(points) >= 16 and view_grasps:
                 fps = farthest_point_sampling(points, cfg.cloud.num_points, rng)
                 row = len(view_parts)
-                view_parts.append({
-                    "points": points[fps][None].astype(np.float32), "T_cam_obj": T_cam_world[None],
-                    "T_world_cam": view.T_world_cam[None], "view_object_index": np.array([-1], np.int32),
-                    "view_pose_index": np.array([-1], np.int32), "view_index": np.array([view_index], np.int32),
-                    "view_scene_index": np.array([k], np.int32),
-                })
+                view_parts.append(cloud_view(points[fps], T_cam_world, view.T_world_cam, {
+                    "object_index": -1, "pose_index": -1, "index": view_index, "scene_index": k}))
                 g = _concat(view_grasps)
                 g["grasp_view"] = np.full(len(g["grasp_index"]), row, np.int32)
                 grasp_parts.append(g)
