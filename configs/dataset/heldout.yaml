@@ -28,6 +28,11 @@ analytic:
   norms: [L1]
   robust:
     num_samples: 10
+    stratified: false  # the committed pretrained models' labels: plain Monte Carlo draws (the default is now a
+  gfo:                 # Latin hypercube, with 64 grasp-force samples; docs/labels.md). Drop both pins when the
+    noise:             # dataset is next regenerated.
+      num_samples: 40
+      stratified: false
 physics:
   mode: floating
   num_trials: 2

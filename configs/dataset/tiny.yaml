@@ -32,7 +32,7 @@ analytic:
   norms: [L1]          # L-inf (GWS) epsilon costs ~30x more per grasp; add "Linf" to label it too
   robust:
     num_samples: 10
-  gfo:                 # grasp-force load label (docs/metrics.md); default 40 samples (two draws agree 95.7 %), 10 here for speed
+  gfo:                 # grasp-force load label (docs/metrics.md); default 64 stratified samples (two draws agree >= 95 %), 10 here for speed
     noise:
       num_samples: 10
 physics:

@@ -38,8 +38,8 @@ planner:
   cem: {num_iters: 3, num_samples: 50, elite_frac: 0.25, num_components: 3}
   num_samples_6dof: 200              # decode 200, drop collisions, refine the 10 best clear (docs/sampler.md)
   refine_steps: 10
-oracle:
-  sampler: {num_grasps: 60, max_attempts: 4000}
-  robust: {num_samples: 10}
+oracle:                         # the clutter benchmark's grasp-database oracle on one object (docs/clutter.md)
+  sampler: {num_grasps: 320, approaches_per_pair: 8, max_attempts: 6000}
+  label: analytic/gfo_nominal   # load capacity at the object's pose, its own mass and friction (docs/labels.md)
 confidence: 0.95
 threads: 1                      # torch threads: 1 is fastest for the planners' small batches

@@ -19,7 +19,7 @@ planner:
   cem: {num_iters: 2, num_samples: 32}
   num_samples_6dof: 64
   refine_steps: 2
-oracle:
+oracle:                         # the clutter benchmark's grasp-database oracle on one object (docs/clutter.md)
   sampler: {num_grasps: 30, max_attempts: 2000}
-  robust: {num_samples: 5}
+  label: analytic/gfo_nominal   # load capacity at the object's pose, its own mass and friction (docs/labels.md)
 threads: 1                      # torch threads: 1 is fastest for the planners' small batches

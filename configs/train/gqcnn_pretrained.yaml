@@ -1,6 +1,7 @@
 # The pretrained gqcnn (pretrained/gqcnn.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-299 + clutter scenes).
-# make pretrained (scripts/pretrained.py) trains it; the three models train side by side, one thread each,
-# each stopped at max_minutes (the best checkpoint on the validation objects is kept). Model card: pretrained/README.md.
+# make pretrained (scripts/pretrained.py) trains it; the three models train side by side, one thread each, each
+# stopped at max_minutes (GQ-CNN 15, the 6-DoF pair 60: it still improved at 15); the best checkpoint on the
+# validation objects is kept. Model card: pretrained/README.md.
 kind: gqcnn
 out: runs/pretrained/gqcnn
 seed: 0
@@ -15,6 +16,7 @@ data:
   augment:
     rotate_180: 0.5
     depth_noise_std: 0.0005
+    mirror: 0.5          # mirror across the jaw axis: with rotate_180 the 4 symmetries of a parallel-jaw crop
   cache_max_mb: 512.0
   stream_shards: 8
 model:
@@ -33,9 +35,9 @@ trainer:
   batch_size: 128
   lr: 0.001
   weight_decay: 0.0001
-  early_stopping_patience: 6
-  monitor: val/loss
-  monitor_mode: min
+  early_stopping_patience: 8
+  monitor: val/auc       # the ranking the planner uses (val loss bottoms out epochs before the AUC peaks)
+  monitor_mode: max
   threads: 1
   log_every_n_steps: 20
   progress_bar: true

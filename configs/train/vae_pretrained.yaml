@@ -1,6 +1,7 @@
 # The pretrained vae (pretrained/vae.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-299 + clutter scenes).
-# make pretrained (scripts/pretrained.py) trains it; the three models train side by side, one thread each,
-# each stopped at max_minutes (the best checkpoint on the validation objects is kept). Model card: pretrained/README.md.
+# make pretrained (scripts/pretrained.py) trains it; the three models train side by side, one thread each, each
+# stopped at max_minutes (GQ-CNN 15, the 6-DoF pair 60: it still improved at 15); the best checkpoint on the
+# validation objects is kept. Model card: pretrained/README.md.
 kind: vae
 out: runs/pretrained/vae
 seed: 0
@@ -31,7 +32,7 @@ kl:
   schedule: linear
   warmup_steps: 2000
 prior_samples: 32
-max_minutes: 15.0
+max_minutes: 60.0
 trainer:
   threads: 1
   max_epochs: 40

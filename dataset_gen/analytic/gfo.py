@@ -36,7 +36,7 @@ import numpy as np
 from dataset_gen.analytic.contacts import as_poses, mesh_of, ray_caster
 from dataset_gen.analytic.grasp_force import capacity_scale
 from dataset_gen.analytic.patches import PadPatches, PatchConfig, pad_patches
-from dataset_gen.analytic.robust import RobustConfig, perturbed_poses
+from dataset_gen.analytic.robust import RobustConfig, normal_draws, perturbed_poses, unit_draws
 from dataset_gen.analytic.wrench import torsion_coefficient
 from dataset_gen.gripper import GripperSpec
 
@@ -105,8 +105,10 @@ class GfoConfig:
 
     Attributes:
         loads: The protocol's loads.
-        noise: Pose, friction and centre-of-mass noise of the robust samples (``num_samples`` of them; 40: two
-            independent draws agree on ``margin >= 1`` for 95.7 % of the tiny dataset's grasps, 20: 93.3 %).
+        noise: Pose, friction and centre-of-mass noise of the robust samples: 64 of them, stratified (a Latin
+            hypercube, :mod:`.robust`). On tuning objects random_urdfs 000-007 (480 grasps) two independent draws
+            agree on ``margin >= 1`` for 96.5 % of the grasps (plain Monte Carlo at 64: 95.6 %; at 40, over
+            000-013: 96.2 % stratified, 95.8 % plain); the label report measures it on its own objects.
         mass_sigma: Standard deviation of the log mass of the samples (0.25: about +-25 %).
         friction_range: Sample friction uniformly in [lo, hi] (None: ``N(analytic.friction, noise.friction_sigma)``).
         patch: Pad patches.
@@ -115,7 +117,7 @@ class GfoConfig:
     """
 
     loads: ProtocolLoads = field(default_factory=ProtocolLoads)
-    noise: RobustConfig = field(default_factory=lambda: RobustConfig(num_samples=40))
+    noise: RobustConfig = field(default_factory=lambda: RobustConfig(num_samples=64))
     mass_sigma: float = 0.25
     friction_range: tuple[float, float] | None = (0.3, 0.6)
     patch: PatchConfig = field(default_factory=PatchConfig)
@@ -287,11 +289,15 @@ def gfo_labels(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: GfoConfig,
              "cap": cfg.cap}
 
     T_s, com_s = perturbed_poses(T, com, cfg.noise, rng)
+    strat = cfg.noise.stratified
     if cfg.friction_range is None:
-        mu_s = np.maximum(friction + cfg.noise.friction_sigma * rng.standard_normal((n, s)), 0.0)
+        mu_s = np.maximum(friction + cfg.noise.friction_sigma * normal_draws(rng, n, s, 1, strat)[..., 0], 0.0)
+    elif strat:
+        lo, hi = cfg.friction_range
+        mu_s = lo + (hi - lo) * unit_draws(rng, n, s, 1, True)[..., 0]
     else:
         mu_s = rng.uniform(cfg.friction_range[0], cfg.friction_range[1], (n, s))
-    mass_ratio = np.exp(cfg.mass_sigma * rng.standard_normal((n, s)))
+    mass_ratio = np.exp(cfg.mass_sigma * normal_draws(rng, n, s, 1, strat)[..., 0])
 
     nominal_patch = pad_patches(mesh, T, gripper, cfg.patch, caster=caster)
     w = protocol_wrenches(T, np.broadcast_to(com, (n, 3)), np.full(n, mass), unit_inertia * mass, g_dir, cfg.loads)

@@ -10,6 +10,12 @@ For each grasp, ``num_samples`` perturbed copies are drawn:
 * friction mu ~ max(0, N(friction_mean, friction_sigma^2)) (a true standard deviation, clipped at 0);
 * centre of mass: com + N(0, com_sigma^2 I) (the torque reference; the mesh and rho stay).
 
+With ``stratified`` the draws are a Latin hypercube (McKay et al. 1979): each of the noise model's scalar
+coordinates is split into ``num_samples`` bins of equal probability and every bin gets exactly one sample, in an
+independent random order per coordinate; the sample mean then has a smaller variance than plain Monte Carlo
+(the additive part of the label's dependence on the noise is integrated almost exactly), so two independent
+draws agree more often for the same cost.
+
 All draws are isotropic and expressed in the gripper frame, so the labels of a rigidly moved object (with the
 grasps moved with it) are the same for the same ``rng``. The contacts of all N x S perturbed grasps are re-found
 on the mesh in one batched ray cast (:func:`dataset_gen.analytic.contacts.find_contacts`) and their epsilons
@@ -33,7 +39,7 @@ from dataset_gen.analytic import quality
 from dataset_gen.analytic.contacts import ContactConfig, as_poses, find_contacts, mesh_of, ray_caster
 from dataset_gen.gripper import GripperSpec
 
-__all__ = ["RobustConfig", "RobustResult", "robust_epsilon", "perturbed_poses"]
+__all__ = ["RobustConfig", "RobustResult", "robust_epsilon", "perturbed_poses", "unit_draws", "normal_draws"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +56,8 @@ class RobustConfig:
         friction_sigma: Friction standard deviation (samples clipped at 0).
         com_sigma: Centre-of-mass std per axis, m.
         norm: Wrench norm of the epsilon, ``"L1"`` or ``"Linf"``.
+        stratified: Latin-hypercube draws (module docstring); False: plain Monte Carlo, as Dex-Net 2.0 (and
+            graspq's datasets before the pretrained models' regeneration) draw them.
     """
 
     num_samples: int = 25
@@ -61,6 +69,7 @@ class RobustConfig:
     friction_sigma: float = 0.1
     com_sigma: float = 0.0025
     norm: Literal["L1", "Linf"] = "L1"
+    stratified: bool = True
 
     def __post_init__(self) -> None:
         if self.num_samples < 1:
@@ -90,6 +99,29 @@ class RobustResult:
     epsilon_std: np.ndarray
 
 
+def unit_draws(rng: np.random.Generator, n: int, s: int, d: int, stratified: bool) -> np.ndarray:
+    """(n, s, d) uniform draws in (0, 1): i.i.d., or per (grasp, coordinate) a Latin hypercube over the s samples.
+
+    The stratified draws use a fixed number of values per grasp (d s permutation keys and d s offsets). With one
+    sample there is nothing to stratify: the draws are the plain ones (the physics noise trials stay unchanged).
+    """
+    if not stratified or s == 1:
+        return rng.random((n, s, d))
+    keys = rng.random((n, d, s))
+    bins = np.argsort(keys, axis=-1)  # an independent random permutation of the s bins per (grasp, coordinate)
+    u = (bins + rng.random((n, d, s))) / s
+    return np.clip(u, 1e-12, 1.0 - 1e-12).transpose(0, 2, 1)
+
+
+def normal_draws(rng: np.random.Generator, n: int, s: int, d: int, stratified: bool) -> np.ndarray:
+    """(n, s, d) standard normal draws: ``rng.standard_normal`` or a stratified (Latin hypercube) equivalent."""
+    if not stratified or s == 1:
+        return rng.standard_normal((n, s, d))
+    from scipy.special import ndtri
+
+    return ndtri(unit_draws(rng, n, s, d, True))
+
+
 def _rigid(rotvec: np.ndarray, translation: np.ndarray) -> np.ndarray:
     """(M, 4, 4) transforms from rotation vectors (M, 3) and translations (M, 3)."""
     T = np.zeros((len(rotvec), 4, 4))
@@ -107,13 +139,13 @@ def perturbed_poses(T_obj_grasp: np.ndarray, center_mass: np.ndarray, cfg: Robus
         T_obj_grasp: (N, 4, 4) nominal poses.
         center_mass: (3,) nominal centre of mass, object frame.
         cfg: Noise model.
-        rng: Random generator (draws a fixed number of values per grasp: 15 S).
+        rng: Random generator (draws a fixed number of values per grasp: 15 S, or 30 S when ``cfg.stratified``).
 
     Returns:
         T (N, S, 4, 4) perturbed ``T_obj_grasp`` and com (N, S, 3) perturbed centres of mass, object frame.
     """
     n, s = len(T_obj_grasp), cfg.num_samples
-    g = rng.standard_normal((n, s, 5, 3))  # gripper rot, gripper trans, object rot, object trans, com
+    g = normal_draws(rng, n, s, 15, cfg.stratified).reshape(n, s, 5, 3)  # gripper rot, gripper trans, object rot, object trans, com
     D = _rigid((g[:, :, 0] * cfg.rot_sigma).reshape(-1, 3), (g[:, :, 1] * cfg.trans_sigma).reshape(-1, 3))
     R, t = T_obj_grasp[:, :3, :3], T_obj_grasp[:, :3, 3]
     com_g = np.einsum("nji,nj->ni", R, center_mass[None] - t)  # centre of mass in the gripper frame
@@ -169,7 +201,7 @@ def robust_epsilon(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: Robust
 
     T_s, com_s = perturbed_poses(T, com, cfg, rng)
     mean = model.friction if cfg.friction_mean is None else cfg.friction_mean
-    mu_s = np.maximum(mean + cfg.friction_sigma * rng.standard_normal((n, s)), 0.0)
+    mu_s = np.maximum(mean + cfg.friction_sigma * normal_draws(rng, n, s, 1, cfg.stratified)[..., 0], 0.0)
 
     nominal = find_contacts(mesh, T, gripper, contacts, caster=caster).valid
     rows = np.flatnonzero(nominal)

@@ -9,8 +9,10 @@ known ``T_cam_obj``):
 ``gqcnn``    the planar GQ-CNN policy (:class:`models.planning.planner.GraspPlanner`, CEM refinement);
 ``vae``      the 6-DoF VAE + evaluator policy;
 ``random``   a uniformly random antipodal image candidate;
-``oracle``   the best robust epsilon (true mesh) among mesh-sampled antipodal grasps collision-free with the table
-             in that stable pose; it does not look at the image (an upper reference, not a planner).
+``oracle``   the grasp-database oracle of the clutter benchmark (:mod:`models.benchmark.clutter_oracle`) on a scene of
+             one object: mesh-sampled antipodal grasps ranked by the label that predicts the physics check
+             (``analytic/gfo_nominal`` at the object's pose, docs/labels.md) and their clearance from the table;
+             it reads the true mesh and pose, not the image (an upper reference, not a planner).
 
 A scene where a policy returns no grasp (``PlanningError``) counts as a failed trial with reason ``NO_PLAN``,
 never as a missing one. Outputs in ``out``: ``report.json`` (summary, per-trial rows, config), ``report.md`` and
@@ -33,13 +35,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from dataset_gen.analytic.robust import RobustConfig
 from dataset_gen.config import ConfigError, to_dict
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import GraspableObject, ObjectSetConfig
 from dataset_gen.observe.render import CameraConfig, NoiseConfig
-from dataset_gen.sample.antipodal import SamplerConfig
 from dataset_gen.sim.physics import PhysicsConfig
+from models.benchmark.clutter_oracle import OracleConfig
 from models.config import DataRef
 from models.planning.planner import PlannerConfig
 from models.planning.types import PlanningError
@@ -52,21 +53,6 @@ __all__ = ["Config", "OracleConfig", "Scene", "TrialRow", "evaluate", "wilson_in
 
 PolicyName = Literal["gqcnn", "vae", "random", "oracle"]
 POLICY_NAMES: tuple[str, ...] = ("gqcnn", "vae", "random", "oracle")
-
-
-@dataclass(frozen=True)
-class OracleConfig:
-    """The analytic oracle: antipodal mesh grasps (table-aware) ranked by robust epsilon.
-
-    Attributes:
-        sampler: Mesh antipodal sampler (its table test uses the stable pose).
-        robust: Robust-epsilon noise model.
-        table_clearance: Grasps whose gripper boxes come closer than this to the table are dropped, m.
-    """
-
-    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(num_grasps=60, max_attempts=4000))
-    robust: RobustConfig = field(default_factory=lambda: RobustConfig(num_samples=10))
-    table_clearance: float = 0.002
 
 
 @dataclass(frozen=True)
@@ -289,43 +275,23 @@ def _image_policy(planner: Any, use_true_mask: bool) -> Policy:
 
 
 class _Oracle:
-    """Best robust-epsilon table-collision-free mesh grasp per (object, stable pose), computed once and cached."""
+    """The grasp-database oracle (:class:`~models.benchmark.clutter_oracle.GraspDatabaseOracle`) on one object."""
 
     def __init__(self, cfg: Config, gripper: GripperSpec) -> None:
-        self.cfg, self.gripper = cfg, gripper
-        self.cache: dict[tuple[str, int], Choice | str] = {}
+        from models.benchmark.clutter_oracle import GraspDatabaseOracle
 
-    def _best(self, obj: GraspableObject, pose_index: int, T_world_obj: np.ndarray) -> Choice | str:
-        from dataset_gen.analytic.robust import robust_epsilon
-        from dataset_gen.observe.views import grasps_above_table
-        from dataset_gen.sample.antipodal import sample_antipodal_grasps
-
-        ocfg = self.cfg.oracle
-        obj_key = int(hashlib.sha256(obj.id.encode()).hexdigest()[:8], 16)
-        rng = np.random.default_rng([self.cfg.seed, 7, pose_index, obj_key])
-        batch = sample_antipodal_grasps(obj, self.gripper, ocfg.sampler, rng, T_table_obj=T_world_obj)
-        if len(batch) == 0:
-            return "the mesh sampler found no table-collision-free antipodal grasp"
-        T, w = batch.T_obj_grasp, batch.width
-        clear = grasps_above_table(T_world_obj @ T, self.gripper, ocfg.table_clearance)
-        if not clear.any():
-            return "every sampled grasp comes too close to the table"
-        T, w = T[clear], w[clear]
-        res = robust_epsilon(obj, T, self.gripper, ocfg.robust, rng, friction=self.cfg.physics.mu)
-        eps = np.where(np.isfinite(res.robust_epsilon), res.robust_epsilon, -np.inf)
-        i = int(np.argmax(eps))
-        if not np.isfinite(eps[i]):
-            return "no sampled grasp has valid contacts"
-        return Choice(T[i], float(w[i]), float(eps[i]))
+        self.db = GraspDatabaseOracle(cfg.oracle, gripper, cfg.seed, physics=cfg.physics)
 
     def __call__(self, scene: Scene, obj: GraspableObject, rng: np.random.Generator) -> Choice:
-        key = (obj.id, scene.pose_index)
-        if key not in self.cache:
-            self.cache[key] = self._best(obj, scene.pose_index, scene.T_world_obj)
-        best = self.cache[key]
-        if isinstance(best, str):
-            raise PlanningError(f"oracle: {best}")
-        return best
+        from models.benchmark.clutter import SceneInfo
+
+        info = SceneInfo(0, 0, scene.T_world_cam, ((0, obj, scene.T_world_obj),), rng)
+        self.db.start_round(info)  # a new scene: nothing tried yet
+        g = self.db(None, None, None, info)
+        if g is None:
+            raise PlanningError(f"oracle: {self.db.last_error}")
+        T_obj_grasp = np.linalg.inv(scene.T_world_obj) @ g.T_world_grasp
+        return Choice(T_obj_grasp, float(g.width), float(g.quality))
 
 
 def _build_policies(cfg: Config, gripper: GripperSpec) -> dict[str, Policy]:

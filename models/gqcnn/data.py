@@ -60,14 +60,20 @@ class ImageAugmentConfig:
     Attributes:
         rotate_180: Probability of rotating a crop by 180 degrees (the same parallel-jaw grasp, jaws swapped).
         depth_noise_std: Standard deviation (m) of i.i.d. Gaussian noise added to every valid crop pixel (0: off).
+        mirror: Probability of mirroring a crop across the jaw axis (flipping its rows). A mirrored object with the
+            mirrored grasp is held by the same forces (mechanics is mirror-symmetric, gravity is along the view
+            axis), so the label carries over; with ``rotate_180`` the crops see the 4 symmetries of the jaw.
     """
 
     rotate_180: float = 0.5
     depth_noise_std: float = 0.0
+    mirror: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.rotate_180 <= 1.0:
             raise ImageDataError(f"data.augment.rotate_180: expected a probability in [0, 1], got {self.rotate_180}")
+        if not 0.0 <= self.mirror <= 1.0:
+            raise ImageDataError(f"data.augment.mirror: expected a probability in [0, 1], got {self.mirror}")
         if self.depth_noise_std < 0:
             raise ImageDataError(f"data.augment.depth_noise_std: expected >= 0 m, got {self.depth_noise_std}")
 
@@ -360,7 +366,7 @@ class ImageBatchDataset(Dataset):
         g = np.sort(self.plan(epoch)[b * self.batch_size:(b + 1) * self.batch_size])
         crop, depth = self.gather(g)
         a = self.augment
-        if a.rotate_180 > 0 or a.depth_noise_std > 0:
+        if a.rotate_180 > 0 or a.depth_noise_std > 0 or a.mirror > 0:
             rng = np.random.default_rng([self.seed, epoch, b, 0xA06])
             if a.rotate_180 > 0:
                 rot = rng.random(g.size) < a.rotate_180
@@ -368,6 +374,9 @@ class ImageBatchDataset(Dataset):
             if a.depth_noise_std > 0:  # only on readings: missing pixels stay missing
                 noise = rng.normal(0.0, a.depth_noise_std, crop.shape).astype(np.float32)
                 crop += np.where(crop > 0, noise, np.float32(0.0))
+            if a.mirror > 0:  # drawn last: configs without it keep their batches bit for bit
+                flip = rng.random(g.size) < a.mirror
+                crop[flip] = crop[flip, ::-1, :]
         return {"crop": torch.from_numpy(crop), "depth": torch.from_numpy(depth),
                 "y": torch.from_numpy(self.split.y[g])}
 

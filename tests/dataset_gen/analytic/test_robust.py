@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from dataset_gen.analytic import quality
 from dataset_gen.analytic.contacts import find_contacts
-from dataset_gen.analytic.robust import RobustConfig, perturbed_poses, robust_epsilon
+from dataset_gen.analytic.robust import RobustConfig, normal_draws, perturbed_poses, robust_epsilon, unit_draws
 from dataset_gen.grasps import grasp_pose
 
 ZERO = RobustConfig(trans_sigma=0, rot_sigma=0, obj_trans_sigma=0, obj_rot_sigma=0, friction_sigma=0, com_sigma=0)
@@ -94,6 +94,41 @@ def test_perturbation_statistics():
     assert np.allclose(np.linalg.norm(Ts[0, :, :3, 3] - com, axis=1), 0.1)
     R = Ts[0, :, :3, :3]
     assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-12) and np.allclose(np.linalg.det(R), 1)
+
+
+def test_stratified_draws_are_a_latin_hypercube():
+    u = unit_draws(np.random.default_rng(0), 50, 16, 3, True)
+    assert u.shape == (50, 16, 3) and np.all((u > 0) & (u < 1))
+    bins = np.sort(np.floor(u * 16).astype(int), axis=1)  # every bin of every (grasp, coordinate) used once
+    assert np.array_equal(bins, np.broadcast_to(np.arange(16)[None, :, None], bins.shape))
+    # the orders of two coordinates are independent (not the same permutation)
+    assert not np.array_equal(np.argsort(u[:, :, 0], axis=1), np.argsort(u[:, :, 1], axis=1))
+    # same seed, same draws; one sample: the plain draws (the physics noise trials keep their values)
+    assert np.array_equal(unit_draws(np.random.default_rng(0), 50, 16, 3, True), u)
+    assert np.array_equal(normal_draws(np.random.default_rng(4), 7, 1, 5, True),
+                          np.random.default_rng(4).standard_normal((7, 1, 5)))
+    assert np.array_equal(normal_draws(np.random.default_rng(4), 7, 3, 5, False),
+                          np.random.default_rng(4).standard_normal((7, 3, 5)))
+
+
+def test_stratified_means_vary_less_than_monte_carlo():
+    # the sample mean of a monotone function of the noise: Latin hypercube variance << Monte Carlo's (~1/s^3 vs 1/s)
+    s = 16
+    mc = normal_draws(np.random.default_rng(1), 4000, s, 1, False)[..., 0]
+    lhs = normal_draws(np.random.default_rng(1), 4000, s, 1, True)[..., 0]
+    assert abs(lhs.std() - 1.0) < 0.02  # still standard normal draws
+    f = lambda z: np.exp(0.25 * z)  # noqa: E731  (the gfo label's mass ratio)
+    assert f(lhs).mean(axis=1).std() < 0.2 * f(mc).mean(axis=1).std()
+
+
+def test_stratified_robust_epsilon_is_unbiased_and_steadier(box_object, gripper):
+    T = np.repeat(_box_grasps()[:1], 40, axis=0)
+    runs = {}
+    for strat in (False, True):
+        cfg = dataclasses.replace(_scaled(2.0), num_samples=16, stratified=strat)
+        runs[strat] = robust_epsilon(box_object, T, gripper, cfg, np.random.default_rng(3), friction=0.4).robust_epsilon
+    assert abs(runs[True].mean() - runs[False].mean()) < 3 * runs[False].std() / np.sqrt(40)
+    assert runs[True].std() < runs[False].std()
 
 
 def test_frictionless_samples_never_close(box_object, gripper):

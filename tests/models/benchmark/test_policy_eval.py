@@ -99,7 +99,7 @@ def test_tiny_end_to_end_run(tmp_path):
     cfg = {"kind": "policy", "out": str(tmp_path / "out"), "objects": BOX, "split": "all",
            "policies": ["gqcnn", "random", "oracle"], "gqcnn_checkpoint": str(ckpt), "trials": 2,
            "planner": {"cem": {"num_iters": 1, "num_samples": 16}, "jit": False},
-           "oracle": {"sampler": {"num_grasps": 20, "max_attempts": 1500}, "robust": {"num_samples": 3}}}
+           "oracle": {"sampler": {"num_grasps": 20, "max_attempts": 1500}}}
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
     assert eval_cli.main(["--config", str(tmp_path / "c.yaml")]) == 0
     report = json.loads((tmp_path / "out" / "report.json").read_text())

@@ -14,7 +14,8 @@ import yaml
 import train as train_cli
 from dataset_gen.config import ConfigError, from_dict
 from dataset_gen.job.storage import open_dataset, read_shard
-from models.gqcnn.data import ImageAugmentConfig, ImageBatchDataset, ImageDataConfig, ImageDataModule, scan_image_split
+from models.gqcnn.data import (ImageAugmentConfig, ImageBatchDataset, ImageDataConfig, ImageDataError, ImageDataModule,
+                               scan_image_split)
 from models.gqcnn.net import GQCNN
 from models.gqcnn.train import Config, GQCNNLitModule, train
 from models.label_rules import LabelConfig, LabelError, apply_label, describe_label
@@ -149,6 +150,23 @@ def test_augmentation_rotates_by_180_and_adds_noise(data_root):
                               augment=ImageAugmentConfig(rotate_180=0, depth_noise_std=0.002))
     diff = noisy[(0, 0)]["crop"].numpy() - a
     assert abs(diff.std() - 0.002) < 1e-4 and abs(diff.mean()) < 1e-4
+
+
+def test_mirror_augmentation_flips_across_the_jaw_axis(data_root):
+    ds = open_dataset(data_root)
+    sp, _ = scan_image_split(ds, "train", LabelConfig())
+    rot = ImageAugmentConfig(rotate_180=0.5)
+    a = ImageBatchDataset(sp, ds, batch_size=64, seed=0, shuffle=True, augment=rot)[(0, 0)]["crop"].numpy()
+    both = ImageBatchDataset(sp, ds, batch_size=64, seed=0, shuffle=True,
+                             augment=ImageAugmentConfig(rotate_180=0.5, mirror=0.5))[(0, 0)]
+    b = both["crop"].numpy()
+    same = np.all(a == b, axis=(1, 2))
+    mirrored = np.all(a[:, ::-1, :] == b, axis=(1, 2))  # rows flipped: the jaw axis (columns) stays in place
+    assert np.all(same | mirrored) and 10 < mirrored.sum() < 54
+    assert np.array_equal(both["y"].numpy(), ImageBatchDataset(sp, ds, batch_size=64, seed=0, shuffle=True,
+                                                                augment=rot)[(0, 0)]["y"].numpy())
+    with pytest.raises(ImageDataError, match="mirror"):
+        ImageAugmentConfig(mirror=1.5)
 
 
 def test_balanced_sampler_draws_classes_equally(data_root):
