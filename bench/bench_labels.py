@@ -5,6 +5,8 @@ Prints, for a ~350-face pybullet_data random_urdfs object: sampling time for N g
 grasps/s (25 samples, contact re-finding included) against a naive per-grasp / per-sample loop in the same
 process, a per-label time breakdown, the grasp-force label (grasps/s with its robust samples, and the
 Clarabel solver's ms per call against the log-barrier SOCP it replaced, read from git history when available),
+the spread between two independent draws of the grasp-force label for plain and stratified (Latin hypercube) robust
+samples against the old default of 40 plain samples,
 the end-to-end sampling + labelling time, and peak RSS.
 Thread pools are pinned to one thread before numpy is imported; times are process CPU seconds, which equal
 wall seconds on an idle machine and stay meaningful on a shared one.
@@ -50,7 +52,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=25, help="robust epsilon samples per grasp")
     p.add_argument("--naive-grasps", type=int, default=8, help="grasps timed in the naive loop baseline")
     p.add_argument("--quick", action="store_true", help="50 grasps, 4 naive grasps")
-    p.add_argument("--gfo-samples", type=int, default=40, help="robust samples of the grasp-force label")
+    p.add_argument("--gfo-samples", type=int, default=64, help="robust samples of the grasp-force label")
     p.add_argument("--grip-force", type=float, default=20.0, help="grip force per finger of the load label, N")
     p.add_argument("--seed", type=int, default=0)
     return p
@@ -108,6 +110,31 @@ def bench_gfo(obj, T: np.ndarray, gripper: GripperSpec, samples: int, grip: floa
 
 
 _WALL: list[float] = []
+
+
+def bench_draws(obj, T: np.ndarray, gripper: GripperSpec, grip: float) -> None:
+    """Two independent draws of the grasp-force label: how far they differ, per plain vs stratified sampling.
+
+    The baseline is the old default, 40 plain Monte Carlo samples; every row is measured in this process.
+    """
+    rows = [("plain Monte Carlo", 40, False), ("plain Monte Carlo", 64, False), ("Latin hypercube", 40, True),
+            ("Latin hypercube (default)", 64, True)]
+    base = None
+    for name, samples, strat in rows:
+        cfg = GfoConfig(noise=RobustConfig(num_samples=samples, stratified=strat), loads=ProtocolLoads(grip_force=grip))
+        draws, t = [], 0.0
+        for seed in (11, 12):
+            res, dt = _timed(lambda: gfo_labels(obj, T, gripper, cfg, np.random.default_rng(seed), friction=0.5,
+                                                torsion_radius=0.005))
+            draws.append(res.margin)
+            t += dt
+        a, b = draws
+        ok = np.isfinite(a) & np.isfinite(b)
+        sd = float(np.std(a[ok] - b[ok]))
+        agree = float(np.mean((a[ok] >= 1.0) == (b[ok] >= 1.0)))
+        base = base or (sd, t)
+        print(f"  {name:26s} {samples:3d} samples: sd(draw 1 - draw 2) {sd:.3f} ({sd / base[0]:.2f}x), agree on "
+              f">= 1 {agree:.1%}, {2 * len(T) / t:.1f} grasps/s ({t / base[1]:.2f}x time)")
 
 
 def _timed(fn):
@@ -196,6 +223,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # --- grasp-force label
     bench_gfo(obj, T, gripper, args.gfo_samples, args.grip_force)
+    print("robust draws   two independent draws of gfo_margin on the same grasps (baseline: 40 plain samples)")
+    bench_draws(obj, T, gripper, args.grip_force)
 
     # --- end to end
     labels, t_labels = _timed(lambda: analytic_labels(obj, grasps, gripper, AnalyticLabelConfig(),
