@@ -165,11 +165,12 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
 {data}
 
 - Label of all three models: `analytic/gfo_margin >= 1`: the grasp-force optimisation of seed 002 over pad-patch
-  contacts, averaged over 40 robust samples of pose, friction, mass and centre of mass, holds the physics protocol's
+  contacts, averaged over {gfo_samples} robust samples of pose, friction, mass and centre of mass, holds the physics protocol's
   weight + lift + shake loads with the set 5 N grip (docs/labels.md: the analytic label that best predicts the
-  pybullet check, AUC 0.86 on tuning objects 700-739). Grasps that hit a neighbour in a clutter scene are negatives.
+  pybullet check: AUC 0.86 on the label report's objects, random_urdfs 700-739). Grasps that hit a neighbour in
+  a clutter scene are negatives.
 - Training configs: `configs/train/{{gqcnn,vae,evaluator}}_pretrained.yaml` (the three side by side, one thread each,
-  15 min each at most; the best validation checkpoint is kept).
+  at most {train_minutes}; the best validation checkpoint is kept).
 
 ## GQ-CNN on held-out objects (`configs/eval/gqcnn_pretrained.yaml`)
 {gqcnn}
@@ -188,11 +189,34 @@ Noisy depth (1 mm correlated noise, edge dropout), execution under the physics n
 ## Limitations
 - Trained and measured in simulation only (pybullet, rendered depth); the label is analytic (grasp-force
   optimisation), the physics check is the judge of every closed-loop figure.
-- CPU budget: 300 objects and 15 minutes of training per model; more data and time are the obvious next step
+- CPU budget: 300 objects and {train_minutes} of training; more data and time are the obvious next step
   (`configs/dataset/large.yaml`).
 - The panda gripper (8 cm opening); other grippers need their own dataset.
 - The targets these figures are held to, and which are met: the README's "Where we stand".
 """
+
+
+def gfo_samples(manifest: dict | None) -> str:
+    """How the training dataset drew the grasp-force label's robust samples (from its recorded config)."""
+    noise = (((manifest or {}).get("config") or {}).get("analytic") or {}).get("gfo", {}).get("noise") or {}
+    if "num_samples" not in noise:
+        return "(not recorded)"
+    kind = "Latin-hypercube" if noise.get("stratified", False) else "plain Monte Carlo"
+    return f"{noise['num_samples']} {kind}"
+
+
+def train_minutes(runs: Path) -> str:
+    """Each run's ``max_minutes`` as its saved config records it, e.g. "gqcnn 15 min, vae 60 min"."""
+    import yaml
+
+    parts = []
+    for kind in ("gqcnn", "vae", "evaluator"):
+        path = runs / kind / "config.yaml"
+        cfg = yaml.safe_load(path.read_text()) if path.is_file() else None
+        minutes = (cfg or {}).get("max_minutes")
+        parts.append(f"{kind} {minutes:g} min" if isinstance(minutes, (int, float)) and minutes > 0
+                     else f"{kind} (no time limit recorded)")
+    return ", ".join(parts)
 
 
 def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
@@ -200,6 +224,8 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
     ev = runs / "eval"
     text = TEMPLATE.format(
         files="\n".join(files_section(read_json(out / "manifest.json"))),
+        gfo_samples=gfo_samples(read_json(data / "manifest.json")),
+        train_minutes=train_minutes(runs),
         data="\n".join(data_section(read_json(data / "manifest.json"), read_json(heldout / "manifest.json"))),
         gqcnn="\n".join(gqcnn_section(read_json(ev / "gqcnn" / "report.json"))),
         sampler="\n".join(sampler_section(read_json(ev / "sampler" / "report.json"))),

@@ -329,3 +329,15 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert "| packed | gqcnn | 81.2% | 70.0-90.0 | 75.0% | 60.0-85.0 | 32 | 100 ms / 200 ms |" in text
     assert "| packed | vae: skipped (no checkpoints)" in text and "| pile | not measured |" in text
     assert "training dataset: not found" in text and text.count("Not measured") == 3
+    assert "averaged over (not recorded) robust samples" in text and "gqcnn (no time limit recorded)" in text
+    # what the runs recorded: the dataset's robust draws and each run's max_minutes
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "manifest.json").write_text(json.dumps({"config_hash": "c" * 64, "config": {"name": "train", "analytic": {
+        "gfo": {"noise": {"num_samples": 64, "stratified": True}}}}}))
+    for kind, minutes in (("gqcnn", 15.0), ("vae", 60.0), ("evaluator", 60.0)):
+        (runs / kind).mkdir()
+        (runs / kind / "config.yaml").write_text(f"kind: {kind}\nmax_minutes: {minutes}\n")
+    text = write_card(out, runs, data, tmp_path / "no_heldout").read_text()
+    assert "averaged over 64 Latin-hypercube robust samples" in text
+    assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text
