@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from dataset_gen.config import ConfigError, from_dict
+from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, ObjectSpec, load_object
 from models.benchmark.policy_eval import Config, TrialRow, make_scene, summarise, wilson_interval
 from models.planning.planner import GraspPlanner
@@ -88,6 +89,26 @@ def test_scene_frames_map_planned_grasps_onto_the_object(box):
         # fingertips above the table (world z = 0)
         tips = np.einsum("ij,njk->nik", scene.T_world_obj, T_obj_grasp)[:, :3, :] @ [0, 0, 0.01, 1]
         assert np.all(tips[:, 2] > 0)
+
+
+def test_oracle_picks_a_grasp_that_holds_clear_of_the_table(box):
+    """The single-object oracle is the clutter grasp-database oracle: a grasp that holds the loads (label >= 1,
+    so its score is >= 1), on the box, backing off its approach without meeting the table; the same on a rerun."""
+    from models.benchmark.clutter_oracle import table_clearance
+    from models.benchmark.policy_eval import _Oracle
+
+    cfg = from_dict(Config, {"objects": BOX, "policies": ["oracle"],
+                             "oracle": {"sampler": {"num_grasps": 20, "max_attempts": 1500}}})
+    oracle = _Oracle(cfg, GripperSpec())
+    scene = make_scene(box, 0, cfg, np.random.default_rng([0, 1]))
+    choice = oracle(scene, box, np.random.default_rng(0))
+    assert choice.quality >= 1.0
+    half = box.extents / 2 + 1e-3
+    assert np.all(np.abs(choice.T_obj_grasp[:3, 3] - box.mesh.bounds.mean(axis=0)) <= half)
+    T_world_grasp = scene.T_world_obj @ choice.T_obj_grasp
+    assert table_clearance(T_world_grasp[None], GripperSpec())[0] >= cfg.oracle.min_clearance
+    again = oracle(scene, box, np.random.default_rng(1))  # a new scene: nothing counts as tried
+    np.testing.assert_allclose(again.T_obj_grasp, choice.T_obj_grasp)
 
 
 def test_tiny_end_to_end_run(tmp_path):
