@@ -40,6 +40,9 @@ planner:
   refine_steps: 10
 oracle:                         # the clutter benchmark's grasp-database oracle on one object (docs/clutter.md)
   sampler: {num_grasps: 320, approaches_per_pair: 8, max_attempts: 6000}
-  label: analytic/gfo_nominal   # load capacity at the object's pose, its own mass and friction (docs/labels.md)
+  label: analytic/gfo_margin    # execution is noisy here: the robust load capacity (the label report's best
+  labels: {norms: [], robust: null, friction_grid: [], volume: false, gfo: {noise: {num_samples: 16}},
+           com_line: false, task_epsilon: false, collision: null}   # predictor, docs/labels.md), 16 samples
+  approach_shifts: [0.0, 0.01]  # ~6 s per (object, pose) on one core: 60 trials take about 6 min
 confidence: 0.95
 threads: 1                      # torch threads: 1 is fastest for the planners' small batches
