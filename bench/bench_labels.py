@@ -124,8 +124,8 @@ def bench_draws(obj, T: np.ndarray, gripper: GripperSpec, grip: float) -> None:
         cfg = GfoConfig(noise=RobustConfig(num_samples=samples, stratified=strat), loads=ProtocolLoads(grip_force=grip))
         draws, t = [], 0.0
         for seed in (11, 12):
-            res, dt = _timed(lambda: gfo_labels(obj, T, gripper, cfg, np.random.default_rng(seed), friction=0.5,
-                                                torsion_radius=0.005))
+            res, dt = _timed(lambda c=cfg, k=seed: gfo_labels(obj, T, gripper, c, np.random.default_rng(k),
+                                                              friction=0.5, torsion_radius=0.005))
             draws.append(res.margin)
             t += dt
         a, b = draws

@@ -145,7 +145,8 @@ def perturbed_poses(T_obj_grasp: np.ndarray, center_mass: np.ndarray, cfg: Robus
         T (N, S, 4, 4) perturbed ``T_obj_grasp`` and com (N, S, 3) perturbed centres of mass, object frame.
     """
     n, s = len(T_obj_grasp), cfg.num_samples
-    g = normal_draws(rng, n, s, 15, cfg.stratified).reshape(n, s, 5, 3)  # gripper rot, gripper trans, object rot, object trans, com
+    # gripper rot, gripper trans, object rot, object trans, com
+    g = normal_draws(rng, n, s, 15, cfg.stratified).reshape(n, s, 5, 3)
     D = _rigid((g[:, :, 0] * cfg.rot_sigma).reshape(-1, 3), (g[:, :, 1] * cfg.trans_sigma).reshape(-1, 3))
     R, t = T_obj_grasp[:, :3, :3], T_obj_grasp[:, :3, 3]
     com_g = np.einsum("nji,nj->ni", R, center_mass[None] - t)  # centre of mass in the gripper frame

@@ -22,7 +22,6 @@ never as a missing one. Outputs in ``out``: ``report.json`` (summary, per-trial 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import math

@@ -14,8 +14,14 @@ import yaml
 import train as train_cli
 from dataset_gen.config import ConfigError, from_dict
 from dataset_gen.job.storage import open_dataset, read_shard
-from models.gqcnn.data import (ImageAugmentConfig, ImageBatchDataset, ImageDataConfig, ImageDataError, ImageDataModule,
-                               scan_image_split)
+from models.gqcnn.data import (
+    ImageAugmentConfig,
+    ImageBatchDataset,
+    ImageDataConfig,
+    ImageDataError,
+    ImageDataModule,
+    scan_image_split,
+)
 from models.gqcnn.net import GQCNN
 from models.gqcnn.train import Config, GQCNNLitModule, train
 from models.label_rules import LabelConfig, LabelError, apply_label, describe_label
