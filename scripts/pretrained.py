@@ -10,7 +10,8 @@ Steps, in this order, each resumable and skipped when its output is already ther
 ``gqcnn``, ``vae``, ``evaluator``
               ``python train.py --config configs/train/<kind>_pretrained.yaml data.root=DATA out=RUNS/<kind>``
               (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
-              ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``).
+              ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``). Every call's wall
+              time is kept in ``pretrained_train_calls.json``; the finished run's ``wall_s`` is their sum.
 ``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
               finished): the clutter benchmark (packed and pile, 20 rounds, random_urdfs 850-999), then the
               held-out dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on)
@@ -52,6 +53,7 @@ EVALUATIONS = (  # name, eval config, overrides: the model card's figures (pretr
 )
 DATASET_CONFIG = "configs/dataset/pretrained.yaml"
 TRAIN_MARKER = "pretrained_train.json"
+TRAIN_CALLS = "pretrained_train_calls.json"  # every train.py call of a run (a resumed run has several)
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "graspq-pretrained/1"
 
@@ -172,12 +174,27 @@ def step_train(kind: str, data: Path, runs: Path, log: bool = False) -> None:
     t0 = time.time()
     rc = run_command([sys.executable, _rel(ROOT / "train.py"), "--config", _rel(config), f"data.root={_rel(data)}",
               f"out={_rel(out)}"], log=out / "train.log" if log else None)
+    calls = record_train_call(out, time.time() - t0, rc)
     if rc:
         raise StepError(f"{kind}: train.py failed with exit code {rc} (rerun to resume from its last.ckpt)")
     if not best_checkpoint(out).is_file():
         raise StepError(f"{kind}: train.py wrote no checkpoint under {_rel(out)}/checkpoints")
-    _write_json(out / TRAIN_MARKER, {"config": _rel(config), "data": _rel(data), "wall_s": round(time.time() - t0, 1),
+    _write_json(out / TRAIN_MARKER, {"config": _rel(config), "data": _rel(data),
+                                     "wall_s": round(sum(c["wall_s"] for c in calls), 1), "calls": len(calls),
                                      "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+
+
+def record_train_call(run: Path, wall_s: float, rc: int) -> list[dict[str, Any]]:
+    """Append one train.py call to ``run/TRAIN_CALLS`` and return every call recorded there.
+
+    A run that was interrupted, or resumed to train longer, is trained by several calls (train.py resumes from its
+    ``last.ckpt``); the marker's ``wall_s`` is their sum, the training time the run really took.
+    """
+    path = run / TRAIN_CALLS
+    calls = (read_json(path) or {}).get("calls", [])
+    calls.append({"wall_s": round(float(wall_s), 1), "rc": int(rc), "ended": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    _write_json(path, {"calls": calls})
+    return calls
 
 
 def _train_time(run: Path) -> dict[str, float | None]:

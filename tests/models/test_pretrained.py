@@ -256,6 +256,32 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     assert sorted(Path(c[3]).name for c in calls) == [f"{k}_pretrained.yaml" for k in ("evaluator", "gqcnn", "vae")]
 
 
+def test_a_resumed_training_run_records_the_wall_time_of_every_call(sources, tmp_path, monkeypatch):
+    import scripts.pretrained as sp
+
+    src, _ = sources
+    (tmp_path / "configs" / "train").mkdir(parents=True)
+    (tmp_path / "configs" / "train" / "vae_pretrained.yaml").write_text("kind: vae\n")
+    monkeypatch.setattr(sp, "ROOT", tmp_path)
+    runs, rcs = tmp_path / "runs", [1, 0]  # interrupted once, then resumed to the end
+    clock = iter([100.0, 160.0, 200.0, 290.0])
+    monkeypatch.setattr(sp.time, "time", lambda: next(clock))
+
+    def fake_run(cmd, log=None):
+        (runs / "vae" / "checkpoints").mkdir(parents=True, exist_ok=True)
+        shutil.copy(src["vae"], runs / "vae" / "checkpoints" / "best.ckpt")
+        return rcs.pop(0)
+
+    monkeypatch.setattr(sp, "run_command", fake_run)
+    with pytest.raises(sp.StepError, match="exit code 1"):
+        sp.step_train("vae", tmp_path / "data", runs)
+    assert not (runs / "vae" / sp.TRAIN_MARKER).exists()
+    sp.step_train("vae", tmp_path / "data", runs)
+    marker = json.loads((runs / "vae" / sp.TRAIN_MARKER).read_text())
+    assert marker["wall_s"] == 150.0 and marker["calls"] == 2
+    assert [c["rc"] for c in json.loads((runs / "vae" / sp.TRAIN_CALLS).read_text())["calls"]] == [1, 0]
+
+
 def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, monkeypatch, capsys):
     import scripts.pretrained as sp
 
