@@ -56,8 +56,8 @@ class RobustConfig:
         friction_sigma: Friction standard deviation (samples clipped at 0).
         com_sigma: Centre-of-mass std per axis, m.
         norm: Wrench norm of the epsilon, ``"L1"`` or ``"Linf"``.
-        stratified: Latin-hypercube draws (module docstring); False: plain Monte Carlo, as Dex-Net 2.0 (and
-            graspq's datasets before the pretrained models' regeneration) draw them.
+        stratified: Latin-hypercube draws (module docstring); False: plain Monte Carlo, as Dex-Net 2.0 draws them
+            (and as every graspq dataset made before commit bd8dc1c, the committed pretrained one included).
     """
 
     num_samples: int = 25

@@ -11,7 +11,8 @@ known ``T_cam_obj``):
 ``random``   a uniformly random antipodal image candidate;
 ``oracle``   the grasp-database oracle of the clutter benchmark (:mod:`models.benchmark.clutter_oracle`) on a scene of
              one object: mesh-sampled antipodal grasps ranked by the label that predicts the physics check
-             (``analytic/gfo_nominal`` at the object's pose, docs/labels.md) and their clearance from the table;
+             (``oracle.label``, by default ``analytic/gfo_nominal`` at the object's pose, docs/labels.md) and their
+             clearance from the table;
              it reads the true mesh and pose, not the image (an upper reference, not a planner).
 
 A scene where a policy returns no grasp (``PlanningError``) counts as a failed trial with reason ``NO_PLAN``,
