@@ -198,7 +198,7 @@ Noisy depth (1 mm correlated noise, edge dropout), execution under the physics n
 
 def gfo_samples(manifest: dict | None) -> str:
     """How the training dataset drew the grasp-force label's robust samples (from its recorded config)."""
-    noise = (((manifest or {}).get("config") or {}).get("analytic") or {}).get("gfo", {}).get("noise") or {}
+    noise = (((((manifest or {}).get("config") or {}).get("analytic") or {}).get("gfo") or {}).get("noise")) or {}
     if "num_samples" not in noise:
         return "(not recorded)"
     kind = "Latin-hypercube" if noise.get("stratified", False) else "plain Monte Carlo"

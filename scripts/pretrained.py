@@ -133,10 +133,10 @@ def dataset_finished(data: Path, config: str | Path = ROOT / DATASET_CONFIG) -> 
     if any(o.get("status") not in ("done", "skipped") for o in m.get("objects", [])):
         return False
     from dataset_gen.config import from_dict, load_yaml
-    from dataset_gen.job.pipeline import DatasetConfig, dataset_hashes
+    from dataset_gen.job.pipeline import DatasetConfig, accepted_hashes
 
     cfg = from_dict(DatasetConfig, load_yaml(config), where=str(config))
-    return m.get("config_hash") == dataset_hashes(cfg)[0]
+    return m.get("config_hash") in {h[0] for h in accepted_hashes(cfg)}
 
 
 def step_dataset(data: Path, workers: int) -> None:
@@ -198,8 +198,8 @@ def record_train_call(run: Path, wall_s: float, rc: int) -> list[dict[str, Any]]
 
 
 def _train_time(run: Path) -> dict[str, float | None]:
-    """What the run records about its training time: this script's wall time of the (last) train.py call, and
-    train.py's own fit time (GQ-CNN ``metrics.json``)."""
+    """What the run records about its training time: this script's wall time of its train.py calls (summed over
+    resumes), and train.py's own fit time (GQ-CNN ``metrics.json``)."""
     marker = read_json(run / TRAIN_MARKER) or {}
     fit = ((read_json(run / "metrics.json") or {}).get("timing") or {}).get("fit_s")
     wall = marker.get("wall_s")

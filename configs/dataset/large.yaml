@@ -1,5 +1,5 @@
 # Large dataset: all ~1000 pybullet_data random_urdfs objects, sized for <= 2 h on 2 cores (--workers 2): the
-# label-truth protocol with 10 grasp-force robust samples (the default 40 costs ~11 s of the ~29 s per object) and the
+# label-truth protocol with 10 grasp-force robust samples (the default 64 stratified ones would cost ~18 s of ~36 s per object) and the
 # nominal physics trial only (no perturbed trials: physics/success_rate is NaN, physics/success is set). Estimated from
 # the per-stage worker times of the pretrained job (~10 s per object on one core: ~85 min on 2); spread it with
 # --workers N or --backend ray (same bytes). For the full protocol use configs/dataset/pretrained.yaml's settings.

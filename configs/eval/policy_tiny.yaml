@@ -20,6 +20,7 @@ planner:
   num_samples_6dof: 64
   refine_steps: 2
 oracle:                         # the clutter benchmark's grasp-database oracle on one object (docs/clutter.md)
-  sampler: {num_grasps: 30, max_attempts: 2000}
+  sampler: {num_grasps: 30, approaches_per_pair: 8, max_attempts: 2000}   # a partial mapping: unset keys take
+                                # SamplerConfig's own defaults, not the oracle's (approaches_per_pair 8)
   label: analytic/gfo_nominal   # load capacity at the object's pose, its own mass and friction (docs/labels.md)
 threads: 1                      # torch threads: 1 is fastest for the planners' small batches

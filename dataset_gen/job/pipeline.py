@@ -277,16 +277,41 @@ class JobState:
     scenes: dict[int, dict] = field(default_factory=dict)
 
 
-def dataset_hashes(cfg: DatasetConfig) -> tuple[str, str, str]:
+LEGACY_DEFAULTS: dict[str, Any] = {"stratified": False}
+"""Config fields added after datasets were made with them absent, at the value that reproduces the old output
+(``RobustConfig.stratified``: plain Monte Carlo draws). A dataset whose manifest hash was computed without them
+still resumes, and still counts as finished, under a config that sets them to these values."""
+
+
+def _without_legacy(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _without_legacy(v) for k, v in value.items()
+                if not (k in LEGACY_DEFAULTS and v == LEGACY_DEFAULTS[k])}
+    if isinstance(value, list):
+        return [_without_legacy(v) for v in value]
+    return value
+
+
+def dataset_hashes(cfg: DatasetConfig, legacy: bool = False) -> tuple[str, str, str]:
     """``(config_hash, base_hash, scenes_hash)`` of a dataset config (module docstring).
 
     ``base_hash`` covers everything but ``scenes`` (stages 1-2); ``scenes_hash`` the base and the scenes section
     without its ``count``; ``config_hash`` is the base hash while ``scenes.count`` is 0, else the whole config's.
+    With ``legacy`` the fields of :data:`LEGACY_DEFAULTS` that hold their legacy value are left out, as the
+    manifests written before they existed hashed the config.
     """
     full = to_dict(cfg)
+    if legacy:
+        full = _without_legacy(full)
     base = config_hash({k: v for k, v in full.items() if k != "scenes"})
     scenes = config_hash({"base": base, **{k: v for k, v in full["scenes"].items() if k != "count"}})
-    return (base if cfg.scenes.count == 0 else config_hash(cfg)), base, scenes
+    return (base if cfg.scenes.count == 0 else config_hash(full)), base, scenes
+
+
+def accepted_hashes(cfg: DatasetConfig) -> list[tuple[str, str, str]]:
+    """The :func:`dataset_hashes` a dataset of ``cfg`` may record: today's, then the legacy form (if different)."""
+    now, old = dataset_hashes(cfg), dataset_hashes(cfg, legacy=True)
+    return [now] if old == now else [now, old]
 
 
 def _check_output(out: Path) -> None:
@@ -313,11 +338,13 @@ def _load_state(out: Path, cfg: DatasetConfig, resume: bool) -> JobState:
         raise JobError(f"cannot resume: {exc}") from None
     for tmp in out.rglob(".*.tmp"):  # half-written files of a killed run (never referenced by the manifest)
         tmp.unlink(missing_ok=True)
-    cfg_hash, base_hash, scenes_hash = dataset_hashes(cfg)
     job = m.stats.get("job", {})
-    if job.get("base_config_hash", m.config_hash) != base_hash:
+    recorded = job.get("base_config_hash", m.config_hash)
+    match = [h for h in accepted_hashes(cfg) if h[1] == recorded]
+    if not match:
         raise JobError(f"cannot resume {out}: it was made with another config (hash {m.config_hash[:12]} != "
-                       f"{cfg_hash[:12]}); use a new --out")
+                       f"{dataset_hashes(cfg)[0][:12]}); use a new --out")
+    scenes_hash = match[0][2]
     state = JobState()
     for rec in job.get("labelled", []):
         p = out / rec["shard"]["path"]
@@ -332,7 +359,7 @@ def _load_state(out: Path, cfg: DatasetConfig, resume: bool) -> JobState:
     for rec in job.get("scenes", []):  # scenes of another scenes section are made anew
         if rec.get("scenes_hash") == scenes_hash and rec["index"] < cfg.scenes.count and all(
                 (out / s["path"]).is_file() and sha256_file(out / s["path"]) == s["sha256"] for s in rec["shards"]):
-            state.scenes[rec["index"]] = rec
+            state.scenes[rec["index"]] = {**rec, "scenes_hash": dataset_hashes(cfg)[2]}  # today's form from now on
     return state
 
 

@@ -255,7 +255,8 @@ def make_scene(obj: GraspableObject, object_index: int, cfg: Config, rng: np.ran
 
 @dataclass(frozen=True)
 class Choice:
-    """A policy's grasp in the object frame."""
+    """A policy's grasp in the object frame; ``quality`` is the policy's own score (the GQ-CNN's or the evaluator's
+    probability; for the oracle its ranking score, ``hold + min(label, cap) / cap x clearance`` in [0, 2])."""
 
     T_obj_grasp: np.ndarray
     width: float

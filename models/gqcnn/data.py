@@ -61,8 +61,8 @@ class ImageAugmentConfig:
         rotate_180: Probability of rotating a crop by 180 degrees (the same parallel-jaw grasp, jaws swapped).
         depth_noise_std: Standard deviation (m) of i.i.d. Gaussian noise added to every valid crop pixel (0: off).
         mirror: Probability of mirroring a crop across the jaw axis (flipping its rows). A mirrored object with the
-            mirrored grasp is held by the same forces (mechanics is mirror-symmetric, gravity is along the view
-            axis), so the label carries over; with ``rotate_180`` the crops see the 4 symmetries of the jaw.
+            mirrored grasp is held by the same forces (mechanics is mirror-symmetric, gravity is about along the
+            view axis), so the label carries over; with ``rotate_180`` the crops see the 4 symmetries of the jaw.
     """
 
     rotate_180: float = 0.5

@@ -366,4 +366,7 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
         (runs / kind / "config.yaml").write_text(f"kind: {kind}\nmax_minutes: {minutes}\n")
     text = write_card(out, runs, data, tmp_path / "no_heldout").read_text()
     assert "averaged over 64 Latin-hypercube robust samples" in text
+    from scripts.model_card import gfo_samples
+
+    assert gfo_samples({"config": {"analytic": {"gfo": None}}}) == "(not recorded)" == gfo_samples(None)
     assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text

@@ -135,3 +135,39 @@ def test_training_readers_take_scene_shards_with_their_split(scened):
     item = EvaluatorGraspDataset(scene_views, CloudDataConfig(root=str(out), label=label, grasps_per_cloud=8),
                                  GripperSpec(), 0, True, checkers)[0]
     assert item["points"].shape[1] == 3 and item["label"].shape == (8,)
+
+
+def test_a_manifest_hashed_before_a_legacy_field_existed_still_resumes(scened, tmp_path, monkeypatch):
+    """A dataset written before a config field existed (its hash computed without it) resumes under a config that
+    sets the field to its legacy value: nothing is redone, and the manifest is rewritten with today's hashes."""
+    import json
+
+    import dataset_gen.job.pipeline as pipeline
+    import scripts.pretrained as sp
+
+    out = tmp_path / "old"
+    shutil.copytree(scened[0], out)
+    cfg = small_cfg(scenes=SCENES)
+    # pretend `stratified` (True in this config) is a field added later whose legacy value is True
+    monkeypatch.setattr(pipeline, "LEGACY_DEFAULTS", {"stratified": True})
+    now, old = pipeline.accepted_hashes(cfg)
+    assert now == pipeline.dataset_hashes(cfg) and old != now
+    m = json.loads((out / "manifest.json").read_text())
+    m["config_hash"], m["stats"]["job"]["base_config_hash"] = old[0], old[1]
+    for rec in m["stats"]["job"]["scenes"]:
+        rec["scenes_hash"] = old[2]
+    (out / "manifest.json").write_text(json.dumps(m))
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*.npz"))}
+    manifest = run_job(cfg, out, workers=1, resume=True, progress=False)
+    after = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("*.npz"))}
+    assert after == before and manifest.stats["counts"]["scenes"] == 2
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["config_hash"] == now[0] and {r["scenes_hash"] for r in m["stats"]["job"]["scenes"]} == {now[2]}
+    # a legacy-hashed finished dataset counts as finished for make pretrained
+    m["config_hash"] = old[0]
+    (out / "manifest.json").write_text(json.dumps(m))
+    (tmp_path / "cfg.yaml").write_text(json.dumps(pipeline.to_dict(cfg)))
+    assert sp.dataset_finished(out, tmp_path / "cfg.yaml")
+    # a field at another value than its legacy one is a different config
+    monkeypatch.setattr(pipeline, "LEGACY_DEFAULTS", {"stratified": False})
+    assert pipeline.accepted_hashes(cfg) == [now]
