@@ -13,13 +13,28 @@ from collections.abc import Callable, Iterable, Iterator
 
 from dataset_gen.job.layout import JobError
 
-__all__ = ["EXECUTORS", "JobError"]
+__all__ = ["EXECUTORS", "JobError", "death_report"]
 
 
 def _init_worker() -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     logging.basicConfig(level=logging.WARNING)
+
+
+def death_report(exits: Iterable[tuple[int, int | None]]) -> str:
+    """What a broken process pool's workers died of, from their ``(pid, exitcode)``.
+
+    Once one worker dies the pool SIGTERMs the others, and it may already have reaped the one that died first: the
+    report names the workers that died of something else and only counts the ones the pool stopped.
+    """
+    exits = list(exits)
+    dead = [f"pid {pid} {_describe_exit(code)}" for pid, code in exits if code not in (None, 0, -signal.SIGTERM)]
+    stopped = sum(1 for _, code in exits if code == -signal.SIGTERM)
+    parts = dead or ["exit status unknown"]
+    if stopped:
+        parts.append(f"the pool then stopped {stopped} other worker(s)")
+    return "; ".join(parts)
 
 
 def _describe_exit(code: int | None) -> str:
@@ -63,13 +78,13 @@ def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterator[dict]
                     fut.result()
         except BrokenProcessPool:
             processes = list(getattr(pool, "_processes", {}).values())
-            dead = [f"pid {p.pid} {_describe_exit(p.exitcode)}" for p in processes if p.exitcode not in (None, 0)]
+            dead = death_report([(p.pid, p.exitcode) for p in processes])
             finished = [f for f in futures if f.done() and not f.cancelled() and f.exception() is None
                         and id(f) not in yielded]
             for fut in finished:  # finished before the crash: keep them
                 yield fut.result()
             lost = sum(1 for f in futures if not (f.done() and not f.cancelled() and f.exception() is None))
-            raise JobError(f"a worker process died ({'; '.join(dead) or 'exit status unknown'}); {lost} unit(s) "
+            raise JobError(f"a worker process died ({dead}); {lost} unit(s) "
                            "were not finished and are redone by --resume (finished units are kept)") from None
     except BaseException:
         # Ctrl-C / kill / a failed unit: stop at once. Finished units are already in the manifest; units in

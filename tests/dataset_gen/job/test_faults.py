@@ -196,3 +196,15 @@ def test_corrupt_decomposition_cache(reference, populated_cache, tmp_path, caplo
         decompose.clear_memory_cache()
     assert _shard_bytes(tmp_path / "out") == reference
     assert any("corrupt" in r.getMessage() and str(cache) in r.getMessage() for r in caplog.records), caplog.text
+
+
+def test_death_report_names_the_worker_that_died_not_the_ones_the_pool_stopped():
+    from dataset_gen.job.executors import death_report
+
+    report = death_report([(11, -9), (12, -15)])
+    assert report == ("pid 11 killed by SIGKILL (killed, e.g. kill -9 or the out-of-memory killer); "
+                      "the pool then stopped 1 other worker(s)")
+    # the pool reaped the killed worker before we looked: only its SIGTERMed siblings are left
+    assert death_report([(12, -15), (13, None)]) == "exit status unknown; the pool then stopped 1 other worker(s)"
+    assert death_report([]) == "exit status unknown"
+    assert death_report([(14, 3), (15, 0)]) == "pid 14 exit code 3"
