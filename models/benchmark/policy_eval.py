@@ -180,8 +180,13 @@ def summarise(rows: list[TrialRow], policies: tuple[str, ...], confidence: float
     return out
 
 
+TARGET_OVER_RANDOM = 20.0
+"""Points a learned policy must gain over random antipodal image grasps (issue 12: single objects, noise on)."""
+
+
 def _targets(summary: dict[str, dict]) -> dict[str, Any]:
-    """The project's targets: learned >= 85 %, >= 30 points above random, within 5 points of the oracle."""
+    """The project's targets: learned >= 85 %, >= :data:`TARGET_OVER_RANDOM` points above random, within 5 points
+    of the oracle."""
     rate = {k: v["success_rate"] for k, v in summary.items()}
     out: dict[str, Any] = {}
     for name in ("gqcnn", "vae"):
@@ -190,7 +195,8 @@ def _targets(summary: dict[str, dict]) -> dict[str, Any]:
         entry: dict[str, Any] = {"success_rate": rate[name], "at_least_85pct": bool(rate[name] >= 0.85)}
         if "random" in rate:
             entry["points_above_random"] = 100 * (rate[name] - rate["random"])
-            entry["at_least_30_above_random"] = bool(entry["points_above_random"] >= 30)
+            entry["above_random_target"] = TARGET_OVER_RANDOM
+            entry["above_random_met"] = bool(entry["points_above_random"] >= TARGET_OVER_RANDOM)
         if "oracle" in rate:
             entry["points_below_oracle"] = 100 * (rate["oracle"] - rate[name])
             entry["within_5_of_oracle"] = bool(entry["points_below_oracle"] <= 5)
@@ -497,12 +503,13 @@ def report_markdown(report: dict, confidence: float) -> str:
         lines.append(f"| {name} | {100 * s['success_rate']:.1f}% | {100 * lo:.1f}-{100 * hi:.1f}% | {s['trials']} | "
                      f"{_fmt_s(s['plan_time_p50_s'])} | {_fmt_s(s['plan_time_p95_s'])} | {fails} |")
     if report["targets"]:
-        lines.append("\nTargets (learned >= 85%, >= 30 points above random, within 5 points of the oracle):\n")
+        lines.append(f"\nTargets (learned >= 85%, >= {TARGET_OVER_RANDOM:g} points above random, within 5 points of "
+                     "the oracle):\n")
         for name, t in report["targets"].items():
             parts = [f"{100 * t['success_rate']:.1f}% ({'met' if t['at_least_85pct'] else 'not met'})"]
             if "points_above_random" in t:
                 parts.append(f"{t['points_above_random']:+.1f} points vs random "
-                             f"({'met' if t['at_least_30_above_random'] else 'not met'})")
+                             f"({'met' if t['above_random_met'] else 'not met'})")
             if "points_below_oracle" in t:
                 parts.append(f"{t['points_below_oracle']:.1f} points below the oracle "
                              f"({'met' if t['within_5_of_oracle'] else 'not met'})")

@@ -150,3 +150,15 @@ def test_eval_cli_reports_bad_config(tmp_path, capsys):
     (tmp_path / "c.yaml").write_text(yaml.safe_dump({"kind": "policy", "objects": BOX, "policies": ["gqcnn"]}))
     assert eval_cli.main(["--config", str(tmp_path / "c.yaml")]) == 2
     assert "gqcnn_checkpoint" in capsys.readouterr().err
+
+
+def test_targets_known_margins():
+    from models.benchmark.policy_eval import TARGET_OVER_RANDOM, _targets
+
+    t = _targets({"gqcnn": {"success_rate": 0.60}, "vae": {"success_rate": 0.50}, "random": {"success_rate": 0.35},
+                  "oracle": {"success_rate": 0.62}})
+    assert TARGET_OVER_RANDOM == 20.0  # issue 12: single objects, noise on
+    assert t["gqcnn"]["points_above_random"] == pytest.approx(25.0) and t["gqcnn"]["above_random_met"]
+    assert t["gqcnn"]["within_5_of_oracle"] and not t["gqcnn"]["at_least_85pct"]
+    assert t["vae"]["points_above_random"] == pytest.approx(15.0) and not t["vae"]["above_random_met"]
+    assert not t["vae"]["within_5_of_oracle"]
