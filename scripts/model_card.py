@@ -50,10 +50,15 @@ def _ms(x: Any) -> str:
     return "n/a" if x is None else f"{1000 * float(x):.0f} ms"
 
 
+def _table_head(*cells: str) -> list[str]:
+    """A markdown table's header row and its separator (one ``---`` per column)."""
+    return ["| " + " | ".join(cells) + " |", "|" + "---|" * len(cells)]
+
+
 def files_section(manifest: dict | None) -> list[str]:
     if not manifest:
         return ["No `manifest.json`: run `make pretrained`."]
-    lines = ["| file | size | sha256 | trained | train wall time |", "|---|---|---|---|---|"]
+    lines = _table_head("file", "size", "sha256", "trained", "train wall time")
     for name, f in sorted(manifest.get("files", {}).items()):
         wall = f.get("train_wall_s")
         lines.append(f"| `{name}` | {f['size_bytes'] / 1e6:.2f} MB | `{f['sha256'][:16]}...` | "
@@ -88,7 +93,7 @@ def gqcnn_section(rep: dict | None) -> list[str]:
         return ["Not measured (run `python -m scripts.pretrained --steps evaluate`)."]
     lines = [f"{rep['n_crops']} crops of {rep['n_objects']} held-out objects (`{rep['dataset']}`), trained on "
              f"`{rep.get('trained_label')}`.", "",
-             "| score | label | ROC-AUC | per object | accuracy | AP |", "|---|---|---|---|---|---|"]
+             *_table_head("score", "label", "ROC-AUC", "per object", "accuracy", "AP")]
     for pname, per in rep["predictors"].items():
         for lname, r in per.items():
             if r.get("available"):
@@ -102,9 +107,8 @@ def sampler_section(rep: dict | None) -> list[str]:
         return ["Not measured."]
     lines = [f"{rep.get('num_views')} views of {rep.get('num_objects')} held-out objects; success = "
              f"{rep.get('label')}.", "",
-             "| method | samples | success | coverage | curve area | physics success | physics best @ cov | "
-             "physics curve area | collide (plan test) | s / view |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             *_table_head("method", "samples", "success", "coverage", "curve area", "physics success",
+                          "physics best @ cov", "physics curve area", "collide (plan test)", "s / view")]
     for name, m in rep.get("methods", {}).items():
         p = m.get("physics") or {}
         lines.append(f"| {name} | {m.get('num_samples')} | {_pct(m.get('success_rate'))} | {_pct(m.get('coverage'))} | "
@@ -124,7 +128,7 @@ def sampler_section(rep: dict | None) -> list[str]:
 def policy_section(rep: dict | None) -> list[str]:
     if not rep:
         return ["Not measured."]
-    lines = ["| policy | trials | success | 95% CI | plan p50 / p95 |", "|---|---|---|---|---|"]
+    lines = _table_head("policy", "trials", "success", "95% CI", "plan p50 / p95")
     for name, s in rep.get("summary", {}).items():
         lines.append(f"| {name} | {s['trials']} | {_pct(s['success_rate'])} | {_ci(s.get('ci'))} | "
                      f"{_ms(s.get('plan_time_p50_s'))} / {_ms(s.get('plan_time_p95_s'))} |")
@@ -132,8 +136,7 @@ def policy_section(rep: dict | None) -> list[str]:
 
 
 def clutter_section(reps: dict[str, dict | None]) -> list[str]:
-    lines = ["| scene | policy | GSR | 95% CI | DR | 95% CI | attempts | plan p50 / p95 |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = _table_head("scene", "policy", "GSR", "95% CI", "DR", "95% CI", "attempts", "plan p50 / p95")
     for scene, rep in reps.items():
         if not rep:
             lines.append(f"| {scene} | not measured | | | | | | |")
