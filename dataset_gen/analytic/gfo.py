@@ -292,11 +292,9 @@ def gfo_labels(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: GfoConfig,
     strat = cfg.noise.stratified
     if cfg.friction_range is None:
         mu_s = np.maximum(friction + cfg.noise.friction_sigma * normal_draws(rng, n, s, 1, strat)[..., 0], 0.0)
-    elif strat:
+    else:  # plain draws: the same values as rng.uniform(lo, hi, (n, s))
         lo, hi = cfg.friction_range
-        mu_s = lo + (hi - lo) * unit_draws(rng, n, s, 1, True)[..., 0]
-    else:
-        mu_s = rng.uniform(cfg.friction_range[0], cfg.friction_range[1], (n, s))
+        mu_s = lo + (hi - lo) * unit_draws(rng, n, s, 1, strat)[..., 0]
     mass_ratio = np.exp(cfg.mass_sigma * normal_draws(rng, n, s, 1, strat)[..., 0])
 
     nominal_patch = pad_patches(mesh, T, gripper, cfg.patch, caster=caster)

@@ -340,11 +340,12 @@ def _load_state(out: Path, cfg: DatasetConfig, resume: bool) -> JobState:
         tmp.unlink(missing_ok=True)
     job = m.stats.get("job", {})
     recorded = job.get("base_config_hash", m.config_hash)
-    match = [h for h in accepted_hashes(cfg) if h[1] == recorded]
+    accepted = accepted_hashes(cfg)  # today's hashes first
+    match = [h for h in accepted if h[1] == recorded]
     if not match:
         raise JobError(f"cannot resume {out}: it was made with another config (hash {m.config_hash[:12]} != "
-                       f"{dataset_hashes(cfg)[0][:12]}); use a new --out")
-    scenes_hash = match[0][2]
+                       f"{accepted[0][0][:12]}); use a new --out")
+    scenes_hash, current_scenes_hash = match[0][2], accepted[0][2]
     state = JobState()
     for rec in job.get("labelled", []):
         p = out / rec["shard"]["path"]
@@ -359,7 +360,7 @@ def _load_state(out: Path, cfg: DatasetConfig, resume: bool) -> JobState:
     for rec in job.get("scenes", []):  # scenes of another scenes section are made anew
         if rec.get("scenes_hash") == scenes_hash and rec["index"] < cfg.scenes.count and all(
                 (out / s["path"]).is_file() and sha256_file(out / s["path"]) == s["sha256"] for s in rec["shards"]):
-            state.scenes[rec["index"]] = {**rec, "scenes_hash": dataset_hashes(cfg)[2]}  # today's form from now on
+            state.scenes[rec["index"]] = {**rec, "scenes_hash": current_scenes_hash}  # today's form from now on
     return state
 
 

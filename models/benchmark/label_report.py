@@ -48,7 +48,7 @@ from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_o
 from dataset_gen.sample.aligned import AlignedGraspConfig
 from dataset_gen.sample.antipodal import SamplerConfig
 from dataset_gen.sim.physics import FailureReason, PhysicsConfig
-from models.metrics import roc_auc, roc_curve
+from models.metrics import per_object_auc, roc_auc, roc_curve
 from models.report import json_safe
 
 __all__ = ["Config", "AucStats", "auc_stats", "agreement", "label_table", "build_report", "report_markdown",
@@ -191,7 +191,7 @@ def auc_stats(score: np.ndarray, y: np.ndarray, groups: np.ndarray, rng: np.rand
     pooled = roc_auc(y, score) if 0 < y.sum() < len(y) else math.nan
     ids, inverse = np.unique(groups, return_inverse=True)
     members = [np.flatnonzero(inverse == k) for k in range(len(ids))]
-    per = [roc_auc(y[m], score[m]) for m in members if 0 < y[m].sum() < len(m)]
+    per_auc, n_both = per_object_auc(y, score, groups)
     ci = (math.nan, math.nan)
     if bootstrap > 0 and len(ids) > 1:
         boots = []
@@ -202,8 +202,7 @@ def auc_stats(score: np.ndarray, y: np.ndarray, groups: np.ndarray, rng: np.rand
         if boots:
             a = (1.0 - confidence) / 2.0
             ci = (float(np.quantile(boots, a)), float(np.quantile(boots, 1.0 - a)))
-    return AucStats(auc=float(pooled), auc_ci=ci, auc_per_object=float(np.mean(per)) if per else math.nan,
-                    objects_with_both=len(per), n=int(len(y)))
+    return AucStats(auc=float(pooled), auc_ci=ci, auc_per_object=per_auc, objects_with_both=n_both, n=int(len(y)))
 
 
 def agreement(first: np.ndarray, second: np.ndarray, threshold: float | None = None) -> tuple[float, float, int]:
