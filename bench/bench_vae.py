@@ -36,7 +36,7 @@ if str(ROOT) not in sys.path:
 
 from dataset_gen.config import from_dict, load_yaml  # noqa: E402
 from dataset_gen.gripper import GripperSpec  # noqa: E402
-from models.sixdof.evaluator import EvaluatorModelConfig, GraspEvaluator  # noqa: E402
+from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator  # noqa: E402
 from models.sixdof.geometry import centre_cloud  # noqa: E402
 from models.sixdof.refine import RefineConfig, refine_grasps  # noqa: E402
 from models.sixdof.sampler import GraspSampler6DoF, PlanConfig, Scene  # noqa: E402
@@ -93,7 +93,7 @@ def _models(args: argparse.Namespace) -> GraspSampler6DoF:
     vae_cfg = from_dict(VAEModelConfig, {**load_yaml(ROOT / "configs/train/vae.yaml")["model"],
                                          "max_width": gripper.max_opening})
     ev_cfg = from_dict(EvaluatorModelConfig, load_yaml(ROOT / "configs/train/evaluator.yaml")["model"])
-    return GraspSampler6DoF(GraspVAE(vae_cfg), GraspEvaluator(ev_cfg), vae_points=args.points,
+    return GraspSampler6DoF(GraspVAE(vae_cfg), build_evaluator(ev_cfg), vae_points=args.points,
                             evaluator_points=args.points, refine=RefineConfig(steps=args.steps),
                             max_width=gripper.max_opening)
 

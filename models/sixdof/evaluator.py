@@ -30,6 +30,7 @@ from torch import nn
 
 from dataset_gen.gripper import GripperSpec
 from models.sixdof.geometry import transform_points
+from models.sixdof.grasp_frame import GraspFrameCloud, GraspFrameConfig, GraspFrameEvaluator
 from models.sixdof.pointnet import (
     PointNetConfig,
     SetAbstraction,
@@ -39,7 +40,8 @@ from models.sixdof.pointnet import (
 )
 from models.sixdof.vae import mlp
 
-__all__ = ["EvaluatorModelConfig", "gripper_points", "EvaluatorCloud", "GraspEvaluator", "load_evaluator"]
+__all__ = ["EvaluatorModelConfig", "gripper_points", "EvaluatorCloud", "GraspEvaluator", "ARCHITECTURES",
+           "Evaluator", "EvaluatorCache", "build_evaluator", "load_evaluator"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,11 @@ class EvaluatorModelConfig:
         merge: How the pooled object and gripper halves of the global set abstraction meet: "max" (one max
             pool over the merged set, as in 6-DoF GraspNet) or "concat" (both pooled vectors side by side, so the
             object half cannot mask the gripper half; more robust on small datasets).
+        arch: "pointnet2" (this module's :class:`GraspEvaluator`; ``backbone`` ... ``merge`` apply) or
+            "grasp_frame" (:class:`models.sixdof.grasp_frame.GraspFrameEvaluator`: the cloud seen from the
+            gripper; ``grasp_frame``, ``head`` and ``length_scale`` apply). Checkpoints without the key are
+            "pointnet2".
+        grasp_frame: Options of the grasp-frame architecture.
     """
 
     backbone: PointNetConfig = field(default_factory=PointNetConfig)
@@ -69,6 +76,8 @@ class EvaluatorModelConfig:
     head: tuple[int, ...] = (128,)
     length_scale: float = 0.1
     merge: Literal["max", "concat"] = "concat"
+    arch: Literal["pointnet2", "grasp_frame"] = "pointnet2"
+    grasp_frame: GraspFrameConfig = field(default_factory=GraspFrameConfig)
 
     def __post_init__(self) -> None:
         if len(self.backbone.npoints) < 2:
@@ -189,7 +198,21 @@ class GraspEvaluator(nn.Module):
         return self.logits(self.encode_cloud(points), R, t)
 
 
-def load_evaluator(path: str) -> tuple[GraspEvaluator, dict]:
+Evaluator = GraspEvaluator | GraspFrameEvaluator
+"""Any evaluator architecture (the planner, sampler and refinement use only ``encode_cloud`` and ``logits``)."""
+EvaluatorCache = EvaluatorCloud | GraspFrameCloud
+"""What an evaluator's ``encode_cloud`` returns."""
+
+ARCHITECTURES: dict[str, type[nn.Module]] = {"pointnet2": GraspEvaluator, "grasp_frame": GraspFrameEvaluator}
+"""``model.arch`` -> evaluator class; each has ``encode_cloud(points)`` and ``logits(cloud, R, t)``."""
+
+
+def build_evaluator(cfg: EvaluatorModelConfig) -> Evaluator:
+    """The evaluator of ``cfg.arch`` (:data:`ARCHITECTURES`)."""
+    return ARCHITECTURES[cfg.arch](cfg)
+
+
+def load_evaluator(path: str) -> tuple[Evaluator, dict]:
     """Rebuild a :class:`GraspEvaluator` (eval mode) from a ``kind: evaluator`` checkpoint alone.
 
     Returns:
@@ -200,5 +223,5 @@ def load_evaluator(path: str) -> tuple[GraspEvaluator, dict]:
     """
     from models.checkpoint import load_module
 
-    return load_module(path, "evaluator", GraspEvaluator, EvaluatorModelConfig)
+    return load_module(path, "evaluator", build_evaluator, EvaluatorModelConfig)
 

@@ -15,7 +15,7 @@ With ``keep_best`` each grasp ends at the best-scoring pose seen (so refinement 
 With a ``feasible`` test (e.g. the gripper's collision check, :mod:`models.sixdof.collision`) a step that turns a
 feasible pose infeasible is rejected (the grasp keeps its last feasible pose), and a feasible pose always beats an
 infeasible one in ``keep_best``: refinement never adds a collision.
-The per-cloud part of the evaluator (:meth:`GraspEvaluator.encode_cloud`) is computed once by the caller.
+The per-cloud part of the evaluator (the evaluator's ``encode_cloud``) is computed once by the caller.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 
-from models.sixdof.evaluator import EvaluatorCloud, GraspEvaluator
+from models.sixdof.evaluator import Evaluator, EvaluatorCache
 
 __all__ = ["RefineConfig", "RefineResult", "Feasible", "hat", "so3_exp", "refine_grasps", "REFINERS"]
 
@@ -120,7 +120,7 @@ def _ok(feasible: Feasible | None, R: torch.Tensor, t: torch.Tensor) -> torch.Te
     return torch.as_tensor(feasible(R, t), dtype=torch.bool).reshape(t.shape[:-1])
 
 
-def _gradient(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor, cfg: RefineConfig,
+def _gradient(evaluator: Evaluator, cloud: EvaluatorCache, R: torch.Tensor, t: torch.Tensor, cfg: RefineConfig,
               generator: torch.Generator | None, feasible: Feasible | None = None) -> Poses:
     step_t, step_r = cfg.step_translation, math.radians(cfg.step_rotation_deg)
     ok = _ok(feasible, R, t)
@@ -145,7 +145,7 @@ def _gradient(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor,
     yield R, t, evaluator.logits(cloud, R, t), ok
 
 
-def _metropolis(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
+def _metropolis(evaluator: Evaluator, cloud: EvaluatorCache, R: torch.Tensor, t: torch.Tensor,
                 cfg: RefineConfig, generator: torch.Generator | None, feasible: Feasible | None = None) -> Poses:
     logit = evaluator.logits(cloud, R, t)
     ok = _ok(feasible, R, t)
@@ -169,7 +169,7 @@ def _metropolis(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tenso
         yield R, t, logit, ok
 
 
-def _none(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor, cfg: RefineConfig,
+def _none(evaluator: Evaluator, cloud: EvaluatorCache, R: torch.Tensor, t: torch.Tensor, cfg: RefineConfig,
           generator: torch.Generator | None, feasible: Feasible | None = None) -> Poses:
     yield R, t, evaluator.logits(cloud, R, t), _ok(feasible, R, t)
 
@@ -183,7 +183,7 @@ REFINERS: dict[str, Callable[..., Poses]] = {
 
 
 @torch.no_grad()
-def refine_grasps(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
+def refine_grasps(evaluator: Evaluator, cloud: EvaluatorCache, R: torch.Tensor, t: torch.Tensor,
                   cfg: RefineConfig, generator: torch.Generator | None = None,
                   feasible: Feasible | None = None) -> RefineResult:
     """Refine grasps (B, S) on cached clouds with the evaluator (its weights are not changed).
@@ -193,7 +193,7 @@ def refine_grasps(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Ten
 
     Args:
         evaluator: The evaluator (use eval mode).
-        cloud: :meth:`GraspEvaluator.encode_cloud` of the (centred) clouds.
+        cloud: The evaluator's ``encode_cloud`` of the (centred) clouds.
         R: (B, S, 3, 3) rotations; t: (B, S, 3) centres, m.
         cfg: Method, steps and step sizes (``steps == 0`` or method "none": score only).
         generator: Random source of Metropolis proposals.
@@ -219,7 +219,7 @@ def refine_grasps(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Ten
     return RefineResult(best_R, best_t, best, torch.stack(history))
 
 
-def _refine_top_k(evaluator: GraspEvaluator, cloud: EvaluatorCloud, R: torch.Tensor, t: torch.Tensor,
+def _refine_top_k(evaluator: Evaluator, cloud: EvaluatorCache, R: torch.Tensor, t: torch.Tensor,
                   cfg: RefineConfig, generator: torch.Generator | None, feasible: Feasible | None) -> RefineResult:
     """Refine the ``cfg.top_k`` best-scored grasps of each cloud; the others keep their pose and score."""
     logit = evaluator.logits(cloud, R, t)

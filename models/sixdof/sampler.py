@@ -29,7 +29,7 @@ import torch
 
 from dataset_gen.gripper import GripperSpec
 from models.sixdof.collision import CollisionCheckConfig, collision_free
-from models.sixdof.evaluator import GraspEvaluator, load_evaluator
+from models.sixdof.evaluator import Evaluator, load_evaluator
 from models.sixdof.geometry import centre_cloud, resample_points
 from models.sixdof.refine import RefineConfig, refine_grasps
 from models.sixdof.vae import GraspVAE, load_vae, matrix_to_rot6d, rot6d_to_matrix
@@ -174,7 +174,7 @@ class GraspSampler6DoF:
         min_width, max_width: Width range of the gripper, m.
     """
 
-    def __init__(self, vae: GraspVAE, evaluator: GraspEvaluator, *, vae_points: int = 1024,
+    def __init__(self, vae: GraspVAE, evaluator: Evaluator, *, vae_points: int = 1024,
                  evaluator_points: int = 1024, min_points: int = MIN_POINTS, refine: RefineConfig | None = None,
                  min_width: float = 0.0, max_width: float | None = None) -> None:
         self.vae, self.evaluator = vae.eval(), evaluator.eval()

@@ -23,7 +23,7 @@ from dataset_gen.gripper import GripperSpec
 from models.common import TrainerConfig, seed_everything, set_threads
 from models.metrics import roc_auc
 from models.sixdof.data import KIND_HARD_NEGATIVE, CloudDataConfig, CloudDataModule
-from models.sixdof.evaluator import EvaluatorModelConfig, GraspEvaluator
+from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator
 from models.sixdof.module import CloudTaskModule
 from models.sixdof.train_vae import run_training
 
@@ -58,13 +58,13 @@ class Config:
 
 
 class EvaluatorModule(CloudTaskModule):
-    """LightningModule around :class:`GraspEvaluator`."""
+    """LightningModule around an evaluator of ``model.arch`` (:func:`build_evaluator`)."""
 
     KIND = "evaluator"
 
     def __init__(self, cfg: Config, model_cfg: EvaluatorModelConfig) -> None:
         super().__init__(cfg, model_cfg)
-        self.model = GraspEvaluator(model_cfg)
+        self.model = build_evaluator(model_cfg)
         self._val: list[tuple[np.ndarray, np.ndarray]] = []
 
     def _step(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,0 +1,136 @@
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from dataset_gen.config import from_dict
+from dataset_gen.gripper import GripperSpec
+from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator, load_evaluator
+from models.sixdof.grasp_frame import GraspFrameConfig, GraspFrameEvaluator, grasp_box, local_normals
+from tests.models.synth_cloud import one_thread  # noqa: F401 (autouse fixture)
+from tests.models.synth_image import SYNTH_DATASET_INFO
+
+TINY = EvaluatorModelConfig(arch="grasp_frame", head=(32,),
+                            grasp_frame=GraspFrameConfig(num_points=32, point_mlp=(16, 32), normal_neighbours=8))
+
+
+def _grasps(n, seed=0, scale=0.03):
+    R = torch.tensor(Rotation.random(n, random_state=seed).as_matrix(), dtype=torch.float32)
+    t = torch.tensor(np.random.default_rng(seed).normal(0, scale, (n, 3)), dtype=torch.float32)
+    return R, t
+
+
+def _cloud(n=256, seed=0):
+    """A centred noisy box surface (B=1, n, 3), m."""
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-1, 1, (n, 3)) * np.array([0.03, 0.02, 0.05])
+    face = rng.integers(3, size=n)
+    p[np.arange(n), face] = np.sign(p[np.arange(n), face]) * np.array([0.03, 0.02, 0.05])[face]
+    p -= p.mean(0)
+    return torch.tensor(p, dtype=torch.float32)[None]
+
+
+def test_arch_registry_builds_the_grasp_frame_model_and_defaults_to_pointnet2():
+    from models.sixdof.evaluator import GraspEvaluator
+
+    assert isinstance(build_evaluator(TINY), GraspFrameEvaluator)
+    assert isinstance(build_evaluator(EvaluatorModelConfig()), GraspEvaluator)
+    assert from_dict(EvaluatorModelConfig, {}).arch == "pointnet2"  # checkpoints written before the key existed
+    with pytest.raises(ValueError, match="num_points"):
+        GraspFrameConfig(num_points=0)
+    with pytest.raises(ValueError, match="normal_neighbours"):
+        GraspFrameConfig(normal_neighbours=1)
+
+
+def test_box_spans_jaws_fingers_and_palm_face(gripper):
+    centre, half = grasp_box(gripper, 0.0)
+    assert np.isclose(half[0], gripper.max_opening / 2 + gripper.finger_thickness)
+    assert np.isclose(centre[2] - half[2], gripper.palm_z) and np.isclose(centre[2] + half[2], gripper.tip_z)
+    assert np.isclose(half[1], gripper.finger_width / 2)
+
+
+def test_normals_of_a_plane_are_its_axis_with_zero_variation():
+    rng = np.random.default_rng(0)
+    p = np.c_[rng.uniform(-0.05, 0.05, (200, 2)), np.zeros(200)]
+    R = Rotation.random(random_state=1).as_matrix()
+    pts = torch.tensor(p @ R.T, dtype=torch.float32)[None]
+    n, v = local_normals(pts, 12)
+    assert n.shape == (1, 200, 3) and v.shape == (1, 200)
+    assert np.allclose(np.abs(n[0].numpy() @ R[:, 2]), 1.0, atol=1e-4)  # +-the plane's normal
+    assert float(v.max()) < 1e-6
+
+
+def test_score_is_invariant_under_rotation_of_cloud_and_grasp_and_under_the_jaw_flip():
+    torch.manual_seed(0)
+    model = build_evaluator(TINY).eval()
+    pts = _cloud()
+    R, t = _grasps(12, seed=2, scale=0.02)
+    Q = torch.tensor(Rotation.random(random_state=5).as_matrix(), dtype=torch.float32)
+    flip = torch.diag(torch.tensor([-1.0, -1.0, 1.0]))
+    with torch.no_grad():
+        a = model(pts, R[None], t[None])
+        rotated = model(pts @ Q.T, (Q @ R)[None], (t @ Q.T)[None])
+        flipped = model(pts, (R @ flip)[None], t[None])
+    assert a.shape == (1, 12) and a.std() > 0
+    assert torch.allclose(a, rotated, atol=1e-4)  # everything the MLP sees is in the gripper frame
+    assert torch.allclose(a, flipped, atol=1e-5)  # flip_average: exactly symmetric
+
+
+def test_kept_points_are_the_ones_in_the_box_and_far_grasps_see_nothing_inside(gripper):
+    model = build_evaluator(TINY).eval()
+    pts = _cloud()
+    cloud = model.encode_cloud(pts)
+    eye = torch.eye(3)[None, None]
+    near = torch.zeros(1, 1, 3)
+    far = torch.tensor([[[0.0, 0.0, -0.5]]])  # 50 cm back along the approach
+    uk, nf, inside, centroid = model._select(cloud, eye, near)
+    assert uk.shape == (1, 1, 32, 3) and nf.shape == (1, 1, 32, 7) and inside.all()
+    assert float(uk.abs().max()) <= 1.0
+    assert torch.allclose(centroid, torch.zeros(1, 1, 3))
+    _, _, inside_far, centroid_far = model._select(cloud, eye, far)
+    assert not inside_far.any() and torch.allclose(centroid_far, torch.tensor([[[0.0, 0.0, 5.0]]]))
+
+
+def test_gradients_reach_the_pose_for_refinement():
+    torch.manual_seed(1)
+    model = build_evaluator(TINY).eval()
+    cloud = model.encode_cloud(_cloud())
+    R, t = _grasps(5, seed=3, scale=0.01)
+    t = t[None].clone().requires_grad_(True)
+    model.logits(cloud, R[None], t).sum().backward()
+    assert t.grad is not None and float(t.grad.abs().sum()) > 0
+
+
+def test_checkpoint_round_trip_rebuilds_the_grasp_frame_model(tmp_path):
+    from models.sixdof.train_evaluator import Config, EvaluatorModule
+
+    torch.manual_seed(4)
+    module = EvaluatorModule(Config(model=TINY), TINY)
+    module.dataset_info = SYNTH_DATASET_INFO
+    ckpt = {"state_dict": module.state_dict()}
+    module.on_save_checkpoint(ckpt)
+    torch.save(ckpt, tmp_path / "ev.ckpt")
+    loaded, meta = load_evaluator(str(tmp_path / "ev.ckpt"))
+    assert isinstance(loaded, GraspFrameEvaluator) and meta["model_args"]["arch"] == "grasp_frame"
+    pts = _cloud()
+    R, t = _grasps(4)
+    module.model.eval()
+    with torch.no_grad():
+        assert torch.equal(module.model(pts, R[None], t[None]), loaded(pts, R[None], t[None]))
+
+
+def test_sampler_plans_with_a_grasp_frame_evaluator():
+    from models.sixdof.sampler import GraspSampler6DoF
+    from models.sixdof.vae import GraspVAE
+    from tests.models.sixdof.test_vae import TINY as TINY_VAE
+
+    torch.manual_seed(2)
+    sampler = GraspSampler6DoF(GraspVAE(TINY_VAE), build_evaluator(TINY), vae_points=64, evaluator_points=64)
+    pts = _cloud(300)[0].numpy() + np.array([0.0, 0.0, 0.5])
+    out = sampler.sample(pts, num_samples=16, rng=0)
+    assert out.T_cam_grasp.shape == (16, 4, 4) and np.all((out.score >= 0) & (out.score <= 1))
+    T = out.T_cam_grasp[:3]
+    moved = T.copy()
+    moved[:, :3, 3] += 0.1
+    # translating cloud and grasps together changes nothing (the cloud is centred first)
+    assert np.allclose(sampler.score(pts, T, 0), sampler.score(pts + 0.1, moved, 0), atol=1e-5)
