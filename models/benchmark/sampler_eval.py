@@ -53,7 +53,7 @@ from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps
 from models.benchmark.sampler_metrics import Curve, coverage_matrix, curve_area, pool_curves, success_coverage_curve
 from models.common import set_threads
 from models.config import DataRef
-from models.label_rules import LabelConfig, apply_label, describe_label
+from models.label_rules import LabelConfig, apply_label, column_key, describe_label
 from models.metrics import per_object_auc, roc_auc
 from models.sixdof.collision import CollisionCheckConfig, collision_free
 from models.sixdof.refine import RefineConfig
@@ -61,8 +61,8 @@ from models.sixdof.sampler import GraspSampler6DoF, PlanConfig, Scene
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Config", "CoverageConfig", "PhysicsEvalConfig", "RandomBaselineConfig", "evaluate", "METHODS",
-           "random_grasps", "SamplerEvalError"]
+__all__ = ["Config", "CoverageConfig", "PhysicsEvalConfig", "RandomBaselineConfig", "SplitRankingConfig", "evaluate",
+           "METHODS", "random_grasps", "split_ranking", "SamplerEvalError"]
 
 Method = Literal["vae", "vae_refined", "random", "antipodal"]
 METHODS: tuple[str, ...] = ("vae", "vae_refined", "random", "antipodal")
@@ -96,6 +96,31 @@ class PhysicsEvalConfig:
     max_grasps: int = 20
     min_success_rate: float = 0.5
     protocol: dict[str, Any] | None = None
+
+
+def _physics_label() -> LabelConfig:
+    return LabelConfig(rules={"physics/success_rate": {">=": 0.5}})
+
+
+@dataclass(frozen=True)
+class SplitRankingConfig:
+    """The evaluator on every stored grasp of every single-object view of the split, against the stored labels.
+
+    No new physics runs: the dataset's own physics labels are the reference, so this covers thousands of grasps in
+    seconds where ``evaluator_ranking`` (the evaluated views' grasps, fresh physics) covers a few hundred.
+
+    Attributes:
+        enabled: Compute it (``split_ranking`` in the report).
+        physics_label: Physics success on the stored columns (default ``physics/success_rate >= 0.5``).
+        reference: A stored label column scored against the same physics labels (the label's own ranking; the
+            evaluator, trained on a thresholded label, should be read beside it). None: none.
+        max_views: At most this many views (0: all).
+    """
+
+    enabled: bool = True
+    physics_label: LabelConfig = field(default_factory=_physics_label)
+    reference: str | None = "analytic/gfo_margin"
+    max_views: int = 0
 
 
 @dataclass(frozen=True)
@@ -135,6 +160,7 @@ class Config:
         plan: The planner's order timed per view (``plan_seconds_per_view`` in the report).
         table: Also fail grasps whose gripper goes through the table (view's stable pose).
         physics: Physics check.
+        split_ranking: The evaluator on every stored grasp of the split against the stored labels.
         coverage: Coverage matching.
         thresholds: Evaluator score thresholds of the curves.
         antipodal: Antipodal baseline settings (``num_grasps`` is set to ``num_samples``).
@@ -166,6 +192,7 @@ class Config:
     plan: PlanConfig = field(default_factory=PlanConfig)
     table: bool = True
     physics: PhysicsEvalConfig = field(default_factory=PhysicsEvalConfig)
+    split_ranking: SplitRankingConfig = field(default_factory=SplitRankingConfig)
     coverage: CoverageConfig = field(default_factory=CoverageConfig)
     thresholds: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
     antipodal: SamplerConfig = field(default_factory=SamplerConfig)
@@ -417,6 +444,17 @@ def _markdown(report: dict[str, Any]) -> str:
         lines += ["Evaluator on the views' labelled grasps: " + "; ".join(
             f"vs {k[3:]} ROC-AUC {_fmt(v['auc'])} pooled, {_fmt(v['auc_per_object'])} per object "
             f"({v['n']} grasps, {v['n_objects']} objects)" for k, v in er.items()), ""]
+    sr = report.get("split_ranking")
+    if sr:
+        parts = [f"evaluator vs {k[3:]} ROC-AUC {_fmt(sr[k]['auc'])} pooled, {_fmt(sr[k]['auc_per_object'])} per "
+                 f"object" for k in ("vs_label", "vs_physics")]
+        if "reference_vs_physics" in sr:
+            r = sr["reference_vs_physics"]
+            parts.append(f"the label column `{sr['reference']}` itself vs physics {_fmt(r['auc'])} / "
+                         f"{_fmt(r['auc_per_object'])}")
+        n = sr["vs_physics"]
+        lines += [f"Every stored grasp of the split ({sr['views']} views, {n['n']} grasps, {n['n_objects']} objects; "
+                  f"physics = the stored `{sr['physics_label']}`): " + "; ".join(parts) + ".", ""]
     lines += ["Figures: `success_coverage.png`" + (", `physics_coverage.png`" if report["physics"] else "")
               + ", `refine_history.png`, `grasps_3d_*.png`.", ""]
     return "\n".join(lines)
@@ -487,6 +525,52 @@ def evaluator_ranking(scores: list[np.ndarray], labels: list[np.ndarray], groups
             "auc_per_object": _finite(per), "n_objects": n_obj}
 
 
+def split_ranking(reader: DatasetReader, cfg: Config, sampler: GraspSampler6DoF, rng: np.random.Generator) -> dict:
+    """:class:`SplitRankingConfig`: ROC-AUC of the evaluator on every stored grasp of the split's object views.
+
+    Returns:
+        ``vs_label`` and ``vs_physics`` (as :func:`evaluator_ranking`), ``reference_vs_physics`` (the
+        ``reference`` column's own ranking of the same grasps, NaN rows left out) and ``views``. Columns the
+        dataset lacks count as NaN (no AUC), so a dataset without physics labels gives ``vs_physics`` with n = 0.
+    """
+    rc = cfg.split_ranking
+    label = cfg.reference_label or cfg.label
+    out: dict[str, list[np.ndarray]] = {"score": [], "label": [], "physics": [], "group": [], "ref": []}
+    views = 0
+    for shard in reader.shards("cloud", cfg.split):
+        data = reader.read(shard)
+        where = str(reader.root / shard.path)
+        lab = apply_label(data, label, where=where)
+        n = len(data["grasp_view"])
+        if all(c in data for c, _, _ in rc.physics_label.conditions()):
+            phys = apply_label(data, rc.physics_label, where=where)
+            y_phys = np.where(phys.defined, phys.y, np.nan)
+        else:  # a dataset made without physics labels: nothing to rank against
+            y_phys = np.full(n, np.nan)
+        key = column_key(rc.reference) if rc.reference is not None else None
+        ref = np.asarray(data[key], dtype=np.float64) if key in data else np.full(n, np.nan)
+        for row in range(len(data["points"])):
+            obj = int(data["view_object_index"][row])
+            sel = np.flatnonzero(data["grasp_view"] == row)
+            pts = data["points"][row].astype(np.float64)
+            pts = pts[np.all(np.isfinite(pts), axis=1)]
+            if obj < 0 or len(sel) == 0 or len(pts) < 32 or (rc.max_views and views >= rc.max_views):
+                continue  # scene views (several objects) have no per-object grouping
+            out["score"].append(sampler.score(pts, data["grasp_pose"][sel].astype(np.float64),
+                                              int(rng.integers(2**31 - 1))))
+            out["label"].append(np.where(lab.defined[sel], lab.y[sel], np.nan))
+            out["physics"].append(y_phys[sel])
+            out["group"].append(np.full(len(sel), obj))
+            out["ref"].append(ref[sel])
+            views += 1
+    report = {"views": views, "vs_label": evaluator_ranking(out["score"], out["label"], out["group"]),
+              "vs_physics": evaluator_ranking(out["score"], out["physics"], out["group"]),
+              "reference": rc.reference, "physics_label": describe_label(rc.physics_label)}
+    if rc.reference is not None:
+        report["reference_vs_physics"] = evaluator_ranking(out["ref"], out["physics"], out["group"])
+    return report
+
+
 def evaluate(cfg: Config) -> str:
     """Run the evaluation and return the path of ``report.json``."""
     from models.benchmark.sampler_plots import plot_grasps_3d, plot_refine_history, plot_success_coverage
@@ -553,6 +637,8 @@ def evaluate(cfg: Config) -> str:
     report["evaluator_ranking"] = {  # the evaluator on the views' labelled grasps (issue: AUC >= 0.85 vs physics)
         "vs_label": evaluator_ranking(ranked["score"], ranked["label"], ranked["group"]),
         "vs_physics": evaluator_ranking(ranked["score"], ranked["physics"], ranked["group"])}
+    if cfg.split_ranking.enabled:
+        report["split_ranking"] = split_ranking(reader, cfg, sampler, np.random.default_rng([cfg.seed, 1]))
     atomic_write_bytes(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
     atomic_write_bytes(out / "report.md", _markdown(report).encode())
     plot_success_coverage(pooled, out / "success_coverage.png", "analytic success vs coverage", cfg.targets)

@@ -1,22 +1,22 @@
-"""Grasp-frame evaluator P(success | cloud, grasp) (PointNetGPD style), plain torch.
+"""Grasp-frame evaluator P(success | cloud, grasp) (PointNetGPD style, with a coarse object branch), plain torch.
 
 Where :class:`models.sixdof.evaluator.GraspEvaluator` encodes the whole cloud once and lets a few gripper points
-look up coarse level features, this evaluator looks at the cloud *from the gripper*: per grasp, the cloud is moved
-into the gripper frame, the ``num_points`` points nearest the gripper's swept box are kept, and a shared MLP over
-them (max pooled) feeds the head. The contact geometry that decides a parallel-jaw grasp (which points lie
-between the pads, how the surface faces the closing axis, what blocks the fingers) is seen at the cloud's own
-resolution rather than through 1-2 cm centroids.
+look up coarse level features, this evaluator looks at the cloud *from the gripper*. Per grasp the cloud is moved
+into the gripper frame and two shared MLPs (each max pooled) read it:
 
-Per kept point the MLP sees (all in the gripper frame, so the score is invariant under any rigid motion of cloud
-and grasp together):
+* the **local branch**: the ``num_points`` points nearest the gripper's swept box, at the cloud's own resolution
+  (which points lie between the pads, how the surface faces the closing axis, what blocks the fingers). Per point:
+  its position ``(q - c) / half`` in box half-sizes (clipped to ``[-clip, clip]``), whether it is inside the box,
+  and with ``normal_neighbours > 0`` the sign-free outer product ``n n^T`` (6 entries) of its PCA normal and the
+  surface variation ``l_min / (l_1 + l_2 + l_3)`` (times 3, so in [0, 1]);
+* the **object branch**: ``coarse_points`` farthest-point samples of the whole cloud, positions ``/ length_scale``
+  (the object's size and where its mass lies around the grasp: the gravity and shake torques of the label).
 
-* its position ``(q - c) / half`` in units of the box half-sizes, clipped to ``[-clip, clip]``;
-* whether it lies inside the box (1/0);
-* with ``normal_neighbours > 0``: the sign-free outer product ``n n^T`` (6 entries) of its PCA surface normal and
-  the surface variation ``l_min / (l_1 + l_2 + l_3)`` (normals are computed once per cloud, then rotated).
-
-The head also sees the cloud centroid in the gripper frame (the centred cloud's origin, ``/ length_scale``), the
-one global cue for the gravity torque about the grasp, and the fraction of kept points inside the box.
+The head sees both pooled vectors, the cloud centroid in the gripper frame (``/ length_scale``), the camera's
+optical axis in the gripper frame (the views look down on the table, so this is close to gravity; training
+augmentation rotates about that axis only) and the fraction of kept local points inside the box. Everything is
+expressed in the gripper frame, so the score is invariant under rotations of cloud and grasp about the camera's
+optical axis (and, without the axis feature, ``use_view_axis: false``, under any rotation).
 
 The box (gripper frame, m) spans the open jaws and fingers: ``|x| <= max_opening / 2 + finger_thickness + margin``,
 ``|y| <= finger_width / 2 + margin``, ``palm_z - margin <= z <= tip_z + margin``. With ``flip_average`` the logit is
@@ -27,13 +27,13 @@ so refinement works as for the other evaluator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
 from dataset_gen.gripper import GripperSpec
-from models.sixdof.pointnet import gather_points, square_distance
+from models.sixdof.pointnet import farthest_point_sampling, gather_points, square_distance
 from models.sixdof.vae import mlp
 
 __all__ = ["GraspFrameConfig", "GraspFrameCloud", "GraspFrameEvaluator", "grasp_box", "local_normals"]
@@ -50,6 +50,9 @@ class GraspFrameConfig:
         point_mlp: Widths of the shared per-point MLP (max pooled).
         clip: Positions are clipped to this many box half-sizes.
         flip_average: Average the logits of the grasp and its jaw flip.
+        coarse_points: Farthest-point samples of the object branch (0: no object branch).
+        coarse_mlp: Widths of the object branch's shared MLP.
+        use_view_axis: Give the head the camera's optical axis in the gripper frame.
     """
 
     num_points: int = 128
@@ -58,13 +61,19 @@ class GraspFrameConfig:
     point_mlp: tuple[int, ...] = (64, 128, 256)
     clip: float = 2.0
     flip_average: bool = True
+    coarse_points: int = 64
+    coarse_mlp: tuple[int, ...] = (64, 128)
+    use_view_axis: bool = True
 
     def __post_init__(self) -> None:
         if self.num_points < 1 or self.margin < 0 or self.normal_neighbours < 0 or self.normal_neighbours == 1:
             raise ValueError(f"evaluator model.grasp_frame: num_points >= 1, margin >= 0 and normal_neighbours 0 or "
                              f">= 2 expected, got {self}")
-        if not self.point_mlp or min(self.point_mlp) < 1 or self.clip <= 0:
-            raise ValueError(f"evaluator model.grasp_frame: point_mlp widths >= 1 and clip > 0 expected, got {self}")
+        if not self.point_mlp or min(self.point_mlp) < 1 or self.clip <= 0 or self.coarse_points < 0:
+            raise ValueError(f"evaluator model.grasp_frame: point_mlp widths >= 1, clip > 0 and coarse_points >= 0 "
+                             f"expected, got {self}")
+        if self.coarse_points and (not self.coarse_mlp or min(self.coarse_mlp) < 1):
+            raise ValueError(f"evaluator model.grasp_frame: coarse_mlp widths >= 1 expected, got {self}")
 
 
 def grasp_box(gripper: GripperSpec, margin: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -110,11 +119,13 @@ class GraspFrameCloud:
     Attributes:
         points: (B, P, 3) centred cloud, m.
         normals: (B, P, 3) PCA normals or None; ``variation``: (B, P) surface variation or None.
+        coarse: (B, C, 3) farthest-point samples of the object branch or None, m.
     """
 
     points: torch.Tensor
     normals: torch.Tensor | None
     variation: torch.Tensor | None
+    coarse: torch.Tensor | None = None
 
 
 class GraspFrameEvaluator(nn.Module):
@@ -131,23 +142,26 @@ class GraspFrameEvaluator(nn.Module):
         g: GraspFrameConfig = cfg.grasp_frame
         self.point_features = 4 + (7 if g.normal_neighbours else 0)
         self.point_mlp = mlp([self.point_features, *g.point_mlp], last_relu=True)
-        self.head = mlp([g.point_mlp[-1] + 4, *cfg.head, 1])
+        self.coarse_mlp = mlp([3, *g.coarse_mlp], last_relu=True) if g.coarse_points else None
+        width = g.point_mlp[-1] + (g.coarse_mlp[-1] if g.coarse_points else 0) + 4 + (3 if g.use_view_axis else 0)
+        self.head = mlp([width, *cfg.head, 1])
         centre, half = grasp_box(cfg.gripper, g.margin)
         self.register_buffer("box_centre", centre, persistent=False)
         self.register_buffer("box_half", half, persistent=False)
 
     def encode_cloud(self, points: torch.Tensor) -> GraspFrameCloud:
-        """Cache the grasp-independent part (normals) for clouds (B, P, 3) (centred, m)."""
-        k = self.cfg.grasp_frame.normal_neighbours
-        if not k:
-            return GraspFrameCloud(points, None, None)
-        n, v = local_normals(points, k)
-        return GraspFrameCloud(points, n, v)
+        """Cache the grasp-independent part (normals, coarse samples) for clouds (B, P, 3) (centred, m)."""
+        g = self.cfg.grasp_frame
+        n, v = local_normals(points, g.normal_neighbours) if g.normal_neighbours else (None, None)
+        coarse = None
+        if g.coarse_points:
+            coarse = gather_points(points, farthest_point_sampling(points, min(g.coarse_points, points.shape[1])))
+        return GraspFrameCloud(points, n, v, coarse)
 
     def _select(self, cloud: GraspFrameCloud, R: torch.Tensor, t: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor]:
         """Kept points per grasp: box coordinates (B, S, K, 3), normal features (B, S, K, 7) or None, inside
-        flags (B, S, K) and the centroid in the gripper frame (B, S, 3)."""
+        flags (B, S, K) and the centroid in the gripper frame (B, S, 3) / ``length_scale``."""
         g = self.cfg.grasp_frame
         q = (cloud.points.unsqueeze(1) - t.unsqueeze(2)) @ R  # (B, S, P, 3): R^T (p - t)
         u = (q - self.box_centre.to(q.dtype)) / self.box_half.to(q.dtype)
@@ -166,22 +180,31 @@ class GraspFrameEvaluator(nn.Module):
         centroid = -(t.unsqueeze(-2) @ R).squeeze(-2) / self.cfg.length_scale
         return uk, nf, (dist <= 1.0), centroid
 
-    def _score(self, uk: torch.Tensor, nf: torch.Tensor | None, inside: torch.Tensor, centroid: torch.Tensor
-               ) -> torch.Tensor:
+    def _score(self, uk: torch.Tensor, nf: torch.Tensor | None, inside: torch.Tensor, glob: torch.Tensor,
+               coarse: torch.Tensor | None) -> torch.Tensor:
         parts = [uk, inside.unsqueeze(-1).to(uk.dtype)] + ([nf] if nf is not None else [])
-        pooled = self.point_mlp(torch.cat(parts, dim=-1)).amax(dim=2)  # (B, S, C)
+        pooled = [self.point_mlp(torch.cat(parts, dim=-1)).amax(dim=2)]  # (B, S, C)
+        if coarse is not None:
+            pooled.append(self.coarse_mlp(coarse).amax(dim=2))
         frac = inside.to(uk.dtype).mean(dim=-1, keepdim=True)
-        return self.head(torch.cat([pooled, centroid, frac], dim=-1)).squeeze(-1)
+        return self.head(torch.cat([*pooled, glob, frac], dim=-1)).squeeze(-1)
 
     def logits(self, cloud: GraspFrameCloud, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Success logits (B, S) of grasps with rotations (B, S, 3, 3) and centres (B, S, 3) on cached clouds."""
+        g = self.cfg.grasp_frame
         uk, nf, inside, centroid = self._select(cloud, R, t)
-        logit = self._score(uk, nf, inside, centroid)
-        if not self.cfg.grasp_frame.flip_average:
+        glob = torch.cat([centroid, R[..., 2, :]], dim=-1) if g.use_view_axis else centroid  # R^T e_z: optical axis
+        coarse = None
+        if cloud.coarse is not None:  # (B, S, C, 3) object samples in the gripper frame
+            coarse = (cloud.coarse.unsqueeze(1) - t.unsqueeze(2)) @ R / self.cfg.length_scale
+        logit = self._score(uk, nf, inside, glob, coarse)
+        if not g.flip_average:
             return logit
         flip = _FLIP.to(uk.dtype)
         nf_flip = None if nf is None else nf * torch.cat([_FLIP_OUTER, torch.ones(1)]).to(nf.dtype)
-        return 0.5 * (logit + self._score(uk * flip, nf_flip, inside, centroid * flip))
+        glob_flip = glob * flip.repeat(glob.shape[-1] // 3)
+        coarse_flip = None if coarse is None else coarse * flip
+        return 0.5 * (logit + self._score(uk * flip, nf_flip, inside, glob_flip, coarse_flip))
 
     def forward(self, points: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Success logits (B, S) for grasps (B, S, ...) on clouds (B, P, 3)."""

@@ -15,6 +15,7 @@ from models.benchmark.sampler_metrics import (
     success_coverage_curve,
 )
 from models.checkpoint import read_checkpoint
+from models.label_rules import LabelConfig
 from models.sixdof.sampler import CloudError, GraspSampler6DoF
 from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
 
@@ -136,6 +137,10 @@ def test_eval_main_writes_report_with_baselines(trained):
     er = report["evaluator_ranking"]  # the evaluator scored every labelled grasp of the evaluated views
     assert set(er) == {"vs_label", "vs_physics"} and er["vs_label"]["n"] > 0
     assert "Evaluator on the views' labelled grasps" in (out / "report.md").read_text()
+    sr = report["split_ranking"]  # and every stored grasp of the split against the stored labels
+    assert sr["views"] >= report["num_views"] and sr["vs_label"]["n"] >= er["vs_label"]["n"]
+    assert sr["reference_vs_physics"]["auc"] == 1.0
+    assert "Every stored grasp of the split" in (out / "report.md").read_text()
 
 
 def test_evaluator_ranking_pools_and_averages_per_object():
@@ -200,3 +205,38 @@ def test_success_coverage_curve_and_area_on_a_scripted_case():
     more = success_coverage_curve(np.array([0.9, 0.7, 0.5, 0.3]), np.array([True, True, False, False]), covers,
                                   [0.0, 0.6, 0.8, 0.95])
     assert curve_area(more) == pytest.approx(0.875)
+
+
+def test_split_ranking_scores_every_stored_grasp_against_the_stored_labels(tmp_path):
+    from dataset_gen.job.storage import open_dataset
+    from models.benchmark.sampler_eval import Config, SplitRankingConfig, split_ranking
+
+    root = make_synthetic_dataset(tmp_path / "d", splits=("test", "test", "train"), num_points=128, views_per_pose=1)
+    reader = open_dataset(root)
+    stored, views = {}, 0
+    for shard in reader.shards("cloud", "test"):
+        data = reader.read(shard)
+        views += len(data["points"])
+        for T, m in zip(data["grasp_pose"], data["label/analytic/gfo_margin"]):
+            stored[np.asarray(T, np.float64).round(6).tobytes()] = float(m)
+
+    class Lookup:  # an "evaluator" that knows the stored label column, or a constant one
+        def __init__(self, constant=None):
+            self.constant = constant
+
+        def score(self, points, T, seed):
+            if self.constant is not None:
+                return np.full(len(T), self.constant)
+            return np.array([stored[np.asarray(t).round(6).tobytes()] for t in T])
+
+    perfect = split_ranking(reader, Config(split="test"), Lookup(), np.random.default_rng(0))
+    assert perfect["views"] == views and perfect["vs_label"]["n"] == len(stored)
+    assert perfect["vs_label"]["auc"] == 1.0 and perfect["vs_physics"]["auc"] == 1.0
+    assert perfect["vs_label"]["n_objects"] == 2
+    assert perfect["reference_vs_physics"]["auc"] == 1.0  # the synthetic gfo_margin is exact
+    flat = split_ranking(reader, Config(split="test"), Lookup(0.5), np.random.default_rng(0))
+    assert flat["vs_label"]["auc"] == 0.5 and flat["vs_physics"]["auc_per_object"] == 0.5  # ties: chance
+    absent = Config(split="test", split_ranking=SplitRankingConfig(
+        physics_label=LabelConfig(rules={"physics/not_there": {">=": 0.5}}), reference=None, max_views=1))
+    r = split_ranking(reader, absent, Lookup(), np.random.default_rng(0))
+    assert r["views"] == 1 and r["vs_physics"]["n"] == 0 and "reference_vs_physics" not in r

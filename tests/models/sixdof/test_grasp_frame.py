@@ -1,17 +1,19 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
 from dataset_gen.config import from_dict
-from dataset_gen.gripper import GripperSpec
 from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator, load_evaluator
 from models.sixdof.grasp_frame import GraspFrameConfig, GraspFrameEvaluator, grasp_box, local_normals
 from tests.models.synth_cloud import one_thread  # noqa: F401 (autouse fixture)
 from tests.models.synth_image import SYNTH_DATASET_INFO
 
 TINY = EvaluatorModelConfig(arch="grasp_frame", head=(32,),
-                            grasp_frame=GraspFrameConfig(num_points=32, point_mlp=(16, 32), normal_neighbours=8))
+                            grasp_frame=GraspFrameConfig(num_points=32, point_mlp=(16, 32), normal_neighbours=8,
+                                                         coarse_points=16, coarse_mlp=(16,)))
 
 
 def _grasps(n, seed=0, scale=0.03):
@@ -40,6 +42,8 @@ def test_arch_registry_builds_the_grasp_frame_model_and_defaults_to_pointnet2():
         GraspFrameConfig(num_points=0)
     with pytest.raises(ValueError, match="normal_neighbours"):
         GraspFrameConfig(normal_neighbours=1)
+    with pytest.raises(ValueError, match="coarse_mlp"):
+        GraspFrameConfig(coarse_mlp=())
 
 
 def test_box_spans_jaws_fingers_and_palm_face(gripper):
@@ -60,20 +64,28 @@ def test_normals_of_a_plane_are_its_axis_with_zero_variation():
     assert float(v.max()) < 1e-6
 
 
-def test_score_is_invariant_under_rotation_of_cloud_and_grasp_and_under_the_jaw_flip():
+@pytest.mark.parametrize("view_axis", [True, False])
+def test_score_is_invariant_under_rotation_of_cloud_and_grasp_and_under_the_jaw_flip(view_axis):
     torch.manual_seed(0)
-    model = build_evaluator(TINY).eval()
+    cfg = replace(TINY, grasp_frame=replace(TINY.grasp_frame, use_view_axis=view_axis))
+    model = build_evaluator(cfg).eval()
     pts = _cloud()
     R, t = _grasps(12, seed=2, scale=0.02)
-    Q = torch.tensor(Rotation.random(random_state=5).as_matrix(), dtype=torch.float32)
+    about_z = torch.tensor(Rotation.from_euler("z", 0.7).as_matrix(), dtype=torch.float32)
+    anyhow = torch.tensor(Rotation.random(random_state=5).as_matrix(), dtype=torch.float32)
     flip = torch.diag(torch.tensor([-1.0, -1.0, 1.0]))
+
+    def moved(Q):
+        return model(pts @ Q.T, (Q @ R)[None], (t @ Q.T)[None])
+
     with torch.no_grad():
         a = model(pts, R[None], t[None])
-        rotated = model(pts @ Q.T, (Q @ R)[None], (t @ Q.T)[None])
         flipped = model(pts, (R @ flip)[None], t[None])
-    assert a.shape == (1, 12) and a.std() > 0
-    assert torch.allclose(a, rotated, atol=1e-4)  # everything the MLP sees is in the gripper frame
-    assert torch.allclose(a, flipped, atol=1e-5)  # flip_average: exactly symmetric
+        assert a.shape == (1, 12) and a.std() > 0
+        assert torch.allclose(a, flipped, atol=1e-5)  # flip_average: exactly symmetric
+        # everything the MLPs see is in the gripper frame; the optical axis (~gravity) is the one fixed direction
+        assert torch.allclose(a, moved(about_z), atol=1e-4)
+        assert torch.allclose(a, moved(anyhow), atol=1e-4) != view_axis
 
 
 def test_kept_points_are_the_ones_in_the_box_and_far_grasps_see_nothing_inside(gripper):
