@@ -7,7 +7,8 @@ prints p50 / p95 (ms), plus ratios against baselines run in the same process:
   candidate with its own GQ-CNN call (per-candidate scoring), vs a traced GQ-CNN, and at the other thread count;
 * clutter: the shipped planar planner on 5-object packed scenes (dataset_gen.sim.scene, random_urdfs from 100: the
   tuning range) vs the single-object scenes above, in the same process (ratio of p95);
-* 6-DoF: the shipped planner (VAE + evaluator + refinement) vs no refinement and vs fewer samples / steps.
+* 6-DoF: the shipped planner (VAE + evaluator + refinement) vs no refinement and vs the old order (refine all, then
+  filter); in clutter (unless --skip-clutter), sampling each segmented object's cloud vs one cloud of the scene.
 
 Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
 Targets on 2 cores: planar <= 0.25 s p95 (single object and 5-object clutter), 6-DoF <= 0.5 s p95.
@@ -157,7 +158,7 @@ def planar(args, data) -> None:
     print(f"  target p95 <= 250 ms: {'met' if p95 <= 0.25 else 'NOT met'}")
 
 
-def clutter(args, data) -> None:
+def clutter(args, data) -> list:
     from models.gqcnn.net import GQCNN, GQCNNConfig
 
     if args.gqcnn:
@@ -177,9 +178,10 @@ def clutter(args, data) -> None:
           f"{np.percentile(CPU[id(many)], 95) / np.percentile(CPU[id(single)], 95):.2f}); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")
     print(f"  target p95 <= 250 ms in clutter: {'met' if p95 <= 0.25 else 'NOT met'}")
+    return cl
 
 
-def six_dof(args, data) -> None:
+def six_dof(args, data, cl: list | None = None) -> None:
     if args.vae and args.evaluator:
         planner = GraspPlanner.from_checkpoint(args.vae, args.evaluator)
         src = f"{args.vae} + {args.evaluator}"
@@ -219,6 +221,13 @@ def six_dof(args, data) -> None:
                        config=cfg)
     report(f"old order: refine all {cfg.num_samples_6dof}, then filter", time_plans(old, data, args.repeats), t)
     print(f"  target p95 <= 500 ms: {'met' if p95 <= 0.5 else 'NOT met'}")
+    if cl:
+        many = time_plans(planner, cl, args.repeats)
+        p95c = report(f"{args.clutter_objects}-object clutter, each object's cloud sampled (shipped)", many)
+        one = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
+                           gripper=planner.gripper, config=dataclasses.replace(cfg, per_object_6dof=False))
+        report("baseline: one cloud of the whole scene", time_plans(one, cl, args.repeats), many)
+        print(f"  target p95 <= 500 ms in clutter: {'met' if p95c <= 0.5 else 'NOT met'}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -242,10 +251,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.repeats} repeats")
     if not args.skip_planar:
         planar(args, data)
-    if not args.skip_clutter:
-        clutter(args, data)
+    cl = clutter(args, data) if not args.skip_clutter else None
     if not args.skip_6dof:
-        six_dof(args, data)
+        six_dof(args, data, cl)
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     return 0
 

@@ -8,10 +8,10 @@ seed: 0
 gripper: panda
 data:
   root: data/pretrained
-  label:                        # success (same definition as the VAE's positives)
-    combine: all
-    rules:                      # the label report's best predictor of physics success (docs/labels.md)
-      analytic/gfo_margin: {">=": 1.0}
+  label:                        # success: the dataset's own physics check (2 trials, floating hand; as 6-DoF
+    combine: all                #   GraspNet / ACRONYM train theirs). v2 learned analytic/gfo_margin >= 1 (the VAE's
+    rules:                      #   positives): held-out AUC vs physics 0.66 pooled / 0.70 per object (docs/sampler.md)
+      physics/success_rate: {">=": 0.5}
   num_points: 1024
   grasps_per_cloud: 32
   repeats: 1                    # 4x more clouds than the default dataset: one pass per epoch
@@ -25,7 +25,9 @@ data:
     min_distance: 0.012         #   farther than this from every positive (control points, m) ...
     collision_check: true       #   ... or colliding with the object mesh / table on the approach
 model:
-  backbone:
+  arch: grasp_frame             # v3: the cloud seen from the gripper (models/sixdof/grasp_frame.py); v2: pointnet2
+  grasp_frame: {num_points: 128, point_mlp: [64, 128, 256], coarse_points: 64, coarse_mlp: [64, 128]}
+  backbone:                     # (pointnet2 only)
     npoints: [128, 32]
     radii: [0.02, 0.04]
     nsamples: [16, 16]
@@ -35,7 +37,7 @@ model:
   gripper_nsample: 8
   global_mlp: [128, 128]
   head: [128]
-max_minutes: 60.0
+max_minutes: 45.0               # v3: resumed from a 25-min run of this config (pretrained_train_calls.json)
 trainer:
   threads: 1
   max_epochs: 40

@@ -111,15 +111,22 @@ class PlannerConfig:
             ``table_clearance`` is replaced by ``table_clearance`` below.
         cloud_points: Points fed to the 6-DoF models (None: the checkpoint's ``inputs.num_points``).
         min_cloud_points: Fewer object points than this is no object (6-DoF mode).
-        table_clearance: 6-DoF grasps whose swept gripper boxes reach below the table plane by more than this are
-            dropped, m (negative: allow that much penetration).
+        table_clearance: 6-DoF grasps whose swept gripper boxes come closer to the table plane than this are
+            dropped, m (negative: allow that much penetration). 3 mm, as the planar sampler's fingertips keep: the
+            physics check fails any touch of the table on the approach, and the RANSAC plane is only so exact (it
+            was -2 mm, which let 17 of 95 packed-clutter attempts graze the table).
         cloud_collision: Drop 6-DoF grasps whose swept gripper boxes (``collision_6dof``) contain observed object
-            points (and refine with a step test that keeps them clear).
+            points or reach behind an observed surface (``collision_6dof.shadow_margin``), and refine with a step
+            test that keeps them clear.
         max_depth: Largest plausible depth reading, m (larger values are reported as probably millimetres).
         score_batch: GQ-CNN batch size.
         share_budget: With N > 1 objects, each gets ``sampler.max_edge_pixels / sqrt(N)`` edge pixels and
             ``sampler.num_pairs / sqrt(N)`` pairs: the pair search costs what one object's does and the candidates
             grow as sqrt(N) (off: every object gets the full budget).
+        per_object_6dof: With several segmented objects, sample each object's own cloud (6-DoF GraspNet's
+            instance-wise use in clutter; the scene cloud stays the collision obstacle) instead of one cloud of all
+            of them; ``num_samples_6dof`` and ``refine_top_k_6dof`` are shared out by pixel area.
+        min_decode_6dof: The least latents decoded per object then.
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
             1e-5). About 2x faster on isolated large batches, but no faster inside the planner (bench_planner), so
             off by default.
@@ -144,12 +151,14 @@ class PlannerConfig:
     collision_6dof: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
     cloud_points: int | None = None
     min_cloud_points: int = 32
-    table_clearance: float = -0.002
+    table_clearance: float = 0.003
     cloud_collision: bool = True
     max_depth: float = 20.0
     score_batch: int = 1024
     jit: bool = False
     share_budget: bool = True
+    per_object_6dof: bool = True
+    min_decode_6dof: int = 32
 
 
 def _planar_features(g: PlanarGrasps) -> np.ndarray:
@@ -477,37 +486,43 @@ class GraspPlanner:
 
     def _plan_6dof(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
                    rng: np.random.Generator) -> PlanarGrasps:
-        """Decode ``num_samples_6dof`` grasps, drop table/cloud collisions, refine the clear top ones, top-k."""
+        """Decode ``num_samples_6dof`` grasps, drop table/cloud collisions, refine the clear top ones, top-k.
+
+        With several objects in ``mask`` and ``per_object_6dof``, each object's own cloud is sampled (the decode and
+        refinement budgets shared out by pixel area, at least ``min_decode_6dof`` latents each) and every object's
+        grasps are checked against all of the objects' clouds.
+        """
         cfg = self.config
         points = depth_to_points(d, K, mask)
         if len(points) < cfg.min_cloud_points:
             raise PlanningError(f"no graspable object: only {len(points)} object points (need "
                                 f"{cfg.min_cloud_points}); pass a mask or move the camera closer")
         idx = farthest_point_sampling(points, self.cloud_points, rng)
-        cloud = points[idx].astype(np.float32)
+        cloud = points[idx].astype(np.float32)  # the scene (every object): what the gripper must clear
         ccfg = replace(cfg.collision_6dof, table_clearance=cfg.table_clearance)
-        seed = int(rng.integers(2**31 - 1))
+        objects, budgets, top_ks = [cloud], [cfg.num_samples_6dof], [cfg.refine_top_k_6dof]
+        if cfg.per_object_6dof:
+            labels, areas = split_components(mask)
+            keep = [i for i in range(len(areas)) if areas[i] >= cfg.min_cloud_points]
+            if len(keep) > 1:
+                objects, budgets, top_ks = [], [], []
+                total = float(sum(areas[i] for i in keep))
+                for i in keep:
+                    pts = depth_to_points(d, K, labels == i + 1)
+                    objects.append(pts[farthest_point_sampling(pts, self.cloud_points, rng)].astype(np.float32))
+                    share = areas[i] / total
+                    budgets.append(max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * share))))
+                    top_ks.append(int(np.ceil(cfg.refine_top_k_6dof * share)))
+                # every object's own cloud is denser than one cloud of the scene: together they are the obstacles
+                small = np.isin(labels, [i + 1 for i in range(len(areas)) if i not in keep])
+                cloud = np.concatenate([*objects, depth_to_points(d, K, small).astype(np.float32)])
         try:
-            if hasattr(self.cloud_sampler, "plan"):  # the collision-aware order (models.sixdof.sampler)
-                from models.sixdof.sampler import PlanConfig, Scene
-
-                pcfg = PlanConfig(num_decode=cfg.num_samples_6dof, refine_top_k=cfg.refine_top_k_6dof,
-                                  refine_steps=cfg.refine_steps, collision=ccfg)
-                scene = Scene(points=cloud if cfg.cloud_collision else np.zeros((0, 3)),
-                              plane_normal=None if plane is None else plane.normal,
-                              plane_offset=0.0 if plane is None else float(plane.offset))
-                res = self.cloud_sampler.plan(cloud, pcfg, seed, scene=scene, gripper=self.gripper)
-                T, width, score = res.T_cam_grasp, res.width, res.score
-                n_decoded = res.num_decoded
-            else:  # a plain sampler: sample (and refine) everything, then filter
-                T, width, score = self.cloud_sampler.sample(cloud, cfg.num_samples_6dof, rng=seed,
-                                                            refine_steps=cfg.refine_steps)
-                n_decoded = cfg.num_samples_6dof
+            found = [self._sample_6dof(obj, cloud, n, top, ccfg, plane, int(rng.integers(2**31 - 1)), d, K)
+                     for obj, n, top in zip(objects, budgets, top_ks)]
         except ValueError as exc:  # the sampler's CloudError
             raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})") from None
-        T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
-        width = np.asarray(width, dtype=float).reshape(-1)
-        score = np.asarray(score, dtype=float).reshape(-1)
+        T, width, score = (np.concatenate([f[i] for f in found]) for i in range(3))
+        n_decoded = sum(budgets)
         ok = np.isfinite(score) & (T[:, 2, 3] > 0)
         if ok.any():  # the final check (the collision-aware order already passed it: a no-op there)
             from models.sixdof.collision import collision_free
@@ -516,7 +531,8 @@ class GraspPlanner:
             ok[sel] = collision_free(T[sel], width[sel], self.gripper, ccfg,
                                      points=cloud if cfg.cloud_collision else None,
                                      plane_normal=None if plane is None else plane.normal,
-                                     plane_offset=0.0 if plane is None else float(plane.offset))
+                                     plane_offset=0.0 if plane is None else float(plane.offset),
+                                     depth=d if cfg.cloud_collision else None, K=K)
         if not ok.any():
             raise PlanningError(f"no graspable object: all {n_decoded} 6-DoF grasp samples collide with the table "
                                 f"or the observed object on the approach (jaws {ccfg.opening} open), or are behind "
@@ -527,6 +543,27 @@ class GraspPlanner:
         T, width, score = T[pick], width[pick], score[pick]
         u, v, angle, depth = project_poses(T, K)
         return PlanarGrasps(u=u, v=v, angle=angle, depth=depth, width=width, quality=score, pose=T, mode="6dof")
+
+    def _sample_6dof(self, obj: np.ndarray, scene: np.ndarray, n: int, top_k: int, ccfg: CollisionCheckConfig,
+                     plane: Plane | None, seed: int, depth: np.ndarray, K: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(T (N, 4, 4), width (N,), score (N,)) of the 6-DoF sampler on one object cloud, clear of ``scene`` (and
+        of the space behind the observed ``depth``): ``n`` latents decoded, the ``top_k`` best clear ones refined."""
+        cfg = self.config
+        if hasattr(self.cloud_sampler, "plan"):  # the collision-aware order (models.sixdof.sampler)
+            from models.sixdof.sampler import PlanConfig, Scene
+
+            pcfg = PlanConfig(num_decode=n, refine_top_k=top_k, refine_steps=cfg.refine_steps, collision=ccfg)
+            sc = Scene(points=scene if cfg.cloud_collision else np.zeros((0, 3)),
+                       plane_normal=None if plane is None else plane.normal,
+                       plane_offset=0.0 if plane is None else float(plane.offset),
+                       depth=depth if cfg.cloud_collision else None, K=K)
+            res = self.cloud_sampler.plan(obj, pcfg, seed, scene=sc, gripper=self.gripper)
+            T, width, score = res.T_cam_grasp, res.width, res.score
+        else:  # a plain sampler: sample (and refine) everything, then filter
+            T, width, score = self.cloud_sampler.sample(obj, n, rng=seed, refine_steps=cfg.refine_steps)
+        return (np.asarray(T, dtype=float).reshape(-1, 4, 4), np.asarray(width, dtype=float).reshape(-1),
+                np.asarray(score, dtype=float).reshape(-1))
 
     _MODES: dict[str, Callable[..., PlanarGrasps]] = {
         "planar": _plan_planar,

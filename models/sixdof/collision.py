@@ -13,7 +13,7 @@ import numpy as np
 
 from dataset_gen.gripper import GripperSpec
 
-__all__ = ["CollisionCheckConfig", "executed_opening", "swept_boxes", "collision_free"]
+__all__ = ["CollisionCheckConfig", "executed_opening", "swept_boxes", "box_points", "in_shadow", "collision_free"]
 
 _SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 
@@ -32,6 +32,10 @@ class CollisionCheckConfig:
             tolerate that much penetration).
         max_inside: A grasp collides with the cloud when more than this many points lie inside its swept boxes.
         margin: The boxes grow by this much on every side for the cloud test, m.
+        shadow_margin: With a depth image (``collision_free(depth=, K=)``): a grasp collides when a point of its
+            swept boxes lies more than this far behind the observed surface on its camera ray (inside an object, or
+            in the space an object hides), m. None: no depth test.
+        shadow_grid: Points per box along its x, y, z for that test.
     """
 
     opening: Literal["max", "width"] = "max"
@@ -40,8 +44,12 @@ class CollisionCheckConfig:
     table_clearance: float = 0.0
     max_inside: int = 0
     margin: float = 0.0
+    shadow_margin: float | None = 0.01
+    shadow_grid: tuple[int, int, int] = (3, 3, 8)
 
     def __post_init__(self) -> None:
+        if self.shadow_margin is not None and self.shadow_margin < 0 or min(self.shadow_grid) < 1:
+            raise ValueError(f"collision: shadow_margin >= 0 (or null) and shadow_grid >= 1 expected, got {self}")
         if self.opening not in ("max", "width"):
             raise ValueError(f"collision.opening: expected 'max' or 'width', got {self.opening!r}")
         if self.open_margin < 0 or self.approach_offset < 0 or self.margin < 0 or self.max_inside < 0:
@@ -82,9 +90,37 @@ def swept_boxes(opening: np.ndarray, gripper: GripperSpec, approach_offset: floa
     return half, centre
 
 
+def box_points(half: np.ndarray, centre: np.ndarray, grid: tuple[int, int, int]) -> np.ndarray:
+    """Grid points filling boxes (N, B, 3) half extents / centres: (N, B * gx * gy * gz, 3), same frame."""
+    axes = [np.linspace(-1.0, 1.0, g) if g > 1 else np.zeros(1) for g in grid]
+    unit = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)  # (G, 3) in [-1, 1]^3
+    pts = centre[:, :, None, :] + half[:, :, None, :] * unit[None, None]
+    return pts.reshape(len(half), -1, 3)
+
+
+def in_shadow(points: np.ndarray, depth: np.ndarray, K: np.ndarray, margin: float) -> np.ndarray:
+    """Which camera-frame points (..., 3) lie more than ``margin`` behind the observed depth on their pixel.
+
+    Points outside the image, in front of the camera plane or on pixels without a reading (0, NaN, inf) count as
+    free: only what the camera saw blocks a point.
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    h, w = depth.shape
+    z = points[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.rint(K[0, 0] * points[..., 0] / z + K[0, 2])
+        v = np.rint(K[1, 1] * points[..., 1] / z + K[1, 2])
+    valid = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    d = np.full(z.shape, np.nan, dtype=np.float32)
+    d[valid] = depth[v[valid].astype(int), u[valid].astype(int)]
+    with np.errstate(invalid="ignore"):
+        return valid & np.isfinite(d) & (d > 0) & (z > d + margin)
+
+
 def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: CollisionCheckConfig, *,
                    points: np.ndarray | None = None, plane_normal: np.ndarray | None = None,
-                   plane_offset: float = 0.0) -> np.ndarray:
+                   plane_offset: float = 0.0, depth: np.ndarray | None = None, K: np.ndarray | None = None
+                   ) -> np.ndarray:
     """Which grasps keep their swept gripper boxes clear of the cloud and above the table plane.
 
     Args:
@@ -96,6 +132,9 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
         plane_normal: (3,) unit normal of the table plane ``n . p + offset = 0``, pointing to the free side
             (None: no table test).
         plane_offset: Offset of that plane, m.
+        depth: (H, W) depth image, m, and ``K`` (3, 3) its intrinsics, with ``T`` in that camera's frame: the
+            shadow test of ``cfg.shadow_margin`` (None: none). Points below the table plane are left to the plane
+            test (the table is what a camera sees behind them).
 
     Returns:
         (N,) bool, True = clear.
@@ -120,4 +159,11 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
             lim = (half[:, b] + cfg.margin).astype(np.float32)[:, None]
             inside |= np.all(np.abs(local - centre[:, b].astype(np.float32)[:, None]) <= lim, axis=-1)
         ok &= inside.sum(axis=1) <= cfg.max_inside
+    if depth is not None and K is not None and cfg.shadow_margin is not None:
+        local = box_points(half, centre, cfg.shadow_grid)  # (N, G, 3) gripper frame
+        cam = np.einsum("nij,ngj->ngi", R, local) + t[:, None, :]
+        hidden = in_shadow(cam, depth, np.asarray(K, dtype=float), cfg.shadow_margin)
+        if plane_normal is not None:  # under the table: the plane test's business, not an occlusion
+            hidden &= cam @ np.asarray(plane_normal, dtype=float) + float(plane_offset) > cfg.shadow_margin
+        ok &= ~hidden.any(axis=1)
     return ok

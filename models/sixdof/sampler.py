@@ -103,11 +103,16 @@ class Scene:
         plane_normal: (3,) unit normal of the table plane ``n . p + offset = 0``, towards the camera (None: no
             table).
         plane_offset: Its offset, m.
+        depth: (H, W) depth image the points came from, m, with ``K`` (3, 3) its intrinsics: grasps whose boxes
+            reach behind an observed surface are dropped too (``CollisionCheckConfig.shadow_margin``). None: no
+            depth test.
     """
 
     points: np.ndarray | None = None
     plane_normal: np.ndarray | None = None
     plane_offset: float = 0.0
+    depth: np.ndarray | None = None
+    K: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -314,7 +319,7 @@ class GraspSampler6DoF:
 
         def clear(T: np.ndarray, wid: np.ndarray) -> np.ndarray:
             return collision_free(T, wid, gripper, cfg.collision, points=obstacles, plane_normal=scene.plane_normal,
-                                  plane_offset=scene.plane_offset)
+                                  plane_offset=scene.plane_offset, depth=scene.depth, K=scene.K)
 
         T0 = _poses(R[0], t[0], mean_ev)
         ok = clear(T0, w)

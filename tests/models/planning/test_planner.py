@@ -447,3 +447,31 @@ def test_6dof_mode_with_a_stand_in_sampler(scene):
     u, v, a, d = project_poses(g.pose, K)
     assert np.allclose(g.u, u) and np.allclose(g.depth, g.pose[:, 2, 3])
     assert np.all(seg[np.rint(g.v).astype(int), np.rint(g.u).astype(int)] == 2)
+
+
+class _RecordingCloudSampler(_StandInCloudSampler):
+    def __init__(self):
+        self.calls = []
+
+    def sample(self, points, num_samples=200, rng=None, refine_steps=None):
+        self.calls.append((points.copy(), num_samples))
+        return super().sample(points, num_samples, rng, refine_steps)
+
+
+def test_6dof_in_clutter_samples_each_segmented_object_and_shares_the_budget():
+    left = box_scene(size=(0.04, 0.04, 0.05), offset=(-0.08, 0.0))
+    right = box_scene(size=(0.04, 0.04, 0.05), offset=(0.08, 0.0))
+    depth, K = np.minimum(left[0], right[0]), left[1]
+    per_object = _RecordingCloudSampler()
+    g = GraspPlanner("6dof", cloud_sampler=per_object, cloud_points=256).plan(depth, K, top_k=4)
+    assert len(g) == 4 and np.all(np.diff(g.quality) <= 0)
+    assert len(per_object.calls) == 2
+    (a, _), (b, _) = per_object.calls
+    assert np.linalg.norm(a.mean(0) - b.mean(0)) > 0.14  # one box each (16 cm apart) ...
+    assert max(np.ptp(a[:, :2], axis=0).max(), np.ptp(b[:, :2], axis=0).max()) < 0.06  # ... and only that box
+    assert [n for _, n in per_object.calls] == [100, 100]  # equal areas: half of num_samples_6dof each
+    whole = _RecordingCloudSampler()
+    GraspPlanner("6dof", cloud_sampler=whole, cloud_points=256,
+                 config=PlannerConfig(per_object_6dof=False)).plan(depth, K, top_k=4)
+    assert len(whole.calls) == 1 and np.ptp(whole.calls[0][0][:, :2], axis=0).max() > 0.15
+    assert whole.calls[0][1] == 200

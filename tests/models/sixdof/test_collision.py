@@ -1,5 +1,7 @@
 """Known answers of the 6-DoF collision test and the collision-aware refinement (models.sixdof.collision)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -89,3 +91,39 @@ def test_refinement_never_adds_a_collision(method):
     assert torch.all(ok1[ok0]) and (~ok1).sum() <= (~ok0).sum()
     assert torch.all(res.logit[ok0] >= res.history[0][ok0] - 1e-6)  # still climbs where it may
     assert res.logit[ok0].mean() > res.history[0][ok0].mean()
+
+
+def test_box_points_fill_the_boxes():
+    from models.sixdof.collision import box_points
+
+    half = np.array([[[0.01, 0.02, 0.03]]])
+    centre = np.array([[[0.1, 0.0, -0.05]]])
+    pts = box_points(half, centre, (3, 3, 8))
+    assert pts.shape == (1, 72, 3)
+    assert np.allclose(pts.min(axis=1), centre[0] - half[0]) and np.allclose(pts.max(axis=1), centre[0] + half[0])
+
+
+def test_shadow_test_blocks_only_what_lies_behind_an_observed_surface():
+    from models.sixdof.collision import in_shadow
+
+    g = GripperSpec()
+    K = np.array([[500.0, 0, 160], [0, 500.0, 120], [0, 0, 1]])
+    depth = np.full((240, 320), 0.5, dtype=np.float32)  # a wall 0.5 m in front of the camera
+    depth[:, :40] = 0.0  # no reading on the left edge
+    pts = np.array([[0.0, 0.0, 0.45], [0.0, 0.0, 0.505], [0.0, 0.0, 0.52], [-0.3, 0.0, 0.6], [5.0, 0.0, 0.6]])
+    assert in_shadow(pts, depth, K, 0.01).tolist() == [False, False, True, False, False]  # no reading / off image
+    # top-down grasps (approach = camera +z): in front of the wall clear, reaching 1 cm+ into it blocked
+    T = np.repeat(np.eye(4)[None], 3, axis=0)
+    tip = g.tip_z
+    T[:, 2, 3] = [0.5 - tip - 0.02, 0.5 - tip + 0.005, 0.5 - tip + 0.03]
+    cfg = CollisionCheckConfig()
+    ok = collision_free(T, np.full(3, 0.04), g, cfg, depth=depth, K=K)
+    assert ok.tolist() == [True, True, False]
+    assert collision_free(T, np.full(3, 0.04), g, CollisionCheckConfig(shadow_margin=None), depth=depth, K=K).all()
+    # what lies under the table plane is the plane test's: with the wall as the table, only that test fails
+    n, off = np.array([0.0, 0.0, -1.0]), 0.5  # n . p + off = 0 at z = 0.5, free side towards the camera
+    below = collision_free(T[2:], np.full(1, 0.04), g, replace(cfg, table_clearance=-1.0), depth=depth, K=K,
+                           plane_normal=n, plane_offset=off)
+    assert below.tolist() == [True]
+    with pytest.raises(ValueError, match="shadow_margin"):
+        CollisionCheckConfig(shadow_margin=-0.01)
