@@ -2,7 +2,15 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from dataset_gen.config import ConfigError, apply_overrides, config_hash, from_dict, load_config, to_dict
+from dataset_gen.config import (
+    ConfigError,
+    apply_overrides,
+    config_hash,
+    from_dict,
+    load_config,
+    load_yaml,
+    to_dict,
+)
 from dataset_gen.gripper import GripperSpec
 
 
@@ -63,3 +71,13 @@ def test_missing_and_malformed_files(tmp_path):
     bad.write_text("a: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_config(Outer, bad)
+
+
+def test_a_key_given_twice_is_an_error_not_a_silent_override(tmp_path):
+    twice = tmp_path / "twice.yaml"
+    twice.write_text("model:\n  head: [256, 128]\n  arch: grasp_frame\n  head: [128]\n")
+    with pytest.raises(ConfigError, match=r"twice.yaml: not valid YAML: key 'head' given twice \(lines 2 and 4\)"):
+        load_yaml(twice)
+    nested = tmp_path / "nested.yaml"  # the same key in different mappings is fine
+    nested.write_text("a: {head: 1}\nb: {head: 2}\nc: [{head: 3}, {head: 4}]\n")
+    assert load_yaml(nested) == {"a": {"head": 1}, "b": {"head": 2}, "c": [{"head": 3}, {"head": 4}]}
