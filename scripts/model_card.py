@@ -122,6 +122,20 @@ def sampler_section(rep: dict | None) -> list[str]:
     for key, r in (rep.get("evaluator_ranking") or {}).items():
         lines.append(f"Evaluator on the views' labelled grasps, {key.replace('_', ' ')}: ROC-AUC {_num(r.get('auc'))} "
                      f"pooled, {_num(r.get('auc_per_object'))} per object ({r.get('n')} grasps).")
+    sr = rep.get("split_ranking")
+    if sr:
+        lines.append("")
+        lines.append(f"Evaluator on every stored grasp of the held-out split ({sr.get('views')} views, "
+                     f"{(sr.get('vs_physics') or {}).get('n')} grasps; physics = the stored "
+                     f"`{sr.get('physics_label')}`):")
+        lines.append("")
+        lines += _table_head("score", "vs", "ROC-AUC", "per object")
+        for name, key in (("evaluator", "vs_label"), ("evaluator", "vs_physics"),
+                          (f"`{sr.get('reference')}` (the label column)", "reference_vs_physics")):
+            r = sr.get(key)
+            if r:
+                lines.append(f"| {name} | {key.rsplit('_', 1)[-1]} | {_num(r.get('auc'))} | "
+                             f"{_num(r.get('auc_per_object'))} |")
     return lines
 
 
@@ -167,10 +181,12 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
 ## Data and label
 {data}
 
-- Label of all three models: `analytic/gfo_margin >= 1`: the grasp-force optimisation of seed 002 over pad-patch
-  contacts, averaged over {gfo_samples} robust samples of pose, friction, mass and centre of mass, holds
-  the physics protocol's weight + lift + shake loads with the set 5 N grip (docs/labels.md: the analytic label
-  that best predicts the pybullet check: AUC 0.86 on the label report's objects, random_urdfs 700-739). Grasps
+{labels}
+- `analytic/gfo_margin >= 1`: the grasp-force optimisation of seed 002 over pad-patch contacts,
+  averaged over {gfo_samples} robust samples of pose, friction, mass and centre of mass, holds the physics
+  protocol's weight + lift + shake loads with the set 5 N grip (docs/labels.md: the analytic label that best predicts the pybullet
+  check: AUC 0.86 on the label report's objects, random_urdfs 700-739). `physics/success_rate >= 0.5`: the
+  dataset's own pybullet check (floating hand, 2 perturbed trials per grasp) held in at least one of them. Grasps
   that hit a neighbour in a clutter scene are negatives.
 - Training configs: `configs/train/{{gqcnn,vae,evaluator}}_pretrained.yaml` (the three side by side, one thread each,
   at most {train_minutes}; the best validation checkpoint is kept).
@@ -208,15 +224,32 @@ def gfo_samples(manifest: dict | None) -> str:
     return f"{noise['num_samples']} {kind}"
 
 
-def train_minutes(runs: Path) -> str:
-    """Each run's ``max_minutes`` as its saved config records it, e.g. "gqcnn 15 min, vae 60 min"."""
+def _run_config(runs: Path, kind: str) -> dict:
     import yaml
 
+    path = runs / kind / "config.yaml"
+    return (yaml.safe_load(path.read_text()) if path.is_file() else None) or {}
+
+
+def train_labels(runs: Path) -> str:
+    """Each model's training label as its saved config records it, one bullet line per distinct label."""
+    from dataset_gen.config import from_dict
+    from models.label_rules import LabelConfig, describe_label
+
+    by_label: dict[str, list[str]] = {}
+    for kind in ("gqcnn", "vae", "evaluator"):
+        raw = (_run_config(runs, kind).get("data") or {}).get("label")
+        text = describe_label(from_dict(LabelConfig, raw, where=f"{kind} data.label")) if raw else "(not recorded)"
+        arch = (_run_config(runs, kind).get("model") or {}).get("arch") if kind == "evaluator" else None
+        by_label.setdefault(f"`{text}`", []).append(kind + (f" ({arch})" if arch else ""))
+    return "\n".join(f"- Label of {', '.join(kinds)}: {text}." for text, kinds in by_label.items())
+
+
+def train_minutes(runs: Path) -> str:
+    """Each run's ``max_minutes`` as its saved config records it, e.g. "gqcnn 15 min, vae 60 min"."""
     parts = []
     for kind in ("gqcnn", "vae", "evaluator"):
-        path = runs / kind / "config.yaml"
-        cfg = yaml.safe_load(path.read_text()) if path.is_file() else None
-        minutes = (cfg or {}).get("max_minutes")
+        minutes = _run_config(runs, kind).get("max_minutes")
         parts.append(f"{kind} {minutes:g} min" if isinstance(minutes, (int, float)) and minutes > 0
                      else f"{kind} (no time limit recorded)")
     return ", ".join(parts)
@@ -229,6 +262,7 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
         files="\n".join(files_section(read_json(out / "manifest.json"))),
         gfo_samples=gfo_samples(read_json(data / "manifest.json")),
         train_minutes=train_minutes(runs),
+        labels=train_labels(runs),
         data="\n".join(data_section(read_json(data / "manifest.json"), read_json(heldout / "manifest.json"))),
         gqcnn="\n".join(gqcnn_section(read_json(ev / "gqcnn" / "report.json"))),
         sampler="\n".join(sampler_section(read_json(ev / "sampler" / "report.json"))),

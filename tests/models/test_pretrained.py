@@ -361,12 +361,32 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     data.mkdir()
     (data / "manifest.json").write_text(json.dumps({"config_hash": "c" * 64, "config": {"name": "train", "analytic": {
         "gfo": {"noise": {"num_samples": 64, "stratified": True}}}}}))
-    for kind, minutes in (("gqcnn", 15.0), ("vae", 60.0), ("evaluator", 60.0)):
+    assert "- Label of gqcnn, vae, evaluator: `(not recorded)`." in text
+    gfo = "data:\n  label: {rules: {analytic/gfo_margin: {'>=': 1.0}}}\n"
+    phys = "data:\n  label: {rules: {physics/success_rate: {'>=': 0.5}}}\nmodel: {arch: grasp_frame}\n"
+    for kind, minutes, extra in (("gqcnn", 15.0, gfo), ("vae", 60.0, gfo), ("evaluator", 60.0, phys)):
         (runs / kind).mkdir()
-        (runs / kind / "config.yaml").write_text(f"kind: {kind}\nmax_minutes: {minutes}\n")
+        (runs / kind / "config.yaml").write_text(f"kind: {kind}\nmax_minutes: {minutes}\n{extra}")
     text = write_card(out, runs, data, tmp_path / "no_heldout").read_text()
+    assert "- Label of gqcnn, vae: `analytic/gfo_margin >= 1`." in text
+    assert "- Label of evaluator (grasp_frame): `physics/success_rate >= 0.5`." in text
     assert "averaged over 64 Latin-hypercube robust samples" in text
     from scripts.model_card import gfo_samples
 
     assert gfo_samples({"config": {"analytic": {"gfo": None}}}) == "(not recorded)" == gfo_samples(None)
     assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text
+
+
+def test_model_card_sampler_section_shows_the_split_ranking_beside_the_label_column():
+    from scripts.model_card import sampler_section
+
+    auc = {"auc": 0.7, "auc_per_object": 0.75, "n": 100}
+    lines = sampler_section({"num_views": 2, "num_objects": 1, "label": "x", "methods": {}, "target": {},
+                             "split_ranking": {"views": 12, "vs_label": auc, "vs_physics": auc,
+                                               "reference_vs_physics": {"auc": 0.83, "auc_per_object": 0.8},
+                                               "reference": "analytic/gfo_margin",
+                                               "physics_label": "physics/success_rate >= 0.5"}})
+    text = "\n".join(lines)
+    assert "(12 views, 100 grasps; physics = the stored `physics/success_rate >= 0.5`)" in text
+    assert "| evaluator | physics | 0.700 | 0.750 |" in text
+    assert "| `analytic/gfo_margin` (the label column) | physics | 0.830 | 0.800 |" in text
