@@ -184,10 +184,11 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
 {labels}
 - `analytic/gfo_margin >= 1`: the grasp-force optimisation of seed 002 over pad-patch contacts,
   averaged over {gfo_samples} robust samples of pose, friction, mass and centre of mass, holds the physics
-  protocol's weight + lift + shake loads with the set 5 N grip (docs/labels.md: the analytic label that best predicts the pybullet
-  check: AUC 0.86 on the label report's objects, random_urdfs 700-739). `physics/success_rate >= 0.5`: the
-  dataset's own pybullet check (floating hand, 2 perturbed trials per grasp) held in at least one of them. Grasps
-  that hit a neighbour in a clutter scene are negatives.
+  protocol's weight + lift + shake loads with the set 5 N grip (docs/labels.md: the analytic label that best
+  predicts the pybullet check: AUC 0.86 on the label report's objects, random_urdfs 700-739).
+- `physics/success_rate >= 0.5`: the dataset's own pybullet check (floating hand, 2 perturbed trials per grasp)
+  held in at least one of them.
+- Grasps that hit a neighbour in a clutter scene are negatives.
 - Training configs: `configs/train/{{gqcnn,vae,evaluator}}_pretrained.yaml` (the three side by side, one thread each,
   at most {train_minutes}; the best validation checkpoint is kept).
 

@@ -79,7 +79,20 @@ def make_parser() -> argparse.ArgumentParser:
                         "logging to RUNS/<kind>/train.log)")
     p.add_argument("--steps", default=",".join(STEPS),
                    help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all)")
+    names = ",".join(n for n, _, _ in EVALUATIONS)
+    p.add_argument("--evaluations", default=names,
+                   help=f"the evaluate step runs only these (comma-separated subset of {names}; default: all). Two "
+                        "calls with disjoint subsets can run side by side")
     return p
+
+
+def _evaluations(text: str) -> tuple[str, ...]:
+    names = [n for n, _, _ in EVALUATIONS]
+    asked = [s.strip() for s in text.split(",") if s.strip()]
+    unknown = [s for s in asked if s not in names]
+    if unknown or not asked:
+        raise StepError(f"--evaluations: expected a comma-separated subset of {','.join(names)}, got {text!r}")
+    return tuple(n for n in names if n in asked)
 
 
 def _steps(text: str, skip_dataset: bool) -> list[str]:
@@ -251,14 +264,15 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
     return manifest
 
 
-def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int) -> None:
-    """Every evaluation of :data:`EVALUATIONS` into ``runs/eval/<name>``.
+def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequence[str] | None = None) -> None:
+    """Every evaluation of :data:`EVALUATIONS` (or those named in ``only``) into ``runs/eval/<name>``.
 
     The held-out dataset job (when not finished) runs in the background with ``workers - 1`` workers (at least one)
     while the clutter evaluations run (one thread each), and is waited for before the first evaluation that reads it.
     """
     ckpt = {k: _rel(out / f"{k}.ckpt") for k in KINDS}
-    todo = [e for e in EVALUATIONS if not (runs / "eval" / e[0] / EVAL_MARKER).is_file()]
+    chosen = [e for e in EVALUATIONS if only is None or e[0] in only]
+    todo = [e for e in chosen if not (runs / "eval" / e[0] / EVAL_MARKER).is_file()]
     job = None
     if any(not n.startswith("clutter") for n, _, _ in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG):
         cmd = [sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out", _rel(heldout),
@@ -268,7 +282,7 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int) -> None:
         print(f"+ {shlex.join(cmd)} > {_rel(log)} &", flush=True)
         with open(log, "a") as f:  # the child keeps its own descriptor
             job = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
-    for name, config, extra in EVALUATIONS:
+    for name, config, extra in chosen:
         dest = runs / "eval" / name
         if (dest / EVAL_MARKER).is_file():
             print(f"evaluate: {_rel(dest)} is done: skipped", flush=True)
@@ -307,6 +321,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     data, runs, out = Path(args.data), Path(args.runs), Path(args.out)
     try:
         steps = _steps(args.steps, args.skip_dataset)
+        only = _evaluations(args.evaluations)
         if "dataset" in steps:
             print("\n=== pretrained: dataset ===", flush=True)
             step_dataset(data, args.workers)
@@ -329,7 +344,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             step_export(data, runs, out)
         if "evaluate" in steps:
             print("\n=== pretrained: evaluate ===", flush=True)
-            step_evaluate(Path(args.heldout), runs, out, args.workers)
+            step_evaluate(Path(args.heldout), runs, out, args.workers, only)
         if "card" in steps:
             from scripts.model_card import write_card
 

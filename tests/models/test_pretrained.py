@@ -311,6 +311,15 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
                    and str(out) in a for a in c) for c in evals)
     calls.clear()  # a second run skips what finished
     assert sp.main(argv) == 0 and [c for c in calls if "eval.py" in c[1]] == []
+    # --evaluations picks a subset (two disjoint calls can run side by side); a bad name is a clear error
+    for name in ("sampler", "clutter_pile"):
+        (runs / "eval" / name / sp.EVAL_MARKER).unlink()
+    calls.clear()
+    assert sp.main(argv + ["--evaluations", "sampler"]) == 0
+    evals = [c for c in calls if len(c) > 1 and "eval.py" in c[1]]
+    assert [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in evals] == ["sampler"]
+    assert sp.main(argv + ["--evaluations", "sampler,nope"]) == 2
+    assert "--evaluations: expected a comma-separated subset of clutter_packed," in capsys.readouterr().err
 
 
 def test_demo_plans_with_the_pretrained_models_or_says_they_are_absent(files, sources, tmp_path, monkeypatch,  # noqa: F811
