@@ -51,10 +51,10 @@ from dataset_gen.job.storage import DatasetReader, atomic_write_bytes, open_data
 from dataset_gen.objects import GraspableObject, object_from_arrays
 from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps
 from models.benchmark.sampler_metrics import Curve, coverage_matrix, curve_area, pool_curves, success_coverage_curve
+from models.benchmark.sampler_ranking import SplitRankingConfig, evaluator_ranking, split_ranking
 from models.common import set_threads
 from models.config import DataRef
-from models.label_rules import LabelConfig, apply_label, column_key, describe_label
-from models.metrics import per_object_auc, roc_auc
+from models.label_rules import LabelConfig, apply_label, describe_label
 from models.sixdof.collision import CollisionCheckConfig, collision_free
 from models.sixdof.refine import RefineConfig
 from models.sixdof.sampler import GraspSampler6DoF, PlanConfig, Scene
@@ -96,31 +96,6 @@ class PhysicsEvalConfig:
     max_grasps: int = 20
     min_success_rate: float = 0.5
     protocol: dict[str, Any] | None = None
-
-
-def _physics_label() -> LabelConfig:
-    return LabelConfig(rules={"physics/success_rate": {">=": 0.5}})
-
-
-@dataclass(frozen=True)
-class SplitRankingConfig:
-    """The evaluator on every stored grasp of every single-object view of the split, against the stored labels.
-
-    No new physics runs: the dataset's own physics labels are the reference, so this covers thousands of grasps in
-    seconds where ``evaluator_ranking`` (the evaluated views' grasps, fresh physics) covers a few hundred.
-
-    Attributes:
-        enabled: Compute it (``split_ranking`` in the report).
-        physics_label: Physics success on the stored columns (default ``physics/success_rate >= 0.5``).
-        reference: A stored label column scored against the same physics labels (the label's own ranking; the
-            evaluator, trained on a thresholded label, should be read beside it). None: none.
-        max_views: At most this many views (0: all).
-    """
-
-    enabled: bool = True
-    physics_label: LabelConfig = field(default_factory=_physics_label)
-    reference: str | None = "analytic/gfo_margin"
-    max_views: int = 0
 
 
 @dataclass(frozen=True)
@@ -509,68 +484,6 @@ def _report(cfg: Config, sets: dict[str, list[GraspSet]], pooled: dict, pooled_p
     }
 
 
-def evaluator_ranking(scores: list[np.ndarray], labels: list[np.ndarray], groups: list[np.ndarray]) -> dict:
-    """Pooled and per-object ROC-AUC of the evaluator's scores on labelled grasps (NaN labels left out).
-
-    Args:
-        scores, labels, groups: Per view, (G,) scores, (G,) 1/0/NaN labels and (G,) object ids.
-    """
-    s, y, g = (np.concatenate(x) if x else np.zeros(0) for x in (scores, labels, groups))
-    ok = np.isfinite(y) & np.isfinite(s)
-    s, y, g = s[ok], y[ok].astype(bool), g[ok]
-    if not (0 < y.sum() < len(y)):
-        return {"n": int(len(y)), "positives": int(y.sum()), "auc": None, "auc_per_object": None, "n_objects": 0}
-    per, n_obj = per_object_auc(y, s, g)
-    return {"n": int(len(y)), "positives": int(y.sum()), "auc": float(roc_auc(y, s)),
-            "auc_per_object": _finite(per), "n_objects": n_obj}
-
-
-def split_ranking(reader: DatasetReader, cfg: Config, sampler: GraspSampler6DoF, rng: np.random.Generator) -> dict:
-    """:class:`SplitRankingConfig`: ROC-AUC of the evaluator on every stored grasp of the split's object views.
-
-    Returns:
-        ``vs_label`` and ``vs_physics`` (as :func:`evaluator_ranking`), ``reference_vs_physics`` (the
-        ``reference`` column's own ranking of the same grasps, NaN rows left out) and ``views``. Columns the
-        dataset lacks count as NaN (no AUC), so a dataset without physics labels gives ``vs_physics`` with n = 0.
-    """
-    rc = cfg.split_ranking
-    label = cfg.reference_label or cfg.label
-    out: dict[str, list[np.ndarray]] = {"score": [], "label": [], "physics": [], "group": [], "ref": []}
-    views = 0
-    for shard in reader.shards("cloud", cfg.split):
-        data = reader.read(shard)
-        where = str(reader.root / shard.path)
-        lab = apply_label(data, label, where=where)
-        n = len(data["grasp_view"])
-        if all(c in data for c, _, _ in rc.physics_label.conditions()):
-            phys = apply_label(data, rc.physics_label, where=where)
-            y_phys = np.where(phys.defined, phys.y, np.nan)
-        else:  # a dataset made without physics labels: nothing to rank against
-            y_phys = np.full(n, np.nan)
-        key = column_key(rc.reference) if rc.reference is not None else None
-        ref = np.asarray(data[key], dtype=np.float64) if key in data else np.full(n, np.nan)
-        for row in range(len(data["points"])):
-            obj = int(data["view_object_index"][row])
-            sel = np.flatnonzero(data["grasp_view"] == row)
-            pts = data["points"][row].astype(np.float64)
-            pts = pts[np.all(np.isfinite(pts), axis=1)]
-            if obj < 0 or len(sel) == 0 or len(pts) < 32 or (rc.max_views and views >= rc.max_views):
-                continue  # scene views (several objects) have no per-object grouping
-            out["score"].append(sampler.score(pts, data["grasp_pose"][sel].astype(np.float64),
-                                              int(rng.integers(2**31 - 1))))
-            out["label"].append(np.where(lab.defined[sel], lab.y[sel], np.nan))
-            out["physics"].append(y_phys[sel])
-            out["group"].append(np.full(len(sel), obj))
-            out["ref"].append(ref[sel])
-            views += 1
-    report = {"views": views, "vs_label": evaluator_ranking(out["score"], out["label"], out["group"]),
-              "vs_physics": evaluator_ranking(out["score"], out["physics"], out["group"]),
-              "reference": rc.reference, "physics_label": describe_label(rc.physics_label)}
-    if rc.reference is not None:
-        report["reference_vs_physics"] = evaluator_ranking(out["ref"], out["physics"], out["group"])
-    return report
-
-
 def evaluate(cfg: Config) -> str:
     """Run the evaluation and return the path of ``report.json``."""
     from models.benchmark.sampler_plots import plot_grasps_3d, plot_refine_history, plot_success_coverage
@@ -638,7 +551,8 @@ def evaluate(cfg: Config) -> str:
         "vs_label": evaluator_ranking(ranked["score"], ranked["label"], ranked["group"]),
         "vs_physics": evaluator_ranking(ranked["score"], ranked["physics"], ranked["group"])}
     if cfg.split_ranking.enabled:
-        report["split_ranking"] = split_ranking(reader, cfg, sampler, np.random.default_rng([cfg.seed, 1]))
+        report["split_ranking"] = split_ranking(reader, cfg.split, cfg.reference_label or cfg.label,
+                                                cfg.split_ranking, sampler, np.random.default_rng([cfg.seed, 1]))
     atomic_write_bytes(out / "report.json", (json.dumps(report, indent=2) + "\n").encode())
     atomic_write_bytes(out / "report.md", _markdown(report).encode())
     plot_success_coverage(pooled, out / "success_coverage.png", "analytic success vs coverage", cfg.targets)

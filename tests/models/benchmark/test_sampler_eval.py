@@ -209,7 +209,7 @@ def test_success_coverage_curve_and_area_on_a_scripted_case():
 
 def test_split_ranking_scores_every_stored_grasp_against_the_stored_labels(tmp_path):
     from dataset_gen.job.storage import open_dataset
-    from models.benchmark.sampler_eval import Config, SplitRankingConfig, split_ranking
+    from models.benchmark.sampler_ranking import SplitRankingConfig, split_ranking
 
     root = make_synthetic_dataset(tmp_path / "d", splits=("test", "test", "train"), num_points=128, views_per_pose=1)
     reader = open_dataset(root)
@@ -229,14 +229,15 @@ def test_split_ranking_scores_every_stored_grasp_against_the_stored_labels(tmp_p
                 return np.full(len(T), self.constant)
             return np.array([stored[np.asarray(t).round(6).tobytes()] for t in T])
 
-    perfect = split_ranking(reader, Config(split="test"), Lookup(), np.random.default_rng(0))
+    label, rc = LabelConfig(), SplitRankingConfig()
+    perfect = split_ranking(reader, "test", label, rc, Lookup(), np.random.default_rng(0))
     assert perfect["views"] == views and perfect["vs_label"]["n"] == len(stored)
     assert perfect["vs_label"]["auc"] == 1.0 and perfect["vs_physics"]["auc"] == 1.0
     assert perfect["vs_label"]["n_objects"] == 2
     assert perfect["reference_vs_physics"]["auc"] == 1.0  # the synthetic gfo_margin is exact
-    flat = split_ranking(reader, Config(split="test"), Lookup(0.5), np.random.default_rng(0))
+    flat = split_ranking(reader, "test", label, rc, Lookup(0.5), np.random.default_rng(0))
     assert flat["vs_label"]["auc"] == 0.5 and flat["vs_physics"]["auc_per_object"] == 0.5  # ties: chance
-    absent = Config(split="test", split_ranking=SplitRankingConfig(
-        physics_label=LabelConfig(rules={"physics/not_there": {">=": 0.5}}), reference=None, max_views=1))
-    r = split_ranking(reader, absent, Lookup(), np.random.default_rng(0))
+    absent = SplitRankingConfig(physics_label=LabelConfig(rules={"physics/not_there": {">=": 0.5}}), reference=None,
+                                max_views=1)
+    r = split_ranking(reader, "test", label, absent, Lookup(), np.random.default_rng(0))
     assert r["views"] == 1 and r["vs_physics"]["n"] == 0 and "reference_vs_physics" not in r
