@@ -125,7 +125,8 @@ class PlannerConfig:
             grow as sqrt(N) (off: every object gets the full budget).
         per_object_6dof: With several segmented objects, sample each object's own cloud (6-DoF GraspNet's
             instance-wise use in clutter; the scene cloud stays the collision obstacle) instead of one cloud of all
-            of them; ``num_samples_6dof`` and ``refine_top_k_6dof`` are shared out by pixel area.
+            of them; ``num_samples_6dof`` is shared out by pixel area, ``refine_top_k_6dof`` goes to the best clear
+            grasps of all objects.
         min_decode_6dof: The least latents decoded per object then.
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
             1e-5). About 2x faster on isolated large batches, but no faster inside the planner (bench_planner), so
@@ -488,43 +489,45 @@ class GraspPlanner:
                    rng: np.random.Generator) -> PlanarGrasps:
         """Decode ``num_samples_6dof`` grasps, drop table/cloud collisions, refine the clear top ones, top-k.
 
-        With several objects in ``mask`` and ``per_object_6dof``, each object's own cloud is sampled (the decode and
-        refinement budgets shared out by pixel area, at least ``min_decode_6dof`` latents each) and every object's
-        grasps are checked against all of the objects' clouds.
+        With several objects in ``mask`` and ``per_object_6dof``, each object's own cloud is sampled (the decode
+        budget shared out by pixel area, at least ``min_decode_6dof`` latents each; the refinement budget spent on
+        the best clear grasps of all objects) and every object's grasps are checked against its own cloud and every
+        4th point of its neighbours'.
         """
         cfg = self.config
         points = depth_to_points(d, K, mask)
         if len(points) < cfg.min_cloud_points:
             raise PlanningError(f"no graspable object: only {len(points)} object points (need "
                                 f"{cfg.min_cloud_points}); pass a mask or move the camera closer")
-        idx = farthest_point_sampling(points, self.cloud_points, rng)
-        cloud = points[idx].astype(np.float32)  # the scene (every object): what the gripper must clear
         ccfg = replace(cfg.collision_6dof, table_clearance=cfg.table_clearance)
-        objects, budgets, top_ks = [cloud], [cfg.num_samples_6dof], [cfg.refine_top_k_6dof]
-        if cfg.per_object_6dof:
-            labels, areas = split_components(mask)
-            keep = [i for i in range(len(areas)) if areas[i] >= cfg.min_cloud_points]
-            if len(keep) > 1:
-                objects, budgets, top_ks = [], [], []
-                total = float(sum(areas[i] for i in keep))
-                for i in keep:
-                    pts = depth_to_points(d, K, labels == i + 1)
-                    objects.append(pts[farthest_point_sampling(pts, self.cloud_points, rng)].astype(np.float32))
-                    share = areas[i] / total
-                    budgets.append(max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * share))))
-                    top_ks.append(int(np.ceil(cfg.refine_top_k_6dof * share)))
-                # every object's own cloud is denser than one cloud of the scene: together they are the obstacles
-                small = np.isin(labels, [i + 1 for i in range(len(areas)) if i not in keep])
-                cloud = np.concatenate([*objects, depth_to_points(d, K, small).astype(np.float32)])
+        labels, areas = split_components(mask) if cfg.per_object_6dof else (None, np.zeros(0))
+        keep = [i for i in range(len(areas)) if areas[i] >= cfg.min_cloud_points]
+        if len(keep) > 1:  # one object at a time
+            objects, budgets = [], []
+            total = float(sum(areas[i] for i in keep))
+            for i in keep:
+                pts = depth_to_points(d, K, labels == i + 1)
+                objects.append(pts[farthest_point_sampling(pts, self.cloud_points, rng)].astype(np.float32))
+                share = areas[i] / total
+                budgets.append(max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * share))))
+            small = depth_to_points(d, K, np.isin(labels, [i + 1 for i in range(len(areas)) if i not in keep]))
+            # obstacles: the object's own cloud, every 4th point of each neighbour's (~6 mm apart: the fingers are
+            # 12 x 20 mm), and the components too small to grasp
+            scenes = [np.concatenate([o, *[n[::4] for n in objects if n is not o], small.astype(np.float32)])
+                      for o in objects]
+            cloud = np.concatenate([*objects, small.astype(np.float32)])
+        else:
+            cloud = points[farthest_point_sampling(points, self.cloud_points, rng)].astype(np.float32)
+            objects, scenes, budgets = [cloud], [cloud], [cfg.num_samples_6dof]
+        seeds = [int(rng.integers(2**31 - 1)) for _ in objects]
         try:
-            found = [self._sample_6dof(obj, cloud, n, top, ccfg, plane, int(rng.integers(2**31 - 1)), d, K)
-                     for obj, n, top in zip(objects, budgets, top_ks)]
+            found = self._sample_6dof(objects, scenes, budgets, seeds, ccfg, plane, d, K)
         except ValueError as exc:  # the sampler's CloudError
             raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})") from None
         T, width, score = (np.concatenate([f[i] for f in found]) for i in range(3))
         n_decoded = sum(budgets)
         ok = np.isfinite(score) & (T[:, 2, 3] > 0)
-        if ok.any():  # the final check (the collision-aware order already passed it: a no-op there)
+        if ok.any() and not hasattr(self.cloud_sampler, "plan"):  # the collision-aware order checked them already
             from models.sixdof.collision import collision_free
 
             sel = np.flatnonzero(ok)
@@ -544,26 +547,41 @@ class GraspPlanner:
         u, v, angle, depth = project_poses(T, K)
         return PlanarGrasps(u=u, v=v, angle=angle, depth=depth, width=width, quality=score, pose=T, mode="6dof")
 
-    def _sample_6dof(self, obj: np.ndarray, scene: np.ndarray, n: int, top_k: int, ccfg: CollisionCheckConfig,
-                     plane: Plane | None, seed: int, depth: np.ndarray, K: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(T (N, 4, 4), width (N,), score (N,)) of the 6-DoF sampler on one object cloud, clear of ``scene`` (and
-        of the space behind the observed ``depth``): ``n`` latents decoded, the ``top_k`` best clear ones refined."""
-        cfg = self.config
-        if hasattr(self.cloud_sampler, "plan"):  # the collision-aware order (models.sixdof.sampler)
-            from models.sixdof.sampler import PlanConfig, Scene
+    def _sample_6dof(self, objects: list[np.ndarray], scenes: list[np.ndarray], budgets: list[int], seeds: list[int],
+                     ccfg: CollisionCheckConfig, plane: Plane | None, depth: np.ndarray, K: np.ndarray
+                     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per object cloud: (T (N, 4, 4), width (N,), score (N,)) of the 6-DoF sampler, clear of its ``scenes``
+        cloud (and of the space behind the observed ``depth``).
 
-            pcfg = PlanConfig(num_decode=n, refine_top_k=top_k, refine_steps=cfg.refine_steps, collision=ccfg)
-            sc = Scene(points=scene if cfg.cloud_collision else np.zeros((0, 3)),
-                       plane_normal=None if plane is None else plane.normal,
-                       plane_offset=0.0 if plane is None else float(plane.offset),
-                       depth=depth if cfg.cloud_collision else None, K=K)
-            res = self.cloud_sampler.plan(obj, pcfg, seed, scene=sc, gripper=self.gripper)
-            T, width, score = res.T_cam_grasp, res.width, res.score
-        else:  # a plain sampler: sample (and refine) everything, then filter
-            T, width, score = self.cloud_sampler.sample(obj, n, rng=seed, refine_steps=cfg.refine_steps)
-        return (np.asarray(T, dtype=float).reshape(-1, 4, 4), np.asarray(width, dtype=float).reshape(-1),
-                np.asarray(score, dtype=float).reshape(-1))
+        With the collision-aware order, ``budgets[i]`` latents are decoded on object i, and the refinement budget
+        (``refine_top_k_6dof``) goes to the best clear grasps of all objects together: objects with none of them
+        are not refined at all.
+        """
+        cfg = self.config
+        if not hasattr(self.cloud_sampler, "plan"):  # a plain sampler: sample (and refine) everything, then filter
+            out = []
+            for obj, n, seed in zip(objects, budgets, seeds):
+                T, width, score = self.cloud_sampler.sample(obj, n, rng=seed, refine_steps=cfg.refine_steps)
+                out.append((np.asarray(T, dtype=float).reshape(-1, 4, 4), np.asarray(width, dtype=float).reshape(-1),
+                            np.asarray(score, dtype=float).reshape(-1)))
+            return out
+        from models.sixdof.sampler import PlanConfig, Scene
+
+        plane_kw = {"plane_normal": None if plane is None else plane.normal,
+                    "plane_offset": 0.0 if plane is None else float(plane.offset)}
+        props = []
+        for obj, sc, n, seed in zip(objects, scenes, budgets, seeds):
+            pcfg = PlanConfig(num_decode=n, refine_top_k=cfg.refine_top_k_6dof, refine_steps=cfg.refine_steps,
+                              collision=ccfg)
+            scene = Scene(points=sc if cfg.cloud_collision else np.zeros((0, 3)), **plane_kw,
+                          depth=depth if cfg.cloud_collision else None, K=K)
+            props.append(self.cloud_sampler.propose(obj, pcfg, seed, scene=scene, gripper=self.gripper))
+        scores = np.concatenate([p.score for p in props])
+        owner = np.concatenate([np.full(len(p.score), i) for i, p in enumerate(props)])
+        best = np.argsort(-scores, kind="stable")[: cfg.refine_top_k_6dof]
+        shares = np.bincount(owner[best].astype(int), minlength=len(props))
+        res = [self.cloud_sampler.finish(p, int(k)) for p, k in zip(props, shares)]
+        return [(r.T_cam_grasp, r.width, r.score) for r in res]
 
     _MODES: dict[str, Callable[..., PlanarGrasps]] = {
         "planar": _plan_planar,

@@ -153,11 +153,12 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
         ok &= height.reshape(n, -1).min(axis=1) >= cfg.table_clearance
     if points is not None and len(points):
         pts = np.asarray(points, dtype=np.float32)
-        local = np.einsum("npj,nji->npi", (pts[None] - t[:, None].astype(np.float32)), R.astype(np.float32))
+        local = np.matmul(pts[None] - t[:, None].astype(np.float32), R.astype(np.float32))  # (N, P, 3): R^T (p - t)
         inside = np.zeros(local.shape[:2], dtype=bool)
         for b in range(3):
-            lim = (half[:, b] + cfg.margin).astype(np.float32)[:, None]
-            inside |= np.all(np.abs(local - centre[:, b].astype(np.float32)[:, None]) <= lim, axis=-1)
+            lo = (centre[:, b] - half[:, b] - cfg.margin).astype(np.float32)[:, None]
+            hi = (centre[:, b] + half[:, b] + cfg.margin).astype(np.float32)[:, None]
+            inside |= ((local >= lo) & (local <= hi)).all(axis=-1)
         ok &= inside.sum(axis=1) <= cfg.max_inside
     if depth is not None and K is not None and cfg.shadow_margin is not None:
         local = box_points(half, centre, cfg.shadow_grid)  # (N, G, 3) gripper frame

@@ -21,6 +21,7 @@ with a step-rejecting collision test (refinement never adds a collision), check 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
@@ -34,8 +35,8 @@ from models.sixdof.geometry import centre_cloud, resample_points
 from models.sixdof.refine import RefineConfig, refine_grasps
 from models.sixdof.vae import GraspVAE, load_vae, matrix_to_rot6d, rot6d_to_matrix
 
-__all__ = ["CloudError", "SampledGrasps", "SampleDetail", "PlanConfig", "PlanResult", "Scene", "GraspSampler6DoF",
-           "check_cloud", "as_rng"]
+__all__ = ["CloudError", "SampledGrasps", "SampleDetail", "PlanConfig", "PlanResult", "Proposal", "Scene",
+           "GraspSampler6DoF", "check_cloud", "as_rng"]
 
 MIN_POINTS = 32
 """Fewest finite points a cloud must have (checkpoints may ask for more through ``stats.min_points``)."""
@@ -113,6 +114,33 @@ class Scene:
     plane_offset: float = 0.0
     depth: np.ndarray | None = None
     K: np.ndarray | None = None
+
+
+@dataclasses.dataclass
+class Proposal:
+    """What :meth:`GraspSampler6DoF.propose` found on one cloud: its clear grasps, best first, and what
+    :meth:`GraspSampler6DoF.finish` needs to refine them.
+
+    Attributes:
+        T: (C, 4, 4) clear grasps, camera frame; ``width`` (C,) m; ``score`` (C,) evaluator P(success).
+        R, t: (1, C, 3, 3) / (1, C, 3) the same poses in the evaluator's centred frame; ``mean`` (3,) its origin.
+        cloud: The evaluator's cache of the cloud.
+        clear: The collision test, ``(T (M, 4, 4), width (M,)) -> (M,) bool``.
+        generator: torch generator of the refinement; ``refine_steps``: its steps.
+        num_decoded: Latents decoded.
+    """
+
+    T: np.ndarray
+    width: np.ndarray
+    score: np.ndarray
+    R: torch.Tensor
+    t: torch.Tensor
+    cloud: object
+    mean: np.ndarray
+    clear: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    generator: torch.Generator
+    refine_steps: int
+    num_decoded: int
 
 
 @dataclasses.dataclass(frozen=True)
@@ -299,6 +327,17 @@ class GraspSampler6DoF:
             CloudError: A bad cloud (see :func:`check_cloud`).
         """
         cfg = cfg or PlanConfig()
+        return self.finish(self.propose(points, cfg, rng, scene=scene, gripper=gripper), cfg.refine_top_k)
+
+    @torch.no_grad()
+    def propose(self, points: np.ndarray, cfg: PlanConfig | None = None, rng: np.random.Generator | int | None = None,
+                *, scene: Scene | None = None, gripper: GripperSpec | None = None) -> Proposal:
+        """The first half of :meth:`plan`: decode ``cfg.num_decode`` latents, score them, find the clear ones.
+
+        :meth:`finish` refines the best clear ones. A caller planning on several objects proposes on each, then
+        spends one refinement budget on the best grasps of all of them (``models.planning.planner``).
+        """
+        cfg = cfg or PlanConfig()
         gripper = gripper or self.evaluator.cfg.gripper
         pts = check_cloud(points, self.min_points)
         scene = scene or Scene()
@@ -325,33 +364,41 @@ class GraspSampler6DoF:
         ok = clear(T0, w)
         sel = np.flatnonzero(ok)
         sel = sel[np.argsort(-logit.numpy()[sel], kind="stable")]
-        top, rest = sel[: cfg.refine_top_k], sel[cfg.refine_top_k:]
-        T_out, s_out = T0[sel].copy(), torch.sigmoid(logit[sel]).double().numpy()
-        before = s_out[: len(top)].copy()
-        n_clear_ref = 0
-        if len(top) and cfg.refine_steps > 0:
-            w_top = w[top]
-            idx = torch.from_numpy(top)
+        return Proposal(T=T0[sel], width=w[sel], score=torch.sigmoid(logit[sel]).double().numpy(), R=R[:, sel],
+                        t=t[:, sel], cloud=cloud, mean=mean_ev, clear=clear, generator=gen,
+                        refine_steps=int(cfg.refine_steps), num_decoded=int(cfg.num_decode))
+
+    @torch.no_grad()
+    def finish(self, prop: Proposal, refine_top_k: int) -> PlanResult:
+        """The second half of :meth:`plan`: refine the ``refine_top_k`` best clear proposals (never into a
+        collision), check them again and return every clear grasp, best first."""
+        k = max(int(refine_top_k), 0)
+        T_out, s_out, w = prop.T.copy(), prop.score.copy(), prop.width
+        n_top = min(k, len(T_out))
+        before = s_out[:n_top].copy()
+        n_clear_ref = n_top
+        if n_top and prop.refine_steps > 0:
+            w_top = w[:n_top]
+            mean = prop.mean
 
             def feasible(Rc: torch.Tensor, tc: torch.Tensor) -> torch.Tensor:
-                Tc = _poses(Rc.reshape(-1, 3, 3), tc.reshape(-1, 3), mean_ev)
-                return torch.from_numpy(clear(Tc, w_top)).reshape(tc.shape[:-1])
+                Tc = _poses(Rc.reshape(-1, 3, 3), tc.reshape(-1, 3), mean)
+                return torch.from_numpy(prop.clear(Tc, w_top)).reshape(tc.shape[:-1])
 
-            rcfg = dataclasses.replace(self.refine, steps=int(cfg.refine_steps), top_k=0)
-            res = refine_grasps(self.evaluator, cloud, R[:, idx], t[:, idx], rcfg, gen, feasible)
-            T_ref = _poses(res.R[0], res.t[0], mean_ev)
-            ok_ref = clear(T_ref, w_top)
+            rcfg = dataclasses.replace(self.refine, steps=prop.refine_steps, top_k=0)
+            res = refine_grasps(self.evaluator, prop.cloud, prop.R[:, :n_top], prop.t[:, :n_top], rcfg,
+                                prop.generator, feasible)
+            T_ref = _poses(res.R[0], res.t[0], mean)
+            ok_ref = prop.clear(T_ref, w_top)
             n_clear_ref = int(ok_ref.sum())
-            T_out[: len(top)] = np.where(ok_ref[:, None, None], T_ref, T_out[: len(top)])
-            s_out[: len(top)] = np.where(ok_ref, torch.sigmoid(res.logit[0]).double().numpy(), before)
-        else:
-            n_clear_ref = len(top)
-        refined = np.zeros(len(sel), dtype=bool)
-        refined[: len(top)] = cfg.refine_steps > 0
+            T_out[:n_top] = np.where(ok_ref[:, None, None], T_ref, T_out[:n_top])
+            s_out[:n_top] = np.where(ok_ref, torch.sigmoid(res.logit[0]).double().numpy(), before)
+        refined = np.zeros(len(T_out), dtype=bool)
+        refined[:n_top] = prop.refine_steps > 0
         order = np.argsort(-s_out, kind="stable")
-        return PlanResult(T_cam_grasp=T_out[order], width=w[np.concatenate([top, rest])][order], score=s_out[order],
-                          refined=refined[order], num_decoded=int(cfg.num_decode), num_clear_decoded=int(ok.sum()),
-                          num_refined=int(len(top)), num_clear_refined=n_clear_ref, score_before=before)
+        return PlanResult(T_cam_grasp=T_out[order], width=w[order], score=s_out[order], refined=refined[order],
+                          num_decoded=prop.num_decoded, num_clear_decoded=len(prop.T), num_refined=n_top,
+                          num_clear_refined=n_clear_ref, score_before=before)
 
     @torch.no_grad()
     def score(self, points: np.ndarray, T_cam_grasp: np.ndarray, rng: np.random.Generator | int | None = None
