@@ -1,7 +1,7 @@
 # The pretrained evaluator (pretrained/evaluator.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-299 + clutter scenes).
 # make pretrained (scripts/pretrained.py) trains it; the three models train side by side, one thread each, each
-# stopped at max_minutes (GQ-CNN 15, the 6-DoF pair 60: it still improved at 15); the best checkpoint on the
-# validation objects is kept. Model card: pretrained/README.md.
+# stopped at max_minutes (GQ-CNN 15, VAE 60, this evaluator 45); the best checkpoint on the validation objects is
+# kept. Model card: pretrained/README.md.
 kind: evaluator
 out: runs/pretrained/evaluator
 seed: 0
@@ -37,7 +37,7 @@ model:
   gripper_nsample: 8
   global_mlp: [128, 128]
   head: [128]
-max_minutes: 45.0               # v3: resumed from a 25-min run of this config (pretrained_train_calls.json)
+max_minutes: 45.0               # in all: Lightning's Timer counts across resumes (v3: a 25-min call, resumed for 22)
 trainer:
   threads: 1
   max_epochs: 40

@@ -76,17 +76,21 @@ def test_score_depends_on_the_grasp_pose():
     assert s.std() > 0
 
 
-def test_checkpoint_round_trip(tmp_path):
+@pytest.mark.parametrize("arch", ["pointnet2", "grasp_frame"])
+def test_checkpoint_round_trip(tmp_path, arch):
     from models.sixdof.train_evaluator import Config, EvaluatorModule
+    from tests.models.sixdof.test_grasp_frame import TINY as TINY_GRASP_FRAME
 
+    cfg = TINY if arch == "pointnet2" else TINY_GRASP_FRAME
     torch.manual_seed(4)
-    module = EvaluatorModule(Config(model=TINY), TINY)
+    module = EvaluatorModule(Config(model=cfg), cfg)
     module.dataset_info = SYNTH_DATASET_INFO
     ckpt = {"state_dict": module.state_dict()}
     module.on_save_checkpoint(ckpt)
     torch.save(ckpt, tmp_path / "ev.ckpt")
     loaded, meta = load_evaluator(str(tmp_path / "ev.ckpt"))
-    assert meta["kind"] == "evaluator" and from_dict(EvaluatorModelConfig, meta["model_args"]) == TINY
+    assert meta["kind"] == "evaluator" and from_dict(EvaluatorModelConfig, meta["model_args"]) == cfg
+    assert type(loaded).__name__ == ("GraspEvaluator" if arch == "pointnet2" else "GraspFrameEvaluator")
     assert to_dict(loaded.cfg.gripper) == to_dict(GripperSpec())
     pts = torch.rand(1, 128, 3) * 0.1 - 0.05
     R, t = _grasps(4)

@@ -6,10 +6,9 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from dataset_gen.config import from_dict
-from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator, load_evaluator
+from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator
 from models.sixdof.grasp_frame import GraspFrameConfig, GraspFrameEvaluator, grasp_box, local_normals
 from tests.models.synth_cloud import one_thread  # noqa: F401 (autouse fixture)
-from tests.models.synth_image import SYNTH_DATASET_INFO
 
 TINY = EvaluatorModelConfig(arch="grasp_frame", head=(32,),
                             grasp_frame=GraspFrameConfig(num_points=32, point_mlp=(16, 32), normal_neighbours=8,
@@ -111,24 +110,6 @@ def test_gradients_reach_the_pose_for_refinement():
     t = t[None].clone().requires_grad_(True)
     model.logits(cloud, R[None], t).sum().backward()
     assert t.grad is not None and float(t.grad.abs().sum()) > 0
-
-
-def test_checkpoint_round_trip_rebuilds_the_grasp_frame_model(tmp_path):
-    from models.sixdof.train_evaluator import Config, EvaluatorModule
-
-    torch.manual_seed(4)
-    module = EvaluatorModule(Config(model=TINY), TINY)
-    module.dataset_info = SYNTH_DATASET_INFO
-    ckpt = {"state_dict": module.state_dict()}
-    module.on_save_checkpoint(ckpt)
-    torch.save(ckpt, tmp_path / "ev.ckpt")
-    loaded, meta = load_evaluator(str(tmp_path / "ev.ckpt"))
-    assert isinstance(loaded, GraspFrameEvaluator) and meta["model_args"]["arch"] == "grasp_frame"
-    pts = _cloud()
-    R, t = _grasps(4)
-    module.model.eval()
-    with torch.no_grad():
-        assert torch.equal(module.model(pts, R[None], t[None]), loaded(pts, R[None], t[None]))
 
 
 def test_sampler_plans_with_a_grasp_frame_evaluator():
