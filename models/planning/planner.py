@@ -9,11 +9,12 @@ Modes (picked by the checkpoint's kind):
     -> GQ-CNN P(success) -> cross-entropy refinement (:mod:`models.planning.cem`) over (u, v, angle, depth) -> top-k
     (non-maximum suppressed) with poses from :func:`dataset_gen.observe.views.planar_grasp_pose`.
 ``6dof`` (a ``vae`` + an ``evaluator`` checkpoint; 6-DoF GraspNet policy)
-    segment -> back-project (:func:`depth_to_points`) -> farthest point sampling to the model's cloud size ->
-    ``num_samples_6dof`` VAE samples scored by the evaluator -> those whose swept gripper boxes (at the opening the
-    physics check executes) hit the table plane or the cloud dropped -> the clear top ``refine_top_k_6dof`` refined
-    without entering a collision -> checked again -> top-k (``models.sixdof.sampler.GraspSampler6DoF.plan``);
-    (u, v, depth) by projecting the grasp centre, angle = the closing axis projected into the image.
+    segment -> back-project (:func:`depth_to_points`) -> farthest point sampling to the model's cloud size (per
+    segmented object when there are several: ``per_object_6dof``) -> ``num_samples_6dof`` VAE samples scored by the
+    evaluator -> those whose swept gripper boxes (at the opening the physics check executes) hit the table plane,
+    the cloud or the space behind the observed depth dropped (``GraspSampler6DoF.propose``) -> the clear top
+    ``refine_top_k_6dof`` of all objects refined without entering a collision -> checked again (``finish``) ->
+    top-k; (u, v, depth) by projecting the grasp centre, angle = the closing axis projected into the image.
 ``random`` (no checkpoint; the benchmark's baseline)
     a uniformly random antipodal image candidate (quality NaN).
 
@@ -124,9 +125,9 @@ class PlannerConfig:
             ``sampler.num_pairs / sqrt(N)`` pairs: the pair search costs what one object's does and the candidates
             grow as sqrt(N) (off: every object gets the full budget).
         per_object_6dof: With several segmented objects, sample each object's own cloud (6-DoF GraspNet's
-            instance-wise use in clutter; the scene cloud stays the collision obstacle) instead of one cloud of all
-            of them; ``num_samples_6dof`` is shared out by pixel area, ``refine_top_k_6dof`` goes to the best clear
-            grasps of all objects.
+            instance-wise use in clutter; the neighbours' clouds, thinned to every 4th point, stay obstacles)
+            instead of one cloud of all of them; ``num_samples_6dof`` is shared out by pixel area,
+            ``refine_top_k_6dof`` goes to the best clear grasps of all objects.
         min_decode_6dof: The least latents decoded per object then.
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
             1e-5). About 2x faster on isolated large batches, but no faster inside the planner (bench_planner), so
@@ -527,7 +528,7 @@ class GraspPlanner:
         T, width, score = (np.concatenate([f[i] for f in found]) for i in range(3))
         n_decoded = sum(budgets)
         ok = np.isfinite(score) & (T[:, 2, 3] > 0)
-        if ok.any() and not hasattr(self.cloud_sampler, "plan"):  # the collision-aware order checked them already
+        if ok.any() and not hasattr(self.cloud_sampler, "propose"):  # the collision-aware order checked them already
             from models.sixdof.collision import collision_free
 
             sel = np.flatnonzero(ok)
@@ -558,7 +559,7 @@ class GraspPlanner:
         are not refined at all.
         """
         cfg = self.config
-        if not hasattr(self.cloud_sampler, "plan"):  # a plain sampler: sample (and refine) everything, then filter
+        if not hasattr(self.cloud_sampler, "propose"):  # a plain sampler: sample (and refine) everything, then filter
             out = []
             for obj, n, seed in zip(objects, budgets, seeds):
                 T, width, score = self.cloud_sampler.sample(obj, n, rng=seed, refine_steps=cfg.refine_steps)
