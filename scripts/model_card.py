@@ -239,9 +239,10 @@ def train_labels(runs: Path) -> str:
 
     by_label: dict[str, list[str]] = {}
     for kind in ("gqcnn", "vae", "evaluator"):
-        raw = (_run_config(runs, kind).get("data") or {}).get("label")
+        cfg = _run_config(runs, kind)
+        raw = (cfg.get("data") or {}).get("label")
         text = describe_label(from_dict(LabelConfig, raw, where=f"{kind} data.label")) if raw else "(not recorded)"
-        arch = (_run_config(runs, kind).get("model") or {}).get("arch") if kind == "evaluator" else None
+        arch = (cfg.get("model") or {}).get("arch") if kind == "evaluator" else None
         by_label.setdefault(f"`{text}`", []).append(kind + (f" ({arch})" if arch else ""))
     return "\n".join(f"- Label of {', '.join(kinds)}: {text}." for text, kinds in by_label.items())
 

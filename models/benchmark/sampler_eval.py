@@ -50,7 +50,14 @@ from dataset_gen.gripper import GripperSpec
 from dataset_gen.job.storage import DatasetReader, atomic_write_bytes, open_dataset
 from dataset_gen.objects import GraspableObject, object_from_arrays
 from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps
-from models.benchmark.sampler_metrics import Curve, coverage_matrix, curve_area, pool_curves, success_coverage_curve
+from models.benchmark.sampler_metrics import (
+    Curve,
+    coverage_matrix,
+    curve_area,
+    finite_or_none,
+    pool_curves,
+    success_coverage_curve,
+)
 from models.benchmark.sampler_ranking import SplitRankingConfig, evaluator_ranking, split_ranking
 from models.common import set_threads
 from models.config import DataRef
@@ -344,10 +351,6 @@ def _best_at_coverage(c: Curve, coverage: float) -> float:
     return float(np.max(c.success[ok])) if ok.any() else float("nan")
 
 
-def _finite(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
-
-
 def _fmt(x: Any) -> str:
     return "n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.3f}"
 
@@ -362,14 +365,14 @@ def _summary(sets: list[GraspSet], curve: Curve, phys: Curve | None, cfg: Config
         "no_contact_fraction": float(cat("no_contact").mean()) if n else None,
         "collision_fraction": float(cat("collision").mean()) if n else None,
         "plan_collision_fraction": float(cat("plan_collision").mean()) if n else None,
-        "curve_area": _finite(curve_area(curve)),
+        "curve_area": finite_or_none(curve_area(curve)),
         "mean_score": float(cat("score").mean()) if n else None,
         "seconds_per_view": float(np.mean([s.seconds for s in sets])) if sets else None,
         "best_success_at_target_coverage": _best_at_coverage(curve, cfg.targets[0]),
         "curve": curve.to_json(),
     }
     if phys is not None:
-        out["physics"] = {"success_rate": phys.to_json()["success"][0], "curve_area": _finite(curve_area(phys)),
+        out["physics"] = {"success_rate": phys.to_json()["success"][0], "curve_area": finite_or_none(curve_area(phys)),
                           "best_success_at_target_coverage": _best_at_coverage(phys, cfg.targets[0]),
                           "curve": phys.to_json()}
     for k in ("best_success_at_target_coverage",):

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["rotation_angle", "coverage_matrix", "Curve", "success_coverage_curve", "pool_curves", "curve_area"]
+__all__ = ["rotation_angle", "coverage_matrix", "Curve", "success_coverage_curve", "pool_curves", "curve_area",
+           "finite_or_none"]
 
 _FLIP = np.diag([-1.0, -1.0, 1.0])
 
@@ -159,3 +160,8 @@ def curve_area(curve: Curve) -> float:
     x = np.concatenate([[0.0], c[ok][order]])
     y = np.concatenate([[s[ok][order][0]], s[ok][order]])
     return float(np.sum(np.diff(x) * (y[1:] + y[:-1]) / 2.0))
+
+
+def finite_or_none(x: float) -> float | None:
+    """``float(x)``, or None for NaN / inf (JSON reports write no NaN)."""
+    return float(x) if np.isfinite(x) else None

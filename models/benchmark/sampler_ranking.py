@@ -13,6 +13,7 @@ from typing import Protocol
 import numpy as np
 
 from dataset_gen.job.storage import DatasetReader
+from models.benchmark.sampler_metrics import finite_or_none
 from models.label_rules import LabelConfig, apply_label, column_key, describe_label
 from models.metrics import per_object_auc, roc_auc
 
@@ -21,10 +22,6 @@ __all__ = ["SplitRankingConfig", "evaluator_ranking", "split_ranking"]
 
 class Scorer(Protocol):
     def score(self, points: np.ndarray, T_cam_grasp: np.ndarray, rng: int) -> np.ndarray: ...
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
 
 
 def _physics_label() -> LabelConfig:
@@ -65,7 +62,7 @@ def evaluator_ranking(scores: list[np.ndarray], labels: list[np.ndarray], groups
         return {"n": int(len(y)), "positives": int(y.sum()), "auc": None, "auc_per_object": None, "n_objects": 0}
     per, n_obj = per_object_auc(y, s, g)
     return {"n": int(len(y)), "positives": int(y.sum()), "auc": float(roc_auc(y, s)),
-            "auc_per_object": _finite(per), "n_objects": n_obj}
+            "auc_per_object": finite_or_none(per), "n_objects": n_obj}
 
 
 def split_ranking(reader: DatasetReader, split: str, label: LabelConfig, rc: SplitRankingConfig, sampler: Scorer,

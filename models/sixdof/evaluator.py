@@ -213,7 +213,7 @@ def build_evaluator(cfg: EvaluatorModelConfig) -> Evaluator:
 
 
 def load_evaluator(path: str) -> tuple[Evaluator, dict]:
-    """Rebuild a :class:`GraspEvaluator` (eval mode) from a ``kind: evaluator`` checkpoint alone.
+    """Rebuild the evaluator of its ``model_args.arch`` (eval mode) from a ``kind: evaluator`` checkpoint alone.
 
     Returns:
         (model, graspq metadata dict with ``config``, ``model_args`` and ``stats``).

@@ -109,7 +109,7 @@ def _outer(n: torch.Tensor) -> torch.Tensor:
 
 
 _FLIP = torch.tensor([-1.0, -1.0, 1.0])  # the jaw flip (180 degrees about the approach z)
-_FLIP_OUTER = torch.tensor([1.0, 1.0, 1.0, 1.0, -1.0, -1.0])  # its action on _outer
+_FLIP_NORMAL = torch.tensor([1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0])  # its action on _outer and the variation
 
 
 @dataclass
@@ -201,7 +201,7 @@ class GraspFrameEvaluator(nn.Module):
         if not g.flip_average:
             return logit
         flip = _FLIP.to(uk.dtype)
-        nf_flip = None if nf is None else nf * torch.cat([_FLIP_OUTER, torch.ones(1)]).to(nf.dtype)
+        nf_flip = None if nf is None else nf * _FLIP_NORMAL.to(nf.dtype)
         glob_flip = glob * flip.repeat(glob.shape[-1] // 3)
         coarse_flip = None if coarse is None else coarse * flip
         return 0.5 * (logit + self._score(uk * flip, nf_flip, inside, glob_flip, coarse_flip))
