@@ -86,21 +86,20 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _evaluations(text: str) -> tuple[str, ...]:
-    names = [n for n, _, _ in EVALUATIONS]
+def _subset(text: str, names: Sequence[str], flag: str) -> list[str]:
+    """The names of a comma-separated ``flag`` value, in the order of ``names``; unknown or none is a StepError."""
     asked = [s.strip() for s in text.split(",") if s.strip()]
-    unknown = [s for s in asked if s not in names]
-    if unknown or not asked:
-        raise StepError(f"--evaluations: expected a comma-separated subset of {','.join(names)}, got {text!r}")
-    return tuple(n for n in names if n in asked)
+    if not asked or any(s not in names for s in asked):
+        raise StepError(f"{flag}: expected a comma-separated subset of {','.join(names)}, got {text!r}")
+    return [n for n in names if n in asked]
+
+
+def _evaluations(text: str) -> tuple[str, ...]:
+    return tuple(_subset(text, [n for n, _, _ in EVALUATIONS], "--evaluations"))
 
 
 def _steps(text: str, skip_dataset: bool) -> list[str]:
-    asked = [s.strip() for s in text.split(",") if s.strip()]
-    unknown = [s for s in asked if s not in STEPS]
-    if unknown or not asked:
-        raise StepError(f"--steps: expected a comma-separated subset of {','.join(STEPS)}, got {text!r}")
-    return [s for s in STEPS if s in asked and not (s == "dataset" and skip_dataset)]
+    return [s for s in _subset(text, STEPS, "--steps") if not (s == "dataset" and skip_dataset)]
 
 
 def _rel(path: str | Path) -> str:
