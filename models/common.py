@@ -19,6 +19,7 @@ __all__ = [
     "build_trainer",
     "resume_path",
     "set_threads",
+    "warm_start",
     "time_limit_callbacks",
 ]
 
@@ -42,6 +43,8 @@ class TrainerConfig:
         limit_val_batches: Fraction or count of validation batches per epoch.
         log_every_n_steps: CSV logging interval.
         resume: Resume from ``<out>/checkpoints/last.ckpt`` when it exists.
+        init_from: Fine-tune: start from this checkpoint's weights (same kind and model arguments); the
+            optimizer, epochs and time limit start fresh. Ignored when the run resumes ("": off).
     """
 
     max_epochs: int = 10
@@ -58,6 +61,7 @@ class TrainerConfig:
     limit_val_batches: float = 1.0
     log_every_n_steps: int = 10
     resume: bool = True
+    init_from: str = ""
 
 
 def set_threads(n: int) -> None:
@@ -158,3 +162,43 @@ def resume_path(cfg: TrainerConfig, out_dir: str | Path) -> str | None:
         return None
     safe_load(last)
     return str(last)
+
+
+def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path, *, kind: str,
+               model_args: dict) -> str | None:
+    """Load ``cfg.init_from``'s weights into ``module`` (a fresh fit; nothing when empty or when resuming).
+
+    Args:
+        module: The LightningModule to be fitted; its ``state_dict`` keys must match the checkpoint's.
+        cfg: Trainer settings (``init_from``, ``resume``).
+        out_dir: The run folder (a run that resumes from its own ``last.ckpt`` is not warm-started again).
+        kind: The checkpoint kind expected (e.g. "evaluator").
+        model_args: The module's model arguments, to be equal to the checkpoint's ``model_args``.
+
+    Returns:
+        The checkpoint path loaded, or None.
+
+    Raises:
+        models.checkpoint.CheckpointError: Unreadable or unsafe file (never unpickled), another kind, other
+            model arguments (the differing fields are named) or other weight names / shapes.
+    """
+    from dataset_gen.config import to_dict
+    from models.checkpoint import CheckpointError, read_checkpoint
+
+    if not cfg.init_from or resume_path(cfg, out_dir):
+        return None
+    try:
+        ckpt = read_checkpoint(cfg.init_from, (kind,))
+    except CheckpointError as exc:
+        raise CheckpointError(f"trainer.init_from: {exc}") from None
+    theirs, ours = to_dict(ckpt["graspq"].get("model_args", {})), to_dict(model_args)
+    diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+    if diff:
+        raise CheckpointError(f"trainer.init_from {cfg.init_from}: its model arguments differ in {diff}; "
+                              "fine-tuning needs the same architecture")
+    try:
+        module.load_state_dict(ckpt["state_dict"], strict=True)
+    except (RuntimeError, KeyError) as exc:
+        first = str(exc).strip().splitlines()[0][:300]
+        raise CheckpointError(f"trainer.init_from {cfg.init_from}: weights do not fit the model ({first})") from None
+    return str(cfg.init_from)

@@ -29,6 +29,7 @@ from models.common import (
     TrainerConfig,
     build_trainer,
     resume_path,
+    warm_start,
     seed_everything,
     set_threads,
     time_limit_callbacks,
@@ -148,6 +149,8 @@ def train(cfg: Config) -> str:
                             weight_decay=cfg.trainer.weight_decay, pos_weight=dm.pos_weight, config=to_dict(cfg))
     trainer, ckpt = build_trainer(cfg.trainer, out, extra_callbacks=time_limit_callbacks(cfg.max_minutes))
     resume = resume_path(cfg.trainer, out)
+    if not resume and warm_start(module, cfg.trainer, out, kind=KIND, model_args=model.model_args()):
+        log.info("fine-tuning from the weights of %s", cfg.trainer.init_from)
     t_fit = time.perf_counter()
     trainer.fit(module, datamodule=dm, ckpt_path=resume, weights_only=True)  # resuming never runs code
     fit_s = time.perf_counter() - t_fit

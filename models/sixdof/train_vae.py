@@ -21,12 +21,13 @@ from typing import Literal
 
 import torch
 
-from dataset_gen.config import save_config
+from dataset_gen.config import save_config, to_dict
 from dataset_gen.gripper import GripperSpec
 from models.common import (
     TrainerConfig,
     build_trainer,
     resume_path,
+    warm_start,
     seed_everything,
     set_threads,
     time_limit_callbacks,
@@ -126,6 +127,8 @@ def run_training(module, datamodule: CloudDataModule, trainer_cfg: TrainerConfig
     resume = resume_path(trainer_cfg, out)
     if resume:
         log.info("resuming from %s", resume)
+    elif warm_start(module, trainer_cfg, out, kind=module.KIND, model_args=to_dict(module.model_cfg)):
+        log.info("fine-tuning from the weights of %s", trainer_cfg.init_from)
     trainer.fit(module, train_dataloaders=datamodule.train_dataloader(), val_dataloaders=datamodule.val_dataloader(),
                 ckpt_path=resume, weights_only=True)  # resuming never runs code
     best = ckpt.best_model_path or ckpt.last_model_path

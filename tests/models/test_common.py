@@ -61,3 +61,51 @@ def test_resume_refuses_a_checkpoint_that_would_run_code(tmp_path):
     assert not (tmp_path / "x").exists()
     assert resume_path(TrainerConfig(resume=False), tmp_path) is None
 
+
+
+def _evaluator_checkpoint(path, cfg, seed: int):
+    from models.sixdof.train_evaluator import Config, EvaluatorModule
+    from tests.models.planning.test_planner import _save_module_checkpoint
+
+    torch.manual_seed(seed)
+    module = EvaluatorModule(Config(model=cfg), cfg)
+    _save_module_checkpoint(module, path)
+    return module
+
+
+def test_warm_start_loads_the_weights_of_the_same_architecture(tmp_path):
+    from dataset_gen.config import to_dict
+    from models.common import warm_start
+    from tests.models.sixdof.test_grasp_frame import TINY
+
+    src = _evaluator_checkpoint(tmp_path / "ev.ckpt", TINY, seed=1)
+    fresh = _evaluator_checkpoint(tmp_path / "other.ckpt", TINY, seed=2)
+    key = next(iter(src.state_dict()))
+    assert not torch.equal(src.state_dict()[key], fresh.state_dict()[key])
+    cfg = TrainerConfig(init_from=str(tmp_path / "ev.ckpt"))
+    assert warm_start(fresh, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(TINY)) == cfg.init_from
+    assert all(torch.equal(v, fresh.state_dict()[k]) for k, v in src.state_dict().items())
+    assert warm_start(fresh, TrainerConfig(), tmp_path / "run", kind="evaluator", model_args=to_dict(TINY)) is None
+    (tmp_path / "run" / "checkpoints").mkdir(parents=True)  # a run that resumes is not warm-started again
+    torch.save({"state_dict": {}}, tmp_path / "run" / "checkpoints" / "last.ckpt")
+    assert warm_start(fresh, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(TINY)) is None
+
+
+def test_warm_start_refuses_another_kind_or_architecture(tmp_path):
+    import dataclasses
+
+    from dataset_gen.config import to_dict
+    from models.checkpoint import CheckpointError
+    from models.common import warm_start
+    from tests.models.sixdof.test_grasp_frame import TINY
+
+    module = _evaluator_checkpoint(tmp_path / "ev.ckpt", TINY, seed=1)
+    cfg = TrainerConfig(init_from=str(tmp_path / "ev.ckpt"))
+    with pytest.raises(CheckpointError, match="trainer.init_from: .*'evaluator' model, expected one of \\['vae'\\]"):
+        warm_start(module, cfg, tmp_path / "run", kind="vae", model_args=to_dict(TINY))
+    wider = dataclasses.replace(TINY, head=(16, 16))
+    with pytest.raises(CheckpointError, match=r"init_from .*ev.ckpt: its model arguments differ in \['head'\]"):
+        warm_start(module, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(wider))
+    with pytest.raises(CheckpointError, match="trainer.init_from: .*none.ckpt: checkpoint not found"):
+        warm_start(module, TrainerConfig(init_from=str(tmp_path / "none.ckpt")), tmp_path / "run",
+                   kind="evaluator", model_args=to_dict(TINY))

@@ -261,6 +261,20 @@ def test_same_seed_gives_identical_metrics_and_weights(run, data_root, tmp_path)
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
+def test_fine_tune_starts_from_the_checkpoint_weights(run, data_root, tmp_path, capsys):
+    _, best = run
+    out = tmp_path / "ft"
+    # lr 0: one epoch of fine-tuning keeps the loaded weights exactly
+    train(_cfg(data_root, out, max_epochs=1, lr=0.0, init_from=best))
+    src = torch.load(best, weights_only=True)["state_dict"]
+    got = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True)
+    assert got["epoch"] == 0 and all(torch.equal(src[k], got["state_dict"][k]) for k in src)
+    args = ["--config", "configs/train/gqcnn_tiny.yaml", f"data.root={data_root}", f"out={tmp_path / 'other'}",
+            f"trainer.init_from={best}", "trainer.progress_bar=false", "model.conv_channels=[4,4,8,8]"]
+    assert train_cli.main(args) == 2
+    assert "its model arguments differ in ['conv_channels'" in capsys.readouterr().err
+
+
 def test_train_cli_override_and_resume(data_root, tmp_path, capsys):
     out = tmp_path / "cli"
     args = ["--config", "configs/train/gqcnn_tiny.yaml", f"data.root={data_root}", f"out={out}",
