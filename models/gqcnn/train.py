@@ -29,10 +29,10 @@ from models.common import (
     TrainerConfig,
     build_trainer,
     resume_path,
-    warm_start,
     seed_everything,
     set_threads,
     time_limit_callbacks,
+    warm_start,
 )
 from models.gqcnn.data import ImageDataConfig, ImageDataModule
 from models.gqcnn.net import GQCNN, KIND, GQCNNConfig

@@ -27,10 +27,10 @@ from models.common import (
     TrainerConfig,
     build_trainer,
     resume_path,
-    warm_start,
     seed_everything,
     set_threads,
     time_limit_callbacks,
+    warm_start,
 )
 from models.sixdof.data import CloudDataConfig, CloudDataModule
 from models.sixdof.losses import KLSchedule, grasp_control_point_l1, kl_divergence, kl_weight
