@@ -417,6 +417,13 @@ def _markdown(report: dict[str, Any]) -> str:
     if report.get("refine_history"):
         hist = ", ".join(f"{x:.3f}" for x in report["refine_history"])
         lines += [f"Mean evaluator score per refinement step ({cfg['refine']['method']}): {hist}", ""]
+    own = {k: m["physics"]["sample_ranking"] for k, m in report["methods"].items()
+           if "sample_ranking" in m.get("physics", {})}
+    if own:
+        lines += ["Each method's score vs the physics outcome of its own physics-checked samples (ROC-AUC pooled / per "
+                  "object; the ranking the planner relies on): " + "; ".join(
+                      f"{k} {_fmt(v['auc'])} / {_fmt(v['auc_per_object'])} ({v['n']} grasps)" for k, v in own.items()),
+                  ""]
     er = report.get("evaluator_ranking")
     if er:
         lines += ["Evaluator on the views' labelled grasps: " + "; ".join(
@@ -513,6 +520,7 @@ def evaluate(cfg: Config) -> str:
     sets: dict[str, list[GraspSet]] = {m: [] for m in cfg.methods}
     histories, plan_times, objects, figures = [], [], set(), 0
     ranked: dict[str, list[np.ndarray]] = {"score": [], "label": [], "physics": [], "group": []}
+    own: dict[str, dict[str, list[np.ndarray]]] = {m: {"score": [], "physics": [], "group": []} for m in cfg.methods}
     checkers: dict[int, CollisionChecker] = {}
     try:
         for ctx in _views(reader, cfg, gripper):
@@ -537,6 +545,9 @@ def evaluate(cfg: Config) -> str:
                     p = success_coverage_curve(gs.score[gs.physics_idx], gs.physics_success,
                                                np.zeros((0, len(gs.physics_idx)), dtype=bool), cfg.thresholds)
                     phys_curves[name].append(replace(p, coverage=c.coverage))
+                    for key, value in (("score", gs.score[gs.physics_idx]), ("physics", gs.physics_success),
+                                       ("group", np.full(len(gs.physics_idx), len(objects)))):
+                        own[name][key].append(np.asarray(value, np.float64))
                 sets[name].append(gs)
             log.info("%s: %s", ctx.name, ", ".join(f"{k} {np.mean(v.success):.2f}" for k, v in view_sets.items()))
             if figures < cfg.figures:
@@ -550,6 +561,10 @@ def evaluate(cfg: Config) -> str:
     pooled = {m: pool_curves(curves[m]) for m in cfg.methods if curves[m]}
     pooled_phys = {m: pool_curves(phys_curves[m]) for m in cfg.methods if phys_curves[m]}
     report = _report(cfg, sets, pooled, pooled_phys, histories, len(objects), plan_times)
+    for name, o in own.items():  # each method's score vs the physics outcome of its own physics-checked samples
+        if name in report["methods"] and "physics" in report["methods"][name]:
+            report["methods"][name]["physics"]["sample_ranking"] = evaluator_ranking(o["score"], o["physics"],
+                                                                                     o["group"])
     report["evaluator_ranking"] = {  # the evaluator on the views' labelled grasps (issue: AUC >= 0.85 vs physics)
         "vs_label": evaluator_ranking(ranked["score"], ranked["label"], ranked["group"]),
         "vs_physics": evaluator_ranking(ranked["score"], ranked["physics"], ranked["group"])}

@@ -241,3 +241,23 @@ def test_split_ranking_scores_every_stored_grasp_against_the_stored_labels(tmp_p
                                 max_views=1)
     r = split_ranking(reader, "test", label, absent, Lookup(), np.random.default_rng(0))
     assert r["views"] == 1 and r["vs_physics"]["n"] == 0 and "reference_vs_physics" not in r
+
+
+def test_eval_with_physics_ranks_each_methods_own_samples(trained):
+    """With physics on, each method's scores are ranked against the physics outcome of its own checked samples."""
+    root, outs, tmp = trained
+    out = tmp / "eval_physics"
+    rc = eval_cli.main(["--config", "configs/eval/sampler_tiny.yaml", f"data.root={root}", f"out={out}",
+                        f"vae_checkpoint={outs['vae'] / 'checkpoints' / 'best.ckpt'}",
+                        f"evaluator_checkpoint={outs['evaluator'] / 'checkpoints' / 'best.ckpt'}",
+                        "methods=[vae,antipodal]", "physics.enabled=true", "physics.max_grasps=4",
+                        "physics.protocol={num_trials: 1}", "split_ranking.enabled=false", "figures=0"])
+    assert rc == 0
+    report = json.loads((out / "report.json").read_text())
+    for name, m in report["methods"].items():
+        sr = m["physics"]["sample_ranking"]
+        assert sr["n"] == 4 * report["num_views"], name  # every physics-checked sample, none lost
+        assert sr["positives"] == round(m["physics"]["success_rate"] * sr["n"])  # the same outcomes as the curve
+        assert sr["auc"] is None or 0.0 <= sr["auc"] <= 1.0
+    assert "own physics-checked samples" in (out / "report.md").read_text()
+    assert (out / "physics_coverage.png").is_file()
