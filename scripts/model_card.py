@@ -119,6 +119,12 @@ def sampler_section(rep: dict | None) -> list[str]:
     lines += ["", f"Target {t.get('description')}: measured {_num(t.get('measured'))} ({t.get('source')}): "
                   f"{'met' if t.get('met') else 'not met'}. Planner order per view: p50 {_ms(p.get('p50'))}, "
                   f"p95 {_ms(p.get('p95'))}."]
+    own = [(name, (m.get("physics") or {}).get("sample_ranking")) for name, m in rep.get("methods", {}).items()]
+    if any(r for _, r in own):
+        lines.append("Each method's score vs the physics outcome of its own physics-checked samples (the ranking the "
+                     "planner relies on): " + "; ".join(f"{name} ROC-AUC {_num(r.get('auc'))} pooled, "
+                                                        f"{_num(r.get('auc_per_object'))} per object ({r.get('n')})"
+                                                        for name, r in own if r) + ".")
     for key, r in (rep.get("evaluator_ranking") or {}).items():
         lines.append(f"Evaluator on the views' labelled grasps, {key.replace('_', ' ')}: ROC-AUC {_num(r.get('auc'))} "
                      f"pooled, {_num(r.get('auc_per_object'))} per object ({r.get('n')} grasps).")

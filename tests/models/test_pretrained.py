@@ -399,3 +399,17 @@ def test_model_card_sampler_section_shows_the_split_ranking_beside_the_label_col
     assert "(12 views, 100 grasps; physics = the stored `physics/success_rate >= 0.5`)" in text
     assert "| evaluator | physics | 0.700 | 0.750 |" in text
     assert "| `analytic/gfo_margin` (the label column) | physics | 0.830 | 0.800 |" in text
+
+
+def test_model_card_sampler_section_shows_each_methods_own_sample_ranking():
+    from scripts.model_card import sampler_section
+
+    own = {"auc": 0.71, "auc_per_object": 0.78, "n": 480}
+    methods = {"vae": {"num_samples": 10, "physics": {"success_rate": 0.5, "sample_ranking": own}},
+               "random": {"num_samples": 10, "physics": {"success_rate": 0.1}}}
+    text = "\n".join(sampler_section({"num_views": 2, "num_objects": 1, "label": "x", "methods": methods,
+                                      "target": {}}))
+    assert "own physics-checked samples (the ranking the planner relies on): vae ROC-AUC 0.710 pooled, " \
+           "0.780 per object (480)." in text
+    assert "random ROC-AUC" not in text
+    assert "own physics-checked" not in "\n".join(sampler_section({"methods": {"vae": {}}, "target": {}}))
