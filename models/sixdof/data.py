@@ -31,8 +31,8 @@ from scipy.spatial.transform import Rotation
 
 from dataset_gen.analytic.collision import CollisionChecker, CollisionConfig
 from dataset_gen.gripper import GripperSpec
-from dataset_gen.job.storage import DatasetReader, open_dataset
-from models.label_rules import LabelConfig, apply_label
+from dataset_gen.job.storage import DatasetReader, ShardRecord, open_dataset
+from models.label_rules import LabelConfig, LabelResult, apply_label
 from models.sixdof.geometry import centre_cloud, resample_points
 
 __all__ = [
@@ -107,6 +107,11 @@ class CloudDataConfig:
         positive_fraction: Evaluator: share of labelled positives per item.
         hard_negative_fraction: Evaluator: share of hard negatives per item (the rest: labelled negatives).
         hard_negatives: How hard negatives are made.
+        extra_grasps: Folders of on-policy grasps (``python -m models.sixdof.onpolicy``) mined from this dataset's
+            views: their grasps join the labelled grasps of the views they were mined on (same ``label``).
+        extra_collision_negative: An extra grasp whose nominal physics trial collided on the approach
+            (``physics/approach_collision``) is a negative, whatever its label columns say (the planner that
+            picks it fails).
         num_workers: DataLoader workers (0: in-process, exactly reproducible epochs).
     """
 
@@ -123,6 +128,8 @@ class CloudDataConfig:
     positive_fraction: float = 0.4
     hard_negative_fraction: float = 0.3
     hard_negatives: HardNegativeConfig = field(default_factory=HardNegativeConfig)
+    extra_grasps: tuple[str, ...] = ()
+    extra_collision_negative: bool = True
     num_workers: int = 0
 
     def __post_init__(self) -> None:
@@ -270,11 +277,41 @@ def hard_negatives(T_pos: np.ndarray, num: int, cfg: HardNegativeConfig, gripper
 # --- loading -----------------------------------------------------------------------------------
 
 
-def load_views(reader: DatasetReader, split: str, label: LabelConfig, *, min_points: int = 1) -> list[CloudView]:
+def _with_extra(data: dict[str, np.ndarray], lab: LabelResult, shard: ShardRecord, extra: Sequence[str],
+                label: LabelConfig, collision_negative: bool) -> tuple[dict[str, np.ndarray], LabelResult]:
+    """A cloud shard's grasps and labels with the on-policy grasps mined from it appended."""
+    from models.sixdof.onpolicy import load_extra_grasps
+
+    keys = ("grasp_view", "grasp_pose", "grasp_width")
+    grasps, ys, defined = {k: [data[k]] for k in keys}, [lab.y], [lab.defined]
+    for folder in extra:
+        more = load_extra_grasps(folder, shard)
+        if more is None or not len(more["grasp_view"]):
+            continue
+        res = apply_label(more, label, where=f"{folder}/{shard.path}")
+        y, d = res.y.copy(), res.defined.copy()
+        if collision_negative and "label/physics/approach_collision" in more:
+            hit = more["label/physics/approach_collision"] == 1
+            y[hit], d[hit] = False, True
+        for k in keys:
+            grasps[k].append(more[k])
+        ys.append(y)
+        defined.append(d)
+    out = dict(data) | {k: np.concatenate(v) for k, v in grasps.items()}
+    return out, LabelResult(y=np.concatenate(ys), defined=np.concatenate(defined))
+
+
+def load_views(reader: DatasetReader, split: str, label: LabelConfig, *, min_points: int = 1,
+               extra: Sequence[str] = (), extra_collision_negative: bool = True) -> list[CloudView]:
     """Every cloud view of the objects in ``split``, with binary labels.
+
+    Args:
+        extra: On-policy grasp folders whose grasps join the views they were mined on (``CloudDataConfig``).
+        extra_collision_negative: See ``CloudDataConfig.extra_collision_negative``.
 
     Raises:
         CloudDataError: No cloud shard for the split.
+        models.sixdof.onpolicy.OnPolicyError: An extra folder without an index, or mined from other shards.
     """
     shards = reader.shards("cloud", split)
     if not shards:
@@ -284,6 +321,8 @@ def load_views(reader: DatasetReader, split: str, label: LabelConfig, *, min_poi
     for shard in shards:
         data = reader.read(shard)
         lab = apply_label(data, label, where=str(reader.root / shard.path))
+        if extra:
+            data, lab = _with_extra(data, lab, shard, extra, label, extra_collision_negative)
         gv = data["grasp_view"]
         for row in range(len(data["points"])):
             pts = data["points"][row]
@@ -432,7 +471,8 @@ class CloudDataModule:
         self.val_set = self._make(cfg.val_split, train=False)
 
     def _make(self, split: str, train: bool) -> _ViewDataset:
-        views = load_views(self.reader, split, self.cfg.label, min_points=self.cfg.min_points)
+        views = load_views(self.reader, split, self.cfg.label, min_points=self.cfg.min_points,
+                           extra=self.cfg.extra_grasps, extra_collision_negative=self.cfg.extra_collision_negative)
         ds: _ViewDataset
         if self.mode == "vae":
             ds = VAEGraspDataset(views, self.cfg, self.seed, train)

@@ -1,0 +1,156 @@
+"""On-policy mining (models.sixdof.onpolicy) and the evaluator data that reads its grasps."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+import train as train_cli
+from dataset_gen.job.storage import atomic_write_json, open_dataset, read_shard, write_shard
+from models.label_rules import LabelConfig
+from models.sixdof import onpolicy
+from models.sixdof.data import CloudDataConfig, CloudDataModule, load_views
+from models.sixdof.onpolicy import FORMAT, INDEX, OnPolicyError, choose_checked, load_extra_grasps
+from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
+
+PHYSICS_LABEL = LabelConfig(rules={"physics/success_rate": {">=": 0.5}})
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """Synthetic dataset (with a physics protocol in its config.yaml) + the tiny VAE and evaluator."""
+    tmp = tmp_path_factory.mktemp("onpolicy")
+    root = make_synthetic_dataset(tmp / "data", num_points=256)
+    (root / "config.yaml").write_text(yaml.safe_dump({"physics": {"num_trials": 1}}))
+    ckpts = {}
+    for kind in ("vae", "evaluator"):
+        rc = train_cli.main(["--config", f"configs/train/{kind}_tiny.yaml", f"data.root={root}", f"out={tmp / kind}"])
+        assert rc == 0
+        ckpts[kind] = tmp / kind / "checkpoints" / "best.ckpt"
+    return root, ckpts, tmp
+
+
+def _args(root, ckpts, out, *extra):
+    return ["--config", "configs/dataset/onpolicy_pretrained.yaml", f"data.root={root}", f"out={out}",
+            f"vae_checkpoint={ckpts['vae']}", f"evaluator_checkpoint={ckpts['evaluator']}", "splits=[val]",
+            "view_stride=2", "num_top=2", "num_random=2", "workers=1", *extra]
+
+
+def test_choose_checked_takes_the_top_then_distinct_others():
+    rng = np.random.default_rng(0)
+    pick = choose_checked(10, 3, 4, rng)
+    assert list(pick[:3]) == [0, 1, 2] and len(pick) == 7 and len(set(pick)) == 7
+    assert np.all(pick[3:] >= 3) and np.all(np.diff(pick) > 0)
+    assert list(choose_checked(5, 3, 4, rng)) == [0, 1, 2, 3, 4]  # fewer clear grasps than asked: all of them
+    assert list(choose_checked(2, 3, 4, rng)) == [0, 1]
+    assert len(choose_checked(0, 3, 4, rng)) == 0
+
+
+def test_shard_seed_names_object_and_shard_number():
+    rec = onpolicy.ShardRecord("cloud/obj_00012_003.npz", "cloud", 12, 5, "x")
+    assert onpolicy.shard_seed(7, rec) == [7, 12, 3]
+
+
+def test_mine_writes_labelled_plans_deterministically_and_resumes(trained, capsys):
+    root, ckpts, tmp = trained
+    out = tmp / "mined"
+    assert onpolicy.main(_args(root, ckpts, out)) == 0
+    index = json.loads((out / INDEX).read_text())
+    assert index["format"] == FORMAT and len(index["shards"]) == 1  # one val object in the synthetic dataset
+    (src, rec), = index["shards"].items()
+    data = read_shard(out / rec["path"], rec["sha256"])
+    n = rec["count"]
+    assert n > 0 and data["grasp_pose"].shape == (n, 4, 4) and rec["split"] == "val"
+    source = open_dataset(root)
+    shard = next(s for s in source.shards("cloud") if s.path == src)
+    assert rec["source_sha256"] == shard.sha256
+    views = data["grasp_view"]
+    assert set(views) <= set(range(0, 4, 2))  # view_stride 2 of the 4 views
+    for v in set(views):  # each plan: its two best clear grasps first, then two others
+        ranks = data["grasp_rank"][views == v]
+        assert list(ranks[:2]) == list(range(min(2, len(ranks)))) and len(ranks) <= 4 and np.all(ranks[2:] >= 2)
+        assert np.all(np.diff(data["grasp_score"][views == v][:2]) <= 0)  # best first
+    R = data["grasp_pose"][:, :3, :3].astype(np.float64)
+    assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-5)
+    rate = data["label/physics/success_rate"]
+    assert rate.shape == (n,) and np.all((rate[np.isfinite(rate)] >= 0) & (rate[np.isfinite(rate)] <= 1))
+    assert set(np.unique(data["label/physics/approach_collision"][np.isfinite(
+        data["label/physics/approach_collision"])])) <= {0.0, 1.0}
+
+    capsys.readouterr()
+    assert onpolicy.main(_args(root, ckpts, out)) == 0  # resume: nothing left to do, nothing rewritten
+    assert json.loads((out / INDEX).read_text())["shards"] == index["shards"] | {}
+    out2 = tmp / "mined_again"
+    assert onpolicy.main(_args(root, ckpts, out2)) == 0
+    assert json.loads((out2 / INDEX).read_text())["shards"][src]["sha256"] == rec["sha256"]  # bit-identical
+
+    assert onpolicy.main(_args(root, ckpts, out, "num_random=3")) == 2  # another config into the same folder
+    assert "another config" in capsys.readouterr().err
+
+
+def test_mine_refuses_bad_inputs_with_named_fields(trained, capsys):
+    root, ckpts, tmp = trained
+    assert onpolicy.main(_args(root, ckpts, tmp / "x", "vae_checkpoint=nope.ckpt")) == 2
+    assert "vae_checkpoint: no file 'nope.ckpt'" in capsys.readouterr().err
+    assert onpolicy.main(_args(root, ckpts, tmp / "x", "splits=[holdout]")) == 2
+    assert "no object in split 'holdout'" in capsys.readouterr().err
+    assert onpolicy.main(_args(root, ckpts, tmp / "x", "num_top=0", "num_random=0")) == 2
+    assert onpolicy.main(_args(root, ckpts, tmp / "x", "bogus=1")) == 2
+
+
+def _handmade_extra(root, folder, *, sha=None):
+    """An on-policy folder with three grasps on view 0 of the first val shard: a success, a failure, and an
+    approach collision whose rates are NaN."""
+    reader = open_dataset(root)
+    shard = reader.shards("cloud", "val")[0]
+    src = reader.read(shard)
+    T = np.repeat(src["grasp_pose"][:1], 3, axis=0)
+    arrays = {"grasp_view": np.zeros(3, np.int32), "grasp_pose": T, "grasp_width": np.full(3, 0.05, np.float32),
+              "label/physics/success_rate": np.array([1.0, 0.0, np.nan], np.float32),
+              "label/physics/approach_collision": np.array([0.0, 0.0, 1.0], np.float32)}
+    digest = write_shard(folder / shard.path, arrays)
+    atomic_write_json(folder / INDEX, {"format": FORMAT, "shards": {shard.path: {
+        "path": shard.path, "sha256": digest, "count": 3, "source_sha256": sha or shard.sha256}}})
+    onpolicy._INDEXES.clear()
+    return reader, shard, src
+
+
+def test_extra_grasps_join_their_view_and_collisions_are_negatives(trained, tmp_path):
+    root, _, _ = trained
+    reader, shard, src = _handmade_extra(root, tmp_path / "extra")
+    base = load_views(reader, "val", PHYSICS_LABEL)
+    more = load_views(reader, "val", PHYSICS_LABEL, extra=[str(tmp_path / "extra")])
+    plain = load_views(reader, "val", PHYSICS_LABEL, extra=[str(tmp_path / "extra")], extra_collision_negative=False)
+    v0 = [i for i, v in enumerate(base) if v.shard == shard.path and v.row == 0][0]
+    assert len(more) == len(base)
+    assert len(more[v0].T_cam_grasp) == len(base[v0].T_cam_grasp) + 3
+    assert list(more[v0].label[-3:]) == [True, False, False] and list(more[v0].defined[-3:]) == [True, True, True]
+    assert list(plain[v0].defined[-3:]) == [True, True, False]  # the NaN rate stays undefined without the rule
+    for i, v in enumerate(base):  # the other views are untouched
+        if i != v0:
+            assert np.array_equal(more[i].T_cam_grasp, v.T_cam_grasp) and np.array_equal(more[i].label, v.label)
+
+
+def test_extra_grasps_mined_from_another_shard_version_are_refused(trained, tmp_path):
+    root, _, _ = trained
+    reader, shard, _ = _handmade_extra(root, tmp_path / "stale", sha="0" * 64)
+    with pytest.raises(OnPolicyError, match="another version"):
+        load_extra_grasps(tmp_path / "stale", shard)
+    with pytest.raises(OnPolicyError, match="has no index.json"):
+        load_extra_grasps(tmp_path / "missing", shard)
+
+
+def test_evaluator_data_module_reads_extra_grasps(trained, tmp_path):
+    root, _, _ = trained
+    _handmade_extra(root, tmp_path / "extra")
+    cfg = CloudDataConfig(root=str(root), label=PHYSICS_LABEL, num_points=64, grasps_per_cloud=8,
+                          extra_grasps=(str(tmp_path / "extra"),))
+    from dataset_gen.gripper import GripperSpec
+
+    dm = CloudDataModule(cfg, "evaluator", GripperSpec(), seed=0, batch_size=2)
+    base = CloudDataModule(CloudDataConfig(root=str(root), label=PHYSICS_LABEL, num_points=64, grasps_per_cloud=8),
+                           "evaluator", GripperSpec(), seed=0, batch_size=2)
+    assert sum(len(v.T_cam_grasp) for v in dm.val_set.views) == sum(len(v.T_cam_grasp) for v in base.val_set.views) + 3
+    item = dm.val_set[0]
+    assert item["points"].shape == (64, 3) and item["label"].shape == (8,)
