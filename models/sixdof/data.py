@@ -109,6 +109,9 @@ class CloudDataConfig:
         hard_negatives: How hard negatives are made.
         extra_grasps: Folders of on-policy grasps (``python -m models.sixdof.onpolicy``) mined from this dataset's
             views: their grasps join the labelled grasps of the views they were mined on (same ``label``).
+        extra_fraction: Evaluator: share of each item drawn from the view's extra grasps (their own label mix;
+            the fractions above then split the rest among the stored grasps). 0: the extra grasps simply join the
+            view's labelled positives and negatives.
         extra_collision_negative: An extra grasp whose nominal physics trial collided on the approach
             (``physics/approach_collision``) is a negative, whatever its label columns say (the planner that
             picks it fails).
@@ -129,6 +132,7 @@ class CloudDataConfig:
     hard_negative_fraction: float = 0.3
     hard_negatives: HardNegativeConfig = field(default_factory=HardNegativeConfig)
     extra_grasps: tuple[str, ...] = ()
+    extra_fraction: float = 0.0
     extra_collision_negative: bool = True
     num_workers: int = 0
 
@@ -138,6 +142,8 @@ class CloudDataConfig:
         fr = (self.positive_fraction, self.hard_negative_fraction)
         if min(fr) < 0 or sum(fr) > 1:
             raise ValueError(f"data: positive_fraction + hard_negative_fraction must lie in [0, 1], got {fr}")
+        if not 0 <= self.extra_fraction <= 1:
+            raise ValueError(f"data.extra_fraction: expected a share in [0, 1], got {self.extra_fraction}")
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,7 @@ class CloudView:
         T_cam_obj: (4, 4) object pose.
         shard: Shard path (for messages) and ``row``: view row inside it.
         pose_index: Stable pose of the object in this view (``object/stable_poses`` row).
+        extra: (G,) bool, True for the grasps from ``extra_grasps`` folders (None: none).
     """
 
     points: np.ndarray
@@ -166,6 +173,7 @@ class CloudView:
     shard: str
     row: int
     pose_index: int = 0
+    extra: np.ndarray | None = None
 
     @property
     def positives(self) -> np.ndarray:
@@ -174,6 +182,12 @@ class CloudView:
     @property
     def negatives(self) -> np.ndarray:
         return np.flatnonzero(~self.label & self.defined)
+
+    def split_extra(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(stored positives, stored negatives, defined extra grasps) as index arrays."""
+        extra = self.extra if self.extra is not None else np.zeros(len(self.label), dtype=bool)
+        return (np.flatnonzero(self.label & self.defined & ~extra), np.flatnonzero(~self.label & self.defined & ~extra),
+                np.flatnonzero(self.defined & extra))
 
 
 # --- pure helpers ------------------------------------------------------------------------------
@@ -279,10 +293,12 @@ def hard_negatives(T_pos: np.ndarray, num: int, cfg: HardNegativeConfig, gripper
 
 def _with_extra(data: dict[str, np.ndarray], lab: LabelResult, shard: ShardRecord, extra: Sequence[str],
                 label: LabelConfig, collision_negative: bool) -> tuple[dict[str, np.ndarray], LabelResult]:
-    """A cloud shard's grasps and labels with the on-policy grasps mined from it appended."""
+    """A cloud shard's grasps and labels with the on-policy grasps mined from it appended (``grasp_extra``
+    marks them)."""
     from models.sixdof.onpolicy import load_extra_grasps
 
-    keys = ("grasp_view", "grasp_pose", "grasp_width")
+    keys = ("grasp_view", "grasp_pose", "grasp_width", "grasp_extra")
+    data = dict(data) | {"grasp_extra": np.zeros(len(data["grasp_view"]), dtype=bool)}
     grasps, ys, defined = {k: [data[k]] for k in keys}, [lab.y], [lab.defined]
     for folder in extra:
         more = load_extra_grasps(folder, shard)
@@ -293,11 +309,12 @@ def _with_extra(data: dict[str, np.ndarray], lab: LabelResult, shard: ShardRecor
         if collision_negative and "label/physics/approach_collision" in more:
             hit = more["label/physics/approach_collision"] == 1
             y[hit], d[hit] = False, True
+        more = more | {"grasp_extra": np.ones(len(more["grasp_view"]), dtype=bool)}
         for k in keys:
             grasps[k].append(more[k])
         ys.append(y)
         defined.append(d)
-    out = dict(data) | {k: np.concatenate(v) for k, v in grasps.items()}
+    out = data | {k: np.concatenate(v) for k, v in grasps.items()}
     return out, LabelResult(y=np.concatenate(ys), defined=np.concatenate(defined))
 
 
@@ -336,6 +353,7 @@ def load_views(reader: DatasetReader, split: str, label: LabelConfig, *, min_poi
                 object_index=int(data["view_object_index"][row]), T_cam_obj=data["T_cam_obj"][row],
                 shard=shard.path, row=row,
                 pose_index=int(data["view_pose_index"][row]) if "view_pose_index" in data else 0,
+                extra=data["grasp_extra"][sel] if "grasp_extra" in data else None,
             ))
     return views
 
@@ -428,6 +446,16 @@ class EvaluatorGraspDataset(_ViewDataset):
         view = self.views[index % len(self.views)]
         S, cfg = self.cfg.grasps_per_cloud, self.cfg
         pos, neg = view.positives, view.negatives
+        T_extra, kind_extra = np.zeros((0, 4, 4)), np.zeros(0, dtype=np.int64)
+        if cfg.extra_fraction > 0:
+            pos, neg, ex = view.split_extra()
+            n_ex = int(round(S * cfg.extra_fraction)) if len(ex) else 0
+            if not (len(pos) or len(neg)):
+                n_ex = S if len(ex) else 0
+            pick = ex[rng.integers(len(ex), size=n_ex)] if n_ex else ex[:0]
+            T_extra = view.T_cam_grasp[pick]
+            kind_extra = np.where(view.label[pick], KIND_POSITIVE, KIND_NEGATIVE).astype(np.int64)
+            S -= n_ex
         n_pos = int(round(S * cfg.positive_fraction)) if len(pos) else 0
         n_hard = int(round(S * cfg.hard_negative_fraction)) if len(pos) else 0
         if not len(neg):
@@ -438,12 +466,14 @@ class EvaluatorGraspDataset(_ViewDataset):
         n_neg = S - n_pos - len(T_hard)
         if not len(neg):  # no labelled negatives: top up with positives rather than leave the item short
             n_pos, n_neg = S - len(T_hard), 0
+        if S == 0:
+            n_pos = n_neg = 0
         T = np.concatenate([
             T_pos[rng.integers(len(pos), size=n_pos)] if n_pos else np.zeros((0, 4, 4)), T_hard,
-            view.T_cam_grasp[neg[rng.integers(len(neg), size=n_neg)]] if n_neg else np.zeros((0, 4, 4)),
+            view.T_cam_grasp[neg[rng.integers(len(neg), size=n_neg)]] if n_neg else np.zeros((0, 4, 4)), T_extra,
         ])
         kind = np.concatenate([np.full(n_pos, KIND_POSITIVE), np.full(len(T_hard), KIND_HARD_NEGATIVE),
-                               np.full(n_neg, KIND_NEGATIVE)])
+                               np.full(n_neg, KIND_NEGATIVE), kind_extra])
         pts, T = _centred_item(view.points, T, cfg, rng, self.train)
         return {"points": torch.from_numpy(pts), "R": torch.from_numpy(T[:, :3, :3].astype(np.float32)),
                 "t": torch.from_numpy(T[:, :3, 3].astype(np.float32)),

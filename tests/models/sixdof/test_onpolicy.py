@@ -154,3 +154,43 @@ def test_evaluator_data_module_reads_extra_grasps(trained, tmp_path):
     assert sum(len(v.T_cam_grasp) for v in dm.val_set.views) == sum(len(v.T_cam_grasp) for v in base.val_set.views) + 3
     item = dm.val_set[0]
     assert item["points"].shape == (64, 3) and item["label"].shape == (8,)
+
+
+def test_extra_fraction_draws_that_share_of_an_item_from_the_extra_grasps(trained, tmp_path):
+    root, _, _ = trained
+    reader, shard, src = _handmade_extra(root, tmp_path / "extra")
+    from dataset_gen.gripper import GripperSpec
+    from models.sixdof.data import KIND_HARD_NEGATIVE, KIND_NEGATIVE, KIND_POSITIVE
+
+    cfg = CloudDataConfig(root=str(root), label=PHYSICS_LABEL, num_points=64, grasps_per_cloud=8, augment="none",
+                          extra_grasps=(str(tmp_path / "extra"),), extra_fraction=0.5)
+    dm = CloudDataModule(cfg, "evaluator", GripperSpec(), seed=0, batch_size=2)
+    i = next(k for k, v in enumerate(dm.val_set.views) if v.shard == shard.path and v.row == 0)
+    item = dm.val_set[i]
+    R0 = src["grasp_pose"][0, :3, :3]
+    assert np.allclose(item["R"][-4:].numpy(), R0, atol=1e-6)  # the last 4 of 8: the extra grasps (one rotation)
+    kinds = item["kind"][-4:].numpy()
+    assert set(kinds) <= {KIND_POSITIVE, KIND_NEGATIVE} and KIND_HARD_NEGATIVE not in kinds
+    assert np.array_equal(item["label"][-4:].numpy(), (kinds == KIND_POSITIVE).astype(np.float32))
+    other = next(k for k, v in enumerate(dm.val_set.views) if v.extra is None or not v.extra.any())
+    assert len(dm.val_set[other]["kind"]) == 8  # a view without extra grasps keeps the stored mix
+    with pytest.raises(ValueError, match="extra_fraction"):
+        CloudDataConfig(extra_fraction=1.5)
+
+
+def test_evaluator_fine_tunes_on_mined_grasps_through_train_main(trained):
+    root, ckpts, tmp = trained
+    mined = tmp / "mined_for_training"
+    assert onpolicy.main(_args(root, ckpts, mined)) == 0
+    out = tmp / "evaluator_onpolicy"
+    rc = train_cli.main(["--config", "configs/train/evaluator_tiny.yaml", f"data.root={root}", f"out={out}",
+                         f"data.extra_grasps=[{mined}]", "data.extra_fraction=0.5", "trainer.max_epochs=1",
+                         "data.label={rules: {physics/success_rate: {'>=': 0.5}}}",
+                         f"trainer.init_from={ckpts['evaluator']}"])
+    assert rc == 0
+    saved = yaml.safe_load((out / "config.yaml").read_text())
+    assert saved["data"]["extra_grasps"] == [str(mined)] and saved["data"]["extra_fraction"] == 0.5
+    assert (out / "checkpoints" / "best.ckpt").is_file()
+    rc = train_cli.main(["--config", "configs/train/evaluator_tiny.yaml", f"data.root={root}", f"out={tmp / 'x'}",
+                         f"data.extra_grasps=[{mined}]", "trainer.max_epochs=1"])
+    assert rc == 2  # the tiny config's label reads an analytic column the mined grasps do not have
