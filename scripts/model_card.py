@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from scripts.pretrained import read_json
+from scripts.pretrained import FINETUNE, final_run, kind_runs, read_json
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -196,7 +196,7 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
   held in at least one of them.
 - Grasps that hit a neighbour in a clutter scene are negatives.
 - Training configs: `configs/train/{{gqcnn,vae,evaluator}}_pretrained.yaml` (the three side by side, one thread each,
-  at most {train_minutes}; the best validation checkpoint is kept).
+  at most {train_minutes}; the best validation checkpoint is kept){finetune}.
 
 ## GQ-CNN on held-out objects (`configs/eval/gqcnn_pretrained.yaml`)
 {gqcnn}
@@ -231,11 +231,41 @@ def gfo_samples(manifest: dict | None) -> str:
     return f"{noise['num_samples']} {kind}"
 
 
-def _run_config(runs: Path, kind: str) -> dict:
+def _run_config(run: Path) -> dict:
     import yaml
 
-    path = runs / kind / "config.yaml"
+    path = run / "config.yaml"
     return (yaml.safe_load(path.read_text()) if path.is_file() else None) or {}
+
+
+def _recorded_runs(runs: Path, kind: str) -> list[Path]:
+    """The runs of ``kind`` that saved a config (the first run, then its fine-tuning run when it was trained)."""
+    return [run for run in kind_runs(runs, kind) if (run / "config.yaml").is_file()]
+
+
+def finetune_note(runs: Path) -> str:
+    """How the fine-tuned kinds were trained, from their runs' saved configs and the on-policy grasps' index
+    ("" when none was)."""
+    parts = []
+    for kind, name in FINETUNE.items():
+        cfg = _run_config(runs / name)
+        if not cfg:
+            continue
+        t, d = cfg.get("trainer") or {}, cfg.get("data") or {}
+        mined = []
+        for folder in d.get("extra_grasps") or []:
+            index = read_json(Path(folder) / "index.json") or {}
+            counts = [r.get("count", 0) for r in (index.get("shards") or {}).values()]
+            mined.append(f"{sum(counts):,} on-policy grasps from {len(counts)} cloud shards in `{folder}`"
+                         if counts else f"the on-policy grasps of `{folder}` (index not found)")
+        on = (f" on {', '.join(mined)} (the first planner's own candidates on the train and val views, labelled by "
+              f"the dataset's physics protocol; `configs/dataset/onpolicy_pretrained.yaml`), "
+              f"{d.get('extra_fraction', 0):g} of each item" if mined else "")
+        parts.append(f"; then the {kind} was fine-tuned from that checkpoint{on} by "
+                     f"`configs/train/{name}_pretrained.yaml` (lr {t.get('lr')}, hard-negative share "
+                     f"{d.get('hard_negative_fraction')}, at most {cfg.get('max_minutes', 0):g} min), whose best "
+                     "checkpoint is the one shipped")
+    return "".join(parts)
 
 
 def train_labels(runs: Path) -> str:
@@ -245,7 +275,7 @@ def train_labels(runs: Path) -> str:
 
     by_label: dict[str, list[str]] = {}
     for kind in ("gqcnn", "vae", "evaluator"):
-        cfg = _run_config(runs, kind)
+        cfg = _run_config((_recorded_runs(runs, kind) or [final_run(runs, kind)])[-1])
         raw = (cfg.get("data") or {}).get("label")
         text = describe_label(from_dict(LabelConfig, raw, where=f"{kind} data.label")) if raw else "(not recorded)"
         arch = (cfg.get("model") or {}).get("arch") if kind == "evaluator" else None
@@ -257,8 +287,9 @@ def train_minutes(runs: Path) -> str:
     """Each run's ``max_minutes`` as its saved config records it, e.g. "gqcnn 15 min, vae 60 min"."""
     parts = []
     for kind in ("gqcnn", "vae", "evaluator"):
-        minutes = _run_config(runs, kind).get("max_minutes")
-        parts.append(f"{kind} {minutes:g} min" if isinstance(minutes, (int, float)) and minutes > 0
+        minutes = [_run_config(run).get("max_minutes") for run in _recorded_runs(runs, kind)]
+        parts.append(f"{kind} {' + '.join(f'{m:g}' for m in minutes)} min"
+                     if minutes and all(isinstance(m, (int, float)) and m > 0 for m in minutes)
                      else f"{kind} (no time limit recorded)")
     return ", ".join(parts)
 
@@ -270,6 +301,7 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
         files="\n".join(files_section(read_json(out / "manifest.json"))),
         gfo_samples=gfo_samples(read_json(data / "manifest.json")),
         train_minutes=train_minutes(runs),
+        finetune=finetune_note(runs),
         labels=train_labels(runs),
         data="\n".join(data_section(read_json(data / "manifest.json"), read_json(heldout / "manifest.json"))),
         gqcnn="\n".join(gqcnn_section(read_json(ev / "gqcnn" / "report.json"))),

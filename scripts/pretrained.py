@@ -12,12 +12,18 @@ Steps, in this order, each resumable and skipped when its output is already ther
               (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
               ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``). Every call's wall
               time is kept in ``pretrained_train_calls.json``; the finished run's ``wall_s`` is their sum.
+``onpolicy``  after those: ``python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_pretrained.yaml``
+              with the first VAE and evaluator (the planner's own candidates on DATA's train and val views, labelled
+              by DATA's physics protocol) into ONPOLICY (resumable), then the evaluator's fine-tuning run
+              (:data:`FINETUNE`): ``configs/train/evaluator_onpolicy_pretrained.yaml`` into
+              ``RUNS/evaluator_onpolicy`` with ``trainer.init_from`` = ``RUNS/evaluator``'s best checkpoint and
+              ``data.extra_grasps=[ONPOLICY]``; its best checkpoint is the evaluator exported.
 ``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
               finished): the clutter benchmark (packed and pile, 20 rounds, random_urdfs 850-999), then the
               held-out dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on)
               into HELDOUT and ``configs/eval/{gqcnn,sampler,policy}_pretrained.yaml`` on it.
 ``card``      ``OUT/README.md``, the model card, written from those files by :mod:`scripts.model_card`.
-``export``    each run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
+``export``    each kind's last run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
               :func:`models.pretrained.export_checkpoint` (weights + graspq metadata, <= 5 MB, verified), then
               ``OUT/manifest.json``: per file its size, sha256, source run and checkpoint, the dataset's config hash and
               the training wall time (skipped per file when the manifest already records that source and file).
@@ -41,7 +47,9 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("gqcnn", "vae", "evaluator")
-STEPS = ("dataset", *KINDS, "export", "evaluate", "card")
+FINETUNE = {"evaluator": "evaluator_onpolicy"}  # kind -> its fine-tuning run (the onpolicy step), exported instead
+ONPOLICY_CONFIG = "configs/dataset/onpolicy_pretrained.yaml"
+STEPS = ("dataset", *KINDS, "onpolicy", "export", "evaluate", "card")
 HELDOUT_CONFIG = "configs/dataset/heldout.yaml"
 EVAL_MARKER = "pretrained_eval.json"
 EVALUATIONS = (  # name, eval config, overrides: the model card's figures (pretrained/README.md)
@@ -72,6 +80,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", default="runs/pretrained", help="training runs folder (default runs/pretrained)")
     p.add_argument("--out", default=str(pretrained_dir()),
                    help="where the exported models go (default pretrained/, or $GRASPQ_PRETRAINED_DIR)")
+    p.add_argument("--onpolicy", default="data/onpolicy",
+                   help="on-policy grasps of the onpolicy step (default data/onpolicy)")
     p.add_argument("--heldout", default="data/heldout", help="held-out dataset folder (default data/heldout)")
     p.add_argument("--skip-dataset", action="store_true", help="do not run the dataset step (DATA must exist)")
     p.add_argument("--sequential", action="store_true",
@@ -175,22 +185,58 @@ def train_finished(run: Path) -> bool:
     return best_checkpoint(run).is_file() and ((run / TRAIN_MARKER).is_file() or (run / "metrics.json").is_file())
 
 
+def final_run(runs: Path, kind: str) -> Path:
+    """The run whose best checkpoint is exported as ``kind``: its fine-tuning run when it has one."""
+    return run_dir(runs, FINETUNE.get(kind, kind))
+
+
+def kind_runs(runs: Path, kind: str) -> list[Path]:
+    """Every run that trains ``kind``, in order (the first run, then its fine-tuning run if any)."""
+    return [run_dir(runs, kind)] + ([run_dir(runs, FINETUNE[kind])] if kind in FINETUNE else [])
+
+
 def step_train(kind: str, data: Path, runs: Path, log: bool = False) -> None:
-    out = run_dir(runs, kind)
-    if train_finished(out):
-        print(f"{kind}: {_rel(out)} is trained: skipped", flush=True)
+    """Train ``kind``'s first run: ``configs/train/<kind>_pretrained.yaml`` into ``RUNS/<kind>``."""
+    train_run(kind, data, runs, log)
+
+
+def step_onpolicy(data: Path, onpolicy: Path, runs: Path, workers: int) -> None:
+    """Mine the first-stage planner's candidates on DATA's train and val views (``ONPOLICY_CONFIG``, resumable),
+    then fine-tune the evaluator on them from its first run's best weights (:data:`FINETUNE`)."""
+    ckpts = {k: best_checkpoint(run_dir(runs, k)) for k in ("vae", "evaluator")}
+    missing = [f"{k} ({_rel(p)})" for k, p in ckpts.items() if not p.is_file()]
+    if missing:
+        raise StepError(f"onpolicy: no trained checkpoint for {', '.join(missing)}; run those steps first")
+    run = run_dir(runs, FINETUNE["evaluator"])
+    if train_finished(run):
+        print(f"onpolicy: {_rel(run)} is trained: skipped", flush=True)
         return
-    config = ROOT / "configs" / "train" / f"{kind}_pretrained.yaml"
+    rc = run_command([sys.executable, "-m", "models.sixdof.onpolicy", "--config", _rel(ROOT / ONPOLICY_CONFIG),
+                      f"data.root={_rel(data)}", f"out={_rel(onpolicy)}", f"vae_checkpoint={_rel(ckpts['vae'])}",
+                      f"evaluator_checkpoint={_rel(ckpts['evaluator'])}", f"workers={max(1, workers)}"])
+    if rc:
+        raise StepError(f"onpolicy: python -m models.sixdof.onpolicy failed with exit code {rc} (rerun to resume)")
+    train_run(FINETUNE["evaluator"], data, runs, False, (f"trainer.init_from={_rel(ckpts['evaluator'])}",
+                                                          f"data.extra_grasps=[{_rel(onpolicy)}]"))
+
+
+def train_run(name: str, data: Path, runs: Path, log: bool = False, extra: Sequence[str] = ()) -> None:
+    """One train.py run: ``configs/train/<name>_pretrained.yaml`` into ``RUNS/<name>`` (skipped when finished)."""
+    out = run_dir(runs, name)
+    if train_finished(out):
+        print(f"{name}: {_rel(out)} is trained: skipped", flush=True)
+        return
+    config = ROOT / "configs" / "train" / f"{name}_pretrained.yaml"
     if not config.is_file():
-        raise StepError(f"{kind}: train config {_rel(config)} not found")
+        raise StepError(f"{name}: train config {_rel(config)} not found")
     t0 = time.time()
     rc = run_command([sys.executable, _rel(ROOT / "train.py"), "--config", _rel(config), f"data.root={_rel(data)}",
-              f"out={_rel(out)}"], log=out / "train.log" if log else None)
+                      f"out={_rel(out)}", *extra], log=out / "train.log" if log else None)
     calls = record_train_call(out, time.time() - t0, rc)
     if rc:
-        raise StepError(f"{kind}: train.py failed with exit code {rc} (rerun to resume from its last.ckpt)")
+        raise StepError(f"{name}: train.py failed with exit code {rc} (rerun to resume from its last.ckpt)")
     if not best_checkpoint(out).is_file():
-        raise StepError(f"{kind}: train.py wrote no checkpoint under {_rel(out)}/checkpoints")
+        raise StepError(f"{name}: train.py wrote no checkpoint under {_rel(out)}/checkpoints")
     _write_json(out / TRAIN_MARKER, {"config": _rel(config), "data": _rel(data),
                                      "wall_s": round(sum(c["wall_s"] for c in calls), 1), "calls": len(calls),
                                      "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
@@ -209,14 +255,15 @@ def record_train_call(run: Path, wall_s: float, rc: int) -> list[dict[str, Any]]
     return calls
 
 
-def _train_time(run: Path) -> dict[str, float | None]:
-    """What the run records about its training time: this script's wall time of its train.py calls (summed over
-    resumes), and train.py's own fit time (GQ-CNN ``metrics.json``)."""
-    marker = read_json(run / TRAIN_MARKER) or {}
-    fit = ((read_json(run / "metrics.json") or {}).get("timing") or {}).get("fit_s")
-    wall = marker.get("wall_s")
-    return {"train_wall_s": float(wall) if isinstance(wall, (int, float)) else None,
-            "fit_s": float(fit) if isinstance(fit, (int, float)) else None}
+def _train_time(runs: Sequence[Path]) -> dict[str, float | None]:
+    """What the runs of one kind record about their training time: this script's wall time of their train.py
+    calls (summed over resumes and over a fine-tuning run), and train.py's own fit time (GQ-CNN ``metrics.json``)."""
+    def total(values: list[Any]) -> float | None:
+        return float(sum(values)) if values and all(isinstance(v, (int, float)) for v in values) else None
+
+    walls = [(read_json(r / TRAIN_MARKER) or {}).get("wall_s") for r in runs]
+    fits = [((read_json(r / "metrics.json") or {}).get("timing") or {}).get("fit_s") for r in runs]
+    return {"train_wall_s": total(walls), "fit_s": total(fits)}
 
 
 def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
@@ -225,7 +272,7 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
     from models.checkpoint import read_checkpoint
     from models.pretrained import MAX_BYTES, export_checkpoint, sha256_file
 
-    sources = {kind: best_checkpoint(run_dir(runs, kind)) for kind in KINDS}
+    sources = {kind: best_checkpoint(final_run(runs, kind)) for kind in KINDS}
     missing = [f"{k} ({_rel(p)})" for k, p in sources.items() if not p.is_file()]
     if missing:
         raise StepError(f"export: no trained checkpoint for {', '.join(missing)}; run those steps first")
@@ -253,10 +300,11 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
         written = export_checkpoint(src, dst, max_bytes=MAX_BYTES)
         print(f"  {written['size_bytes'] / 1e6:.2f} MB (source {src.stat().st_size / 1e6:.2f} MB), "
               f"sha256 {written['sha256'][:16]}...", flush=True)
-        files[name] = {"kind": kind, **written, "source_run": _rel(run_dir(runs, kind)), "source_checkpoint": _rel(src),
-                       "source_sha256": src_sha, "train_config": f"configs/train/{kind}_pretrained.yaml",
-                       "dataset": _rel(data), "dataset_config_hash": data_hash or recorded,
-                       **_train_time(run_dir(runs, kind))}
+        stages = kind_runs(runs, kind)
+        files[name] = {"kind": kind, **written, "source_run": _rel(stages[-1]), "source_checkpoint": _rel(src),
+                       "source_sha256": src_sha, "train_config": f"configs/train/{stages[-1].name}_pretrained.yaml",
+                       **({"init_from_run": _rel(stages[0])} if len(stages) > 1 else {}),
+                       "dataset": _rel(data), "dataset_config_hash": data_hash or recorded, **_train_time(stages)}
     manifest = {"format": MANIFEST_FORMAT, "version": __version__, "dataset_config": DATASET_CONFIG, "files": files}
     _write_json(out / MANIFEST, manifest)
     print(f"export: wrote {_rel(out / MANIFEST)}", flush=True)
@@ -338,6 +386,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             with ThreadPoolExecutor(len(kinds)) as pool:
                 for fut in [pool.submit(step_train, kind, data, runs, True) for kind in kinds]:
                     fut.result()  # the first failure raises its StepError (the others finish first)
+        if "onpolicy" in steps:
+            print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
+            step_onpolicy(data, Path(args.onpolicy), runs, args.workers)
         if "export" in steps:
             print("\n=== pretrained: export ===", flush=True)
             step_export(data, runs, out)

@@ -22,12 +22,14 @@ Output folder ``out``:
   ``grasp_width`` (N,) float32 m; ``grasp_score`` (N,) float32 the evaluator's score when mined; ``grasp_rank``
   (N,) int32 position in the plan (0: the grasp the planner would execute); ``grasp_refined`` (N,) bool;
   ``label/physics/*`` (N,) float32, the dataset's physics label keys;
-* ``index.json``: per source shard path, the on-policy shard's path, sha256 and count, and the source shard's
-  sha256 (a reader refuses grasps mined from another version of the shard).
+* ``index.json``: the config hash, the two checkpoints' sha256, and per source shard path the on-policy shard's
+  path, sha256 and count, and the source shard's sha256 (a reader refuses grasps mined from another version of
+  the shard).
 
 Deterministic: each source shard draws from ``default_rng([seed, object_index, shard number])``, so the bytes do
 not depend on ``workers`` or on the order shards finish. Resumable: ``index.json`` is rewritten after every shard;
-a rerun into the same folder with the same config skips the shards it lists (another config is refused).
+a rerun into the same folder with the same config and checkpoint files skips the shards it lists (another config or
+other checkpoint bytes are refused).
 """
 
 from __future__ import annotations
@@ -240,13 +242,14 @@ def _units(reader: DatasetReader, cfg: Config) -> list[tuple[ShardRecord, ShardR
     return units
 
 
-def _load_index(out: Path, cfg: Config) -> dict:
+def _load_index(out: Path, cfg: Config, checkpoints: dict[str, str]) -> dict:
+    """The folder's index (a fresh one when there is none); refuses one of another config or other checkpoints."""
+    import json
+
     path = out / INDEX
     want = config_hash(to_dict(cfg) | {"workers": 0, "out": ""})
     if not path.is_file():
-        return {"format": FORMAT, "config_hash": want, "data": cfg.data.root, "shards": {}}
-    import json
-
+        return {"format": FORMAT, "config_hash": want, "data": cfg.data.root, "checkpoints": checkpoints, "shards": {}}
     try:
         index = json.loads(path.read_text())
     except ValueError as exc:
@@ -254,6 +257,9 @@ def _load_index(out: Path, cfg: Config) -> dict:
     if index.get("config_hash") != want:
         raise OnPolicyError(f"{out}: holds on-policy grasps of another config (config_hash {index.get('config_hash')}"
                             f", this config {want}); use a new out folder")
+    if index.get("checkpoints") != checkpoints:
+        raise OnPolicyError(f"{out}: was mined with other checkpoint files (sha256 {index.get('checkpoints')}, now "
+                            f"{checkpoints}); use a new out folder")
     return index
 
 
@@ -271,7 +277,9 @@ def mine(cfg: Config) -> str:
     physics_raw = _physics_of(root)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    index = _load_index(out, cfg)
+    from dataset_gen.job.storage import sha256_file
+
+    index = _load_index(out, cfg, {k: sha256_file(getattr(cfg, f"{k}_checkpoint")) for k in ("vae", "evaluator")})
     save_config(cfg, out / "config.yaml")
     units = [(s, o) for s, o in _units(reader, cfg) if index["shards"].get(s.path, {}).get("source_sha256") != s.sha256]
     done0, split_of = len(index["shards"]), reader.manifest.split_of()

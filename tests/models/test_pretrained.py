@@ -206,8 +206,8 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     src, _ = sources
     fake_root = tmp_path / "repo"  # the train configs of the real repository may not exist yet
     (fake_root / "configs" / "train").mkdir(parents=True)
-    for kind in src:
-        (fake_root / "configs" / "train" / f"{kind}_pretrained.yaml").write_text(f"kind: {kind}\n")
+    for kind in [*src, "evaluator_onpolicy"]:
+        (fake_root / "configs" / "train" / f"{kind}_pretrained.yaml").write_text(f"kind: {kind.split('_')[0]}\n")
     monkeypatch.setattr(sp, "ROOT", fake_root)
     data, runs, out = tmp_path / "data", tmp_path / "runs", tmp_path / "pretrained"
     calls = []
@@ -217,6 +217,10 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
         if "dataset_gen" in cmd:  # what the dataset job leaves: a manifest with the config hash
             data.mkdir(exist_ok=True)
             (data / "manifest.json").write_text(json.dumps({"config_hash": "synthetic", "objects": []}))
+        elif "models.sixdof.onpolicy" in cmd:  # the mining job: its index
+            mined = Path(next(a for a in cmd if a.startswith("out="))[4:])
+            mined.mkdir(parents=True, exist_ok=True)
+            (mined / "index.json").write_text(json.dumps({"shards": {}}))
         else:
             kind = Path(cmd[cmd.index("--config") + 1]).name.split("_")[0]
             run_out = Path(next(a for a in cmd if a.startswith("out="))[4:])
@@ -226,15 +230,31 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
 
     monkeypatch.setattr(sp, "run_command", fake_run)
     argv = ["--data", str(data), "--runs", str(runs), "--out", str(out), "--workers", "3", "--sequential",
-            "--steps", "dataset,gqcnn,vae,evaluator,export"]
+            "--onpolicy", str(tmp_path / "mined"), "--steps", "dataset,gqcnn,vae,evaluator,onpolicy,export"]
     assert sp.main(argv) == 0, capsys.readouterr().err
     train_py = [sys.executable, str(fake_root / "train.py"), "--config"]
-    assert [c[:3] for c in calls] == [[sys.executable, "-m", "dataset_gen"]] + [train_py] * 3
+    mine = [sys.executable, "-m", "models.sixdof.onpolicy"]
+    assert [c[:3] for c in calls] == [[sys.executable, "-m", "dataset_gen"]] + [train_py] * 3 + [mine, train_py]
     assert calls[0][-3:] == ["--workers", "3", "--resume"]
-    assert [Path(c[3]).name for c in calls[1:]] == [f"{k}_pretrained.yaml" for k in ("gqcnn", "vae", "evaluator")]
-    assert all(c[4:] == [f"data.root={data}", f"out={runs / Path(c[3]).name.split('_')[0]}"] for c in calls[1:])
+    # the mining job plans with the first VAE and evaluator, on DATA, into --onpolicy
+    first = {k: runs / k / "checkpoints" / "best.ckpt" for k in ("vae", "evaluator")}
+    assert calls[4][3:] == ["--config", str(fake_root / "configs/dataset/onpolicy_pretrained.yaml"),
+                            f"data.root={data}", f"out={tmp_path / 'mined'}", f"vae_checkpoint={first['vae']}",
+                            f"evaluator_checkpoint={first['evaluator']}", "workers=3"]
+    trains = calls[1:4] + calls[5:]
+    names = ("gqcnn", "vae", "evaluator", "evaluator_onpolicy")
+    assert [Path(c[3]).name for c in trains] == [f"{k}_pretrained.yaml" for k in names]
+    assert all(c[4:6] == [f"data.root={data}", f"out={runs / Path(c[3]).name.rsplit('_', 1)[0]}"] for c in trains)
+    # the evaluator is fine-tuned from its first run's best weights on the mined grasps; that run is exported
+    assert [c[6:] for c in trains] == [[], [], [], [f"trainer.init_from={first['evaluator']}",
+                                                    f"data.extra_grasps=[{tmp_path / 'mined'}]"]]
     manifest = json.loads((out / "manifest.json").read_text())
     assert sorted(manifest["files"]) == ["evaluator.ckpt", "gqcnn.ckpt", "vae.ckpt"]
+    ev = manifest["files"]["evaluator.ckpt"]
+    assert ev["source_run"] == str(runs / "evaluator_onpolicy") and ev["init_from_run"] == str(runs / "evaluator")
+    assert ev["train_config"] == "configs/train/evaluator_onpolicy_pretrained.yaml"
+    walls = [json.loads((runs / r / sp.TRAIN_MARKER).read_text())["wall_s"] for r in names[2:]]
+    assert ev["train_wall_s"] == pytest.approx(sum(walls))
     for name, entry in manifest["files"].items():
         body = (out / name).read_bytes()
         assert entry["size_bytes"] == len(body) <= 5_000_000 and entry["sha256"] == hashlib.sha256(body).hexdigest()
@@ -245,7 +265,7 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     calls.clear()
     assert sp.main(argv + ["--skip-dataset"]) == 0
     text = capsys.readouterr().out
-    assert calls == [] and text.count("is trained: skipped") == 3 and text.count("is up to date") == 3
+    assert calls == [] and text.count("is trained: skipped") == 4 and text.count("is up to date") == 3
     assert json.loads((out / "manifest.json").read_text()) == manifest
     assert sp.main(argv + ["--steps", "export,train"]) == 2
     assert "--steps: expected a comma-separated subset" in capsys.readouterr().err
@@ -253,7 +273,7 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     shutil.rmtree(runs)
     calls.clear()
     assert sp.main([a for a in argv if a != "--sequential"][:-2] + ["--steps", "gqcnn,vae,evaluator"]) == 0
-    assert sorted(Path(c[3]).name for c in calls) == [f"{k}_pretrained.yaml" for k in ("evaluator", "gqcnn", "vae")]
+    assert sorted(Path(c[3]).name for c in calls) == sorted(f"{k}_pretrained.yaml" for k in names[:3])
 
 
 def test_a_resumed_training_run_records_the_wall_time_of_every_call(sources, tmp_path, monkeypatch):
@@ -383,7 +403,24 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     from scripts.model_card import gfo_samples
 
     assert gfo_samples({"config": {"analytic": {"gfo": None}}}) == "(not recorded)" == gfo_samples(None)
-    assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text
+    assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text and "fine-tuned" not in text
+    # a fine-tuned evaluator: both runs' minutes, and how the second one ran
+    (runs / "evaluator_onpolicy").mkdir()
+    mined = tmp_path / "mined"
+    mined.mkdir()
+    (mined / "index.json").write_text(json.dumps({"shards": {"a": {"count": 120}, "b": {"count": 24}}}))
+    share = phys.replace("data:\n", f"data:\n  hard_negative_fraction: 0.1\n  extra_fraction: 0.5\n"
+                                     f"  extra_grasps: [{mined}]\n")
+    (runs / "evaluator_onpolicy" / "config.yaml").write_text(
+        f"kind: evaluator\nmax_minutes: 25.0\ntrainer: {{lr: 0.0003}}\n{share}")
+    text = write_card(out, runs, data, tmp_path / "no_heldout").read_text()
+    assert "at most gqcnn 15 min, vae 60 min, evaluator 60 + 25 min;" in text
+    flat = " ".join(text.split())
+    assert (f"then the evaluator was fine-tuned from that checkpoint on 144 on-policy grasps from 2 cloud shards in "
+            f"`{mined}`") in flat and "0.5 of each item" in flat
+    assert ("by `configs/train/evaluator_onpolicy_pretrained.yaml` (lr 0.0003, hard-negative share 0.1, at most 25 "
+            "min)") in flat
+    assert "- Label of evaluator (grasp_frame): `physics/success_rate >= 0.5`." in text
 
 
 def test_model_card_sampler_section_shows_the_split_ranking_beside_the_label_column():

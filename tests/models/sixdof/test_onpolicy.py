@@ -194,3 +194,18 @@ def test_evaluator_fine_tunes_on_mined_grasps_through_train_main(trained):
     rc = train_cli.main(["--config", "configs/train/evaluator_tiny.yaml", f"data.root={root}", f"out={tmp / 'x'}",
                          f"data.extra_grasps=[{mined}]", "trainer.max_epochs=1"])
     assert rc == 2  # the tiny config's label reads an analytic column the mined grasps do not have
+
+
+def test_resuming_with_other_checkpoint_bytes_is_refused(trained, tmp_path, capsys):
+    import shutil
+
+    root, ckpts, _ = trained
+    own = {k: tmp_path / f"{k}.ckpt" for k in ckpts}
+    for k in ckpts:
+        shutil.copy(ckpts[k], own[k])
+    out = tmp_path / "mined"
+    assert onpolicy.main(_args(root, own, out)) == 0
+    shutil.copy(ckpts["vae"], own["evaluator"])  # same path, other bytes (a retrained model)
+    capsys.readouterr()
+    assert onpolicy.main(_args(root, own, out)) == 2
+    assert "other checkpoint files" in capsys.readouterr().err
