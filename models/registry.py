@@ -22,6 +22,7 @@ EVAL_TASKS: dict[str, str] = {
     "policy": "models.benchmark.policy_eval",
     "labels": "models.benchmark.label_report",
     "clutter": "models.benchmark.clutter",
+    "onpolicy_ranking": "models.benchmark.onpolicy_ranking",
 }
 
 

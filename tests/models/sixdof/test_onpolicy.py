@@ -209,3 +209,41 @@ def test_resuming_with_other_checkpoint_bytes_is_refused(trained, tmp_path, caps
     capsys.readouterr()
     assert onpolicy.main(_args(root, own, out)) == 2
     assert "other checkpoint files" in capsys.readouterr().err
+
+
+def test_ranking_summary_known_answer():
+    from models.benchmark.onpolicy_ranking import ranking_summary
+
+    scores = [np.array([0.9, 0.1, 0.5]), np.array([0.2, 0.8])]
+    success = [np.array([True, False, False]), np.array([True, False])]
+    groups = [np.zeros(3), np.ones(2)]
+    ranks = [np.array([0, 1, 2]), np.array([1, 0])]
+    r = ranking_summary(scores, success, groups, ranks, (0.5, 0.95))
+    assert r["n"] == 5 and r["views"] == 2 and r["positives"] == 2
+    assert r["auc"] == pytest.approx(4 / 6)  # positives 0.9 and 0.2 beat 3 and 1 of the 3 negatives
+    assert r["top1_success"] == 0.5  # view 1 picks 0.9 (a success), view 2 picks 0.8 (a failure)
+    assert r["mean_candidate_success"] == pytest.approx((1 / 3 + 1 / 2) / 2)
+    assert r["mined_top1_success"] == 0.5  # the mining plans' first grasps: a success, then a failure
+    assert r["kept"][0] == {"threshold": 0.5, "share": pytest.approx(0.6), "success": pytest.approx(1 / 3)}
+    assert r["kept"][1]["success"] is None and r["kept"][1]["share"] == 0.0
+
+
+def test_onpolicy_ranking_report_compares_evaluators_on_mined_candidates(trained, tmp_path):
+    import eval as eval_cli
+
+    root, ckpts, tmp = trained
+    mined = tmp / "mined_for_ranking"
+    assert onpolicy.main(_args(root, ckpts, mined)) == 0
+    out = tmp_path / "ranking"
+    rc = eval_cli.main(["--config", "configs/eval/onpolicy_ranking.yaml", f"data.root={root}", f"mined={mined}",
+                        "split=val", f"vae_checkpoint={ckpts['vae']}", f"out={out}",
+                        f"evaluators={{a: {ckpts['evaluator']}, b: {ckpts['evaluator']}}}"])
+    assert rc == 0
+    report = json.loads((out / "report.json").read_text())
+    a, b = report["evaluators"]["a"], report["evaluators"]["b"]
+    index = json.loads((mined / INDEX).read_text())
+    assert a["n"] == sum(r["count"] for r in index["shards"].values())
+    assert {k: v for k, v in a.items() if k != "checkpoint"} == {k: v for k, v in b.items() if k != "checkpoint"}
+    assert "| a |" in (out / "report.md").read_text()
+    assert eval_cli.main(["--config", "configs/eval/onpolicy_ranking.yaml", f"data.root={root}",
+                          f"mined={tmp_path / 'none'}", "split=val", f"out={out}"]) == 2
