@@ -186,13 +186,15 @@ def train_finished(run: Path) -> bool:
 
 
 def final_run(runs: Path, kind: str) -> Path:
-    """The run whose best checkpoint is exported as ``kind``: its fine-tuning run when it has one."""
-    return run_dir(runs, FINETUNE.get(kind, kind))
+    """The run whose best checkpoint is exported as ``kind``: its fine-tuning run once that was trained (the
+    ``onpolicy`` step), else its first run (a recipe run without that step exports the first-stage model)."""
+    return kind_runs(runs, kind)[-1]
 
 
 def kind_runs(runs: Path, kind: str) -> list[Path]:
-    """Every run that trains ``kind``, in order (the first run, then its fine-tuning run if any)."""
-    return [run_dir(runs, kind)] + ([run_dir(runs, FINETUNE[kind])] if kind in FINETUNE else [])
+    """Every run that trained ``kind``, in order: the first run, then its fine-tuning run when that finished."""
+    tuned = [run_dir(runs, FINETUNE[kind])] if kind in FINETUNE else []
+    return [run_dir(runs, kind)] + [r for r in tuned if train_finished(r)]
 
 
 def step_train(kind: str, data: Path, runs: Path, log: bool = False) -> None:
@@ -292,7 +294,9 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
                             f"not {_rel(data)} ({str(data_hash)[:12]}); retrain it or pass the right --data")
         src_sha = sha256_file(src)
         prev = old.get(name) or {}
-        if dst.is_file() and prev.get("source_sha256") == src_sha and prev.get("sha256") == sha256_file(dst):
+        stages = kind_runs(runs, kind)
+        if (dst.is_file() and prev.get("source_sha256") == src_sha and prev.get("sha256") == sha256_file(dst)
+                and prev.get("source_run") == _rel(stages[-1])):
             print(f"export: {_rel(dst)} is up to date with {_rel(src)}: skipped", flush=True)
             files[name] = prev
             continue
@@ -300,7 +304,6 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
         written = export_checkpoint(src, dst, max_bytes=MAX_BYTES)
         print(f"  {written['size_bytes'] / 1e6:.2f} MB (source {src.stat().st_size / 1e6:.2f} MB), "
               f"sha256 {written['sha256'][:16]}...", flush=True)
-        stages = kind_runs(runs, kind)
         files[name] = {"kind": kind, **written, "source_run": _rel(stages[-1]), "source_checkpoint": _rel(src),
                        "source_sha256": src_sha, "train_config": f"configs/train/{stages[-1].name}_pretrained.yaml",
                        **({"init_from_run": _rel(stages[0])} if len(stages) > 1 else {}),

@@ -274,6 +274,11 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     calls.clear()
     assert sp.main([a for a in argv if a != "--sequential"][:-2] + ["--steps", "gqcnn,vae,evaluator"]) == 0
     assert sorted(Path(c[3]).name for c in calls) == sorted(f"{k}_pretrained.yaml" for k in names[:3])
+    # without the onpolicy step the first-stage evaluator is the one exported
+    assert sp.main(argv[:-2] + ["--skip-dataset", "--steps", "export"]) == 0
+    ev = json.loads((out / "manifest.json").read_text())["files"]["evaluator.ckpt"]
+    assert ev["source_run"] == str(runs / "evaluator") and "init_from_run" not in ev
+    assert ev["train_config"] == "configs/train/evaluator_pretrained.yaml"
 
 
 def test_a_resumed_training_run_records_the_wall_time_of_every_call(sources, tmp_path, monkeypatch):
@@ -405,7 +410,9 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert gfo_samples({"config": {"analytic": {"gfo": None}}}) == "(not recorded)" == gfo_samples(None)
     assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text and "fine-tuned" not in text
     # a fine-tuned evaluator: both runs' minutes, and how the second one ran
-    (runs / "evaluator_onpolicy").mkdir()
+    (runs / "evaluator_onpolicy" / "checkpoints").mkdir(parents=True)  # a finished fine-tuning run
+    (runs / "evaluator_onpolicy" / "checkpoints" / "best.ckpt").write_bytes(b"")
+    (runs / "evaluator_onpolicy" / "pretrained_train.json").write_text("{}")
     mined = tmp_path / "mined"
     mined.mkdir()
     (mined / "index.json").write_text(json.dumps({"shards": {"a": {"count": 120}, "b": {"count": 24}}}))
