@@ -229,9 +229,7 @@ class ViewContext:
     @property
     def scene(self) -> Scene:
         """The observed cloud and the table plane (z = 0 of the stable pose) in the camera frame."""
-        T_cam_table = self.T_cam_obj @ np.linalg.inv(self.T_table_obj)
-        n = T_cam_table[:3, 2]
-        return Scene(points=self.points, plane_normal=n, plane_offset=-float(n @ T_cam_table[:3, 3]))
+        return Scene.on_table(self.points, self.T_cam_obj, self.T_table_obj)
 
 
 def _vae_sets(ctx: ViewContext, sampler: GraspSampler6DoF, cfg: Config, gripper: GripperSpec,

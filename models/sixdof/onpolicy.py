@@ -178,9 +178,7 @@ def mine_shard(cfg: Config, root: str, shard: dict, object_shard: dict, physics_
             continue
         pose = min(int(data["view_pose_index"][row]) if "view_pose_index" in data else 0, len(obj.stable_poses) - 1)
         T_cam_obj = data["T_cam_obj"][row].astype(np.float64)
-        T_cam_table = T_cam_obj @ np.linalg.inv(obj.stable_poses[pose])
-        n = T_cam_table[:3, 2]
-        scene = Scene(points=pts, plane_normal=n, plane_offset=-float(n @ T_cam_table[:3, 3]))
+        scene = Scene.on_table(pts, T_cam_obj, obj.stable_poses[pose])
         res = sampler.plan(pts, cfg.plan, plan_seed, scene=scene, gripper=gripper)
         pick = choose_checked(len(res.T_cam_grasp), cfg.num_top, cfg.num_random, rng)
         out["view"].append(np.full(len(pick), row, np.int32))

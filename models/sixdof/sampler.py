@@ -115,6 +115,14 @@ class Scene:
     depth: np.ndarray | None = None
     K: np.ndarray | None = None
 
+    @classmethod
+    def on_table(cls, points: np.ndarray, T_cam_obj: np.ndarray, T_table_obj: np.ndarray) -> Scene:
+        """The cloud and the table plane (z = 0 of the resting pose ``T_table_obj``, (4, 4)) of an object at
+        ``T_cam_obj`` (4, 4), camera frame."""
+        T_cam_table = np.asarray(T_cam_obj, dtype=float) @ np.linalg.inv(T_table_obj)
+        n = T_cam_table[:3, 2]
+        return cls(points=points, plane_normal=n, plane_offset=-float(n @ T_cam_table[:3, 3]))
+
 
 @dataclasses.dataclass
 class Proposal:

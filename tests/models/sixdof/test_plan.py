@@ -92,3 +92,22 @@ def test_refinement_in_the_plan_never_adds_a_collision(trained):
 def test_plan_config_rejects_bad_counts():
     with pytest.raises(ValueError, match="num_decode"):
         PlanConfig(num_decode=0)
+
+
+def test_scene_on_table_puts_the_plane_under_the_resting_object():
+    from scipy.spatial.transform import Rotation
+
+    from models.sixdof.sampler import Scene
+
+    T_table_obj = np.eye(4)
+    T_table_obj[:3, :3] = Rotation.from_euler("x", 90, degrees=True).as_matrix()
+    T_table_obj[2, 3] = 0.05  # object origin 5 cm above the table
+    T_cam_obj = np.eye(4)
+    T_cam_obj[:3, :3] = Rotation.from_euler("zyx", [30, -20, 140], degrees=True).as_matrix()
+    T_cam_obj[:3, 3] = [0.02, -0.01, 0.7]
+    sc = Scene.on_table(np.zeros((5, 3)), T_cam_obj, T_table_obj)
+    T_cam_table = T_cam_obj @ np.linalg.inv(T_table_obj)
+    on_table = (T_cam_table @ np.array([[0.1, -0.2, 0, 1], [-0.3, 0.05, 0, 1]]).T).T[:, :3]
+    assert np.allclose(on_table @ sc.plane_normal + sc.plane_offset, 0, atol=1e-12)
+    assert np.isclose(T_cam_obj[:3, 3] @ sc.plane_normal + sc.plane_offset, 0.05)  # the object is above it
+    assert np.isclose(np.linalg.norm(sc.plane_normal), 1.0) and sc.points.shape == (5, 3)
