@@ -102,6 +102,19 @@ def gqcnn_section(rep: dict | None) -> list[str]:
     return lines
 
 
+def onpolicy_section(rep: dict | None) -> str:
+    """The on-policy ranking report's table (held-out candidates mined by the first-stage planner)."""
+    if not rep:
+        return ("Not measured (mine the held-out candidates with `python -m models.sixdof.onpolicy`, then run the "
+                "config; docs/sampler.md).")
+    from models.benchmark.onpolicy_ranking import markdown
+
+    text = markdown(rep).split("\n", 2)
+    return (text[0].removeprefix("# On-policy ranking: ") + ". Per evaluator: ROC-AUC against physics success, the "
+            "physics success of each view's best-scored candidate (the planner's pick), a uniform pick, the mining "
+            "plan's first grasp, and the candidates kept at each score threshold.\n\n" + text[2].rstrip())
+
+
 def sampler_section(rep: dict | None) -> list[str]:
     if not rep:
         return ["Not measured."]
@@ -203,6 +216,9 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
 
 ## 6-DoF sampler on held-out objects (`configs/eval/sampler_pretrained.yaml`)
 {sampler}
+
+## The evaluator on the planner's own candidates (`configs/eval/onpolicy_ranking.yaml`)
+{onpolicy}
 
 ## Single held-out objects in the closed loop (`configs/eval/policy_pretrained.yaml`)
 Noisy depth (1 mm correlated noise, edge dropout), execution under the physics noise model, panda gripper.
@@ -307,6 +323,7 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
         gqcnn="\n".join(gqcnn_section(read_json(ev / "gqcnn" / "report.json"))),
         sampler="\n".join(sampler_section(read_json(ev / "sampler" / "report.json"))),
         policy="\n".join(policy_section(read_json(ev / "policy" / "report.json"))),
+        onpolicy=onpolicy_section(read_json(ev / "onpolicy_ranking" / "report.json")),
         clutter="\n".join(clutter_section({s: read_json(ev / f"clutter_{s}" / "report.json")
                                            for s in ("packed", "pile")})),
     )

@@ -37,7 +37,7 @@ from models.report import json_safe
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Config", "evaluate", "ranking_summary", "OnPolicyRankingError"]
+__all__ = ["Config", "evaluate", "ranking_summary", "markdown", "OnPolicyRankingError"]
 
 
 class OnPolicyRankingError(ValueError):
@@ -134,7 +134,8 @@ def _views(cfg: Config):
         raise OnPolicyRankingError(f"{cfg.mined}: no mined grasps on the {cfg.split!r} objects of {cfg.data.root}")
 
 
-def _markdown(report: dict[str, Any]) -> str:
+def markdown(report: dict[str, Any]) -> str:
+    """``report.md``: one table row per evaluator (also the model card's section)."""
     def f(x: Any) -> str:
         return "n/a" if x is None else f"{x:.3f}"
 
@@ -180,5 +181,5 @@ def evaluate(cfg: Config) -> str:
 
     report = {"kind": "onpolicy_ranking", "evaluators": results, "config": to_dict(cfg)}
     atomic_write_bytes(out / "report.json", json.dumps(json_safe(report), indent=2).encode())
-    atomic_write_bytes(out / "report.md", _markdown(report).encode())
+    atomic_write_bytes(out / "report.md", markdown(report).encode())
     return str(out / "report.json")

@@ -457,3 +457,14 @@ def test_model_card_sampler_section_shows_each_methods_own_sample_ranking():
            "0.780 per object (480)." in text
     assert "random ROC-AUC" not in text
     assert "own physics-checked" not in "\n".join(sampler_section({"methods": {"vae": {}}, "target": {}}))
+
+
+def test_model_card_onpolicy_section_shows_each_evaluator_or_says_it_was_not_run():
+    from models.benchmark.onpolicy_ranking import ranking_summary
+    from scripts.model_card import onpolicy_section
+
+    r = ranking_summary([np.array([0.9, 0.1])], [np.array([True, False])], [np.zeros(2)], [np.array([1, 0])], (0.5,))
+    text = onpolicy_section({"evaluators": {"v3": r, "v4": r}, "config": {"mined": "data/onpolicy_heldout"}})
+    assert text.startswith("1 views, 2 mined candidates (1 physics successes), `data/onpolicy_heldout`.")
+    assert "| v3 | 1.000 / 1.000 | 1.000 | 0.500 | 0.000 | 0.500, 1.000 |" in text and "| v4 |" in text
+    assert onpolicy_section(None).startswith("Not measured")
