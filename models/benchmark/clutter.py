@@ -27,6 +27,7 @@ import json
 import logging
 import math
 import time
+import zlib
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -346,20 +347,24 @@ def _nearest(scene_objects: Sequence[SceneObject], centre: np.ndarray, points: d
     return best
 
 
+def policy_seed(name: str) -> int:
+    """A policy's seed stream, from its name alone (CRC-32 + 1: never the views' stream 0)."""
+    return zlib.crc32(name.encode()) + 1
+
+
 def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: Any, world: Any,
-              initial: Sequence[SceneObject], policy_index: int = 0, points: dict[str, np.ndarray] | None = None
-              ) -> RoundRow:
+              initial: Sequence[SceneObject], points: dict[str, np.ndarray] | None = None) -> RoundRow:
     """Play one round of ``policy`` from the settled ``initial`` scene.
 
     Args:
         cfg: The benchmark config.
         round_index: Round index (seeds the views and noise, shared by every policy, and the policy's draws).
-        name: Policy name (for the row).
+        name: Policy name (for the row; with the round it seeds the policy's draws, so a policy plays the same
+            rounds whichever other policies are evaluated beside it).
         policy: The policy.
         scene: A :class:`dataset_gen.sim.scene.ClutterScene` (reloaded with ``initial``).
         world: The :class:`PhysicsWorld` executing the grasps.
         initial: The round's settled objects.
-        policy_index: Index of the policy (seeds its draws).
         points: Surface points (object frame) per object id, used to find the grasped object.
     """
     from dataset_gen.analytic.collision import surface_points
@@ -389,7 +394,7 @@ def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: A
         view = scene.render(cfg.camera, cfg.noise, np.random.default_rng([cfg.seed, round_index, step, 0]))
         present = scene.objects()
         info = SceneInfo(round_index, step, view.T_world_cam, tuple((o.uid, o.obj, o.T_world_obj) for o in present),
-                         np.random.default_rng([cfg.seed, round_index, step, policy_index + 1]))
+                         np.random.default_rng([cfg.seed, round_index, step, policy_seed(name)]))
         observe = getattr(policy, "observe", None)  # the oracle labels moved objects here, outside the timer
         if observe is not None:
             observe(info)
@@ -498,8 +503,8 @@ def run_benchmark(cfg: Config, policies: dict[str, Policy],
             objects = pool.draw(rng)
             scene.generate(cfg.scene, objects, rng)
             initial = scene.objects()
-            for p, (name, policy) in enumerate(policies.items()):
-                rows.append(run_round(cfg, r, name, policy, scene, world, initial, p, points))
+            for name, policy in policies.items():
+                rows.append(run_round(cfg, r, name, policy, scene, world, initial, points))
             if progress is not None:
                 progress(r)
     return rows

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import zlib
 from types import SimpleNamespace
 
 import numpy as np
@@ -262,3 +263,21 @@ def test_tiny_run_end_to_end(tmp_path, monkeypatch):
         assert s["attempts"] >= 1 and s["placed"] == 2
         assert s["gsr"] is None or 0.0 <= s["gsr"] <= 1.0
     assert (tmp_path / "report.md").exists() and (tmp_path / "clutter.png").stat().st_size > 1000
+
+
+def test_a_policys_draws_depend_on_its_name_and_round_not_on_the_other_policies():
+    def recording(draws):
+        def policy(depth, K, mask, info):
+            draws.append(int(info.rng.integers(1 << 30)))
+            return None  # ends the round after one look
+
+        return policy
+
+    seen = {}
+    for label, name in (("first", "vae"), ("again", "vae"), ("other", "gqcnn")):
+        seen[label] = []
+        run_round(CFG, 3, name, recording(seen[label]), FakeScene(), FakeWorld([True]), _initial(2), points=POINTS)
+    assert seen["first"] == seen["again"] and seen["first"] != seen["other"]
+    from models.benchmark.clutter import policy_seed
+
+    assert policy_seed("vae") == zlib.crc32(b"vae") + 1 and policy_seed("vae") != 0
