@@ -169,7 +169,9 @@ def policy_section(rep: dict | None) -> list[str]:
 
 
 def clutter_section(reps: dict[str, dict | None]) -> list[str]:
-    lines = _table_head("scene", "policy", "GSR", "95% CI", "DR", "95% CI", "attempts", "plan p50 / p95")
+    rounds = sorted({f"{r.get('rounds')} rounds x {r.get('objects_per_round')} objects" for r in reps.values() if r})
+    lines = [f"{' / '.join(rounds) or 'Not measured'} per scene (`configs/eval/clutter.yaml`).", "",
+             *_table_head("scene", "policy", "GSR", "95% CI", "DR", "95% CI", "attempts", "plan p50 / p95")]
     for scene, rep in reps.items():
         if not rep:
             lines.append(f"| {scene} | not measured | | | | | | |")
@@ -225,7 +227,7 @@ Noisy depth (1 mm correlated noise, edge dropout), execution under the physics n
 
 {policy}
 
-## Clutter removal on random_urdfs 850-999 (`configs/eval/clutter.yaml`, 20 rounds x 5 objects)
+## Clutter removal on random_urdfs 850-999
 {clutter}
 
 ## Limitations

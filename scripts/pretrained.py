@@ -19,7 +19,7 @@ Steps, in this order, each resumable and skipped when its output is already ther
               ``RUNS/evaluator_onpolicy`` with ``trainer.init_from`` = ``RUNS/evaluator``'s best checkpoint and
               ``data.extra_grasps=[ONPOLICY]``; its best checkpoint is the evaluator exported.
 ``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
-              finished): the clutter benchmark (packed and pile, 20 rounds, random_urdfs 850-999), then the
+              finished): the clutter benchmark (packed and pile, 40 rounds, random_urdfs 850-999), then the
               held-out dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on)
               into HELDOUT and ``configs/eval/{gqcnn,sampler,policy}_pretrained.yaml`` on it.
 ``card``      ``OUT/README.md``, the model card, written from those files by :mod:`scripts.model_card`.
@@ -53,8 +53,8 @@ STEPS = ("dataset", *KINDS, "onpolicy", "export", "evaluate", "card")
 HELDOUT_CONFIG = "configs/dataset/heldout.yaml"
 EVAL_MARKER = "pretrained_eval.json"
 EVALUATIONS = (  # name, eval config, overrides: the model card's figures (pretrained/README.md)
-    ("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=20")),  # objects from their meshes
-    ("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=20")),
+    ("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=40")),  # objects from their meshes
+    ("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=40")),
     ("gqcnn", "configs/eval/gqcnn_pretrained.yaml", ()),  # these three read the held-out dataset
     ("sampler", "configs/eval/sampler_pretrained.yaml", ()),
     ("policy", "configs/eval/policy_pretrained.yaml", ()),
