@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["json_safe"]
+__all__ = ["json_safe", "policy_seed"]
 
 
 def json_safe(x: Any) -> Any:
@@ -26,3 +26,12 @@ def json_safe(x: Any) -> Any:
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
+
+
+def policy_seed(name: str) -> int:
+    """A benchmarked policy's seed-stream entry, from its name alone (CRC-32 + 1, never 0), so that a policy plays
+    the same trials whichever other policies are evaluated beside it."""
+    import zlib
+
+    return zlib.crc32(name.encode()) + 1
+

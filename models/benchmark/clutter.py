@@ -27,7 +27,6 @@ import json
 import logging
 import math
 import time
-import zlib
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -45,7 +44,7 @@ from dataset_gen.sim.config import PhysicsConfig
 from dataset_gen.sim.scene import SceneConfig, SceneObject
 from models.benchmark.clutter_oracle import OracleConfig
 from models.planning.planner import PlannerConfig
-from models.report import json_safe
+from models.report import json_safe, policy_seed
 
 log = logging.getLogger(__name__)
 
@@ -345,11 +344,6 @@ def _nearest(scene_objects: Sequence[SceneObject], centre: np.ndarray, points: d
         if d < best_d:
             best, best_d = o, d
     return best
-
-
-def policy_seed(name: str) -> int:
-    """A policy's seed stream, from its name alone (CRC-32 + 1: never the views' stream 0)."""
-    return zlib.crc32(name.encode()) + 1
 
 
 def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: Any, world: Any,

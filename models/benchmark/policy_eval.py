@@ -44,7 +44,7 @@ from models.benchmark.clutter_oracle import OracleConfig
 from models.config import DataRef
 from models.planning.planner import PlannerConfig
 from models.planning.types import PlanningError
-from models.report import json_safe
+from models.report import json_safe, policy_seed
 
 log = logging.getLogger(__name__)
 
@@ -432,8 +432,8 @@ def run_trials(cfg: Config, objects: list[GraspableObject], policies: dict[str, 
             obj_index = t % len(objects)
             obj = objects[obj_index]
             scene = make_scene(obj, obj_index, cfg, scene_rng)
-            for p, (name, policy) in enumerate(policies.items()):
-                rng = np.random.default_rng([cfg.seed, t, p + 1])
+            for name, policy in policies.items():  # each policy's draws come from its name: see policy_seed
+                rng = np.random.default_rng([cfg.seed, t, policy_seed(name)])
                 t0 = time.perf_counter()
                 try:
                     choice = policy(scene, obj, rng)
@@ -443,7 +443,7 @@ def run_trials(cfg: Config, objects: list[GraspableObject], policies: dict[str, 
                                          dt if name != "oracle" else math.nan, math.nan, math.nan, str(exc)))
                     continue
                 dt = time.perf_counter() - t0 if name != "oracle" else math.nan  # the oracle reads the true mesh
-                exec_rng = np.random.default_rng([cfg.seed, t, p + 1, 1]) if cfg.perturb_execution else None
+                exec_rng = np.random.default_rng([cfg.seed, t, policy_seed(name), 1]) if cfg.perturb_execution else None
                 ok, reason, msg = _execute(world, obj, scene, choice, gripper, exec_rng)
                 rows.append(TrialRow(t, name, obj.id, scene.pose_index, ok, reason, dt, choice.quality,
                                      choice.width, msg))

@@ -278,6 +278,6 @@ def test_a_policys_draws_depend_on_its_name_and_round_not_on_the_other_policies(
         seen[label] = []
         run_round(CFG, 3, name, recording(seen[label]), FakeScene(), FakeWorld([True]), _initial(2), points=POINTS)
     assert seen["first"] == seen["again"] and seen["first"] != seen["other"]
-    from models.benchmark.clutter import policy_seed
+    from models.report import policy_seed
 
     assert policy_seed("vae") == zlib.crc32(b"vae") + 1 and policy_seed("vae") != 0
