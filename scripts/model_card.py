@@ -278,7 +278,7 @@ def finetune_note(runs: Path) -> str:
                          if counts else f"the on-policy grasps of `{folder}` (index not found)")
         on = (f" on {', '.join(mined)} (the first planner's own candidates on the train and val views, labelled by "
               f"the dataset's physics protocol; `configs/dataset/onpolicy_pretrained.yaml`), "
-              f"{d.get('extra_fraction', 0):g} of each item" if mined else "")
+              f"a share of {d.get('extra_fraction', 0):g} of each item from them," if mined else "")
         parts.append(f"; then the {kind} was fine-tuned from that checkpoint{on} by "
                      f"`configs/train/{name}_pretrained.yaml` (lr {t.get('lr')}, hard-negative share "
                      f"{d.get('hard_negative_fraction')}, at most {cfg.get('max_minutes', 0):g} min), whose best "
