@@ -63,6 +63,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         data = apply_overrides(load_yaml(args.config), args.overrides)
+        if data.get("kind") == "onpolicy":
+            raise ConfigError(f"{args.config}: an on-policy mining config (kind: onpolicy); run it with "
+                              f"python -m models.sixdof.onpolicy --config {args.config}")
         cfg = from_dict(DatasetConfig, data, where=args.config)
         manifest = run_job(cfg, args.out, workers=args.workers, resume=args.resume, backend=args.backend,
                            progress=not args.no_progress)

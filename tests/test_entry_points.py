@@ -33,7 +33,13 @@ def test_every_shipped_config_parses():
     from models.registry import EVAL_TASKS, TRAIN_TASKS, task_module
 
     for path in sorted(Path("configs/dataset").glob("*.yaml")):
-        from_dict(DatasetConfig, load_yaml(path), where=str(path))
+        data = load_yaml(path)
+        if data.get("kind") == "onpolicy":  # the on-policy mining job (python -m models.sixdof.onpolicy)
+            from models.sixdof.onpolicy import Config as OnPolicyConfig
+
+            from_dict(OnPolicyConfig, data, where=str(path))
+        else:
+            from_dict(DatasetConfig, data, where=str(path))
     for table, folder in ((TRAIN_TASKS, "train"), (EVAL_TASKS, "eval")):
         for path in sorted(Path(f"configs/{folder}").glob("*.yaml")):
             data = load_yaml(path)

@@ -247,3 +247,10 @@ def test_onpolicy_ranking_report_compares_evaluators_on_mined_candidates(trained
     assert "| a |" in (out / "report.md").read_text()
     assert eval_cli.main(["--config", "configs/eval/onpolicy_ranking.yaml", f"data.root={root}",
                           f"mined={tmp_path / 'none'}", "split=val", f"out={out}"]) == 2
+
+
+def test_dataset_gen_points_an_onpolicy_config_to_its_own_entry_point(tmp_path, capsys):
+    from dataset_gen.__main__ import main as dataset_main
+
+    assert dataset_main(["--config", "configs/dataset/onpolicy_pretrained.yaml", "--out", str(tmp_path / "x")]) == 2
+    assert "run it with python -m models.sixdof.onpolicy" in capsys.readouterr().err
