@@ -28,8 +28,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from dataset_gen.config import save_config
-from dataset_gen.job.storage import atomic_write_bytes, open_dataset, read_shard
+from dataset_gen.config import save_config, to_dict
+from dataset_gen.job.storage import atomic_write_bytes, open_dataset
 from models.common import set_threads
 from models.config import DataRef
 from models.metrics import per_object_auc, roc_auc
@@ -41,7 +41,8 @@ __all__ = ["Config", "evaluate", "ranking_summary", "markdown", "OnPolicyRanking
 
 
 class OnPolicyRankingError(ValueError):
-    """The ranking cannot run (no mined grasps for the split, a missing index; names the path)."""
+    """The ranking cannot run (no mined grasps for the split; names the path). A missing or stale index raises
+    ``models.sixdof.onpolicy.OnPolicyError``."""
 
 
 @dataclass(frozen=True)
@@ -107,23 +108,19 @@ def ranking_summary(scores: list[np.ndarray], success: list[np.ndarray], groups:
 
 def _views(cfg: Config):
     """Yield (object index, points (P, 3), mined arrays of one view, success (G,) bool)."""
+    from models.sixdof.onpolicy import approach_collided, load_extra_grasps
+
     reader = open_dataset(cfg.data.root)
-    path = Path(cfg.mined) / "index.json"
-    if not path.is_file():
-        raise OnPolicyRankingError(f"mined: {cfg.mined} has no index.json (python -m models.sixdof.onpolicy output)")
-    index = json.loads(path.read_text()).get("shards", {})
     found = 0
     for shard in reader.shards("cloud", cfg.split):
-        rec = index.get(shard.path)
-        if not rec or not rec.get("count"):
+        mined = load_extra_grasps(cfg.mined, shard)
+        if mined is None or not len(mined["grasp_view"]):
             continue
-        if rec.get("source_sha256") != shard.sha256:
-            raise OnPolicyRankingError(f"{cfg.mined}/{rec['path']}: mined from another version of {shard.path}")
-        data, mined = reader.read(shard), read_shard(Path(cfg.mined) / rec["path"], rec["sha256"])
+        data = reader.read(shard)
         with np.errstate(invalid="ignore"):
             ok = np.nan_to_num(mined["label/physics/success_rate"], nan=0.0) >= cfg.min_success_rate
         if cfg.collision_negative:
-            ok &= mined["label/physics/approach_collision"] != 1
+            ok &= ~approach_collided(mined)
         for row in np.unique(mined["grasp_view"]):
             sel = np.flatnonzero(mined["grasp_view"] == row)
             pts = data["points"][row].astype(np.float64)
@@ -177,8 +174,6 @@ def evaluate(cfg: Config) -> str:
             "checkpoint": ckpt}
         log.info("on-policy ranking: %s AUC %s, top-1 success %.3f", name, results[name]["auc"],
                  results[name]["top1_success"])
-    from dataset_gen.config import to_dict
-
     report = {"kind": "onpolicy_ranking", "evaluators": results, "config": to_dict(cfg)}
     atomic_write_bytes(out / "report.json", json.dumps(json_safe(report), indent=2).encode())
     atomic_write_bytes(out / "report.md", markdown(report).encode())

@@ -295,7 +295,7 @@ def _with_extra(data: dict[str, np.ndarray], lab: LabelResult, shard: ShardRecor
                 label: LabelConfig, collision_negative: bool) -> tuple[dict[str, np.ndarray], LabelResult]:
     """A cloud shard's grasps and labels with the on-policy grasps mined from it appended (``grasp_extra``
     marks them)."""
-    from models.sixdof.onpolicy import load_extra_grasps
+    from models.sixdof.onpolicy import approach_collided, load_extra_grasps
 
     keys = ("grasp_view", "grasp_pose", "grasp_width", "grasp_extra")
     data = dict(data) | {"grasp_extra": np.zeros(len(data["grasp_view"]), dtype=bool)}
@@ -306,8 +306,8 @@ def _with_extra(data: dict[str, np.ndarray], lab: LabelResult, shard: ShardRecor
             continue
         res = apply_label(more, label, where=f"{folder}/{shard.path}")
         y, d = res.y.copy(), res.defined.copy()
-        if collision_negative and "label/physics/approach_collision" in more:
-            hit = more["label/physics/approach_collision"] == 1
+        if collision_negative:
+            hit = approach_collided(more)
             y[hit], d[hit] = False, True
         more = more | {"grasp_extra": np.ones(len(more["grasp_view"]), dtype=bool)}
         for k in keys:

@@ -52,7 +52,8 @@ from models.sixdof.sampler import PlanConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Config", "OnPolicyError", "mine", "load_extra_grasps", "INDEX", "FORMAT", "make_parser", "main"]
+__all__ = ["Config", "OnPolicyError", "mine", "load_extra_grasps", "approach_collided", "INDEX", "FORMAT",
+           "make_parser", "main"]
 
 INDEX = "index.json"
 FORMAT = "graspq-onpolicy-1"
@@ -153,7 +154,8 @@ def mine_shard(cfg: Config, root: str, shard: dict, object_shard: dict, physics_
     """Plan on, and physics-check, one source cloud shard's views; write its on-policy shard.
 
     Returns:
-        JSON-able record: ``source`` path, ``path``, ``sha256``, ``count``, ``source_sha256``, ``seconds``.
+        JSON-able record: ``path`` (the source shard's, also the mined shard's), ``sha256``, ``count``,
+        ``source_sha256``, ``object_index``, ``seconds``.
     """
     from dataset_gen.objects import object_from_arrays
     from dataset_gen.sim.labels import physics_labels
@@ -190,8 +192,7 @@ def mine_shard(cfg: Config, root: str, shard: dict, object_shard: dict, physics_
         out["pose"].append(np.full(len(pick), pose, np.int64))
     cat = {k: np.concatenate(v) if v else np.zeros((0, 4, 4) if k == "T" else 0) for k, v in out.items()}
     T_cam = cat["T"].reshape(-1, 4, 4)
-    T_obj = np.linalg.inv(data["T_cam_obj"][cat["view"].astype(np.int64)].astype(np.float64)) @ T_cam if len(
-        T_cam) else T_cam
+    T_obj = np.linalg.inv(data["T_cam_obj"][cat["view"].astype(np.int64)].astype(np.float64)) @ T_cam
     width = np.clip(cat["width"], gripper.min_opening, gripper.max_opening)
     arrays: dict[str, np.ndarray] = {
         "grasp_view": cat["view"].astype(np.int32), "grasp_pose": T_cam.astype(np.float32),
@@ -201,9 +202,8 @@ def mine_shard(cfg: Config, root: str, shard: dict, object_shard: dict, physics_
         poses = np.asarray(obj.stable_poses)[cat["pose"].astype(np.int64)]
         phys = physics_labels(obj, T_obj, width, gripper, physics, rng, world, T_table_obj=poses)
         arrays.update({f"label/{k}": np.asarray(v, np.float32) for k, v in phys.items()})
-    rel = rec.path
-    sha = write_shard(Path(cfg.out) / rel, arrays)
-    return {"source": rec.path, "path": rel, "sha256": sha, "count": len(T_cam), "source_sha256": rec.sha256,
+    sha = write_shard(Path(cfg.out) / rec.path, arrays)  # the same relative path as its source shard
+    return {"path": rec.path, "sha256": sha, "count": len(T_cam), "source_sha256": rec.sha256,
             "object_index": rec.object_index, "seconds": time.perf_counter() - t0}
 
 
@@ -285,8 +285,7 @@ def mine(cfg: Config) -> str:
     calls = [(cfg, str(root), s.to_json(), o.to_json(), physics_raw) for s, o in units]
     t0 = time.perf_counter()
     for k, rec in enumerate(EXECUTORS["local"](mine_shard, calls, cfg.workers), 1):
-        source = rec.pop("source")
-        index["shards"][source] = rec | {"split": split_of.get(rec["object_index"])}
+        index["shards"][rec["path"]] = rec | {"split": split_of.get(rec["object_index"])}
         atomic_write_json(out / INDEX, index)
         rate = k / max(time.perf_counter() - t0, 1e-9)
         print(f"\ron-policy: {k}/{len(calls)} shards ({rate * 60:.1f}/min, eta {(len(calls) - k) / rate / 60:.1f} min)",
@@ -312,17 +311,15 @@ def load_extra_grasps(folder: str | Path, shard: ShardRecord) -> dict[str, np.nd
 
     folder = Path(folder)
     path = folder / INDEX
-    key = str(path)
-    if key not in _INDEXES:
-        if not path.is_file():
-            raise OnPolicyError(f"data.extra_grasps: {folder} has no {INDEX} (python -m models.sixdof.onpolicy output)")
-        try:
-            _INDEXES[key] = json.loads(path.read_text())
-        except ValueError as exc:
-            raise OnPolicyError(f"{path}: not JSON ({exc})") from None
-        if _INDEXES[key].get("format") != FORMAT:
-            raise OnPolicyError(f"{path}: format {_INDEXES[key].get('format')!r}, expected {FORMAT!r}")
-    rec = _INDEXES[key].get("shards", {}).get(shard.path)
+    if not path.is_file():
+        raise OnPolicyError(f"{folder} has no {INDEX} (it is not python -m models.sixdof.onpolicy output)")
+    try:
+        index = json.loads(path.read_text())
+    except ValueError as exc:
+        raise OnPolicyError(f"{path}: not JSON ({exc})") from None
+    if index.get("format") != FORMAT:
+        raise OnPolicyError(f"{path}: format {index.get('format')!r}, expected {FORMAT!r}")
+    rec = index.get("shards", {}).get(shard.path)
     if rec is None:
         return None
     if rec.get("source_sha256") != shard.sha256:
@@ -331,7 +328,11 @@ def load_extra_grasps(folder: str | Path, shard: ShardRecord) -> dict[str, np.nd
     return read_shard(folder / rec["path"], rec["sha256"])
 
 
-_INDEXES: dict[str, dict] = {}
+def approach_collided(mined: dict[str, np.ndarray]) -> np.ndarray:
+    """(N,) bool: the mined grasps whose nominal physics trial collided on the approach (a certain failure for the
+    planner that picks them; their success rates are NaN). All False when the shard has no such column."""
+    hit = mined.get("label/physics/approach_collision")
+    return np.zeros(len(mined["grasp_view"]), dtype=bool) if hit is None else np.asarray(hit) == 1
 
 
 def make_parser():

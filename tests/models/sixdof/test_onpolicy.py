@@ -112,7 +112,6 @@ def _handmade_extra(root, folder, *, sha=None):
     digest = write_shard(folder / shard.path, arrays)
     atomic_write_json(folder / INDEX, {"format": FORMAT, "shards": {shard.path: {
         "path": shard.path, "sha256": digest, "count": 3, "source_sha256": sha or shard.sha256}}})
-    onpolicy._INDEXES.clear()
     return reader, shard, src
 
 
