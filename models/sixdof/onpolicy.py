@@ -305,7 +305,8 @@ def load_extra_grasps(folder: str | Path, shard: ShardRecord) -> dict[str, np.nd
     """The on-policy grasps mined from one source cloud shard (its arrays), or None when the folder has none.
 
     Raises:
-        OnPolicyError: No ``index.json`` in the folder, or grasps mined from another version of the shard.
+        OnPolicyError: No ``index.json`` in the folder, a record whose file is not inside the folder, or grasps
+            mined from another version of the shard.
     """
     import json
 
@@ -322,6 +323,11 @@ def load_extra_grasps(folder: str | Path, shard: ShardRecord) -> dict[str, np.nd
     rec = index.get("shards", {}).get(shard.path)
     if rec is None:
         return None
+    rel = rec.get("path") if isinstance(rec, dict) else None
+    if not isinstance(rel, str) or Path(rel).is_absolute() or ".." in Path(rel).parts or not isinstance(
+            rec.get("sha256"), str):
+        raise OnPolicyError(f"{path}: shards[{shard.path!r}] must name a file inside {folder} and its sha256, "
+                            f"got {rec!r:.80}")
     if rec.get("source_sha256") != shard.sha256:
         raise OnPolicyError(f"{folder / rec['path']}: mined from another version of {shard.path} (source sha256 "
                             f"{str(rec.get('source_sha256'))[:12]}, the dataset's {shard.sha256[:12]})")

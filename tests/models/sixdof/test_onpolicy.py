@@ -138,6 +138,12 @@ def test_extra_grasps_mined_from_another_shard_version_are_refused(trained, tmp_
         load_extra_grasps(tmp_path / "stale", shard)
     with pytest.raises(OnPolicyError, match="has no index.json"):
         load_extra_grasps(tmp_path / "missing", shard)
+    index = json.loads((tmp_path / "stale" / INDEX).read_text())
+    for bad in ("../outside.npz", "/etc/passwd"):  # a record may not point outside its folder
+        index["shards"][shard.path] |= {"path": bad, "source_sha256": shard.sha256}
+        atomic_write_json(tmp_path / "stale" / INDEX, index)
+        with pytest.raises(OnPolicyError, match="must name a file inside"):
+            load_extra_grasps(tmp_path / "stale", shard)
 
 
 def test_evaluator_data_module_reads_extra_grasps(trained, tmp_path):
