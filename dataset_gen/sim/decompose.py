@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import os
 import tempfile
 from collections import OrderedDict
@@ -45,6 +46,7 @@ __all__ = [
     "read_pieces_obj",
     "write_pieces_obj",
     "snap_outside_vertices",
+    "outside_distance",
 ]
 
 
@@ -65,6 +67,14 @@ class DecompositionConfig:
         min_volume_per_hull: V-HACD adaptive-sampling threshold.
         snap_to_surface: Move piece vertices that V-HACD put outside the mesh onto its surface
             (:func:`snap_outside_vertices`).
+        max_outside: Fidelity: the pieces' surface may stick out of the mesh by at most this much (m) at the
+            ``outside_quantile`` of its area (:func:`outside_distance`); a hull or a V-HACD result that does not
+            is replaced by the next V-HACD resolution of ``resolution, *fine_resolutions`` (the best one found is
+            kept if none meets it). A hull bridges every concavity (a 95%-volume hull of a 5 cm blob can stand
+            15 mm off its dents), and the simulated object must be the one the camera and the analytic labels
+            see. None: no fidelity test (the volume criterion and one V-HACD run only).
+        outside_quantile: The area quantile ``max_outside`` applies to.
+        fine_resolutions: Finer V-HACD voxel counts tried in turn while the pieces miss ``max_outside``.
         cache_dir: Folder of the disk cache (None: ``$GRASPQ_CACHE_DIR/vhacd`` or ``~/.cache/graspq/vhacd``).
         memory_cache_size: Decompositions kept in memory per process (LRU).
     """
@@ -75,6 +85,9 @@ class DecompositionConfig:
     concavity: float = 0.0025
     min_volume_per_hull: float = 0.0001
     snap_to_surface: bool = True
+    max_outside: float | None = 0.002
+    outside_quantile: float = 0.99
+    fine_resolutions: tuple[int, ...] = (1_000_000,)
     cache_dir: str | None = None
     memory_cache_size: int = 256
 
@@ -91,11 +104,18 @@ class DecompositionConfig:
             )
         if self.memory_cache_size < 0:
             raise DecompositionError(f"decomposition.memory_cache_size: expected >= 0, got {self.memory_cache_size}")
+        if self.max_outside is not None and not self.max_outside >= 0:
+            raise DecompositionError(f"decomposition.max_outside: expected >= 0 m (or null), got {self.max_outside}")
+        if not 0.0 < self.outside_quantile <= 1.0:
+            raise DecompositionError(f"decomposition.outside_quantile: expected in (0, 1], got {self.outside_quantile}")
+        if any(not 10_000 <= r <= 16_000_000 for r in self.fine_resolutions):
+            raise DecompositionError(f"decomposition.fine_resolutions: expected voxel counts in 10000..16000000, "
+                                     f"got {list(self.fine_resolutions)}")
 
-    def vhacd_params(self) -> dict:
-        """Keyword arguments for ``pybullet.vhacd``."""
+    def vhacd_params(self, resolution: int | None = None) -> dict:
+        """Keyword arguments for ``pybullet.vhacd`` (at ``resolution`` voxels; default ``self.resolution``)."""
         return {
-            "resolution": int(self.resolution),
+            "resolution": int(self.resolution if resolution is None else resolution),
             "maxNumVerticesPerCH": int(self.max_vertices_per_hull),
             "concavity": float(self.concavity),
             "minVolumePerCH": float(self.min_volume_per_hull),
@@ -171,6 +191,8 @@ def mesh_key(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> str:
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     settings = {"convex_threshold": cfg.convex_threshold, "snap": cfg.snap_to_surface, **cfg.vhacd_params(),
                 "format": 1}
+    if cfg.max_outside is not None:  # (absent for the legacy settings: their cache files keep their names)
+        settings.update(max_outside=cfg.max_outside, quantile=cfg.outside_quantile, fine=list(cfg.fine_resolutions))
     h.update(json.dumps(settings, sort_keys=True).encode())
     return h.hexdigest()
 
@@ -272,14 +294,37 @@ def snap_outside_vertices(vertices: np.ndarray, mesh: trimesh.Trimesh) -> np.nda
     return out
 
 
-def _run_vhacd(mesh: trimesh.Trimesh, cfg: DecompositionConfig, where: str) -> tuple[np.ndarray, ...]:
+def outside_distance(pieces: tuple[np.ndarray, ...], mesh: trimesh.Trimesh, quantile: float = 0.99,
+                     count: int = 4000) -> float:
+    """How far convex pieces stick out of a mesh: the ``quantile`` of the distance outside it over their surface.
+
+    ``count`` points are drawn area-uniformly (fixed seed: the answer is deterministic) on the surface of the
+    pieces' hulls; points inside the mesh count as 0.
+
+    Args:
+        pieces: (k_i, 3) vertex arrays of the convex pieces, object frame, m.
+        mesh: The watertight mesh, same frame.
+        quantile: Area quantile in (0, 1].
+        count: Sample points.
+
+    Returns:
+        Distance, m (0: the pieces lie inside the mesh).
+    """
+    hulls = trimesh.util.concatenate([trimesh.convex.convex_hull(p) for p in pieces])
+    pts = trimesh.sample.sample_surface(hulls, count, seed=0)[0]
+    out = np.maximum(-trimesh.proximity.signed_distance(mesh, pts), 0.0)  # signed_distance: positive inside
+    return float(np.quantile(out, quantile))
+
+
+def _run_vhacd(mesh: trimesh.Trimesh, cfg: DecompositionConfig, where: str, resolution: int | None = None
+               ) -> tuple[np.ndarray, ...]:
     import pybullet
 
     with tempfile.TemporaryDirectory(prefix="graspq_vhacd_") as tmp:
         src, out, log = (os.path.join(tmp, n) for n in ("in.obj", "out.obj", "log.txt"))
         mesh.export(src, file_type="obj")
         with quiet_fds():
-            pybullet.vhacd(src, out, log, **cfg.vhacd_params())
+            pybullet.vhacd(src, out, log, **cfg.vhacd_params(resolution))
         if not os.path.isfile(out):
             raise DecompositionError(f"{where}: V-HACD wrote no output")
         pieces = read_pieces_obj(out)
@@ -313,8 +358,12 @@ def convex_pieces(mesh: trimesh.Trimesh, cfg: DecompositionConfig | None = None,
         _STATS.memory_hits += 1
         return ConvexPieces(hit.key, hit.pieces, hit.path, hit.convex, "memory")
     hull = mesh.convex_hull
+    hull_piece = (np.asarray(hull.vertices, dtype=np.float64),)
+    hull_off = math.inf
     if float(mesh.volume) >= cfg.convex_threshold * float(hull.volume):
-        result = ConvexPieces(key, (np.asarray(hull.vertices, dtype=np.float64),), None, True, "computed")
+        hull_off = 0.0 if cfg.max_outside is None else outside_distance(hull_piece, mesh, cfg.outside_quantile)
+    if cfg.max_outside is None and hull_off == 0.0 or cfg.max_outside is not None and hull_off <= cfg.max_outside:
+        result = ConvexPieces(key, hull_piece, None, True, "computed")
         _STATS.convex += 1
     else:
         cache_dir = Path(cfg.cache_dir).expanduser() if cfg.cache_dir else default_cache_dir()
@@ -336,7 +385,11 @@ def convex_pieces(mesh: trimesh.Trimesh, cfg: DecompositionConfig | None = None,
         else:
             pieces = None
         if pieces is None:
-            pieces = _run_vhacd(mesh, cfg, name)
+            pieces = _decompose(mesh, cfg, name, hull_piece, hull_off)
+            if pieces is hull_piece:  # the bridging hull was still the most faithful shape
+                result = ConvexPieces(key, hull_piece, None, True, "computed")
+                _STATS.convex += 1
+                return _remember(key, result, cfg)
             try:
                 write_pieces_obj(pieces, path)
             except OSError as exc:  # read-only cache: keep the file in a per-process temporary folder
@@ -347,8 +400,32 @@ def convex_pieces(mesh: trimesh.Trimesh, cfg: DecompositionConfig | None = None,
             source = "computed"
             _STATS.computed += 1
         result = ConvexPieces(key, pieces, str(path), False, source)
+    return _remember(key, result, cfg)
+
+
+def _remember(key: str, result: ConvexPieces, cfg: DecompositionConfig) -> ConvexPieces:
     if cfg.memory_cache_size > 0:
         _MEMORY[key] = result
         while len(_MEMORY) > cfg.memory_cache_size:
             _MEMORY.popitem(last=False)
     return result
+
+
+def _decompose(mesh: trimesh.Trimesh, cfg: DecompositionConfig, where: str, hull_piece: tuple[np.ndarray, ...],
+               hull_off: float) -> tuple[np.ndarray, ...]:
+    """V-HACD at ``cfg.resolution``, then at each of ``cfg.fine_resolutions`` while the pieces stick out of the
+    mesh by more than ``cfg.max_outside``; the first faithful result, else the most faithful one (``hull_piece``,
+    ``hull_off`` m out, included)."""
+    if cfg.max_outside is None:
+        return _run_vhacd(mesh, cfg, where)
+    best, best_off = hull_piece, hull_off
+    for res in (cfg.resolution, *cfg.fine_resolutions):
+        pieces = _run_vhacd(mesh, cfg, where, res)
+        off = outside_distance(pieces, mesh, cfg.outside_quantile)
+        if off < best_off:
+            best, best_off = pieces, off
+        if off <= cfg.max_outside:
+            return pieces
+    log.info("%s: no decomposition within %.1f mm of the mesh; the best stands %.1f mm out (%g area quantile)",
+             where, 1000 * cfg.max_outside, 1000 * best_off, cfg.outside_quantile)
+    return best

@@ -221,7 +221,7 @@ def test_default_spinning_friction_is_soft_finger_torsion():
 def test_concave_object_is_decomposed_and_cached(tmp_path):
     cfg = ObjectSetConfig(sources=(ObjectSourceConfig(kind="pybullet_data", names=("torus",)),))
     torus = load_object(enumerate_objects(cfg)[0], cfg)
-    dcfg = DecompositionConfig(cache_dir=str(tmp_path), resolution=20_000)
+    dcfg = DecompositionConfig(cache_dir=str(tmp_path), resolution=20_000, max_outside=None)  # fidelity: test_decompose
     decompose.clear_memory_cache()
     first = convex_pieces(torus.mesh, dcfg, name=torus.id)
     assert first.source == "computed" and not first.convex and len(first.pieces) >= 2
