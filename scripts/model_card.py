@@ -236,7 +236,7 @@ Noisy depth (1 mm correlated noise, edge dropout), execution under the physics n
 - CPU budget: 300 objects and {train_minutes} of training; more data and time are the obvious next step
   (`configs/dataset/large.yaml`).
 - The panda gripper (8 cm opening); other grippers need their own dataset.
-- The targets these figures are held to, and which are met: the README's "Where we stand".
+{shapes}- The targets these figures are held to, and which are met: the README's "Where we stand".
 """
 
 
@@ -301,6 +301,16 @@ def train_labels(runs: Path) -> str:
     return "\n".join(f"- Label of {', '.join(kinds)}: {text}." for text, kinds in by_label.items())
 
 
+def shapes_note(manifest: dict | None) -> str:
+    """A limitation line when the training dataset simulated legacy shapes (no decomposition fidelity test)."""
+    dec = ((((manifest or {}).get("config") or {}).get("physics") or {}).get("decomposition"))
+    if not isinstance(dec, dict) or dec.get("max_outside") is not None:
+        return ""
+    return ("- The training dataset's physics labels simulated the legacy convex decomposition (recorded without\n"
+            "  `max_outside`): hulls that stand up to several mm off the mesh the camera renders (docs/physics.md,\n"
+            "  \"Fidelity of the simulated shape\"). `make pretrained` now labels with faithful shapes.\n")
+
+
 def train_minutes(runs: Path) -> str:
     """Each run's ``max_minutes`` as its saved config records it, e.g. "gqcnn 15 min, vae 60 min"."""
     parts = []
@@ -319,6 +329,7 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
         files="\n".join(files_section(read_json(out / "manifest.json"))),
         gfo_samples=gfo_samples(read_json(data / "manifest.json")),
         train_minutes=train_minutes(runs),
+        shapes=shapes_note(read_json(data / "manifest.json")),
         finetune=finetune_note(runs),
         labels=train_labels(runs),
         data="\n".join(data_section(read_json(data / "manifest.json"), read_json(heldout / "manifest.json"))),

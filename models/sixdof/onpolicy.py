@@ -81,6 +81,9 @@ class Config:
         num_random: Other clear grasps of each plan checked, drawn uniformly (the rest of the candidate pool).
         plan: The planner's order (its collision test sees the view's cloud and table plane).
         refine: Refinement of the plan's best clear grasps.
+        physics: Changes to the dataset's physics protocol for the mined grasps (``PhysicsConfig`` keys, nested
+            sections merged key by key), e.g. ``{mode: table}`` to label them as the closed-loop benchmarks execute
+            (the object resting in the view's stable pose on the table). Empty: the dataset's own protocol.
         workers: Processes (one pybullet world and one sampler each).
         threads: torch threads per process.
     """
@@ -98,6 +101,7 @@ class Config:
     num_random: int = 12
     plan: PlanConfig = field(default_factory=PlanConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
+    physics: dict[str, Any] = field(default_factory=dict)
     workers: int = 1
     threads: int = 1
 
@@ -217,6 +221,26 @@ def _physics_of(root: Path) -> dict:
     raw = load_yaml(path).get("physics")
     if not isinstance(raw, dict):
         raise OnPolicyError(f"{path}: expected a 'physics' section (the protocol that labelled the dataset)")
+    dec = raw.get("decomposition")
+    if isinstance(dec, dict) and "max_outside" not in dec:  # labelled before the shape-fidelity test: its shapes
+        raw = {**raw, "decomposition": {**dec, "max_outside": None}}
+    return raw
+
+
+def _merged(base: dict, changes: dict) -> dict:
+    """``base`` with ``changes`` applied, nested mappings merged key by key."""
+    out = dict(base)
+    for k, v in changes.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def mining_physics(root: Path, changes: dict) -> dict:
+    """The protocol that labels the mined grasps: the dataset's, with ``changes`` (checked as a PhysicsConfig)."""
+    from dataset_gen.sim.physics import PhysicsConfig
+
+    raw = _merged(_physics_of(root), changes)
+    from_dict(PhysicsConfig, raw, where=f"{root}/config.yaml physics + physics")
     return raw
 
 
@@ -272,7 +296,7 @@ def mine(cfg: Config) -> str:
             raise OnPolicyError(f"{name}: no file {getattr(cfg, name)!r}")
     root = Path(cfg.data.root)
     reader = open_dataset(root)
-    physics_raw = _physics_of(root)
+    physics_raw = mining_physics(root, cfg.physics)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     from dataset_gen.job.storage import sha256_file

@@ -430,6 +430,15 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert "- Label of evaluator (grasp_frame): `physics/success_rate >= 0.5`." in text
 
 
+def test_model_card_says_when_the_labels_simulated_legacy_shapes():
+    from scripts.model_card import shapes_note
+
+    legacy = {"config": {"physics": {"decomposition": {"resolution": 100000}}}}
+    assert "legacy convex decomposition" in shapes_note(legacy) and shapes_note(legacy).endswith("shapes.\n")
+    assert shapes_note({"config": {"physics": {"decomposition": {"max_outside": 0.002}}}}) == ""
+    assert shapes_note(None) == "" == shapes_note({"config": {}})
+
+
 def test_model_card_sampler_section_shows_the_split_ranking_beside_the_label_column():
     from scripts.model_card import sampler_section
 

@@ -259,3 +259,28 @@ def test_dataset_gen_points_an_onpolicy_config_to_its_own_entry_point(tmp_path, 
 
     assert dataset_main(["--config", "configs/dataset/onpolicy_pretrained.yaml", "--out", str(tmp_path / "x")]) == 2
     assert "run it with python -m models.sixdof.onpolicy" in capsys.readouterr().err
+
+
+def test_a_dataset_labelled_before_the_shape_fidelity_test_keeps_its_shapes(tmp_path):
+    from dataset_gen.config import from_dict
+    from dataset_gen.sim.physics import PhysicsConfig
+
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump({"physics": {"mode": "floating", "decomposition": {
+        "resolution": 100000}}}))
+    old = from_dict(PhysicsConfig, onpolicy._physics_of(tmp_path), where="x")
+    assert old.decomposition.max_outside is None  # the legacy rule that labelled it
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump({"physics": {"decomposition": {"max_outside": 0.003}}}))
+    assert from_dict(PhysicsConfig, onpolicy._physics_of(tmp_path), where="x").decomposition.max_outside == 0.003
+
+
+def test_mining_physics_changes_the_dataset_protocol_key_by_key(tmp_path):
+    from dataset_gen.config import ConfigError
+
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump({"physics": {"mode": "floating", "num_trials": 2,
+                                                                      "decomposition": {"resolution": 50000}}}))
+    raw = onpolicy.mining_physics(tmp_path, {"mode": "table", "decomposition": {"max_outside": 0.002}})
+    assert raw["mode"] == "table" and raw["num_trials"] == 2
+    assert raw["decomposition"] == {"resolution": 50000, "max_outside": 0.002}
+    assert onpolicy.mining_physics(tmp_path, {})["decomposition"]["max_outside"] is None
+    with pytest.raises(ConfigError, match="nonsense"):
+        onpolicy.mining_physics(tmp_path, {"nonsense": 1})
