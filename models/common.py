@@ -5,6 +5,7 @@ Training side only (inference never imports it); the checkpoint format lives in 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -173,7 +174,9 @@ def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path,
         cfg: Trainer settings (``init_from``, ``resume``).
         out_dir: The run folder (a run that resumes from its own ``last.ckpt`` is not warm-started again).
         kind: The checkpoint kind expected (e.g. "evaluator").
-        model_args: The module's model arguments, to be equal to the checkpoint's ``model_args``.
+        model_args: The module's model arguments, to be equal to the checkpoint's ``model_args``; except that a
+            module may name, in ``WARM_START_ADDITIONS`` (model argument -> state-dict key prefix), boolean
+            arguments that add zero-initialised weights: a checkpoint without them warm-starts a model with them.
 
     Returns:
         The checkpoint path loaded, or None.
@@ -192,12 +195,22 @@ def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path,
     except CheckpointError as exc:
         raise CheckpointError(f"trainer.init_from: {exc}") from None
     theirs, ours = to_dict(ckpt["graspq"].get("model_args", {})), to_dict(model_args)
-    diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+    mc = getattr(module, "model_cfg", None)  # a key newer than the checkpoint reads as its default there
+    defaults = {f.name: f.default for f in dataclasses.fields(mc) if f.default is not dataclasses.MISSING} \
+        if dataclasses.is_dataclass(mc) else {}
+    missing = object()
+    diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k, defaults.get(k, missing)) != ours.get(k))
+    grown = getattr(module, "WARM_START_ADDITIONS", {})  # model argument -> prefix of the weights it adds
+    added = tuple(grown[k] for k in diff if k in grown and ours.get(k) is True and not theirs.get(k, False))
+    diff = [k for k in diff if not (k in grown and grown[k] in added)]
     if diff:
         raise CheckpointError(f"trainer.init_from {cfg.init_from}: its model arguments differ in {diff}; "
                               "fine-tuning needs the same architecture")
     try:
-        module.load_state_dict(ckpt["state_dict"], strict=True)
+        result = module.load_state_dict(ckpt["state_dict"], strict=not added)
+        if added and (result.unexpected_keys or any(not k.startswith(added) for k in result.missing_keys)):
+            raise RuntimeError(f"unexpected {result.unexpected_keys[:3]}, missing "
+                               f"{[k for k in result.missing_keys if not k.startswith(added)][:3]}")
     except (RuntimeError, KeyError) as exc:
         first = str(exc).strip().splitlines()[0][:300]
         raise CheckpointError(f"trainer.init_from {cfg.init_from}: weights do not fit the model ({first})") from None

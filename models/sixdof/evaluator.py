@@ -65,6 +65,10 @@ class EvaluatorModelConfig:
             gripper; ``grasp_frame``, ``head`` and ``length_scale`` apply). Checkpoints without the key are
             "pointnet2".
         grasp_frame: Options of the grasp-frame architecture.
+        head_skip: ``grasp_frame`` only: add a linear read-out of the head's input to the logit (zero at the
+            start, so a warm start from a checkpoint without it begins with that checkpoint's scores). The head
+            alone is Linear-ReLU-Linear: where every hidden unit is off, every grasp gets sigmoid(bias), and the
+            best candidates tie there (docs/sampler.md).
     """
 
     backbone: PointNetConfig = field(default_factory=PointNetConfig)
@@ -78,8 +82,11 @@ class EvaluatorModelConfig:
     merge: Literal["max", "concat"] = "concat"
     arch: Literal["pointnet2", "grasp_frame"] = "pointnet2"
     grasp_frame: GraspFrameConfig = field(default_factory=GraspFrameConfig)
+    head_skip: bool = False
 
     def __post_init__(self) -> None:
+        if self.head_skip and self.arch != "grasp_frame":
+            raise ValueError("evaluator model: head_skip needs arch: grasp_frame")
         if len(self.backbone.npoints) < 2:
             raise ValueError("evaluator model: backbone needs at least 2 set-abstraction levels")
         if self.finger_points < 2 or self.gripper_radius <= 0 or self.gripper_nsample < 1 or self.length_scale <= 0:

@@ -145,6 +145,10 @@ class GraspFrameEvaluator(nn.Module):
         self.coarse_mlp = mlp([3, *g.coarse_mlp], last_relu=True) if g.coarse_points else None
         width = g.point_mlp[-1] + (g.coarse_mlp[-1] if g.coarse_points else 0) + 4 + (3 if g.use_view_axis else 0)
         self.head = mlp([width, *cfg.head, 1])
+        self.skip = None
+        if getattr(cfg, "head_skip", False):  # linear read-out beside the head, zero at the start
+            self.skip = nn.Linear(width, 1, bias=False)
+            nn.init.zeros_(self.skip.weight)
         centre, half = grasp_box(cfg.gripper, g.margin)
         self.register_buffer("box_centre", centre, persistent=False)
         self.register_buffer("box_half", half, persistent=False)
@@ -187,7 +191,9 @@ class GraspFrameEvaluator(nn.Module):
         if coarse is not None:
             pooled.append(self.coarse_mlp(coarse).amax(dim=2))
         frac = inside.to(uk.dtype).mean(dim=-1, keepdim=True)
-        return self.head(torch.cat([*pooled, glob, frac], dim=-1)).squeeze(-1)
+        x = torch.cat([*pooled, glob, frac], dim=-1)
+        out = self.head(x) if self.skip is None else self.head(x) + self.skip(x)
+        return out.squeeze(-1)
 
     def logits(self, cloud: GraspFrameCloud, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Success logits (B, S) of grasps with rotations (B, S, 3, 3) and centres (B, S, 3) on cached clouds."""

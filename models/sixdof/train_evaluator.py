@@ -61,6 +61,7 @@ class EvaluatorModule(CloudTaskModule):
     """LightningModule around an evaluator of ``model.arch`` (:func:`build_evaluator`)."""
 
     KIND = "evaluator"
+    WARM_START_ADDITIONS = {"head_skip": "model.skip."}  # models.common.warm_start: zero-initialised read-out
 
     def __init__(self, cfg: Config, model_cfg: EvaluatorModelConfig) -> None:
         super().__init__(cfg, model_cfg)

@@ -109,3 +109,35 @@ def test_warm_start_refuses_another_kind_or_architecture(tmp_path):
     with pytest.raises(CheckpointError, match="trainer.init_from: .*none.ckpt: checkpoint not found"):
         warm_start(module, TrainerConfig(init_from=str(tmp_path / "none.ckpt")), tmp_path / "run",
                    kind="evaluator", model_args=to_dict(TINY))
+
+
+def test_warm_start_grows_a_zero_read_out_beside_the_evaluator_head(tmp_path):
+    import dataclasses
+
+    from dataset_gen.config import to_dict
+    from models.checkpoint import CheckpointError
+    from models.common import warm_start
+    from models.sixdof.train_evaluator import Config, EvaluatorModule
+    from tests.models.sixdof.test_grasp_frame import TINY
+
+    src = _evaluator_checkpoint(tmp_path / "ev.ckpt", TINY, seed=1)
+    skip = dataclasses.replace(TINY, head_skip=True)
+    torch.manual_seed(2)
+    grown = EvaluatorModule(Config(model=skip), skip)
+    cfg = TrainerConfig(init_from=str(tmp_path / "ev.ckpt"))
+    assert warm_start(grown, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(skip)) == cfg.init_from
+    assert all(torch.equal(v, grown.state_dict()[k]) for k, v in src.state_dict().items())
+    assert torch.count_nonzero(grown.model.skip.weight) == 0  # starts with the checkpoint's scores
+    pts = torch.randn(1, 64, 3) * 0.03
+    R = torch.eye(3).expand(1, 5, 3, 3).contiguous()
+    t = torch.randn(1, 5, 3) * 0.01
+    assert torch.equal(grown.model(pts, R, t), src.model(pts, R, t))
+    # the other way round (dropping a read-out) and any other change are still refused
+    _save = __import__("tests.models.planning.test_planner", fromlist=["x"])._save_module_checkpoint
+    _save(grown, tmp_path / "grown.ckpt")
+    with pytest.raises(CheckpointError, match=r"differ in \['head_skip'\]"):
+        warm_start(src, TrainerConfig(init_from=str(tmp_path / "grown.ckpt")), tmp_path / "run2", kind="evaluator",
+                   model_args=to_dict(TINY))
+    with pytest.raises(CheckpointError, match=r"differ in \['head'\]"):
+        warm_start(grown, cfg, tmp_path / "run3", kind="evaluator",
+                   model_args=to_dict(dataclasses.replace(skip, head=(16, 16))))

@@ -127,3 +127,25 @@ def test_sampler_plans_with_a_grasp_frame_evaluator():
     moved[:, :3, 3] += 0.1
     # translating cloud and grasps together changes nothing (the cloud is centred first)
     assert np.allclose(sampler.score(pts, T, 0), sampler.score(pts + 0.1, moved, 0), atol=1e-5)
+
+
+def test_the_head_alone_ties_where_every_hidden_unit_is_off_and_the_read_out_ranks_there():
+    torch.manual_seed(0)
+    pts = torch.randn(1, 64, 3) * 0.03
+    R = torch.eye(3).expand(1, 6, 3, 3).contiguous()
+    t = torch.randn(1, 6, 3) * 0.01
+    for skip in (False, True):
+        net = build_evaluator(replace(TINY, head_skip=skip))
+        with torch.no_grad():
+            net.head[0].weight.zero_()
+            net.head[0].bias.fill_(-1.0)  # every hidden unit off: the logit is the output bias
+            net.head[2].bias.fill_(1.3)
+            if skip:
+                net.skip.weight.normal_()
+        logits = net(pts, R, t)[0]
+        if skip:
+            assert logits.std() > 1e-3  # the read-out still tells the grasps apart
+        else:
+            assert torch.allclose(logits, torch.full_like(logits, 1.3))  # sigmoid(1.3) for all: a tie
+    with pytest.raises(ValueError, match="head_skip needs arch: grasp_frame"):
+        EvaluatorModelConfig(head_skip=True)
