@@ -149,7 +149,7 @@ def test_disk_full_storage_layer(tmp_path, monkeypatch):
 
 def _cache_cfg(cache: Path) -> DatasetConfig:
     data = json.loads(json.dumps(SMALL))
-    data["physics"]["decomposition"] = {"cache_dir": str(cache)}
+    data["physics"]["decomposition"]["cache_dir"] = str(cache)
     return from_dict(DatasetConfig, data)
 
 

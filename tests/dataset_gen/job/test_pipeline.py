@@ -26,7 +26,7 @@ SMALL = {
     },
     "sampling": {"num_grasps": 12},
     "analytic": {"robust": {"num_samples": 4}},
-    "physics": {"num_trials": 1},
+    "physics": {"num_trials": 1, "decomposition": {"fine_resolutions": []}},  # the 1M-voxel stage: test_decompose
     "physics_labels": {"max_grasps": 4},
     "camera": {"width": 160, "height": 120, "fx": 131.25, "fy": 131.25, "views_per_pose": 1},
     "max_poses": 2,
