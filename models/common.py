@@ -201,8 +201,9 @@ def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path,
     missing = object()
     diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k, defaults.get(k, missing)) != ours.get(k))
     grown = getattr(module, "WARM_START_ADDITIONS", {})  # model argument -> prefix of the weights it adds
-    added = tuple(grown[k] for k in diff if k in grown and ours.get(k) is True and not theirs.get(k, False))
-    diff = [k for k in diff if not (k in grown and grown[k] in added)]
+    switched_on = [k for k in diff if k in grown and ours.get(k) is True and not theirs.get(k, False)]
+    added = tuple(grown[k] for k in switched_on)
+    diff = [k for k in diff if k not in switched_on]
     if diff:
         raise CheckpointError(f"trainer.init_from {cfg.init_from}: its model arguments differ in {diff}; "
                               "fine-tuning needs the same architecture")

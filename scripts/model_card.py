@@ -303,8 +303,10 @@ def train_labels(runs: Path) -> str:
 
 def shapes_note(manifest: dict | None) -> str:
     """A limitation line when the training dataset simulated legacy shapes (no decomposition fidelity test)."""
+    from dataset_gen.sim.decompose import as_recorded
+
     dec = ((((manifest or {}).get("config") or {}).get("physics") or {}).get("decomposition"))
-    if not isinstance(dec, dict) or dec.get("max_outside") is not None:
+    if not isinstance(dec, dict) or as_recorded(dec)["max_outside"] is not None:
         return ""
     return ("- The training dataset's physics labels simulated the legacy convex decomposition (recorded without\n"
             "  `max_outside`): hulls that stand up to several mm off the mesh the camera renders (docs/physics.md,\n"

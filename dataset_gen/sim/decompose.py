@@ -47,6 +47,7 @@ __all__ = [
     "write_pieces_obj",
     "snap_outside_vertices",
     "outside_distance",
+    "as_recorded",
 ]
 
 
@@ -182,6 +183,12 @@ def default_cache_dir() -> Path:
     """``$GRASPQ_CACHE_DIR/vhacd`` if set, else ``~/.cache/graspq/vhacd``."""
     root = os.environ.get("GRASPQ_CACHE_DIR")
     return (Path(root) if root else Path.home() / ".cache" / "graspq") / "vhacd"
+
+
+def as_recorded(raw: dict) -> dict:
+    """A ``decomposition`` mapping read from a dataset's recorded config: one written before the fidelity test
+    (no ``max_outside`` key) was made with the legacy rule, so it reads as ``max_outside: null``."""
+    return raw if "max_outside" in raw else {**raw, "max_outside": None}
 
 
 def mesh_key(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> str:
@@ -359,56 +366,59 @@ def convex_pieces(mesh: trimesh.Trimesh, cfg: DecompositionConfig | None = None,
         return ConvexPieces(hit.key, hit.pieces, hit.path, hit.convex, "memory")
     hull = mesh.convex_hull
     hull_piece = (np.asarray(hull.vertices, dtype=np.float64),)
-    hull_off = math.inf
+    hull_off = math.inf  # how far the hull stands out of the mesh (inf: it fails the volume rule)
     if float(mesh.volume) >= cfg.convex_threshold * float(hull.volume):
         hull_off = 0.0 if cfg.max_outside is None else outside_distance(hull_piece, mesh, cfg.outside_quantile)
-    if cfg.max_outside is None and hull_off == 0.0 or cfg.max_outside is not None and hull_off <= cfg.max_outside:
-        result = ConvexPieces(key, hull_piece, None, True, "computed")
-        _STATS.convex += 1
-    else:
+    result = None
+    if hull_off > (0.0 if cfg.max_outside is None else cfg.max_outside):
         cache_dir = Path(cfg.cache_dir).expanduser() if cfg.cache_dir else default_cache_dir()
         path = cache_dir / f"{key[:32]}.obj"
-        if path.is_file():
-            try:
-                if path.read_bytes().partition(b"\n")[0] == _HEADER.encode():  # written before cache checksums
-                    log.info("decomposition cache file %s has no checksum (older cache); recomputing it", path)
-                    pieces = None
-                elif not _checksum_ok(path):
-                    raise DecompositionError("checksum mismatch")
-                else:
-                    pieces = read_pieces_obj(path)
-                    source = "disk"
-                    _STATS.disk_hits += 1
-            except (DecompositionError, ValueError, OSError) as exc:  # corrupt cache entry: recompute
-                log.warning("corrupt decomposition cache file %s (%s); recomputing it", path, exc)
-                pieces = None
+        pieces, source = _read_cached(path), "disk"
+        if pieces is not None:
+            _STATS.disk_hits += 1
         else:
-            pieces = None
-        if pieces is None:
-            pieces = _decompose(mesh, cfg, name, hull_piece, hull_off)
-            if pieces is hull_piece:  # the bridging hull was still the most faithful shape
-                result = ConvexPieces(key, hull_piece, None, True, "computed")
-                _STATS.convex += 1
-                return _remember(key, result, cfg)
-            try:
-                write_pieces_obj(pieces, path)
-            except OSError as exc:  # read-only cache: keep the file in a per-process temporary folder
-                path = _fallback_dir() / path.name
-                log.warning("decomposition cache %s not writable (%s); using %s", cache_dir, exc, path.parent)
-                write_pieces_obj(pieces, path)
-            pieces = read_pieces_obj(path)  # the hull vertices exactly as the simulator will load them
-            source = "computed"
-            _STATS.computed += 1
-        result = ConvexPieces(key, pieces, str(path), False, source)
-    return _remember(key, result, cfg)
-
-
-def _remember(key: str, result: ConvexPieces, cfg: DecompositionConfig) -> ConvexPieces:
+            pieces, source = _decompose(mesh, cfg, name, hull_piece, hull_off), "computed"
+            if pieces is not hull_piece:  # (the bridging hull may still be the most faithful shape)
+                path = _write_cached(pieces, path, cache_dir)
+                pieces = read_pieces_obj(path)  # the hull vertices exactly as the simulator will load them
+                _STATS.computed += 1
+        if pieces is not hull_piece:
+            result = ConvexPieces(key, pieces, str(path), False, source)
+    if result is None:
+        result = ConvexPieces(key, hull_piece, None, True, "computed")
+        _STATS.convex += 1
     if cfg.memory_cache_size > 0:
         _MEMORY[key] = result
         while len(_MEMORY) > cfg.memory_cache_size:
             _MEMORY.popitem(last=False)
     return result
+
+
+def _read_cached(path: Path) -> tuple[np.ndarray, ...] | None:
+    """The pieces of a disk cache file, or None when there is none, it predates checksums or it is corrupt."""
+    if not path.is_file():
+        return None
+    try:
+        if path.read_bytes().partition(b"\n")[0] == _HEADER.encode():  # written before cache checksums
+            log.info("decomposition cache file %s has no checksum (older cache); recomputing it", path)
+            return None
+        if not _checksum_ok(path):
+            raise DecompositionError("checksum mismatch")
+        return read_pieces_obj(path)
+    except (DecompositionError, ValueError, OSError) as exc:  # corrupt cache entry: recompute
+        log.warning("corrupt decomposition cache file %s (%s); recomputing it", path, exc)
+        return None
+
+
+def _write_cached(pieces: tuple[np.ndarray, ...], path: Path, cache_dir: Path) -> Path:
+    """Write the pieces to ``path``, or to a per-process temporary folder when the cache is read-only."""
+    try:
+        write_pieces_obj(pieces, path)
+    except OSError as exc:
+        path = _fallback_dir() / path.name
+        log.warning("decomposition cache %s not writable (%s); using %s", cache_dir, exc, path.parent)
+        write_pieces_obj(pieces, path)
+    return path
 
 
 def _decompose(mesh: trimesh.Trimesh, cfg: DecompositionConfig, where: str, hull_piece: tuple[np.ndarray, ...],

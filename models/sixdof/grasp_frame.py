@@ -146,7 +146,7 @@ class GraspFrameEvaluator(nn.Module):
         width = g.point_mlp[-1] + (g.coarse_mlp[-1] if g.coarse_points else 0) + 4 + (3 if g.use_view_axis else 0)
         self.head = mlp([width, *cfg.head, 1])
         self.skip = None
-        if getattr(cfg, "head_skip", False):  # linear read-out beside the head, zero at the start
+        if cfg.head_skip:  # linear read-out beside the head, zero at the start
             self.skip = nn.Linear(width, 1, bias=False)
             nn.init.zeros_(self.skip.weight)
         centre, half = grasp_box(cfg.gripper, g.margin)

@@ -221,9 +221,10 @@ def _physics_of(root: Path) -> dict:
     raw = load_yaml(path).get("physics")
     if not isinstance(raw, dict):
         raise OnPolicyError(f"{path}: expected a 'physics' section (the protocol that labelled the dataset)")
-    dec = raw.get("decomposition")
-    if isinstance(dec, dict) and "max_outside" not in dec:  # labelled before the shape-fidelity test: its shapes
-        raw = {**raw, "decomposition": {**dec, "max_outside": None}}
+    if isinstance(raw.get("decomposition"), dict):  # labelled before the shape-fidelity test: its legacy shapes
+        from dataset_gen.sim.decompose import as_recorded
+
+        raw = {**raw, "decomposition": as_recorded(raw["decomposition"])}
     return raw
 
 

@@ -104,3 +104,10 @@ def test_legacy_key_ignores_the_fidelity_settings(channel):
 def test_bad_fidelity_settings_are_refused(field, value):
     with pytest.raises(DecompositionError, match=field):
         DecompositionConfig(**{field: value})
+
+
+def test_a_recorded_decomposition_without_the_fidelity_key_reads_as_legacy():
+    from dataset_gen.sim.decompose import as_recorded
+
+    assert as_recorded({"resolution": 100000}) == {"resolution": 100000, "max_outside": None}
+    assert as_recorded({"max_outside": 0.003})["max_outside"] == 0.003
