@@ -43,7 +43,7 @@ FAIL_VALUES: dict[str, float] = {
     **{f"analytic/{k}": 0.0 for k in ("epsilon", "epsilon_linf", "robust_epsilon", "p_force_closure", "volume",
                                        "force_closure", "gfo_margin", "gfo_p_hold", "gfo_nominal", "task_epsilon")},
     "analytic/min_friction": float("inf"),
-    **{f"physics/{k}": 0.0 for k in ("held", "held_rate", "success", "success_rate")},
+    **{f"physics/{k}": 0.0 for k in ("held", "held_rate", "success", "success_rate", "execution_rate")},
 }
 """Label value of a grasp that hits a neighbour: every success-type label fails (``min_friction``: no friction
 suffices); diagnostic labels (motions, failure reasons, distances) keep the object's values."""

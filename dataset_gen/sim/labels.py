@@ -18,6 +18,7 @@ __all__ = ["physics_labels", "PHYSICS_LABEL_KEYS"]
 PHYSICS_LABEL_KEYS = (
     "physics/success_rate",
     "physics/held_rate",
+    "physics/execution_rate",
     "physics/success",
     "physics/held",
     "physics/approach_collision",
@@ -49,12 +50,16 @@ def physics_labels(
     For each grasp: one nominal trial with the object's own mass, friction and COM (``physics/success``: held
     and stable, ``physics/held``: still between the fingers, ``physics/approach_collision``,
     ``physics/failure_reason`` as the :class:`FailureReason` code, and the motions) and ``cfg.num_trials``
-    trials perturbed by ``cfg.noise`` (``physics/success_rate``, ``physics/held_rate``).
+    trials perturbed by ``cfg.noise`` (``physics/success_rate``, ``physics/held_rate``,
+    ``physics/execution_rate``).
 
     What is no grasp outcome stays out of the quality labels: a nominal trial that blew up (``UNSTABLE``) or
     whose approach collided (``APPROACH_COLLISION``, flagged in ``physics/approach_collision``) has
-    ``physics/success`` and ``physics/held`` NaN (its reason code stays), and the rates are over the perturbed
-    trials that were neither (NaN if none was). Grasps that cannot run (non-finite pose or width, width outside
+    ``physics/success`` and ``physics/held`` NaN (its reason code stays), and the success and held rates are over
+    the perturbed trials that were neither (NaN if none was): the quality of the grasp where it can be reached.
+    ``physics/execution_rate`` is the success rate over every perturbed trial that did not blow up, an approach
+    collision counted as a failure: the chance that an executing robot, with the noise model's pose error, lifts
+    the object (the label of a planner that must also keep clear of the object and the table). Grasps that cannot run (non-finite pose or width, width outside
     the gripper's range) get NaN in every key. Each grasp draws its own seed from ``rng`` up front, so a grasp's
     labels do not depend on the others.
 
@@ -117,6 +122,9 @@ def physics_labels(
                 runs = [world.run_trial(obj, T, float(w), T_table_obj=pose, rng=grasp_rng)
                         for _ in range(cfg.num_trials)]
                 valid = [r for r in runs if r.reason not in NOT_A_GRASP_OUTCOME]
+                executed = [r for r in runs if r.reason != FailureReason.UNSTABLE]
+                if executed:
+                    out["physics/execution_rate"][i] = sum(r.success for r in executed) / len(executed)
                 if valid:
                     out["physics/success_rate"][i] = sum(r.success for r in valid) / len(valid)
                     out["physics/held_rate"][i] = sum(r.held for r in valid) / len(valid)

@@ -112,6 +112,8 @@ class CloudDataConfig:
         extra_fraction: Evaluator: share of each item drawn from the view's extra grasps (their own label mix;
             the fractions above then split the rest among the stored grasps). 0: the extra grasps simply join the
             view's labelled positives and negatives.
+        extra_label: The extra grasps' label (None: ``label``), e.g. ``physics/execution_rate >= 0.5``: the
+            on-policy miner records it, the stored grasps of older datasets may not.
         extra_collision_negative: An extra grasp whose nominal physics trial collided on the approach
             (``physics/approach_collision``) is a negative, whatever its label columns say (the planner that
             picks it fails).
@@ -133,6 +135,7 @@ class CloudDataConfig:
     hard_negatives: HardNegativeConfig = field(default_factory=HardNegativeConfig)
     extra_grasps: tuple[str, ...] = ()
     extra_fraction: float = 0.0
+    extra_label: LabelConfig | None = None
     extra_collision_negative: bool = True
     num_workers: int = 0
 
@@ -319,11 +322,13 @@ def _with_extra(data: dict[str, np.ndarray], lab: LabelResult, shard: ShardRecor
 
 
 def load_views(reader: DatasetReader, split: str, label: LabelConfig, *, min_points: int = 1,
-               extra: Sequence[str] = (), extra_collision_negative: bool = True) -> list[CloudView]:
+               extra: Sequence[str] = (), extra_label: LabelConfig | None = None,
+               extra_collision_negative: bool = True) -> list[CloudView]:
     """Every cloud view of the objects in ``split``, with binary labels.
 
     Args:
         extra: On-policy grasp folders whose grasps join the views they were mined on (``CloudDataConfig``).
+        extra_label: The extra grasps' label (None: ``label``).
         extra_collision_negative: See ``CloudDataConfig.extra_collision_negative``.
 
     Raises:
@@ -339,7 +344,8 @@ def load_views(reader: DatasetReader, split: str, label: LabelConfig, *, min_poi
         data = reader.read(shard)
         lab = apply_label(data, label, where=str(reader.root / shard.path))
         if extra:
-            data, lab = _with_extra(data, lab, shard, extra, label, extra_collision_negative)
+            data, lab = _with_extra(data, lab, shard, extra, label if extra_label is None else extra_label,
+                                    extra_collision_negative)
         gv = data["grasp_view"]
         for row in range(len(data["points"])):
             pts = data["points"][row]
@@ -502,7 +508,8 @@ class CloudDataModule:
 
     def _make(self, split: str, train: bool) -> _ViewDataset:
         views = load_views(self.reader, split, self.cfg.label, min_points=self.cfg.min_points,
-                           extra=self.cfg.extra_grasps, extra_collision_negative=self.cfg.extra_collision_negative)
+                           extra=self.cfg.extra_grasps, extra_label=self.cfg.extra_label,
+                           extra_collision_negative=self.cfg.extra_collision_negative)
         ds: _ViewDataset
         if self.mode == "vae":
             ds = VAEGraspDataset(views, self.cfg, self.seed, train)

@@ -114,6 +114,21 @@ def test_grasp_into_the_table_is_an_approach_collision(worlds, box):
     assert r.sim_steps < 20 and np.isnan(r.closing_motion_lin)
 
 
+def test_execution_rate_counts_approach_collisions_as_failures(worlds, box, gripper):
+    # Known answers on the upright box, 2 perturbed trials each: the centred top-down grasp keeps clear of the
+    # table under the noise (every trial a grasp outcome: execution rate = success rate); the grasp 1.5 cm into
+    # the table collides every time: no quality label (NaN success rate), execution rate 0.
+    low = grasp([0, 0, -0.045], [1, 0, 0], [0, 0, -1])
+    cfg = dataclasses.replace(worlds["table"].cfg, num_trials=2)
+    with PhysicsWorld(cfg, gripper) as w:
+        lab = physics_labels(box, np.stack([G_CENTRED, low]), np.array([0.03, 0.03]), gripper, cfg,
+                             np.random.default_rng(0), world=w, T_table_obj=T_UPRIGHT)
+    assert lab["physics/execution_rate"][0] == lab["physics/success_rate"][0] == 1.0
+    assert lab["physics/approach_collision"].tolist() == [0.0, 1.0]
+    assert np.isnan(lab["physics/success_rate"][1]) and np.isnan(lab["physics/success"][1])
+    assert lab["physics/execution_rate"][1] == 0.0
+
+
 def test_width_above_max_opening_is_refused_before_simulating(worlds, box, gripper):
     world = worlds["floating"]
     before = world.trials_run
@@ -181,6 +196,7 @@ def test_physics_labels_keys_nan_rows_and_reproducible(worlds, box, gripper):
     assert a["physics/failure_reason"][:2].tolist() == [FailureReason.SUCCESS, FailureReason.NO_CONTACT]
     assert a["physics/held"][:2].tolist() == [1.0, 0.0] and a["physics/approach_collision"][:2].tolist() == [0, 0]
     assert a["physics/success_rate"][1] == 0.0 and a["physics/success_rate"][0] in (0.0, 0.5, 1.0)
+    assert a["physics/execution_rate"][1] == 0.0 and a["physics/execution_rate"][0] <= a["physics/success_rate"][0]
     with pytest.raises(PhysicsError, match="config"):
         physics_labels(box, grasps, widths, gripper, cfg, np.random.default_rng(0), world=w)
     with pytest.raises(PhysicsError, match="grasps_T"):

@@ -101,13 +101,14 @@ def test_mine_refuses_bad_inputs_with_named_fields(trained, capsys):
 
 def _handmade_extra(root, folder, *, sha=None):
     """An on-policy folder with three grasps on view 0 of the first val shard: a success, a failure, and an
-    approach collision whose rates are NaN."""
+    approach collision whose quality rates are NaN (its execution rate 0)."""
     reader = open_dataset(root)
     shard = reader.shards("cloud", "val")[0]
     src = reader.read(shard)
     T = np.repeat(src["grasp_pose"][:1], 3, axis=0)
     arrays = {"grasp_view": np.zeros(3, np.int32), "grasp_pose": T, "grasp_width": np.full(3, 0.05, np.float32),
               "label/physics/success_rate": np.array([1.0, 0.0, np.nan], np.float32),
+              "label/physics/execution_rate": np.array([0.5, 0.0, 0.0], np.float32),
               "label/physics/approach_collision": np.array([0.0, 0.0, 1.0], np.float32)}
     digest = write_shard(folder / shard.path, arrays)
     atomic_write_json(folder / INDEX, {"format": FORMAT, "shards": {shard.path: {
@@ -129,6 +130,20 @@ def test_extra_grasps_join_their_view_and_collisions_are_negatives(trained, tmp_
     for i, v in enumerate(base):  # the other views are untouched
         if i != v0:
             assert np.array_equal(more[i].T_cam_grasp, v.T_cam_grasp) and np.array_equal(more[i].label, v.label)
+
+
+def test_extra_label_labels_the_extra_grasps_only(trained, tmp_path):
+    root, _, _ = trained
+    reader, shard, _ = _handmade_extra(root, tmp_path / "extra")
+    strict = LabelConfig(rules={"physics/execution_rate": {">=": 0.75}})
+    base = load_views(reader, "val", PHYSICS_LABEL)
+    more = load_views(reader, "val", PHYSICS_LABEL, extra=[str(tmp_path / "extra")], extra_label=strict)
+    v0 = [i for i, v in enumerate(base) if v.shard == shard.path and v.row == 0][0]
+    # The success (rate 1.0) failed half its noisy executions: a negative under the strict extra label.
+    assert list(more[v0].label[-3:]) == [False, False, False] and more[v0].defined[-3:].all()
+    n = len(base[v0].label)
+    assert np.array_equal(more[v0].label[:n], base[v0].label)  # the stored grasps keep the dataset's label
+    assert np.array_equal(more[v0].defined[:n], base[v0].defined)
 
 
 def test_extra_grasps_mined_from_another_shard_version_are_refused(trained, tmp_path):
