@@ -59,9 +59,9 @@ def physics_labels(
     the perturbed trials that were neither (NaN if none was): the quality of the grasp where it can be reached.
     ``physics/execution_rate`` is the success rate over every perturbed trial that did not blow up, an approach
     collision counted as a failure: the chance that an executing robot, with the noise model's pose error, lifts
-    the object (the label of a planner that must also keep clear of the object and the table). Grasps that cannot run (non-finite pose or width, width outside
-    the gripper's range) get NaN in every key. Each grasp draws its own seed from ``rng`` up front, so a grasp's
-    labels do not depend on the others.
+    the object (the label of a planner that must also keep clear of the object and the table). Grasps that cannot
+    run (non-finite pose or width, width outside the gripper's range) get NaN in every key. Each grasp draws its
+    own seed from ``rng`` up front, so a grasp's labels do not depend on the others.
 
     Args:
         obj: The object.
