@@ -261,29 +261,41 @@ def _recorded_runs(runs: Path, kind: str) -> list[Path]:
     return [run for run in kind_runs(runs, kind) if (run / "config.yaml").is_file()]
 
 
+def _mined_note(folder: str) -> str:
+    """What an on-policy folder holds and how it was labelled, from its index and saved config."""
+    index = read_json(Path(folder) / "index.json") or {}
+    counts = [r.get("count", 0) for r in (index.get("shards") or {}).values()]
+    if not counts:
+        return f"the on-policy grasps of `{folder}` (index not found)"
+    phys = _run_config(Path(folder)).get("physics") or {}
+    how = (f"the dataset's protocol with {', '.join(f'{k}: {v}' for k, v in phys.items())}" if phys
+           else "the dataset's protocol")
+    return f"{sum(counts):,} on-policy grasps from {len(counts)} cloud shards in `{folder}` (physics: {how})"
+
+
 def finetune_note(runs: Path) -> str:
-    """How the fine-tuned kinds were trained, from their runs' saved configs and the on-policy grasps' index
-    ("" when none was)."""
+    """How the fine-tuned kinds were trained, round by round, from their runs' saved configs and the on-policy
+    grasps' index ("" when none was)."""
+    from dataset_gen.config import from_dict
+    from models.label_rules import LabelConfig, describe_label
+
     parts = []
-    for kind, name in FINETUNE.items():
-        cfg = _run_config(runs / name)
-        if not cfg:
-            continue
-        t, d = cfg.get("trainer") or {}, cfg.get("data") or {}
-        mined = []
-        for folder in d.get("extra_grasps") or []:
-            index = read_json(Path(folder) / "index.json") or {}
-            counts = [r.get("count", 0) for r in (index.get("shards") or {}).values()]
-            mined.append(f"{sum(counts):,} on-policy grasps from {len(counts)} cloud shards in `{folder}`"
-                         if counts else f"the on-policy grasps of `{folder}` (index not found)")
-        on = (f" on {', '.join(mined)} (the first planner's own candidates on the train and val views, labelled by "
-              f"the dataset's physics protocol; `configs/dataset/onpolicy_pretrained.yaml`), "
-              f"a share of {d.get('extra_fraction', 0):g} of each item from them," if mined else "")
-        parts.append(f"; then the {kind} was fine-tuned from that checkpoint{on} by "
-                     f"`configs/train/{name}_pretrained.yaml` (lr {t.get('lr')}, hard-negative share "
-                     f"{d.get('hard_negative_fraction')}, at most {cfg.get('max_minutes', 0):g} min), whose best "
-                     "checkpoint is the one shipped")
-    return "".join(parts)
+    for kind, names in FINETUNE.items():
+        for name in names:
+            cfg = _run_config(runs / name)
+            if not cfg:
+                break
+            t, d = cfg.get("trainer") or {}, cfg.get("data") or {}
+            mined = [_mined_note(folder) for folder in d.get("extra_grasps") or []]
+            extra = d.get("extra_label")
+            label = (f"; positives: `{describe_label(from_dict(LabelConfig, extra, where=f'{name} data.extra_label'))}`"
+                     if extra else "")
+            on = (f" on {', '.join(mined)}, the previous planner's own candidates on the train and val views{label}, "
+                  f"a share of {d.get('extra_fraction', 0):g} of each item from them," if mined else "")
+            parts.append(f"; then the {kind} was fine-tuned from that checkpoint{on} by "
+                         f"`configs/train/{name}_pretrained.yaml` (lr {t.get('lr')}, hard-negative share "
+                         f"{d.get('hard_negative_fraction')}, at most {cfg.get('max_minutes', 0):g} min)")
+    return "".join(parts) + ("; the last run's best checkpoint is the one shipped" if parts else "")
 
 
 def train_labels(runs: Path) -> str:

@@ -12,12 +12,14 @@ Steps, in this order, each resumable and skipped when its output is already ther
               (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
               ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``). Every call's wall
               time is kept in ``pretrained_train_calls.json``; the finished run's ``wall_s`` is their sum.
-``onpolicy``  after those: ``python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_pretrained.yaml``
-              with the first VAE and evaluator (the planner's own candidates on DATA's train and val views, labelled
-              by DATA's physics protocol) into ONPOLICY (resumable), then the evaluator's fine-tuning run
-              (:data:`FINETUNE`): ``configs/train/evaluator_onpolicy_pretrained.yaml`` into
-              ``RUNS/evaluator_onpolicy`` with ``trainer.init_from`` = ``RUNS/evaluator``'s best checkpoint and
-              ``data.extra_grasps=[ONPOLICY]``; its best checkpoint is the evaluator exported.
+``onpolicy``  after those, the evaluator's fine-tuning rounds (:data:`ONPOLICY_ROUNDS`), each mining the planner's
+              own candidates on DATA's train and val views with the VAE and the previous round's evaluator
+              (``python -m models.sixdof.onpolicy``, resumable), then fine-tuning that evaluator on them
+              (``configs/train/<run>_pretrained.yaml`` into ``RUNS/<run>`` with ``trainer.init_from`` = the previous
+              run's best checkpoint and ``data.extra_grasps=[<mined>]``): ``evaluator_onpolicy`` on ONPOLICY
+              (``configs/dataset/onpolicy_pretrained.yaml``: DATA's physics protocol), then ``evaluator_exec`` on
+              ONPOLICY_TABLE (``configs/dataset/onpolicy_table_pretrained.yaml``: table mode, faithful shapes, the
+              execution label). The last round's best checkpoint is the evaluator exported.
 ``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
               finished): the clutter benchmark (packed and pile, 40 rounds, random_urdfs 850-999), then the
               held-out dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on)
@@ -47,8 +49,11 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("gqcnn", "vae", "evaluator")
-FINETUNE = {"evaluator": "evaluator_onpolicy"}  # kind -> its fine-tuning run (the onpolicy step), exported instead
-ONPOLICY_CONFIG = "configs/dataset/onpolicy_pretrained.yaml"
+ONPOLICY_ROUNDS = (  # the evaluator's fine-tuning rounds of the onpolicy step, in order: (mining config, run)
+    ("configs/dataset/onpolicy_pretrained.yaml", "evaluator_onpolicy"),  # v4: the dataset's protocol
+    ("configs/dataset/onpolicy_table_pretrained.yaml", "evaluator_exec"),  # v5: table mode, the execution label
+)
+FINETUNE = {"evaluator": tuple(run for _, run in ONPOLICY_ROUNDS)}  # kind -> its fine-tuning runs, in order
 STEPS = ("dataset", *KINDS, "onpolicy", "export", "evaluate", "card")
 HELDOUT_CONFIG = "configs/dataset/heldout.yaml"
 EVAL_MARKER = "pretrained_eval.json"
@@ -81,7 +86,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=str(pretrained_dir()),
                    help="where the exported models go (default pretrained/, or $GRASPQ_PRETRAINED_DIR)")
     p.add_argument("--onpolicy", default="data/onpolicy",
-                   help="on-policy grasps of the onpolicy step (default data/onpolicy)")
+                   help="on-policy grasps of the onpolicy step's first round (default data/onpolicy)")
+    p.add_argument("--onpolicy-table", default="data/onpolicy_table",
+                   help="on-policy grasps of its second round, table mode (default data/onpolicy_table)")
     p.add_argument("--heldout", default="data/heldout", help="held-out dataset folder (default data/heldout)")
     p.add_argument("--skip-dataset", action="store_true", help="do not run the dataset step (DATA must exist)")
     p.add_argument("--sequential", action="store_true",
@@ -192,9 +199,14 @@ def final_run(runs: Path, kind: str) -> Path:
 
 
 def kind_runs(runs: Path, kind: str) -> list[Path]:
-    """Every run that trained ``kind``, in order: the first run, then its fine-tuning run when that finished."""
-    tuned = [run_dir(runs, FINETUNE[kind])] if kind in FINETUNE else []
-    return [run_dir(runs, kind)] + [r for r in tuned if train_finished(r)]
+    """Every run that trained ``kind``, in order: the first run, then each fine-tuning run, up to the first one not
+    finished."""
+    out = [run_dir(runs, kind)]
+    for name in FINETUNE.get(kind, ()):
+        if not train_finished(run_dir(runs, name)):
+            break
+        out.append(run_dir(runs, name))
+    return out
 
 
 def step_train(kind: str, data: Path, runs: Path, log: bool = False) -> None:
@@ -202,24 +214,31 @@ def step_train(kind: str, data: Path, runs: Path, log: bool = False) -> None:
     train_run(kind, data, runs, log)
 
 
-def step_onpolicy(data: Path, onpolicy: Path, runs: Path, workers: int) -> None:
-    """Mine the first-stage planner's candidates on DATA's train and val views (``ONPOLICY_CONFIG``, resumable),
-    then fine-tune the evaluator on them from its first run's best weights (:data:`FINETUNE`)."""
-    ckpts = {k: best_checkpoint(run_dir(runs, k)) for k in ("vae", "evaluator")}
-    missing = [f"{k} ({_rel(p)})" for k, p in ckpts.items() if not p.is_file()]
-    if missing:
-        raise StepError(f"onpolicy: no trained checkpoint for {', '.join(missing)}; run those steps first")
-    run = run_dir(runs, FINETUNE["evaluator"])
-    if train_finished(run):
-        print(f"onpolicy: {_rel(run)} is trained: skipped", flush=True)
-        return
-    rc = run_command([sys.executable, "-m", "models.sixdof.onpolicy", "--config", _rel(ROOT / ONPOLICY_CONFIG),
-                      f"data.root={_rel(data)}", f"out={_rel(onpolicy)}", f"vae_checkpoint={_rel(ckpts['vae'])}",
-                      f"evaluator_checkpoint={_rel(ckpts['evaluator'])}", f"workers={max(1, workers)}"])
-    if rc:
-        raise StepError(f"onpolicy: python -m models.sixdof.onpolicy failed with exit code {rc} (rerun to resume)")
-    train_run(FINETUNE["evaluator"], data, runs, False, (f"trainer.init_from={_rel(ckpts['evaluator'])}",
-                                                          f"data.extra_grasps=[{_rel(onpolicy)}]"))
+def step_onpolicy(data: Path, mined: Sequence[Path], runs: Path, workers: int) -> None:
+    """The evaluator's fine-tuning rounds (:data:`ONPOLICY_ROUNDS`; ``mined``: each round's folder): mine the
+    planner's candidates on DATA's train and val views with the VAE and the previous round's evaluator (resumable),
+    then fine-tune that evaluator on them from its best weights. A round whose run is trained is skipped."""
+    vae = best_checkpoint(run_dir(runs, "vae"))
+    previous = run_dir(runs, "evaluator")
+    for (config, name), folder in zip(ONPOLICY_ROUNDS, mined, strict=True):
+        run = run_dir(runs, name)
+        if train_finished(run):
+            print(f"onpolicy: {_rel(run)} is trained: skipped", flush=True)
+            previous = run
+            continue
+        ckpts = {"vae": vae, "evaluator": best_checkpoint(previous)}
+        missing = [f"{k} ({_rel(p)})" for k, p in ckpts.items() if not p.is_file()]
+        if missing:
+            raise StepError(f"onpolicy: no trained checkpoint for {', '.join(missing)}; run those steps first")
+        rc = run_command([sys.executable, "-m", "models.sixdof.onpolicy", "--config", _rel(ROOT / config),
+                          f"data.root={_rel(data)}", f"out={_rel(folder)}", f"vae_checkpoint={_rel(vae)}",
+                          f"evaluator_checkpoint={_rel(ckpts['evaluator'])}", f"workers={max(1, workers)}"])
+        if rc:
+            raise StepError(f"onpolicy: python -m models.sixdof.onpolicy ({config}) failed with exit code {rc} "
+                            "(rerun to resume)")
+        train_run(name, data, runs, False, (f"trainer.init_from={_rel(ckpts['evaluator'])}",
+                                            f"data.extra_grasps=[{_rel(folder)}]"))
+        previous = run
 
 
 def train_run(name: str, data: Path, runs: Path, log: bool = False, extra: Sequence[str] = ()) -> None:
@@ -306,7 +325,8 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
               f"sha256 {written['sha256'][:16]}...", flush=True)
         files[name] = {"kind": kind, **written, "source_run": _rel(stages[-1]), "source_checkpoint": _rel(src),
                        "source_sha256": src_sha, "train_config": f"configs/train/{stages[-1].name}_pretrained.yaml",
-                       **({"init_from_run": _rel(stages[0])} if len(stages) > 1 else {}),
+                       **({"init_from_run": _rel(stages[-2]), "stages": [_rel(r) for r in stages]}
+                          if len(stages) > 1 else {}),
                        "dataset": _rel(data), "dataset_config_hash": data_hash or recorded, **_train_time(stages)}
     manifest = {"format": MANIFEST_FORMAT, "version": __version__, "dataset_config": DATASET_CONFIG, "files": files}
     _write_json(out / MANIFEST, manifest)
@@ -391,7 +411,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     fut.result()  # the first failure raises its StepError (the others finish first)
         if "onpolicy" in steps:
             print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
-            step_onpolicy(data, Path(args.onpolicy), runs, args.workers)
+            step_onpolicy(data, [Path(args.onpolicy), Path(args.onpolicy_table)], runs, args.workers)
         if "export" in steps:
             print("\n=== pretrained: export ===", flush=True)
             step_export(data, runs, out)

@@ -24,10 +24,11 @@ they finish (atomic writes), so an interrupted job loses nothing already written
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -277,41 +278,52 @@ class JobState:
     scenes: dict[int, dict] = field(default_factory=dict)
 
 
-LEGACY_DEFAULTS: dict[str, Any] = {"stratified": False}
+LEGACY_DEFAULTS: dict[str, Any] = {"stratified": False, "max_outside": None, "outside_quantile": 0.99,
+                                   "fine_resolutions": [1_000_000]}
 """Config fields added after datasets were made with them absent, at the value that reproduces the old output
-(``RobustConfig.stratified``: plain Monte Carlo draws). A dataset whose manifest hash was computed without them
-still resumes, and still counts as finished, under a config that sets them to these values."""
+(``RobustConfig.stratified``: plain Monte Carlo draws; ``DecompositionConfig.max_outside: null``: the legacy convex
+decomposition, whose ``outside_quantile`` and ``fine_resolutions`` then do nothing). A dataset whose manifest hash was
+computed without some of them (it was made before they existed) still resumes, and still counts as finished, under a
+config that sets them to these values."""
 
 
-def _without_legacy(value: Any) -> Any:
+def _without_legacy(value: Any, keys: Collection[str]) -> Any:
     if isinstance(value, dict):
-        return {k: _without_legacy(v) for k, v in value.items()
-                if not (k in LEGACY_DEFAULTS and v == LEGACY_DEFAULTS[k])}
+        return {k: _without_legacy(v, keys) for k, v in value.items()
+                if not (k in keys and v == LEGACY_DEFAULTS[k])}
     if isinstance(value, list):
-        return [_without_legacy(v) for v in value]
+        return [_without_legacy(v, keys) for v in value]
     return value
 
 
-def dataset_hashes(cfg: DatasetConfig, legacy: bool = False) -> tuple[str, str, str]:
+def dataset_hashes(cfg: DatasetConfig, legacy: bool | Collection[str] = False) -> tuple[str, str, str]:
     """``(config_hash, base_hash, scenes_hash)`` of a dataset config (module docstring).
 
     ``base_hash`` covers everything but ``scenes`` (stages 1-2); ``scenes_hash`` the base and the scenes section
     without its ``count``; ``config_hash`` is the base hash while ``scenes.count`` is 0, else the whole config's.
-    With ``legacy`` the fields of :data:`LEGACY_DEFAULTS` that hold their legacy value are left out, as the
-    manifests written before they existed hashed the config.
+    With ``legacy`` (True: every field of :data:`LEGACY_DEFAULTS`; or the names of some) the fields that hold their
+    legacy value are left out, as the manifests written before they existed hashed the config.
     """
     full = to_dict(cfg)
-    if legacy:
-        full = _without_legacy(full)
+    keys = tuple(LEGACY_DEFAULTS) if legacy is True else tuple(legacy or ())
+    if keys:
+        full = _without_legacy(full, keys)
     base = config_hash({k: v for k, v in full.items() if k != "scenes"})
     scenes = config_hash({"base": base, **{k: v for k, v in full["scenes"].items() if k != "count"}})
     return (base if cfg.scenes.count == 0 else config_hash(full)), base, scenes
 
 
 def accepted_hashes(cfg: DatasetConfig) -> list[tuple[str, str, str]]:
-    """The :func:`dataset_hashes` a dataset of ``cfg`` may record: today's, then the legacy form (if different)."""
-    now, old = dataset_hashes(cfg), dataset_hashes(cfg, legacy=True)
-    return [now] if old == now else [now, old]
+    """The :func:`dataset_hashes` a dataset of ``cfg`` may record: today's first, then each legacy form (the
+    fields of :data:`LEGACY_DEFAULTS` came at different times, so every subset of them is tried), without repeats."""
+    names = tuple(LEGACY_DEFAULTS)
+    out = [dataset_hashes(cfg)]
+    for r in range(1, len(names) + 1):
+        for keys in itertools.combinations(names, r):
+            h = dataset_hashes(cfg, keys)
+            if h not in out:
+                out.append(h)
+    return out
 
 
 def _check_output(out: Path) -> None:

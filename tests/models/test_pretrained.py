@@ -206,7 +206,7 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     src, _ = sources
     fake_root = tmp_path / "repo"  # the train configs of the real repository may not exist yet
     (fake_root / "configs" / "train").mkdir(parents=True)
-    for kind in [*src, "evaluator_onpolicy"]:
+    for kind in [*src, "evaluator_onpolicy", "evaluator_exec"]:
         (fake_root / "configs" / "train" / f"{kind}_pretrained.yaml").write_text(f"kind: {kind.split('_')[0]}\n")
     monkeypatch.setattr(sp, "ROOT", fake_root)
     data, runs, out = tmp_path / "data", tmp_path / "runs", tmp_path / "pretrained"
@@ -230,29 +230,38 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
 
     monkeypatch.setattr(sp, "run_command", fake_run)
     argv = ["--data", str(data), "--runs", str(runs), "--out", str(out), "--workers", "3", "--sequential",
-            "--onpolicy", str(tmp_path / "mined"), "--steps", "dataset,gqcnn,vae,evaluator,onpolicy,export"]
+            "--onpolicy", str(tmp_path / "mined"), "--onpolicy-table", str(tmp_path / "mined_table"),
+            "--steps", "dataset,gqcnn,vae,evaluator,onpolicy,export"]
     assert sp.main(argv) == 0, capsys.readouterr().err
     train_py = [sys.executable, str(fake_root / "train.py"), "--config"]
     mine = [sys.executable, "-m", "models.sixdof.onpolicy"]
-    assert [c[:3] for c in calls] == [[sys.executable, "-m", "dataset_gen"]] + [train_py] * 3 + [mine, train_py]
+    assert [c[:3] for c in calls] == [[sys.executable, "-m", "dataset_gen"]] + [train_py] * 3 + [mine, train_py] * 2
     assert calls[0][-3:] == ["--workers", "3", "--resume"]
     # the mining job plans with the first VAE and evaluator, on DATA, into --onpolicy
     first = {k: runs / k / "checkpoints" / "best.ckpt" for k in ("vae", "evaluator")}
     assert calls[4][3:] == ["--config", str(fake_root / "configs/dataset/onpolicy_pretrained.yaml"),
                             f"data.root={data}", f"out={tmp_path / 'mined'}", f"vae_checkpoint={first['vae']}",
                             f"evaluator_checkpoint={first['evaluator']}", "workers=3"]
-    trains = calls[1:4] + calls[5:]
-    names = ("gqcnn", "vae", "evaluator", "evaluator_onpolicy")
+    # the second round mines with the first round's evaluator, in table mode, into --onpolicy-table
+    tuned = runs / "evaluator_onpolicy" / "checkpoints" / "best.ckpt"
+    assert calls[6][3:] == ["--config", str(fake_root / "configs/dataset/onpolicy_table_pretrained.yaml"),
+                            f"data.root={data}", f"out={tmp_path / 'mined_table'}", f"vae_checkpoint={first['vae']}",
+                            f"evaluator_checkpoint={tuned}", "workers=3"]
+    trains = calls[1:4] + [calls[5], calls[7]]
+    names = ("gqcnn", "vae", "evaluator", "evaluator_onpolicy", "evaluator_exec")
     assert [Path(c[3]).name for c in trains] == [f"{k}_pretrained.yaml" for k in names]
     assert all(c[4:6] == [f"data.root={data}", f"out={runs / Path(c[3]).name.rsplit('_', 1)[0]}"] for c in trains)
-    # the evaluator is fine-tuned from its first run's best weights on the mined grasps; that run is exported
+    # each round fine-tunes the previous evaluator's best weights on its mined grasps; the last is exported
     assert [c[6:] for c in trains] == [[], [], [], [f"trainer.init_from={first['evaluator']}",
-                                                    f"data.extra_grasps=[{tmp_path / 'mined'}]"]]
+                                                    f"data.extra_grasps=[{tmp_path / 'mined'}]"],
+                                       [f"trainer.init_from={tuned}",
+                                        f"data.extra_grasps=[{tmp_path / 'mined_table'}]"]]
     manifest = json.loads((out / "manifest.json").read_text())
     assert sorted(manifest["files"]) == ["evaluator.ckpt", "gqcnn.ckpt", "vae.ckpt"]
     ev = manifest["files"]["evaluator.ckpt"]
-    assert ev["source_run"] == str(runs / "evaluator_onpolicy") and ev["init_from_run"] == str(runs / "evaluator")
-    assert ev["train_config"] == "configs/train/evaluator_onpolicy_pretrained.yaml"
+    assert ev["source_run"] == str(runs / "evaluator_exec") and ev["init_from_run"] == str(runs / "evaluator_onpolicy")
+    assert ev["stages"] == [str(runs / n) for n in names[2:]]
+    assert ev["train_config"] == "configs/train/evaluator_exec_pretrained.yaml"
     walls = [json.loads((runs / r / sp.TRAIN_MARKER).read_text())["wall_s"] for r in names[2:]]
     assert ev["train_wall_s"] == pytest.approx(sum(walls))
     for name, entry in manifest["files"].items():
@@ -265,7 +274,7 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     calls.clear()
     assert sp.main(argv + ["--skip-dataset"]) == 0
     text = capsys.readouterr().out
-    assert calls == [] and text.count("is trained: skipped") == 4 and text.count("is up to date") == 3
+    assert calls == [] and text.count("is trained: skipped") == 5 and text.count("is up to date") == 3
     assert json.loads((out / "manifest.json").read_text()) == manifest
     assert sp.main(argv + ["--steps", "export,train"]) == 2
     assert "--steps: expected a comma-separated subset" in capsys.readouterr().err

@@ -171,3 +171,21 @@ def test_a_manifest_hashed_before_a_legacy_field_existed_still_resumes(scened, t
     # a field at another value than its legacy one is a different config
     monkeypatch.setattr(pipeline, "LEGACY_DEFAULTS", {"stratified": False})
     assert pipeline.accepted_hashes(cfg) == [now]
+
+
+def test_a_legacy_shape_dataset_hashes_as_before_the_fidelity_test_existed():
+    """A dataset labelled before the decomposition's fidelity test recorded no ``max_outside`` (nor its quantile
+    and refinement ladder), though it recorded the older legacy field ``stratified``: ``max_outside: null`` (the
+    legacy rule) accepts that hash; the faithful default does not, so such a dataset is never taken for a faithful
+    one."""
+    import dataset_gen.job.pipeline as pipeline
+    from dataset_gen.config import config_hash
+
+    legacy = small_cfg(physics={"num_trials": 1, "decomposition": {"max_outside": None}})
+    faithful = small_cfg(physics={"num_trials": 1})
+    full = pipeline.to_dict(legacy)
+    for key in ("max_outside", "outside_quantile", "fine_resolutions"):
+        del full["physics"]["decomposition"][key]
+    old = config_hash({k: v for k, v in full.items() if k != "scenes"})  # the hash an old manifest recorded
+    assert old in {h[0] for h in pipeline.accepted_hashes(legacy)}
+    assert old not in {h[0] for h in pipeline.accepted_hashes(faithful)}
