@@ -222,6 +222,12 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
 ## The evaluator on the planner's own candidates (`configs/eval/onpolicy_ranking.yaml`)
 {onpolicy}
 
+The same candidates labelled as the closed loop executes them (table mode, faithful shapes), success judged by the
+execution rate, which counts a collision under the execution noise as a failure
+(`configs/eval/onpolicy_ranking_table.yaml`):
+
+{onpolicy_table}
+
 ## Single held-out objects in the closed loop (`configs/eval/policy_pretrained.yaml`)
 Noisy depth (1 mm correlated noise, edge dropout), execution under the physics noise model, panda gripper.
 
@@ -351,6 +357,7 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
         sampler="\n".join(sampler_section(read_json(ev / "sampler" / "report.json"))),
         policy="\n".join(policy_section(read_json(ev / "policy" / "report.json"))),
         onpolicy=onpolicy_section(read_json(ev / "onpolicy_ranking" / "report.json")),
+        onpolicy_table=onpolicy_section(read_json(ev / "onpolicy_ranking_table" / "report.json")),
         clutter="\n".join(clutter_section({s: read_json(ev / f"clutter_{s}" / "report.json")
                                            for s in ("packed", "pile")})),
     )

@@ -11,9 +11,10 @@ evaluator (the first one is the baseline the others are compared with, in the sa
   candidates) and ``mined_top1_success`` (the grasp the mining plan ranked first);
 * ``kept``: for each score threshold, the share of candidates kept and their physics success.
 
-Physics success is ``physics/success_rate >= min_success_rate``; a candidate whose nominal trial collided on the
-approach fails (``collision_negative``). A candidate pool mined with one evaluator favours that evaluator's top
-picks; compare evaluators on pools mined on objects none of them trained on.
+Physics success is ``<success_key> >= min_success_rate`` (``physics/success_rate``, or ``physics/execution_rate``
+on candidates mined in table mode: the chance a noisy execution lifts the object); a candidate whose nominal trial
+collided on the approach fails (``collision_negative``). A candidate pool mined with one evaluator favours that
+evaluator's top picks; compare evaluators on pools mined on objects none of them trained on.
 
 Outputs in ``out``: ``report.json``, ``report.md``.
 """
@@ -58,7 +59,10 @@ class Config:
         split: Objects ranked.
         vae_checkpoint: A ``kind: vae`` checkpoint (the sampler object is built with it; only scoring is used).
         evaluators: Name -> ``kind: evaluator`` checkpoint; the first is the baseline.
-        min_success_rate: Physics success threshold on ``physics/success_rate``.
+        success_key: The physics rate that decides success: ``physics/success_rate`` (the grasp's quality where
+            the hand reaches it) or ``physics/execution_rate`` (perturbed approach collisions count as failures; the
+            on-policy miner records it).
+        min_success_rate: Physics success threshold on that rate.
         collision_negative: A candidate whose nominal physics trial collided on the approach fails.
         thresholds: Score thresholds of ``kept``.
         threads: torch threads.
@@ -72,6 +76,7 @@ class Config:
     split: str = "test"
     vae_checkpoint: str = "pretrained/vae.ckpt"
     evaluators: dict[str, str] = field(default_factory=lambda: {"pretrained": "pretrained/evaluator.ckpt"})
+    success_key: Literal["physics/success_rate", "physics/execution_rate"] = "physics/success_rate"
     min_success_rate: float = 0.5
     collision_negative: bool = True
     thresholds: tuple[float, ...] = (0.5, 0.6, 0.7, 0.8)
@@ -117,8 +122,12 @@ def _views(cfg: Config):
         if mined is None or not len(mined["grasp_view"]):
             continue
         data = reader.read(shard)
+        column = f"label/{cfg.success_key}"
+        if column not in mined:
+            raise ValueError(f"{cfg.mined}/{shard.path}: no {column!r} column (success_key: mined before the "
+                             f"miner recorded it? columns: {sorted(k for k in mined if k.startswith('label/'))})")
         with np.errstate(invalid="ignore"):
-            ok = np.nan_to_num(mined["label/physics/success_rate"], nan=0.0) >= cfg.min_success_rate
+            ok = np.nan_to_num(mined[column], nan=0.0) >= cfg.min_success_rate
         if cfg.collision_negative:
             ok &= ~approach_collided(mined)
         for row in np.unique(mined["grasp_view"]):
@@ -138,7 +147,9 @@ def markdown(report: dict[str, Any]) -> str:
 
     first = next(iter(report["evaluators"].values()))
     lines = [f"# On-policy ranking: {first['views']} views, {first['n']} mined candidates "
-             f"({first['positives']} physics successes), `{report['config']['mined']}`", "",
+             f"({first['positives']} physics successes: "
+             f"`{report['config'].get('success_key', 'physics/success_rate')} >= "
+             f"{report['config'].get('min_success_rate', 0.5):g}`), `{report['config']['mined']}`", "",
              "| evaluator | AUC pooled / per object | top-1 success | mean candidate | mined top-1 | "
              + " | ".join(f"kept @ {k['threshold']:g} (share, success)" for k in first["kept"]) + " |",
              "|---|---|---|---|---|" + "---|" * len(first["kept"])]

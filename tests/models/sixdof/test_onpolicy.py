@@ -99,7 +99,7 @@ def test_mine_refuses_bad_inputs_with_named_fields(trained, capsys):
     assert onpolicy.main(_args(root, ckpts, tmp / "x", "bogus=1")) == 2
 
 
-def _handmade_extra(root, folder, *, sha=None):
+def _handmade_extra(root, folder, *, sha=None, drop=()):
     """An on-policy folder with three grasps on view 0 of the first val shard: a success, a failure, and an
     approach collision whose quality rates are NaN (its execution rate 0)."""
     reader = open_dataset(root)
@@ -110,6 +110,7 @@ def _handmade_extra(root, folder, *, sha=None):
               "label/physics/success_rate": np.array([1.0, 0.0, np.nan], np.float32),
               "label/physics/execution_rate": np.array([0.5, 0.0, 0.0], np.float32),
               "label/physics/approach_collision": np.array([0.0, 0.0, 1.0], np.float32)}
+    arrays = {k: v for k, v in arrays.items() if k not in drop}
     digest = write_shard(folder / shard.path, arrays)
     atomic_write_json(folder / INDEX, {"format": FORMAT, "shards": {shard.path: {
         "path": shard.path, "sha256": digest, "count": 3, "source_sha256": sha or shard.sha256}}})
@@ -265,8 +266,28 @@ def test_onpolicy_ranking_report_compares_evaluators_on_mined_candidates(trained
     assert a["n"] == sum(r["count"] for r in index["shards"].values())
     assert {k: v for k, v in a.items() if k != "checkpoint"} == {k: v for k, v in b.items() if k != "checkpoint"}
     assert "| a |" in (out / "report.md").read_text()
+    assert "physics successes: `physics/success_rate >= 0.5`" in (out / "report.md").read_text()
+    # success judged by the execution rate (a perturbed approach collision fails): never more successes
+    base = ["--config", "configs/eval/onpolicy_ranking.yaml", f"data.root={root}", "split=val",
+            f"vae_checkpoint={ckpts['vae']}", f"evaluators={{a: {ckpts['evaluator']}}}"]
+    exec_run = [*base, f"mined={mined}", f"out={tmp_path / 'exec'}", "success_key=physics/execution_rate"]
+    assert eval_cli.main(exec_run) == 0
+    ex = json.loads((tmp_path / "exec" / "report.json").read_text())["evaluators"]["a"]
+    assert ex["n"] == a["n"] and ex["positives"] <= a["positives"]
     assert eval_cli.main(["--config", "configs/eval/onpolicy_ranking.yaml", f"data.root={root}",
                           f"mined={tmp_path / 'none'}", "split=val", f"out={out}"]) == 2
+
+
+def test_onpolicy_ranking_names_a_missing_success_column(trained, tmp_path, capsys):
+    import eval as eval_cli
+
+    root, ckpts, _ = trained
+    _handmade_extra(root, tmp_path / "old", drop=("label/physics/execution_rate",))  # mined before it existed
+    rc = eval_cli.main(["--config", "configs/eval/onpolicy_ranking.yaml", f"data.root={root}", "split=val",
+                        f"mined={tmp_path / 'old'}", f"vae_checkpoint={ckpts['vae']}", f"out={tmp_path / 'r'}",
+                        f"evaluators={{a: {ckpts['evaluator']}}}", "success_key=physics/execution_rate"])
+    assert rc == 2
+    assert "no 'label/physics/execution_rate' column" in capsys.readouterr().err
 
 
 def test_dataset_gen_points_an_onpolicy_config_to_its_own_entry_point(tmp_path, capsys):
