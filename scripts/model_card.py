@@ -319,16 +319,27 @@ def train_labels(runs: Path) -> str:
     return "\n".join(f"- Label of {', '.join(kinds)}: {text}." for text, kinds in by_label.items())
 
 
-def shapes_note(manifest: dict | None) -> str:
-    """A limitation line when the training dataset simulated legacy shapes (no decomposition fidelity test)."""
+def _legacy_shapes(manifest: dict | None) -> bool:
     from dataset_gen.sim.decompose import as_recorded
 
     dec = ((((manifest or {}).get("config") or {}).get("physics") or {}).get("decomposition"))
-    if not isinstance(dec, dict) or as_recorded(dec)["max_outside"] is not None:
-        return ""
-    return ("- The training dataset's physics labels simulated the legacy convex decomposition (recorded without\n"
-            "  `max_outside`): hulls that stand up to several mm off the mesh the camera renders (docs/physics.md,\n"
-            "  \"Fidelity of the simulated shape\"). `make pretrained` now labels with faithful shapes.\n")
+    return isinstance(dec, dict) and as_recorded(dec)["max_outside"] is None
+
+
+def shapes_note(manifest: dict | None, heldout: dict | None = None) -> str:
+    """Limitation lines for a training (and held-out) dataset whose physics labels simulated legacy shapes (no
+    decomposition fidelity test)."""
+    out = ""
+    if _legacy_shapes(manifest):
+        out += ("- The training dataset's physics labels simulated the legacy convex decomposition (recorded\n"
+                "  without `max_outside`): hulls that stand up to several mm off the mesh the camera renders\n"
+                "  (docs/physics.md, \"Fidelity of the simulated shape\"). `make pretrained` now labels with faithful\n"
+                "  shapes.\n")
+    if _legacy_shapes(heldout):
+        out += ("- The held-out dataset's stored physics labels (the rankings of stored grasps above) simulated the\n"
+                "  legacy shapes too, as did the first on-policy ranking's candidates; the closed-loop, clutter and\n"
+                "  sampler figures ran their own physics with the code's default, faithful shapes.\n")
+    return out
 
 
 def train_minutes(runs: Path) -> str:
@@ -349,7 +360,7 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
         files="\n".join(files_section(read_json(out / "manifest.json"))),
         gfo_samples=gfo_samples(read_json(data / "manifest.json")),
         train_minutes=train_minutes(runs),
-        shapes=shapes_note(read_json(data / "manifest.json")),
+        shapes=shapes_note(read_json(data / "manifest.json"), read_json(heldout / "manifest.json")),
         finetune=finetune_note(runs),
         labels=train_labels(runs),
         data="\n".join(data_section(read_json(data / "manifest.json"), read_json(heldout / "manifest.json"))),

@@ -397,7 +397,7 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert "| `gqcnn.ckpt` | 1.23 MB | `abababababababab...` |" in text and "10.0 min" in text
     assert "| packed | gqcnn | 81.2% | 70.0-90.0 | 75.0% | 60.0-85.0 | 32 | 100 ms / 200 ms |" in text
     assert "| packed | vae: skipped (no checkpoints)" in text and "| pile | not measured |" in text
-    assert "training dataset: not found" in text and text.count("Not measured") == 4
+    assert "training dataset: not found" in text and text.count("Not measured") == 5
     assert "averaged over (not recorded) robust samples" in text and "gqcnn (no time limit recorded)" in text
     # what the runs recorded: the dataset's robust draws and each run's max_minutes
     data = tmp_path / "data"
@@ -446,6 +446,8 @@ def test_model_card_says_when_the_labels_simulated_legacy_shapes():
     assert "legacy convex decomposition" in shapes_note(legacy) and shapes_note(legacy).endswith("shapes.\n")
     assert shapes_note({"config": {"physics": {"decomposition": {"max_outside": 0.002}}}}) == ""
     assert shapes_note(None) == "" == shapes_note({"config": {}})
+    both = shapes_note(legacy, legacy)
+    assert both.startswith(shapes_note(legacy)) and "held-out dataset's stored physics labels" in both
 
 
 def test_model_card_sampler_section_shows_the_split_ranking_beside_the_label_column():
@@ -483,6 +485,7 @@ def test_model_card_onpolicy_section_shows_each_evaluator_or_says_it_was_not_run
 
     r = ranking_summary([np.array([0.9, 0.1])], [np.array([True, False])], [np.zeros(2)], [np.array([1, 0])], (0.5,))
     text = onpolicy_section({"evaluators": {"v3": r, "v4": r}, "config": {"mined": "data/onpolicy_heldout"}})
-    assert text.startswith("1 views, 2 mined candidates (1 physics successes), `data/onpolicy_heldout`.")
+    assert text.startswith("1 views, 2 mined candidates (1 physics successes: `physics/success_rate >= 0.5`), "
+                           "`data/onpolicy_heldout`.")
     assert "| v3 | 1.000 / 1.000 | 1.000 | 0.500 | 0.000 | 0.500, 1.000 |" in text and "| v4 |" in text
     assert onpolicy_section(None).startswith("Not measured")
