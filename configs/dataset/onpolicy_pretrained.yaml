@@ -9,7 +9,7 @@ data:
 splits: [train, val]
 max_objects: 0
 vae_checkpoint: pretrained/vae.ckpt
-evaluator_checkpoint: pretrained/evaluator.ckpt
+evaluator_checkpoint: runs/pretrained/evaluator/checkpoints/best.ckpt  # v3 (make pretrained passes it)
 view_stride: 1                  # every one of each object's 12 views
 num_top: 4                      # the plan's 4 best clear grasps (the planner executes the first) ...
 num_random: 8                   # ... and 8 of its other clear grasps, drawn uniformly

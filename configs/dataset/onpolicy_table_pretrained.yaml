@@ -1,6 +1,7 @@
-# On-policy grasps labelled as the closed-loop benchmarks execute them: the pretrained planner's own candidates on
-# the pretrained dataset's train and val views, in table mode (the object resting in the view's stable pose on
-# the table) with faithful shapes, the dataset's noise model otherwise (docs/sampler.md, "Table-mode labels").
+# On-policy grasps labelled as the closed-loop benchmarks execute them: the v4 planner's own candidates on the
+# pretrained dataset's train and val views (make pretrained's second onpolicy round; they train v5), in table mode
+# (the object resting in the view's stable pose on the table) with faithful shapes, the dataset's noise model
+# otherwise (docs/sampler.md, "Table-mode labels", "The execution label").
 # python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_table_pretrained.yaml
 kind: onpolicy
 out: data/onpolicy_table
@@ -10,7 +11,7 @@ data:
 splits: [train, val]
 max_objects: 0
 vae_checkpoint: pretrained/vae.ckpt
-evaluator_checkpoint: pretrained/evaluator.ckpt
+evaluator_checkpoint: runs/pretrained/evaluator_onpolicy/checkpoints/best.ckpt  # v4 (make pretrained passes it)
 view_stride: 1                  # every one of each object's 12 views
 num_top: 4                      # the plan's 4 best clear grasps (the planner executes the first) ...
 num_random: 8                   # ... and 8 of its other clear grasps, drawn uniformly

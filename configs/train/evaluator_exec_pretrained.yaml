@@ -1,4 +1,4 @@
-# Fine-tuning the shipped (v4) evaluator on the execution label of the planner's own candidates (docs/sampler.md,
+# Fine-tuning evaluator v4 into v5 (shipped) on the execution label of the planner's own candidates (docs/sampler.md,
 # "The execution label"): the table-mode on-policy grasps of configs/dataset/onpolicy_table_pretrained.yaml are
 # positives only where both noisy executions lifted the object (physics/execution_rate counts an approach
 # collision as a failure; physics/success_rate leaves such trials out, so a grasp that collides under the
@@ -53,7 +53,7 @@ trainer:
   max_epochs: 40
   batch_size: 8
   lr: 0.0003
-  init_from: pretrained/evaluator.ckpt   # v4 (docs/sampler.md, "Table-mode labels")
+  init_from: runs/pretrained/evaluator_onpolicy/checkpoints/best.ckpt   # v4 (make pretrained passes it)
   early_stopping_patience: 6
   monitor: val/loss
   monitor_mode: min

@@ -1,4 +1,4 @@
-# Fine-tuning the shipped (v4) evaluator on table-mode labels of the planner's own candidates (docs/sampler.md,
+# Fine-tuning evaluator v4 (shipped before v5) on table-mode labels of the planner's own candidates (docs/sampler.md,
 # "Table-mode labels"): the on-policy grasps of configs/dataset/onpolicy_table_pretrained.yaml (the pretrained
 # planner's plans on the train and val views of data/pretrained, executed in table mode with faithful shapes, as
 # the closed-loop benchmarks execute) join the stored grasps; half of each item comes from them. Otherwise the v4
@@ -50,7 +50,7 @@ trainer:
   max_epochs: 40
   batch_size: 8
   lr: 0.0003
-  init_from: pretrained/evaluator.ckpt   # v4 (docs/sampler.md, "Table-mode labels")
+  init_from: runs/pretrained/evaluator_onpolicy/checkpoints/best.ckpt   # v4 (make pretrained passes it)
   early_stopping_patience: 6
   monitor: val/loss
   monitor_mode: min
