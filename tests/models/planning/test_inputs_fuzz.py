@@ -25,7 +25,8 @@ _CORRUPT = st.sampled_from(["none", "none", "none", "nan", "inf", "negative", "m
 def _depths(draw):
     """A valid (H, W) float depth (table 0.6-0.8 m, nearer readings, some 0 / NaN) with at most one corruption."""
     h, w = draw(st.integers(8, 14)), draw(st.integers(8, 14))
-    d = draw(hnp.arrays(np.float32, (h, w), elements=st.sampled_from([0.0, np.nan, 0.55, 0.6, 0.62, 0.75])))
+    depths = [np.float32(v) for v in (0.0, np.nan, 0.55, 0.6, 0.62, 0.75)]  # float32 values: stored exactly
+    d = draw(hnp.arrays(np.float32, (h, w), elements=st.sampled_from(depths)))
     d[h // 2, w // 2] = 0.6
     kind = draw(_CORRUPT)
     i, j = draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1))
