@@ -304,23 +304,27 @@ def dataset_hashes(cfg: DatasetConfig, legacy: bool | Collection[str] = False) -
     With ``legacy`` (True: every field of :data:`LEGACY_DEFAULTS`; or the names of some) the fields that hold their
     legacy value are left out, as the manifests written before they existed hashed the config.
     """
-    full = to_dict(cfg)
     keys = tuple(LEGACY_DEFAULTS) if legacy is True else tuple(legacy or ())
-    if keys:
-        full = _without_legacy(full, keys)
+    return _hashes(to_dict(cfg), keys)
+
+
+def _hashes(full: dict[str, Any], legacy: Collection[str]) -> tuple[str, str, str]:
+    """:func:`dataset_hashes` of a config's dict form, the ``legacy`` fields at their legacy value left out."""
+    if legacy:
+        full = _without_legacy(full, legacy)
     base = config_hash({k: v for k, v in full.items() if k != "scenes"})
     scenes = config_hash({"base": base, **{k: v for k, v in full["scenes"].items() if k != "count"}})
-    return (base if cfg.scenes.count == 0 else config_hash(full)), base, scenes
+    return (base if full["scenes"]["count"] == 0 else config_hash(full)), base, scenes
 
 
 def accepted_hashes(cfg: DatasetConfig) -> list[tuple[str, str, str]]:
     """The :func:`dataset_hashes` a dataset of ``cfg`` may record: today's first, then each legacy form (the
     fields of :data:`LEGACY_DEFAULTS` came at different times, so every subset of them is tried), without repeats."""
-    names = tuple(LEGACY_DEFAULTS)
-    out = [dataset_hashes(cfg)]
+    full, names = to_dict(cfg), tuple(LEGACY_DEFAULTS)
+    out = [_hashes(full, ())]
     for r in range(1, len(names) + 1):
         for keys in itertools.combinations(names, r):
-            h = dataset_hashes(cfg, keys)
+            h = _hashes(full, keys)
             if h not in out:
                 out.append(h)
     return out
