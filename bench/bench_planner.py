@@ -8,7 +8,8 @@ prints p50 / p95 (ms), plus ratios against baselines run in the same process:
 * clutter: the shipped planar planner on 5-object packed scenes (dataset_gen.sim.scene, random_urdfs from 100: the
   tuning range) vs the single-object scenes above, in the same process (ratio of p95);
 * 6-DoF: the shipped planner (VAE + evaluator + refinement) vs no refinement and vs the old order (refine all, then
-  filter); in clutter (unless --skip-clutter), sampling each segmented object's cloud vs one cloud of the scene.
+  filter); in clutter (unless --skip-clutter), sampling each segmented object's cloud vs one cloud of the scene, and
+  the objects' networks and refinement batched (shipped) vs called object by object.
 
 Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
 Targets on 2 cores: planar <= 0.25 s p95 (single object and 5-object clutter), 6-DoF <= 0.5 s p95.
@@ -227,6 +228,13 @@ def six_dof(args, data, cl: list | None = None) -> None:
         one = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
                            gripper=planner.gripper, config=dataclasses.replace(cfg, per_object_6dof=False))
         report("baseline: one cloud of the whole scene", time_plans(one, cl, args.repeats), many)
+
+        class PerObject:  # only ``propose`` / ``finish``: each object's networks and refinement called on their own
+            propose, finish = sampler.propose, sampler.finish
+
+        sep = GraspPlanner("6dof", cloud_sampler=PerObject(), cloud_points=planner.cloud_points,
+                           gripper=planner.gripper, config=cfg)
+        report("baseline: objects not batched", time_plans(sep, cl, args.repeats), many)
         print(f"  target p95 <= 500 ms in clutter: {'met' if p95c <= 0.5 else 'NOT met'}")
 
 

@@ -35,7 +35,13 @@ import numpy as np
 
 from dataset_gen.camera import depth_to_points
 from dataset_gen.gripper import GripperSpec
-from dataset_gen.observe.views import PlanarGrasps, crop_grasps, farthest_point_sampling, planar_grasp_pose
+from dataset_gen.observe.views import (
+    PlanarGrasps,
+    crop_grasps,
+    farthest_point_sampling,
+    farthest_point_sampling_many,
+    planar_grasp_pose,
+)
 from models.planning.cem import CEMConfig, cem_maximize
 from models.planning.geometry import boxes_clear_of_plane, boxes_clear_of_points, project_poses, select_top_k
 from models.planning.image_sampler import (
@@ -78,7 +84,8 @@ class PlanarScorer(Protocol):
 class CloudGraspSampler(Protocol):
     """6-DoF sampler + evaluator (``models.sixdof.sampler.GraspSampler6DoF``): camera-frame points (P, 3) ->
     (T_cam_grasp (N, 4, 4), width (N,), score (N,)); ``rng`` a seed; a bad cloud raises a ValueError. A sampler
-    that also has ``plan`` (as GraspSampler6DoF does) is used through it: the collision-aware order."""
+    that also has ``propose`` / ``finish`` (as GraspSampler6DoF does, with the batched ``propose_many`` /
+    ``finish_many``) is used through them: the collision-aware order."""
 
     def sample(self, points: np.ndarray, num_samples: int = ..., rng: int | None = ...,
                refine_steps: int | None = ...) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
@@ -504,13 +511,11 @@ class GraspPlanner:
         labels, areas = split_components(mask) if cfg.per_object_6dof else (None, np.zeros(0))
         keep = [i for i in range(len(areas)) if areas[i] >= cfg.min_cloud_points]
         if len(keep) > 1:  # one object at a time
-            objects, budgets = [], []
             total = float(sum(areas[i] for i in keep))
-            for i in keep:
-                pts = depth_to_points(d, K, labels == i + 1)
-                objects.append(pts[farthest_point_sampling(pts, self.cloud_points, rng)].astype(np.float32))
-                share = areas[i] / total
-                budgets.append(max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * share))))
+            budgets = [max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * areas[i] / total))) for i in keep]
+            clouds = [depth_to_points(d, K, labels == i + 1) for i in keep]
+            objects = [pts[idx].astype(np.float32) for pts, idx in
+                       zip(clouds, farthest_point_sampling_many(clouds, self.cloud_points, rng))]
             small = depth_to_points(d, K, np.isin(labels, [i + 1 for i in range(len(areas)) if i not in keep]))
             # obstacles: the object's own cloud, every 4th point of each neighbour's (~6 mm apart: the fingers are
             # 12 x 20 mm), and the components too small to grasp
@@ -570,18 +575,24 @@ class GraspPlanner:
 
         plane_kw = {"plane_normal": None if plane is None else plane.normal,
                     "plane_offset": 0.0 if plane is None else float(plane.offset)}
-        props = []
-        for obj, sc, n, seed in zip(objects, scenes, budgets, seeds):
-            pcfg = PlanConfig(num_decode=n, refine_top_k=cfg.refine_top_k_6dof, refine_steps=cfg.refine_steps,
-                              collision=ccfg)
-            scene = Scene(points=sc if cfg.cloud_collision else np.zeros((0, 3)), **plane_kw,
-                          depth=depth if cfg.cloud_collision else None, K=K)
-            props.append(self.cloud_sampler.propose(obj, pcfg, seed, scene=scene, gripper=self.gripper))
+        pcfgs = [PlanConfig(num_decode=n, refine_top_k=cfg.refine_top_k_6dof, refine_steps=cfg.refine_steps,
+                            collision=ccfg) for n in budgets]
+        sc_all = [Scene(points=sc if cfg.cloud_collision else np.zeros((0, 3)), **plane_kw,
+                        depth=depth if cfg.cloud_collision else None, K=K) for sc in scenes]
+        sampler = self.cloud_sampler
+        if hasattr(sampler, "propose_many"):  # every object's networks in one batch
+            props = sampler.propose_many(objects, pcfgs, seeds, sc_all, gripper=self.gripper)
+        else:
+            props = [sampler.propose(o, c, s, scene=sc, gripper=self.gripper)
+                     for o, c, s, sc in zip(objects, pcfgs, seeds, sc_all)]
         scores = np.concatenate([p.score for p in props])
         owner = np.concatenate([np.full(len(p.score), i) for i, p in enumerate(props)])
         best = np.argsort(-scores, kind="stable")[: cfg.refine_top_k_6dof]
-        shares = np.bincount(owner[best].astype(int), minlength=len(props))
-        res = [self.cloud_sampler.finish(p, int(k)) for p, k in zip(props, shares)]
+        shares = [int(k) for k in np.bincount(owner[best].astype(int), minlength=len(props))]
+        if hasattr(sampler, "finish_many"):  # one refinement batch for all objects
+            res = sampler.finish_many(props, shares)
+        else:
+            res = [sampler.finish(p, k) for p, k in zip(props, shares)]
         return [(r.T_cam_grasp, r.width, r.score) for r in res]
 
     _MODES: dict[str, Callable[..., PlanarGrasps]] = {

@@ -20,7 +20,7 @@ wrist behind the palm and the grasp centre (:func:`gripper_points`). The point s
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
 import numpy as np
@@ -41,7 +41,7 @@ from models.sixdof.pointnet import (
 from models.sixdof.vae import mlp
 
 __all__ = ["EvaluatorModelConfig", "gripper_points", "EvaluatorCloud", "GraspEvaluator", "ARCHITECTURES",
-           "Evaluator", "EvaluatorCache", "build_evaluator", "load_evaluator"]
+           "Evaluator", "EvaluatorCache", "cache_rows", "cache_cat", "build_evaluator", "load_evaluator"]
 
 
 @dataclass(frozen=True)
@@ -208,7 +208,21 @@ class GraspEvaluator(nn.Module):
 Evaluator = GraspEvaluator | GraspFrameEvaluator
 """Any evaluator architecture (the planner, sampler and refinement use only ``encode_cloud`` and ``logits``)."""
 EvaluatorCache = EvaluatorCloud | GraspFrameCloud
-"""What an evaluator's ``encode_cloud`` returns."""
+"""What an evaluator's ``encode_cloud`` returns: tensors whose first dimension is the cloud (B)."""
+
+
+def cache_rows(cache: EvaluatorCache, rows: torch.Tensor) -> EvaluatorCache:
+    """The cache of clouds ``rows`` (R,) int64 of ``cache`` (repeats allowed): every tensor indexed on its first
+    dimension. Grasp ``i`` of a flat batch scored on row ``i`` equals that grasp scored on its own cloud."""
+    return replace(cache, **{f.name: getattr(cache, f.name).index_select(0, rows) for f in fields(cache)
+                             if getattr(cache, f.name) is not None})
+
+
+def cache_cat(caches: list[EvaluatorCache]) -> EvaluatorCache:
+    """The caches of one architecture joined on the cloud dimension."""
+    first = caches[0]
+    return replace(first, **{f.name: torch.cat([getattr(c, f.name) for c in caches]) for f in fields(first)
+                             if getattr(first, f.name) is not None})
 
 ARCHITECTURES: dict[str, type[nn.Module]] = {"pointnet2": GraspEvaluator, "grasp_frame": GraspFrameEvaluator}
 """``model.arch`` -> evaluator class; each has ``encode_cloud(points)`` and ``logits(cloud, R, t)``."""

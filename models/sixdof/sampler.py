@@ -21,7 +21,7 @@ with a step-rejecting collision test (refinement never adds a collision), check 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -30,7 +30,7 @@ import torch
 
 from dataset_gen.gripper import GripperSpec
 from models.sixdof.collision import CollisionCheckConfig, collision_free
-from models.sixdof.evaluator import Evaluator, load_evaluator
+from models.sixdof.evaluator import Evaluator, cache_cat, cache_rows, load_evaluator
 from models.sixdof.geometry import centre_cloud, resample_points
 from models.sixdof.refine import RefineConfig, refine_grasps
 from models.sixdof.vae import GraspVAE, load_vae, matrix_to_rot6d, rot6d_to_matrix
@@ -340,73 +340,158 @@ class GraspSampler6DoF:
     @torch.no_grad()
     def propose(self, points: np.ndarray, cfg: PlanConfig | None = None, rng: np.random.Generator | int | None = None,
                 *, scene: Scene | None = None, gripper: GripperSpec | None = None) -> Proposal:
-        """The first half of :meth:`plan`: decode ``cfg.num_decode`` latents, score them, find the clear ones.
+        """The first half of :meth:`plan`: decode ``cfg.num_decode`` latents, find the clear ones, score those.
 
-        :meth:`finish` refines the best clear ones. A caller planning on several objects proposes on each, then
-        spends one refinement budget on the best grasps of all of them (``models.planning.planner``).
+        :meth:`finish` refines the best clear ones. A caller planning on several objects proposes on each
+        (:meth:`propose_many`), then spends one refinement budget on the best grasps of all of them
+        (:meth:`finish_many`; ``models.planning.planner``).
         """
-        cfg = cfg or PlanConfig()
+        return self.propose_many([points], [cfg or PlanConfig()], [rng], [scene], gripper=gripper)[0]
+
+    @torch.no_grad()
+    def propose_many(self, clouds: Sequence[np.ndarray], cfgs: Sequence[PlanConfig],
+                     rngs: Sequence[np.random.Generator | int | None], scenes: Sequence[Scene | None], *,
+                     gripper: GripperSpec | None = None) -> list[Proposal]:
+        """:meth:`propose` on several clouds with one call of each network.
+
+        The clouds' VAE and evaluator encodings run as one batch and their decoded grasps are scored as one flat
+        batch, each grasp on its own cloud (:func:`models.sixdof.evaluator.cache_rows`). Each cloud keeps its own
+        random draws (``rngs[i]``), so proposal ``i`` is :meth:`propose` on cloud ``i`` alone, up to float rounding.
+
+        Args:
+            clouds: (P_i, 3) object points per cloud, camera frame, m.
+            cfgs: Each cloud's counts and collision test; ``rngs``: its numpy Generator or seed; ``scenes``: what its
+                grasps must clear (None: its own cloud, no table).
+            gripper: Gripper whose boxes are checked (default: the evaluator's).
+        """
+        n = len(clouds)
+        if n == 0 or not len(cfgs) == len(rngs) == len(scenes) == n:
+            raise ValueError(f"propose_many: one cfg, rng and scene per cloud expected, got {n} clouds, "
+                             f"{len(cfgs)} cfgs, {len(rngs)} rngs, {len(scenes)} scenes")
         gripper = gripper or self.evaluator.cfg.gripper
-        pts = check_cloud(points, self.min_points)
-        scene = scene or Scene()
-        obstacles = pts if scene.points is None else np.asarray(scene.points, dtype=float).reshape(-1, 3)
-        rng = as_rng(rng)
-        gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
-        x_vae, mean_vae = self._centred(pts, self.vae_points, rng)
-        z = self.vae.sample_prior(1, cfg.num_decode, gen)
-        R, t, width = self.vae.decode(self.vae.prepare_decoder(x_vae), z)
+        pts = [check_cloud(p, self.min_points) for p in clouds]
+        gens, x_vae, mean_vae, z = [], [], [], []
+        counts = [int(c.num_decode) for c in cfgs]
+        rngs = [as_rng(r) for r in rngs]
+        for p, r, c in zip(pts, rngs, counts):  # per cloud, in the order of a single proposal
+            gens.append(torch.Generator().manual_seed(int(r.integers(2**62))))
+            x, m = self._centred(p, self.vae_points, r)
+            x_vae.append(x)
+            mean_vae.append(m)
+            z.append(self.vae.sample_prior(1, c, gens[-1]))
         if self.evaluator_points == self.vae_points:
             x_ev, mean_ev = x_vae, mean_vae
         else:
-            x_ev, mean_ev = self._centred(pts, self.evaluator_points, rng)
-        t = t + torch.from_numpy((mean_vae - mean_ev).astype(np.float32))
-        cloud = self.evaluator.encode_cloud(x_ev)
-        logit = self.evaluator.logits(cloud, R, t)[0]
-        w = np.clip(width[0].double().numpy(), self.min_width, self.max_width)
+            x_ev, mean_ev = map(list, zip(*[self._centred(p, self.evaluator_points, r) for p, r in zip(pts, rngs)]))
+        z_all = torch.zeros((n, max(counts), z[0].shape[-1]), dtype=z[0].dtype)
+        for i, zi in enumerate(z):
+            z_all[i, : counts[i]] = zi[0]
+        R, t, width = self.vae.decode(self.vae.prepare_decoder(torch.cat(x_vae)), z_all)
+        t = t + torch.from_numpy(np.stack([a - b for a, b in zip(mean_vae, mean_ev)]).astype(np.float32))[:, None]
+        tests, widths, poses, clear = [], [], [], []  # the collision test first: only clear grasps are scored
+        for i, c in enumerate(counts):
+            tests.append(self._clear_test(pts[i], scenes[i] or Scene(), cfgs[i].collision, gripper))
+            widths.append(np.clip(width[i, :c].double().numpy(), self.min_width, self.max_width))
+            poses.append(_poses(R[i, :c], t[i, :c], mean_ev[i]))
+            clear.append(torch.from_numpy(np.flatnonzero(tests[-1](poses[-1], widths[-1]))))
+        encoded = self.evaluator.encode_cloud(torch.cat(x_ev))
+        caches = [encoded] if n == 1 else [cache_rows(encoded, torch.tensor([i])) for i in range(n)]
+        logits = self._logits(caches, [R[i, sel] for i, sel in enumerate(clear)],
+                              [t[i, sel] for i, sel in enumerate(clear)])
+        out = []
+        for i, (sel, lg) in enumerate(zip(clear, logits)):
+            order = torch.from_numpy(np.argsort(-lg.numpy(), kind="stable"))
+            sel, lg = sel[order].numpy(), lg[order]
+            out.append(Proposal(T=poses[i][sel], width=widths[i][sel], score=torch.sigmoid(lg).double().numpy(),
+                                R=R[i:i + 1, sel], t=t[i:i + 1, sel], cloud=caches[i], mean=mean_ev[i],
+                                clear=tests[i], generator=gens[i], refine_steps=int(cfgs[i].refine_steps),
+                                num_decoded=counts[i]))
+        return out
+
+    @staticmethod
+    def _clear_test(pts: np.ndarray, scene: Scene, collision: CollisionCheckConfig, gripper: GripperSpec
+                    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        obstacles = pts if scene.points is None else np.asarray(scene.points, dtype=float).reshape(-1, 3)
 
         def clear(T: np.ndarray, wid: np.ndarray) -> np.ndarray:
-            return collision_free(T, wid, gripper, cfg.collision, points=obstacles, plane_normal=scene.plane_normal,
+            return collision_free(T, wid, gripper, collision, points=obstacles, plane_normal=scene.plane_normal,
                                   plane_offset=scene.plane_offset, depth=scene.depth, K=scene.K)
+        return clear
 
-        T0 = _poses(R[0], t[0], mean_ev)
-        ok = clear(T0, w)
-        sel = np.flatnonzero(ok)
-        sel = sel[np.argsort(-logit.numpy()[sel], kind="stable")]
-        return Proposal(T=T0[sel], width=w[sel], score=torch.sigmoid(logit[sel]).double().numpy(), R=R[:, sel],
-                        t=t[:, sel], cloud=cloud, mean=mean_ev, clear=clear, generator=gen,
-                        refine_steps=int(cfg.refine_steps), num_decoded=int(cfg.num_decode))
+    def _logits(self, caches: list, R: list[torch.Tensor], t: list[torch.Tensor]) -> list[torch.Tensor]:
+        """Logits (S_i,) of grasps R[i] (S_i, 3, 3), t[i] (S_i, 3) on cloud ``caches[i]``: one evaluator call
+        (one cloud: the usual (1, S) batch; several: a flat (sum S_i, 1) batch of each grasp's own cloud)."""
+        if sum(len(ti) for ti in t) == 0:
+            return [torch.zeros(0) for _ in t]
+        if len(caches) == 1:
+            return [self.evaluator.logits(caches[0], R[0][None], t[0][None])[0]]
+        flat = cache_cat([cache_rows(c, torch.zeros(len(ti), dtype=torch.long)) for c, ti in zip(caches, t)])
+        logit = self.evaluator.logits(flat, torch.cat(R)[:, None], torch.cat(t)[:, None])[:, 0]
+        return list(logit.split([len(ti) for ti in t]))
 
     @torch.no_grad()
     def finish(self, prop: Proposal, refine_top_k: int) -> PlanResult:
         """The second half of :meth:`plan`: refine the ``refine_top_k`` best clear proposals (never into a
         collision), check them again and return every clear grasp, best first."""
-        k = max(int(refine_top_k), 0)
-        T_out, s_out, w = prop.T.copy(), prop.score.copy(), prop.width
-        n_top = min(k, len(T_out))
-        before = s_out[:n_top].copy()
-        n_clear_ref = n_top
-        if n_top and prop.refine_steps > 0:
-            w_top = w[:n_top]
-            mean = prop.mean
+        return self.finish_many([prop], [refine_top_k])[0]
 
-            def feasible(Rc: torch.Tensor, tc: torch.Tensor) -> torch.Tensor:
-                Tc = _poses(Rc.reshape(-1, 3, 3), tc.reshape(-1, 3), mean)
-                return torch.from_numpy(prop.clear(Tc, w_top)).reshape(tc.shape[:-1])
+    @torch.no_grad()
+    def finish_many(self, props: Sequence[Proposal], refine_top_k: Sequence[int]) -> list[PlanResult]:
+        """:meth:`finish` on several proposals, their refinements run as one flat batch (each grasp on its own
+        cloud; a Metropolis refinement then draws from the first proposal's generator)."""
+        if len(props) != len(refine_top_k):
+            raise ValueError(f"finish_many: one refine_top_k per proposal expected, got {len(props)} proposals and "
+                             f"{len(refine_top_k)} counts")
+        n_top = [min(max(int(k), 0), len(p.T)) for p, k in zip(props, refine_top_k)]
+        groups: dict[int, list[int]] = {}  # refinement steps -> proposals refined with them
+        for i, p in enumerate(props):
+            if n_top[i] and p.refine_steps > 0:
+                groups.setdefault(p.refine_steps, []).append(i)
+        refined: dict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        for steps, idx in groups.items():
+            refined.update(zip(idx, self._refine([props[i] for i in idx], [n_top[i] for i in idx], steps)))
+        out = []
+        for i, (prop, k) in enumerate(zip(props, n_top)):
+            T_out, s_out, w = prop.T.copy(), prop.score.copy(), prop.width
+            before = s_out[:k].copy()
+            n_clear_ref = k
+            if i in refined:
+                R, t, logit = refined[i]
+                T_ref = _poses(R, t, prop.mean)
+                ok_ref = prop.clear(T_ref, w[:k])
+                n_clear_ref = int(ok_ref.sum())
+                T_out[:k] = np.where(ok_ref[:, None, None], T_ref, T_out[:k])
+                s_out[:k] = np.where(ok_ref, torch.sigmoid(logit).double().numpy(), before)
+            flags = np.zeros(len(T_out), dtype=bool)
+            flags[:k] = prop.refine_steps > 0
+            order = np.argsort(-s_out, kind="stable")
+            out.append(PlanResult(T_cam_grasp=T_out[order], width=w[order], score=s_out[order], refined=flags[order],
+                                  num_decoded=prop.num_decoded, num_clear_decoded=len(prop.T), num_refined=k,
+                                  num_clear_refined=n_clear_ref, score_before=before))
+        return out
 
-            rcfg = dataclasses.replace(self.refine, steps=prop.refine_steps, top_k=0)
-            res = refine_grasps(self.evaluator, prop.cloud, prop.R[:, :n_top], prop.t[:, :n_top], rcfg,
-                                prop.generator, feasible)
-            T_ref = _poses(res.R[0], res.t[0], mean)
-            ok_ref = prop.clear(T_ref, w_top)
-            n_clear_ref = int(ok_ref.sum())
-            T_out[:n_top] = np.where(ok_ref[:, None, None], T_ref, T_out[:n_top])
-            s_out[:n_top] = np.where(ok_ref, torch.sigmoid(res.logit[0]).double().numpy(), before)
-        refined = np.zeros(len(T_out), dtype=bool)
-        refined[:n_top] = prop.refine_steps > 0
-        order = np.argsort(-s_out, kind="stable")
-        return PlanResult(T_cam_grasp=T_out[order], width=w[order], score=s_out[order], refined=refined[order],
-                          num_decoded=prop.num_decoded, num_clear_decoded=len(prop.T), num_refined=n_top,
-                          num_clear_refined=n_clear_ref, score_before=before)
+    def _refine(self, props: list[Proposal], ks: list[int], steps: int
+                ) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+        """Refine the first ``ks[i]`` grasps of each proposal with a step-rejecting collision test: per proposal
+        the refined rotations (k, 3, 3), centres (k, 3) (centred frame) and logits (k,)."""
+        rcfg = dataclasses.replace(self.refine, steps=steps, top_k=0)
+        bounds = np.cumsum([0, *ks])
+        if len(props) == 1:  # the usual (1, k) batch
+            cloud, R, t = props[0].cloud, props[0].R[:, : ks[0]], props[0].t[:, : ks[0]]
+        else:  # a flat (sum k, 1) batch, each grasp on its own cloud's row
+            cloud = cache_cat([cache_rows(p.cloud, torch.zeros(k, dtype=torch.long)) for p, k in zip(props, ks)])
+            R = torch.cat([p.R[0, :k] for p, k in zip(props, ks)])[:, None]
+            t = torch.cat([p.t[0, :k] for p, k in zip(props, ks)])[:, None]
+
+        def feasible(Rc: torch.Tensor, tc: torch.Tensor) -> torch.Tensor:
+            Rf, tf = Rc.reshape(-1, 3, 3), tc.reshape(-1, 3)
+            ok = np.concatenate([p.clear(_poses(Rf[a:b], tf[a:b], p.mean), p.width[: b - a])
+                                 for p, a, b in zip(props, bounds[:-1], bounds[1:])])
+            return torch.from_numpy(ok).reshape(tc.shape[:-1])
+
+        res = refine_grasps(self.evaluator, cloud, R, t, rcfg, props[0].generator, feasible)
+        Rr, tr, lr = res.R.reshape(-1, 3, 3), res.t.reshape(-1, 3), res.logit.reshape(-1)
+        return [(Rr[a:b], tr[a:b], lr[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
 
     @torch.no_grad()
     def score(self, points: np.ndarray, T_cam_grasp: np.ndarray, rng: np.random.Generator | int | None = None

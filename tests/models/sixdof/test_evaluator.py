@@ -14,7 +14,16 @@ from models.sixdof.data import (
     load_views,
     perturb_grasps,
 )
-from models.sixdof.evaluator import EvaluatorModelConfig, GraspEvaluator, gripper_points, load_evaluator
+from models.sixdof.evaluator import (
+    EvaluatorModelConfig,
+    GraspEvaluator,
+    build_evaluator,
+    cache_cat,
+    cache_rows,
+    gripper_points,
+    load_evaluator,
+)
+from models.sixdof.grasp_frame import GraspFrameConfig
 from models.sixdof.pointnet import PointNetConfig
 from tests.models.synth_cloud import make_synthetic_dataset, one_thread  # noqa: F401 (autouse fixture)
 from tests.models.synth_image import SYNTH_DATASET_INFO
@@ -51,6 +60,32 @@ def test_cached_cloud_matches_forward_and_batches_are_independent():
         one = torch.stack([model.logits(cloud, R[:, i:i + 1], t[:, i:i + 1])[:, 0] for i in range(5)], dim=1)
     assert full.shape == (2, 5)
     assert torch.allclose(full, one, atol=1e-5)  # a grasp's score does not depend on the other grasps
+
+
+@pytest.mark.parametrize("arch", ["pointnet2", "grasp_frame"])
+def test_a_flat_batch_of_cached_rows_scores_each_grasp_on_its_own_cloud(arch):
+    """cache_rows / cache_cat: grasp i on row i of a flat (G, 1) batch scores as it does in its cloud's (1, S)."""
+    cfg = TINY if arch == "pointnet2" else EvaluatorModelConfig(
+        arch="grasp_frame", head=(32,), grasp_frame=GraspFrameConfig(num_points=32, point_mlp=(16, 32),
+                                                                     normal_neighbours=8, coarse_points=16,
+                                                                     coarse_mlp=(16,)))
+    torch.manual_seed(0)
+    model = build_evaluator(cfg).eval()
+    pts = torch.rand(3, 128, 3) * 0.1 - 0.05
+    R, t = _grasps(12, seed=1)
+    counts = [5, 0, 7]
+    with torch.no_grad():
+        cloud = model.encode_cloud(pts)
+        rows = [cache_rows(cloud, torch.tensor([i])) for i in range(3)]
+        owner = torch.repeat_interleave(torch.arange(3), torch.tensor(counts))
+        flat = cache_cat([cache_rows(r, torch.zeros(c, dtype=torch.long)) for r, c in zip(rows, counts)])
+        assert torch.equal(cache_rows(cloud, owner).points if arch == "grasp_frame" else
+                           cache_rows(cloud, owner).xyz, flat.points if arch == "grasp_frame" else flat.xyz)
+        got = model.logits(flat, R[:, None], t[:, None])[:, 0]
+        want = torch.cat([model.logits(rows[0], R[None, :5], t[None, :5])[0],
+                          model.logits(rows[2], R[None, 5:], t[None, 5:])[0]])
+    assert got.shape == (12,)
+    assert torch.allclose(got, want, atol=1e-5)
 
 
 def test_score_is_flip_invariant_with_full_neighbourhoods():

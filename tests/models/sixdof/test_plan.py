@@ -89,6 +89,30 @@ def test_refinement_in_the_plan_never_adds_a_collision(trained):
     assert np.sort(refined.score_before).sum() <= np.sort(refined.score).sum() + 1e-6  # keep_best: scores rise
 
 
+def test_batched_proposals_and_refinement_equal_one_cloud_at_a_time(trained):
+    """propose_many / finish_many (the planner's clutter path) give each cloud what propose / finish give it."""
+    sampler, root = trained
+    scenes = [_scene(root, i, r) for i, r in ((0, 2), (5, 0))]
+    clouds = [s[0] for s in scenes]
+    sc = [Scene(points=np.concatenate(clouds) if i == 0 else None, plane_normal=n, plane_offset=o)
+          for i, (_, n, o) in enumerate(scenes)]
+    cfgs = [PlanConfig(num_decode=n) for n in (150, 90)]
+    many = sampler.propose_many(clouds, cfgs, [4, 9], sc)
+    one = [sampler.propose(c, f, r, scene=s) for c, f, r, s in zip(clouds, cfgs, [4, 9], sc)]
+    for a, b in zip(many, one):
+        assert len(a.T) == len(b.T) > 3 and a.num_decoded == b.num_decoded
+        assert np.allclose(a.T, b.T) and np.allclose(a.score, b.score, atol=1e-5)
+    shares = [3, 4]
+    done = sampler.finish_many(many, shares)
+    alone = [sampler.finish(p, k) for p, k in zip(one, shares)]
+    for a, b, k in zip(done, alone, shares):
+        assert a.num_refined == b.num_refined == k and a.num_clear_refined == b.num_clear_refined == k
+        assert np.allclose(a.T_cam_grasp, b.T_cam_grasp, atol=1e-4) and np.allclose(a.score, b.score, atol=1e-4)
+        assert a.refined.sum() == k
+    with pytest.raises(ValueError, match="one cfg, rng and scene per cloud"):
+        sampler.propose_many(clouds, cfgs[:1], [4, 9], sc)
+
+
 def test_plan_config_rejects_bad_counts():
     with pytest.raises(ValueError, match="num_decode"):
         PlanConfig(num_decode=0)
