@@ -49,7 +49,7 @@ from models.report import json_safe, policy_seed
 log = logging.getLogger(__name__)
 
 __all__ = ["Config", "OracleConfig", "Scene", "TrialRow", "evaluate", "wilson_interval", "summarise",
-           "POLICY_NAMES"]
+           "mcnemar_exact", "paired_comparison", "POLICY_NAMES"]
 
 PolicyName = Literal["gqcnn", "vae", "random", "oracle"]
 POLICY_NAMES: tuple[str, ...] = ("gqcnn", "vae", "random", "oracle")
@@ -178,6 +178,58 @@ def summarise(rows: list[TrialRow], policies: tuple[str, ...], confidence: float
             "reasons": dict(sorted(Counter(r.reason for r in mine).items())),
         }
     return out
+
+
+def mcnemar_exact(only_a: int, only_b: int) -> float:
+    """Two-sided exact McNemar p-value of paired binary outcomes (1.0 without a discordant pair).
+
+    Args:
+        only_a: Scenes where A succeeded and B failed; ``only_b``: the reverse. The pairs where both succeeded or
+            both failed carry no information on the difference; under "no difference" ``only_a`` is
+            Binomial(only_a + only_b, 1/2).
+    """
+    if only_a < 0 or only_b < 0:
+        raise ValueError(f"mcnemar_exact: counts >= 0 expected, got {only_a}, {only_b}")
+    if only_a + only_b == 0:
+        return 1.0
+    from scipy.stats import binomtest
+
+    return float(binomtest(min(only_a, only_b), only_a + only_b, 0.5).pvalue)
+
+
+LEARNED: tuple[str, ...] = ("vae", "gqcnn")
+"""The learned policies, compared scene by scene with every other policy (:func:`paired_comparison`)."""
+
+
+def paired_comparison(rows: list[TrialRow] | list[dict], policies: tuple[str, ...]) -> dict[str, dict]:
+    """Each learned policy against each other policy on the scenes both attempted (every policy plans on the same
+    scenes): ``"<a> vs <b>"`` -> trials, a_only, b_only (successes of one alone), both, and the exact McNemar p.
+
+    ``rows`` are :class:`TrialRow` or their dicts (``report.json``'s ``trials``).
+    """
+    get = (lambda r, k: r[k]) if rows and isinstance(rows[0], dict) else getattr
+    won = {(get(r, "policy"), int(get(r, "trial"))): bool(get(r, "success")) for r in rows}
+    out: dict[str, dict] = {}
+    done: set[frozenset[str]] = set()
+    for a in (p for p in LEARNED if p in policies):
+        for b in policies:
+            if b == a or frozenset((a, b)) in done:
+                continue
+            done.add(frozenset((a, b)))
+            ts = sorted(t for (p, t) in won if p == a and (b, t) in won)
+            a_only = sum(won[a, t] and not won[b, t] for t in ts)
+            b_only = sum(won[b, t] and not won[a, t] for t in ts)
+            out[f"{a} vs {b}"] = {"trials": len(ts), "a_only": a_only, "b_only": b_only,
+                                  "both": sum(won[a, t] and won[b, t] for t in ts),
+                                  "p_value": mcnemar_exact(a_only, b_only)}
+    return out
+
+
+def paired_lines(paired: dict[str, dict]) -> list[str]:
+    """Markdown bullets of :func:`paired_comparison`."""
+    return [f"- {k}: {v['a_only']} scenes won by {k.split(' vs ')[0]} alone, {v['b_only']} by {k.split(' vs ')[1]} "
+            f"alone, {v['both']} by both, over {v['trials']} paired trials (exact McNemar p = {v['p_value']:.3g})"
+            for k, v in paired.items()]
 
 
 TARGET_OVER_RANDOM = 20.0
@@ -474,6 +526,7 @@ def evaluate(cfg: Config) -> str:
     summary = summarise(rows, tuple(policies), cfg.confidence)
     report = {
         "kind": "policy", "summary": summary, "targets": _targets(summary),
+        "paired": paired_comparison(rows, tuple(policies)),
         "objects": [o.id for o in objects], "gripper": to_dict(gripper), "wall_time_s": time.perf_counter() - t0,
         "config": to_dict(cfg), "trials": [dataclasses.asdict(r) for r in rows],
     }
@@ -514,5 +567,9 @@ def report_markdown(report: dict, confidence: float) -> str:
                 parts.append(f"{t['points_below_oracle']:.1f} points below the oracle "
                              f"({'met' if t['within_5_of_oracle'] else 'not met'})")
             lines.append(f"- {name}: " + "; ".join(parts))
+    paired = report.get("paired") or paired_comparison(report.get("trials") or [], tuple(report["summary"]))
+    if paired:
+        lines.append("\nPaired, scene by scene (every policy plans on the same scenes):\n")
+        lines.extend(paired_lines(paired))
     lines.append(f"\nObjects: {', '.join(report['objects'])}\n")
     return "\n".join(lines) + "\n"

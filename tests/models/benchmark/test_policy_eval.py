@@ -12,7 +12,16 @@ import yaml
 from dataset_gen.config import ConfigError, from_dict
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, ObjectSpec, load_object
-from models.benchmark.policy_eval import Config, TrialRow, make_scene, summarise, wilson_interval
+from models.benchmark.policy_eval import (
+    Config,
+    TrialRow,
+    make_scene,
+    mcnemar_exact,
+    paired_comparison,
+    report_markdown,
+    summarise,
+    wilson_interval,
+)
 from models.planning.planner import GraspPlanner
 from tests.models.planning.test_planner import write_gqcnn_checkpoint
 
@@ -42,6 +51,32 @@ def test_summarise():
     assert s["a"]["ci"] == pytest.approx(list(wilson_interval(15, 20)))
     assert math.isnan(s["oracle"]["plan_time_p50_s"]) and s["oracle"]["success_rate"] == 1.0
     assert s["b"]["reasons"] == {"NO_PLAN": 1} and s["b"]["success_rate"] == 0.0  # no plan is a failure, not missing
+
+
+@pytest.mark.parametrize("a, b, p", [(0, 5, 0.0625), (5, 0, 0.0625), (3, 3, 1.0), (0, 0, 1.0), (1, 0, 1.0),
+                                     (42, 22, 0.016858)])
+def test_mcnemar_exact_known_values(a, b, p):
+    """2 P(Binomial(n, 1/2) <= min(a, b)), capped at 1: e.g. 0 vs 5 discordant pairs, 2 / 32."""
+    assert mcnemar_exact(a, b) == pytest.approx(p, abs=5e-5)
+
+
+def test_paired_comparison_counts_each_learned_pair_once():
+    win = {"vae": [1, 1, 1, 0, 1, 0], "gqcnn": [1, 0, 0, 0, 1, 1], "random": [0, 0, 1, 0, 0]}  # random: 5 trials
+    rows = [TrialRow(t, name, "o", 0, bool(w), "SUCCESS" if w else "SLIPPED_LIFT", 0.1, 0.5, 0.03)
+            for name, ws in win.items() for t, w in enumerate(ws)]
+    out = paired_comparison(rows, ("gqcnn", "vae", "random"))
+    assert list(out) == ["vae vs gqcnn", "vae vs random", "gqcnn vs random"]  # no "gqcnn vs vae", no "random vs x"
+    assert out["vae vs gqcnn"] == {"trials": 6, "a_only": 2, "b_only": 1, "both": 2, "p_value": 1.0}
+    assert out["vae vs random"]["trials"] == 5 and out["vae vs random"]["a_only"] == 3
+    assert out["vae vs random"]["b_only"] == 0 and out["vae vs random"]["both"] == 1
+    dicts = [dict(trial=r.trial, policy=r.policy, success=r.success) for r in rows]  # report.json's rows
+    assert paired_comparison(dicts, ("gqcnn", "vae", "random")) == out
+    report = {"summary": summarise(rows, ("gqcnn", "vae", "random")), "targets": {}, "objects": ["o"],
+              "trials": dicts}
+    md = report_markdown(report, 0.95)
+    assert "- vae vs gqcnn: 2 scenes won by vae alone, 1 by gqcnn alone, 2 by both, over 6 paired trials" in md
+    with pytest.raises(ValueError, match="counts >= 0"):
+        mcnemar_exact(-1, 2)
 
 
 @pytest.mark.parametrize("data, msg", [
