@@ -12,10 +12,12 @@ evaluator scores them and (``refine_steps > 0``) refines them; poses are moved b
 are sorted best first: ``T_cam_grasp`` (N, 4, 4) float64 (gripper frame: x closing axis, z approach), ``width``
 (N,) m (VAE prediction, clipped to the gripper range) and ``score`` (N,) the evaluator's P(success).
 
-The planner uses :meth:`GraspSampler6DoF.plan` (the collision-aware order): decode ``num_decode`` latents and
-score them (cheap), drop the ones whose swept gripper collides with the table or the cloud at the opening the
-physics check executes (:mod:`models.sixdof.collision`), refine only the ``refine_top_k`` best collision-free ones
-with a step-rejecting collision test (refinement never adds a collision), check again, return best first.
+The planner uses :meth:`GraspSampler6DoF.plan` (the collision-aware order): decode ``num_decode`` latents (cheap),
+drop the ones whose swept gripper collides with the table or the cloud at the opening the physics check executes
+(:mod:`models.sixdof.collision`), score the others, refine only the ``refine_top_k`` best of them with a
+step-rejecting collision test (refinement never adds a collision), check again, return best first. On several
+object clouds it calls the batched halves, :meth:`GraspSampler6DoF.propose_many` and
+:meth:`GraspSampler6DoF.finish_many`.
 """
 
 from __future__ import annotations
