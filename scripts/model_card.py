@@ -231,6 +231,11 @@ execution rate, which counts a collision under the execution noise as a failure
 
 {onpolicy_table}
 
+The same candidates, each labelled by 8 noisy executions instead of 2 (`configs/eval/onpolicy_ranking_table8.yaml`;
+a 2-trial rate is 0, 0.5 or 1, which caps the AUC any evaluator can reach against it):
+
+{onpolicy_table8}
+
 ## Single held-out objects in the closed loop (`configs/eval/policy_pretrained.yaml`)
 Noisy depth (1 mm correlated noise, edge dropout), execution under the physics noise model, panda gripper.
 
@@ -372,6 +377,7 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
         policy="\n".join(policy_section(read_json(ev / "policy" / "report.json"))),
         onpolicy=onpolicy_section(read_json(ev / "onpolicy_ranking" / "report.json")),
         onpolicy_table=onpolicy_section(read_json(ev / "onpolicy_ranking_table" / "report.json")),
+        onpolicy_table8=onpolicy_section(read_json(ev / "onpolicy_ranking_table8" / "report.json")),
         clutter="\n".join(clutter_section({s: read_json(ev / f"clutter_{s}" / "report.json")
                                            for s in ("packed", "pile")})),
     )

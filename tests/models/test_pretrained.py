@@ -397,7 +397,7 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert "| `gqcnn.ckpt` | 1.23 MB | `abababababababab...` |" in text and "10.0 min" in text
     assert "| packed | gqcnn | 81.2% | 70.0-90.0 | 75.0% | 60.0-85.0 | 32 | 100 ms / 200 ms |" in text
     assert "| packed | vae: skipped (no checkpoints)" in text and "| pile | not measured |" in text
-    assert "training dataset: not found" in text and text.count("Not measured") == 5
+    assert "training dataset: not found" in text and text.count("Not measured") == 6
     assert "averaged over (not recorded) robust samples" in text and "gqcnn (no time limit recorded)" in text
     # what the runs recorded: the dataset's robust draws and each run's max_minutes
     data = tmp_path / "data"
