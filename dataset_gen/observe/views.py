@@ -34,7 +34,6 @@ from dataset_gen.observe.crop import CropError, crop_grasps, inpaint_depth
 
 __all__ = [
     "ObservationError",
-    "farthest_point_sampling_many",
     "PlanarGrasps",
     "project_planar_grasps",
     "planar_grasp_pose",
@@ -265,56 +264,33 @@ def farthest_point_sampling(points: np.ndarray, n: int, rng: np.random.Generator
         (n,) int64 indices into ``points``. If M < n all M points are picked (in FPS order) and the order is
         repeated cyclically to length n, so some points appear more than once.
     """
-    return farthest_point_sampling_many([points], n, rng)[0]
-
-
-def farthest_point_sampling_many(clouds: list[np.ndarray], n: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """:func:`farthest_point_sampling` of each cloud, in one loop over the picks for all of them.
-
-    The first points are drawn from ``rng`` cloud by cloud, so the result equals calling
-    :func:`farthest_point_sampling` on each cloud in turn with the same ``rng`` (bit for bit).
-
-    Args:
-        clouds: (M_i, 3) points per cloud (M_i >= 1).
-        n: Indices per cloud.
-        rng: Picks each cloud's random first point.
-
-    Returns:
-        Per cloud (n,) int64 indices into it.
-    """
-    ps = [np.asarray(c, dtype=np.float64) for c in clouds]
-    for i, p in enumerate(ps):
-        if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
-            name = "points" if len(ps) == 1 else f"clouds[{i}]"
-            raise ObservationError(f"{name}: expected shape (M, 3) with M >= 1, got {p.shape}")
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise ObservationError(f"points: expected shape (M, 3) with M >= 1, got {p.shape}")
     if n < 0:
         raise ObservationError(f"n: expected >= 0, got {n}")
-    sizes = np.array([len(p) for p in ps])
-    ks = np.minimum(n, sizes)
-    if n == 0:
-        return [np.zeros(0, dtype=np.int64) for _ in ps]
-    B, M, k = len(ps), int(sizes.max()), int(ks.max())
-    xyz = np.zeros((3, B, M))  # struct of arrays, one row per cloud, padded
-    dist = np.full((B, M), np.inf)
-    for i, p in enumerate(ps):
-        xyz[:, i, : len(p)] = p.T
-        dist[i, len(p):] = -np.inf  # padding is never picked
-    out = np.empty((B, k), dtype=np.int64)
-    out[:, 0] = [rng.integers(m) for m in sizes]
-    x, y, z = xyz
-    rows = np.arange(B)
-    d2, tmp = np.empty((B, M)), np.empty((B, M))
+    M = len(p)
+    k = min(n, M)
+    out = np.empty(k, dtype=np.int64)
+    if k == 0:
+        return np.zeros(0, dtype=np.int64)
+    out[0] = rng.integers(M)
+    x, y, z = (np.ascontiguousarray(p[:, j]) for j in range(3))  # struct of arrays: contiguous, cache-friendly
+    dist = np.full(M, np.inf)
+    d2, tmp = np.empty(M), np.empty(M)
     for i in range(1, k):
-        last = out[:, i - 1]
-        np.subtract(x, x[rows, last][:, None], out=d2)
+        qx, qy, qz = p[out[i - 1]]
+        np.subtract(x, qx, out=d2)
         np.multiply(d2, d2, out=d2)
-        np.subtract(y, y[rows, last][:, None], out=tmp)
+        np.subtract(y, qy, out=tmp)
         d2 += tmp * tmp
-        np.subtract(z, z[rows, last][:, None], out=tmp)
+        np.subtract(z, qz, out=tmp)
         d2 += tmp * tmp
         np.minimum(dist, d2, out=dist)
-        out[:, i] = np.argmax(dist, axis=1)
-    return [out[i, : ks[i]][np.arange(n) % ks[i]] for i in range(B)]
+        out[i] = int(np.argmax(dist))
+    if k < n:
+        out = out[np.arange(n) % k]
+    return out
 
 
 def grasps_in_view(T_cam_obj: np.ndarray, T_obj_grasp: np.ndarray) -> np.ndarray:

@@ -35,13 +35,7 @@ import numpy as np
 
 from dataset_gen.camera import depth_to_points
 from dataset_gen.gripper import GripperSpec
-from dataset_gen.observe.views import (
-    PlanarGrasps,
-    crop_grasps,
-    farthest_point_sampling,
-    farthest_point_sampling_many,
-    planar_grasp_pose,
-)
+from dataset_gen.observe.views import PlanarGrasps, crop_grasps, farthest_point_sampling, planar_grasp_pose
 from models.planning.cem import CEMConfig, cem_maximize
 from models.planning.geometry import boxes_clear_of_plane, boxes_clear_of_points, project_poses, select_top_k
 from models.planning.image_sampler import (
@@ -511,11 +505,13 @@ class GraspPlanner:
         labels, areas = split_components(mask) if cfg.per_object_6dof else (None, np.zeros(0))
         keep = [i for i in range(len(areas)) if areas[i] >= cfg.min_cloud_points]
         if len(keep) > 1:  # one object at a time
+            objects, budgets = [], []
             total = float(sum(areas[i] for i in keep))
-            budgets = [max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * areas[i] / total))) for i in keep]
-            clouds = [depth_to_points(d, K, labels == i + 1) for i in keep]
-            objects = [pts[idx].astype(np.float32) for pts, idx in
-                       zip(clouds, farthest_point_sampling_many(clouds, self.cloud_points, rng))]
+            for i in keep:
+                pts = depth_to_points(d, K, labels == i + 1)
+                objects.append(pts[farthest_point_sampling(pts, self.cloud_points, rng)].astype(np.float32))
+                share = areas[i] / total
+                budgets.append(max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * share))))
             small = depth_to_points(d, K, np.isin(labels, [i + 1 for i in range(len(areas)) if i not in keep]))
             # obstacles: the object's own cloud, every 4th point of each neighbour's (~6 mm apart: the fingers are
             # 12 x 20 mm), and the components too small to grasp

@@ -11,7 +11,6 @@ from dataset_gen.observe.views import (
     crop_grasps,
     depth_to_points,
     farthest_point_sampling,
-    farthest_point_sampling_many,
     grasps_above_table,
     grasps_in_view,
     planar_grasp_pose,
@@ -225,18 +224,6 @@ def test_farthest_point_sampling_matches_brute_force(rng):
     assert np.array_equal(idx, brute_force_fps(pts, 40, start))
     assert len(set(idx.tolist())) == 40
     assert np.array_equal(idx, farthest_point_sampling(pts, 40, np.random.default_rng(7)))
-
-
-def test_farthest_point_sampling_of_many_clouds_equals_one_at_a_time(rng):
-    clouds = [rng.normal(size=(m, 3)) for m in (300, 7, 120)]
-    seq_rng, many_rng = np.random.default_rng(3), np.random.default_rng(3)
-    one = [farthest_point_sampling(c, 40, seq_rng) for c in clouds]
-    many = farthest_point_sampling_many(clouds, 40, many_rng)
-    assert all(np.array_equal(a, b) for a, b in zip(one, many))  # bit for bit, padding never picked
-    assert seq_rng.integers(1000) == many_rng.integers(1000)  # the same draws were used
-    assert [len(i) for i in many] == [40, 40, 40] and max(many[1]) < 7
-    with pytest.raises(ObservationError, match=r"clouds\[1\]"):
-        farthest_point_sampling_many([clouds[0], np.zeros((0, 3))], 4, rng)
 
 
 def test_farthest_point_sampling_pads_by_repetition(rng):
