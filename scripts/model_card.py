@@ -161,13 +161,13 @@ def sampler_section(rep: dict | None) -> list[str]:
 def policy_section(rep: dict | None) -> list[str]:
     if not rep:
         return ["Not measured."]
-    from models.benchmark.policy_eval import paired_comparison, paired_lines
+    from models.benchmark.policy_eval import paired_lines, report_paired
 
     lines = _table_head("policy", "trials", "success", "95% CI", "plan p50 / p95")
     for name, s in rep.get("summary", {}).items():
         lines.append(f"| {name} | {s['trials']} | {_pct(s['success_rate'])} | {_ci(s.get('ci'))} | "
                      f"{_ms(s.get('plan_time_p50_s'))} / {_ms(s.get('plan_time_p95_s'))} |")
-    paired = rep.get("paired") or paired_comparison(rep.get("trials") or [], tuple(rep.get("summary", {})))
+    paired = report_paired(rep)
     return lines + (["", "Paired, scene by scene:", "", *paired_lines(paired)] if paired else [])
 
 

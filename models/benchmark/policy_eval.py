@@ -225,6 +225,11 @@ def paired_comparison(rows: list[TrialRow] | list[dict], policies: tuple[str, ..
     return out
 
 
+def report_paired(report: dict) -> dict[str, dict]:
+    """A report's paired comparison: as recorded, else recomputed from its trial rows (reports written before it)."""
+    return report.get("paired") or paired_comparison(report.get("trials") or [], tuple(report.get("summary", {})))
+
+
 def paired_lines(paired: dict[str, dict]) -> list[str]:
     """Markdown bullets of :func:`paired_comparison`."""
     return [f"- {k}: {v['a_only']} scenes won by {k.split(' vs ')[0]} alone, {v['b_only']} by {k.split(' vs ')[1]} "
@@ -567,7 +572,7 @@ def report_markdown(report: dict, confidence: float) -> str:
                 parts.append(f"{t['points_below_oracle']:.1f} points below the oracle "
                              f"({'met' if t['within_5_of_oracle'] else 'not met'})")
             lines.append(f"- {name}: " + "; ".join(parts))
-    paired = report.get("paired") or paired_comparison(report.get("trials") or [], tuple(report["summary"]))
+    paired = report_paired(report)
     if paired:
         lines.append("\nPaired, scene by scene (every policy plans on the same scenes):\n")
         lines.extend(paired_lines(paired))

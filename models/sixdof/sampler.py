@@ -427,7 +427,7 @@ class GraspSampler6DoF:
             return [torch.zeros(0) for _ in t]
         if len(caches) == 1:
             return [self.evaluator.logits(caches[0], R[0][None], t[0][None])[0]]
-        flat = cache_cat([cache_rows(c, torch.zeros(len(ti), dtype=torch.long)) for c, ti in zip(caches, t)])
+        flat = _flat_cache(caches, [len(ti) for ti in t])
         logit = self.evaluator.logits(flat, torch.cat(R)[:, None], torch.cat(t)[:, None])[:, 0]
         return list(logit.split([len(ti) for ti in t]))
 
@@ -481,7 +481,7 @@ class GraspSampler6DoF:
         if len(props) == 1:  # the usual (1, k) batch
             cloud, R, t = props[0].cloud, props[0].R[:, : ks[0]], props[0].t[:, : ks[0]]
         else:  # a flat (sum k, 1) batch, each grasp on its own cloud's row
-            cloud = cache_cat([cache_rows(p.cloud, torch.zeros(k, dtype=torch.long)) for p, k in zip(props, ks)])
+            cloud = _flat_cache([p.cloud for p in props], ks)
             R = torch.cat([p.R[0, :k] for p, k in zip(props, ks)])[:, None]
             t = torch.cat([p.t[0, :k] for p, k in zip(props, ks)])[:, None]
 
@@ -507,6 +507,12 @@ class GraspSampler6DoF:
         R = torch.from_numpy(T[:, :3, :3].astype(np.float32))[None]
         t = torch.from_numpy((T[:, :3, 3] - mean).astype(np.float32))[None]
         return torch.sigmoid(self.evaluator(x, R, t)[0]).double().numpy()
+
+
+def _flat_cache(caches: list, counts: list[int]) -> object:
+    """One-cloud caches, cloud ``i`` repeated ``counts[i]`` times: row ``j`` of a flat (sum counts, 1) grasp batch is
+    the cloud of grasp ``j``."""
+    return cache_cat([cache_rows(c, torch.zeros(k, dtype=torch.long)) for c, k in zip(caches, counts)])
 
 
 def _poses(R: torch.Tensor, t: torch.Tensor, mean: np.ndarray) -> np.ndarray:
