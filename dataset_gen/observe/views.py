@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from dataset_gen.camera import IntrinsicsError, back_project, check_intrinsics, depth_to_points, project
@@ -43,6 +44,7 @@ __all__ = [
     "depth_to_points",
     "points_to_pixels",
     "farthest_point_sampling",
+    "fps_kernel",
     "grasps_in_view",
     "grasps_above_table",
 ]
@@ -252,11 +254,46 @@ def planar_grasp_pose(u, v, angle, depth, K: np.ndarray) -> np.ndarray:
     return T[0] if scalar else T
 
 
+@numba.njit(cache=True, nogil=True)
+def fps_kernel(x: np.ndarray, y: np.ndarray, z: np.ndarray, first: int, k: int) -> np.ndarray:  # pragma: no cover
+    """Greedy farthest point sampling, compiled: (k,) int64 indices, the first ``first``.
+
+    Args:
+        x, y, z: (M,) contiguous coordinates (float32 or float64: the distances are computed in that type, summed
+            x, y, z in this order; ties go to the lowest index, as ``argmax``). Once every distance is 0 (all
+            points picked) the picks repeat index 0.
+        first: The first index; ``k``: how many to pick.
+    """
+    m = x.shape[0]
+    out = np.empty(k, dtype=np.int64)
+    dist = np.full(m, np.inf)
+    out[0] = last = first
+    for i in range(1, k):
+        qx, qy, qz = x[last], y[last], z[last]
+        best, arg = -1.0, 0
+        for j in range(m):
+            a = x[j] - qx  # the squared distance summed x, y, z in this order (the numpy loop's rounding)
+            d2 = a * a
+            a = y[j] - qy
+            d2 += a * a
+            a = z[j] - qz
+            d2 += a * a
+            if d2 < dist[j]:
+                dist[j] = d2
+            if dist[j] > best:  # strict: the first of equal distances, as np.argmax
+                best, arg = dist[j], j
+        out[i] = last = arg
+    return out
+
+
 def farthest_point_sampling(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """Greedy farthest point sampling: each pick maximises the distance to the points already picked.
 
+    Compiled with numba (the loop is sequential: about 25 us a pick on 2,500 points as numpy calls, 5 us
+    compiled); ties go to the lowest index.
+
     Args:
-        points: (M, 3) points (M >= 1).
+        points: (M, 3) finite points (M >= 1).
         n: Number of indices to return.
         rng: Picks the random first point.
 
@@ -271,23 +308,13 @@ def farthest_point_sampling(points: np.ndarray, n: int, rng: np.random.Generator
         raise ObservationError(f"n: expected >= 0, got {n}")
     M = len(p)
     k = min(n, M)
-    out = np.empty(k, dtype=np.int64)
     if k == 0:
         return np.zeros(0, dtype=np.int64)
-    out[0] = rng.integers(M)
-    x, y, z = (np.ascontiguousarray(p[:, j]) for j in range(3))  # struct of arrays: contiguous, cache-friendly
-    dist = np.full(M, np.inf)
-    d2, tmp = np.empty(M), np.empty(M)
-    for i in range(1, k):
-        qx, qy, qz = p[out[i - 1]]
-        np.subtract(x, qx, out=d2)
-        np.multiply(d2, d2, out=d2)
-        np.subtract(y, qy, out=tmp)
-        d2 += tmp * tmp
-        np.subtract(z, qz, out=tmp)
-        d2 += tmp * tmp
-        np.minimum(dist, d2, out=dist)
-        out[i] = int(np.argmax(dist))
+    if not np.isfinite(p).all():
+        raise ObservationError(f"points: {int((~np.isfinite(p).all(axis=1)).sum())} of {M} points are not finite "
+                               f"(drop them first)")
+    first = int(rng.integers(M))
+    out = fps_kernel(*(np.ascontiguousarray(p[:, j]) for j in range(3)), first, k)
     if k < n:
         out = out[np.arange(n) % k]
     return out

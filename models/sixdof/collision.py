@@ -7,6 +7,7 @@ jaws stand at the opening the physics check executes, and the boxes are swept ba
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -90,12 +91,44 @@ def swept_boxes(opening: np.ndarray, gripper: GripperSpec, approach_offset: floa
     return half, centre
 
 
-def box_points(half: np.ndarray, centre: np.ndarray, grid: tuple[int, int, int]) -> np.ndarray:
-    """Grid points filling boxes (N, B, 3) half extents / centres: (N, B * gx * gy * gz, 3), same frame."""
+@lru_cache(maxsize=8)
+def _unit_grid(grid: tuple[int, ...]) -> np.ndarray:
     axes = [np.linspace(-1.0, 1.0, g) if g > 1 else np.zeros(1) for g in grid]
     unit = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)  # (G, 3) in [-1, 1]^3
-    pts = centre[:, :, None, :] + half[:, :, None, :] * unit[None, None]
+    unit.setflags(write=False)
+    return unit
+
+
+def box_points(half: np.ndarray, centre: np.ndarray, grid: tuple[int, int, int]) -> np.ndarray:
+    """Grid points filling boxes (N, B, 3) half extents / centres: (N, B * gx * gy * gz, 3), same frame."""
+    pts = centre[:, :, None, :] + half[:, :, None, :] * _unit_grid(tuple(int(g) for g in grid))[None, None]
     return pts.reshape(len(half), -1, 3)
+
+
+def _rotate(local: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Points (N, G, 3) of each grasp's frame into the outer frame: R_n p + t_n (N, G, 3)."""
+    return np.matmul(local, R.transpose(0, 2, 1)) + t[:, None, :]
+
+
+def _count_inside(points: np.ndarray, R: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Per grasp, how many of the float32 points (P, 3) lie in any of its boxes [lo, hi] (N, B, 3) (grasp frame).
+
+    The points go into each grasp's frame as float32 ``R^T (p - t)``; the box tests then run on one contiguous
+    (N, P) array per axis (a reduction over a trailing axis of 3 is ten times slower in numpy).
+    """
+    n, p = len(t), len(points)
+    t32 = t.astype(np.float32)
+    rel = (points.reshape(1, -1) - np.tile(t32, (1, p))).reshape(n, p, 3)  # points[None] - t[:, None], long loops
+    local = np.matmul(rel, R.astype(np.float32))  # (N, P, 3): R^T (p - t)
+    axes = [np.ascontiguousarray(local[..., a]) for a in range(3)]
+    inside = np.zeros((n, p), dtype=bool)
+    for b in range(lo.shape[1]):
+        box = (axes[0] >= lo[:, b, 0, None]) & (axes[0] <= hi[:, b, 0, None])
+        for a in (1, 2):
+            box &= axes[a] >= lo[:, b, a, None]
+            box &= axes[a] <= hi[:, b, a, None]
+        inside |= box
+    return np.count_nonzero(inside, axis=1)
 
 
 def in_shadow(points: np.ndarray, depth: np.ndarray, K: np.ndarray, margin: float) -> np.ndarray:
@@ -148,21 +181,16 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
     R, t = T[:, :3, :3], T[:, :3, 3]
     if plane_normal is not None:
         corners = centre[:, :, None, :] + half[:, :, None, :] * _SIGNS[None, None]  # (N, 3, 8, 3) gripper frame
-        world = np.einsum("nij,nbkj->nbki", R, corners) + t[:, None, None, :]
-        height = world @ np.asarray(plane_normal, dtype=float) + float(plane_offset)
-        ok &= height.reshape(n, -1).min(axis=1) >= cfg.table_clearance
+        height = _rotate(corners.reshape(n, -1, 3), R, t) @ np.asarray(plane_normal, dtype=float) + float(plane_offset)
+        ok &= height.min(axis=1) >= cfg.table_clearance
     if points is not None and len(points):
-        pts = np.asarray(points, dtype=np.float32)
-        local = np.matmul(pts[None] - t[:, None].astype(np.float32), R.astype(np.float32))  # (N, P, 3): R^T (p - t)
-        inside = np.zeros(local.shape[:2], dtype=bool)
-        for b in range(3):
-            lo = (centre[:, b] - half[:, b] - cfg.margin).astype(np.float32)[:, None]
-            hi = (centre[:, b] + half[:, b] + cfg.margin).astype(np.float32)[:, None]
-            inside |= ((local >= lo) & (local <= hi)).all(axis=-1)
-        ok &= inside.sum(axis=1) <= cfg.max_inside
+        pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
+        lo = (centre - half - cfg.margin).astype(np.float32)
+        hi = (centre + half + cfg.margin).astype(np.float32)
+        ok &= _count_inside(pts, R, t, lo, hi) <= cfg.max_inside
     if depth is not None and K is not None and cfg.shadow_margin is not None:
         local = box_points(half, centre, cfg.shadow_grid)  # (N, G, 3) gripper frame
-        cam = np.einsum("nij,ngj->ngi", R, local) + t[:, None, :]
+        cam = _rotate(local, R, t)
         hidden = in_shadow(cam, depth, np.asarray(K, dtype=float), cfg.shadow_margin)
         if plane_normal is not None:  # under the table: the plane test's business, not an occlusion
             hidden &= cam @ np.asarray(plane_normal, dtype=float) + float(plane_offset) > cfg.shadow_margin

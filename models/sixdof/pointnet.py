@@ -19,14 +19,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
+
+from dataset_gen.observe.views import fps_kernel
 
 __all__ = [
     "PointNetConfig",
     "PointLevel",
     "square_distance",
     "farthest_point_sampling",
+    "farthest_point_sampling_torch",
     "ball_query",
     "ball_query_from_distances",
     "gather_points",
@@ -100,7 +104,9 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """Indices of ``m`` points chosen by iterative farthest point sampling, starting at point 0.
 
     Each next point maximises the distance to the already chosen set (ties: lowest index). When ``m`` exceeds
-    the number of points, every point is chosen once and the rest repeat index 0.
+    the number of points, every point is chosen once and the rest repeat index 0. CPU tensors run the compiled
+    loop of :func:`dataset_gen.observe.views.fps_kernel` (distances in the tensor's dtype, the same indices as
+    :func:`farthest_point_sampling_torch`, several times faster); other devices run the torch loop.
 
     Args:
         xyz: (B, N, 3) points.
@@ -109,6 +115,21 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
     Returns:
         (B, m) int64 indices into N.
     """
+    B, N, _ = xyz.shape
+    if N == 0 or m < 1:
+        raise ValueError(f"farthest_point_sampling: need N >= 1 points and m >= 1, got N={N}, m={m}")
+    if xyz.device.type != "cpu" or xyz.dtype not in (torch.float32, torch.float64):
+        return farthest_point_sampling_torch(xyz, m)
+    pts = xyz.detach().numpy()
+    out = np.empty((B, m), dtype=np.int64)
+    for b in range(B):
+        out[b] = fps_kernel(*(np.ascontiguousarray(pts[b, :, j]) for j in range(3)), 0, m)
+    return torch.from_numpy(out)
+
+
+@torch.no_grad()
+def farthest_point_sampling_torch(xyz: torch.Tensor, m: int) -> torch.Tensor:
+    """:func:`farthest_point_sampling` as a loop of torch operations (any device; the reference of the tests)."""
     B, N, _ = xyz.shape
     if N == 0 or m < 1:
         raise ValueError(f"farthest_point_sampling: need N >= 1 points and m >= 1, got N={N}, m={m}")

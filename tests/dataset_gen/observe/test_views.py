@@ -226,6 +226,40 @@ def test_farthest_point_sampling_matches_brute_force(rng):
     assert np.array_equal(idx, farthest_point_sampling(pts, 40, np.random.default_rng(7)))
 
 
+def numpy_fps(points, n, start):
+    """The numpy-call loop the compiled kernel replaced (same arithmetic order, np.argmax ties)."""
+    x, y, z = (np.ascontiguousarray(points[:, j]) for j in range(3))
+    dist, out = np.full(len(points), np.inf), [start]
+    for _ in range(min(n, len(points)) - 1):
+        q = points[out[-1]]
+        d2 = (x - q[0]) * (x - q[0])
+        d2 += (y - q[1]) * (y - q[1])
+        d2 += (z - q[2]) * (z - q[2])
+        np.minimum(dist, d2, out=dist)
+        out.append(int(np.argmax(dist)))
+    return np.array(out)
+
+
+def test_farthest_point_sampling_equals_the_numpy_loop_with_ties_and_duplicates():
+    r = np.random.default_rng(3)
+    for trial in range(60):
+        m = int(r.integers(1, 2500))
+        pts = r.normal(size=(m, 3)) * r.uniform(1e-3, 1.0)
+        if trial % 3 == 0:
+            pts = np.round(pts, 1)  # many equal distances and duplicate points
+        n = int(r.integers(1, 1200))
+        idx = farthest_point_sampling(pts, n, np.random.default_rng(trial))
+        ref = numpy_fps(pts, n, int(np.random.default_rng(trial).integers(m)))
+        assert np.array_equal(idx[: len(ref)], ref)
+
+
+def test_farthest_point_sampling_rejects_non_finite_points(rng):
+    pts = rng.normal(size=(20, 3))
+    pts[4, 1] = np.nan
+    with pytest.raises(ObservationError, match="1 of 20 points are not finite"):
+        farthest_point_sampling(pts, 8, rng)
+
+
 def test_farthest_point_sampling_pads_by_repetition(rng):
     pts = rng.normal(size=(5, 3))
     idx = farthest_point_sampling(pts, 12, rng)

@@ -7,6 +7,7 @@ from models.sixdof.pointnet import (
     SetAbstraction,
     ball_query,
     farthest_point_sampling,
+    farthest_point_sampling_torch,
     gather_points,
 )
 
@@ -37,6 +38,19 @@ def test_fps_matches_brute_force(rng):
     for b in range(2):
         assert idx[b].tolist() == _fps_reference(x[b].astype(np.float64), 40)
     assert len(set(idx[0].tolist())) == 40
+
+
+def test_compiled_fps_equals_the_torch_loop_ties_repeats_and_both_dtypes():
+    r = np.random.default_rng(11)
+    for trial in range(40):
+        n = int(r.integers(1, 1500))
+        x = r.normal(size=(2, n, 3)) * r.uniform(1e-3, 1.0)
+        if trial % 3 == 0:
+            x = np.round(x, 1)  # equal distances and duplicate points
+        m = int(r.integers(1, 2 * n + 2))  # m > N repeats index 0
+        for dtype in (torch.float32, torch.float64):
+            xt = torch.from_numpy(x).to(dtype)
+            assert torch.equal(farthest_point_sampling(xt, m), farthest_point_sampling_torch(xt, m)), (trial, dtype)
 
 
 def test_fps_spreads_points_on_a_line():
