@@ -12,7 +12,9 @@ slightly tilted gives the whole overlap, a curved surface only the points near t
 normal is the surface normal of its hit face (Bullet's contact normal between a pad and a face is the face's;
 seated, it equals the pad's), or the pad normal with ``normal="pad"``. At most ``max_points`` points are kept
 per pad, spread out (farthest-point order from the first hit), since the torsion and tilt a patch resists
-depend on its extent, not on the point count.
+depend on its extent, not on the point count. Hits within 1 nm of the nearest count as equally near, and the
+lowest grid index among them is the first hit (on a flat face every ray hits at the same distance, and a
+plain argmin let float rounding, i.e. the object's pose and the CPU, choose the patch).
 
 Frames: object frame, metres. Jaw 0 sits at -x of the gripper frame and pushes along +x, so its pad normal
 (as a contact normal, OUTWARD from the object, DESIGN.md) is ``-x``; jaw 1 pushes along -x, normal ``+x``.
@@ -104,6 +106,9 @@ def _spread(yz: np.ndarray, touch: np.ndarray, first: np.ndarray, count: int) ->
     return keep
 
 
+_TIE = 1e-9  # m: first hits closer than this are equal
+
+
 def pad_patches(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: PatchConfig | None = None, *,
                 caster: RayCaster | None = None) -> PadPatches:
     """Pad-patch contacts of N grasps (module docstring), one batched ray cast.
@@ -132,7 +137,9 @@ def pad_patches(obj: Any, T_obj_grasp: Any, gripper: GripperSpec, cfg: PatchConf
     facing = np.einsum("njki,njki->njk", caster.face_normals[np.maximum(face, 0)], directions)
     inside = np.any(hit & (facing > 0.0), axis=(1, 2))
     front = np.where(hit & (facing < 0.0) & (dist <= w_open), dist, np.inf)
-    first = np.argmin(front, axis=2)  # (n, 2)
+    # (n, 2): the nearest hit; hits within _TIE (1 nm) of it tie, and the lowest grid index wins (a plain argmin
+    # lets float rounding pick among the equal hits of a flat face, so the patch would depend on the frame)
+    first = np.argmax(front <= front.min(axis=2, keepdims=True) + _TIE, axis=2)
     first_dist = np.take_along_axis(front, first[..., None], axis=2)[..., 0]
     touched = np.isfinite(first_dist).all(axis=1)
     with np.errstate(invalid="ignore"):

@@ -93,7 +93,9 @@ def local_normals(points: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Ten
         (0 on a plane).
     """
     k = min(k, points.shape[1])
-    idx = square_distance(points, points).topk(k, dim=-1, largest=False).indices  # (B, P, k)
+    # (B, P, k); one cloud at a time: the (P, P) distances stay in cache (twice as fast as one (B, P, P) batch,
+    # the same indices)
+    idx = torch.cat([square_distance(p, p).topk(k, dim=-1, largest=False).indices for p in points.split(1)])
     nb = gather_points(points, idx)
     c = nb - nb.mean(dim=2, keepdim=True)
     cov = c.transpose(-1, -2) @ c / k  # (B, P, 3, 3)
