@@ -12,7 +12,8 @@ prints p50 / p95 (ms), plus ratios against baselines run in the same process:
   the objects' networks and refinement batched (shipped) vs called object by object.
 
 Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
-Targets on 2 cores: planar <= 0.25 s p95 (single object and 5-object clutter), 6-DoF <= 0.5 s p95.
+Targets on 2 cores: planar <= 0.25 s p95 (single object and 5-object clutter), 6-DoF <= 0.5 s p95; the shipped
+6-DoF planner is timed at both thread counts (1 and 2).
 """
 
 from __future__ import annotations
@@ -222,6 +223,16 @@ def six_dof(args, data, cl: list | None = None) -> None:
                        config=cfg)
     report(f"old order: refine all {cfg.num_samples_6dof}, then filter", time_plans(old, data, args.repeats), t)
     print(f"  target p95 <= 500 ms: {'met' if p95 <= 0.5 else 'NOT met'}")
+    other, threads = (2 if torch.get_num_threads() == 1 else 1), torch.get_num_threads()
+    torch.set_num_threads(other)
+    at_other = {"single object": report(f"shipped at {other} torch thread(s)", time_plans(planner, data, args.repeats),
+                                        t)}
+    if cl:
+        at_other["clutter"] = report(f"shipped at {other} torch thread(s), {args.clutter_objects}-object clutter",
+                                     time_plans(planner, cl, args.repeats))
+    torch.set_num_threads(threads)
+    print(f"  target p95 <= 500 ms at {other} thread(s): " + ", ".join(
+        f"{k} {'met' if v <= 0.5 else 'NOT met'}" for k, v in at_other.items()))
     if cl:
         many = time_plans(planner, cl, args.repeats)
         p95c = report(f"{args.clutter_objects}-object clutter, each object's cloud sampled (shipped)", many)
@@ -245,7 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--evaluator", help="evaluator checkpoint (with --vae)")
     p.add_argument("--scenes", type=int, default=8)
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for these small batches)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (1: what a busy machine needs; the shipped planners also run at the other)")
     p.add_argument("--skip-6dof", action="store_true")
     p.add_argument("--skip-planar", action="store_true", help="skip the single-object planar variants")
     p.add_argument("--skip-clutter", action="store_true")
