@@ -149,3 +149,20 @@ def test_the_head_alone_ties_where_every_hidden_unit_is_off_and_the_read_out_ran
             assert torch.allclose(logits, torch.full_like(logits, 1.3))  # sigmoid(1.3) for all: a tie
     with pytest.raises(ValueError, match="head_skip needs arch: grasp_frame"):
         EvaluatorModelConfig(head_skip=True)
+
+
+def test_relu_after_the_max_pool_gives_the_same_values_and_gradients():
+    """The point MLP's last ReLU runs after the max pool (monotone: max relu = relu max), bit for bit."""
+    from models.sixdof.grasp_frame import _mlp_max
+    from models.sixdof.vae import mlp
+
+    torch.manual_seed(0)
+    net = mlp([11, 16, 32], last_relu=True)
+    x = torch.randn(2, 5, 40, 11, requires_grad=True)
+    a, b = _mlp_max(net, x), net(x).amax(dim=2)
+    assert torch.equal(a, b) and (a == 0).any() and (a > 0).any()  # some channels all negative, some not
+    ga, = torch.autograd.grad(a.sum(), [x])
+    gb, = torch.autograd.grad(b.sum(), [x])
+    assert torch.equal(ga, gb)
+    plain = mlp([11, 16, 32])  # no last ReLU: a plain max pool
+    assert torch.equal(_mlp_max(plain, x), plain(x).amax(dim=2))
