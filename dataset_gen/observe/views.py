@@ -262,7 +262,7 @@ def fps_kernel(x: np.ndarray, y: np.ndarray, z: np.ndarray, first: int, k: int) 
         x, y, z: (M,) contiguous coordinates (float32 or float64: the distances are computed in that type, summed
             x, y, z in this order; ties go to the lowest index, as ``argmax``). Once every distance is 0 (all
             points picked) the picks repeat index 0.
-        first: The first index; ``k``: how many to pick.
+        first: The first index (in [0, M)); ``k``: how many to pick (>= 1).
     """
     m = x.shape[0]
     out = np.empty(k, dtype=np.int64)
