@@ -13,7 +13,7 @@ prints p50 / p95 (ms), plus ratios against baselines run in the same process:
 
 Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
 Targets on 2 cores: planar <= 0.25 s p95 (single object and 5-object clutter), 6-DoF <= 0.5 s p95; the shipped
-6-DoF planner is timed at both thread counts (1 and 2).
+6-DoF planner is also timed at the other thread count (2 threads, or 1 with ``--threads`` above 1).
 """
 
 from __future__ import annotations

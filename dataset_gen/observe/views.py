@@ -265,6 +265,8 @@ def fps_kernel(x: np.ndarray, y: np.ndarray, z: np.ndarray, first: int, k: int) 
         first: The first index (in [0, M)); ``k``: how many to pick (>= 1).
     """
     m = x.shape[0]
+    if k < 1 or first < 0 or first >= m:
+        raise ValueError("fps_kernel: need k >= 1 and 0 <= first < M")
     out = np.empty(k, dtype=np.int64)
     dist = np.full(m, np.inf)
     out[0] = last = first

@@ -184,7 +184,9 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
         height = _rotate(corners.reshape(n, -1, 3), R, t) @ np.asarray(plane_normal, dtype=float) + float(plane_offset)
         ok &= height.min(axis=1) >= cfg.table_clearance
     if points is not None and len(points):
-        pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
+        pts = np.ascontiguousarray(points, dtype=np.float32)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise ValueError(f"collision_free: points must be (P, 3), got shape {pts.shape}")
         lo = (centre - half - cfg.margin).astype(np.float32)
         hi = (centre + half + cfg.margin).astype(np.float32)
         ok &= _count_inside(pts, R, t, lo, hi) <= cfg.max_inside

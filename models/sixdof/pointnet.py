@@ -106,7 +106,8 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
     Each next point maximises the distance to the already chosen set (ties: lowest index). When ``m`` exceeds
     the number of points, every point is chosen once and the rest repeat index 0. CPU tensors run the compiled
     loop of :func:`dataset_gen.observe.views.fps_kernel` (distances in the tensor's dtype, the same indices as
-    :func:`farthest_point_sampling_torch`, several times faster); other devices run the torch loop.
+    :func:`farthest_point_sampling_torch`, several times faster); other devices and non-finite points run the
+    torch loop.
 
     Args:
         xyz: (B, N, 3) points.
@@ -118,8 +119,8 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
     B, N, _ = xyz.shape
     if N == 0 or m < 1:
         raise ValueError(f"farthest_point_sampling: need N >= 1 points and m >= 1, got N={N}, m={m}")
-    if xyz.device.type != "cpu" or xyz.dtype not in (torch.float32, torch.float64):
-        return farthest_point_sampling_torch(xyz, m)
+    if xyz.device.type != "cpu" or xyz.dtype not in (torch.float32, torch.float64) or not torch.isfinite(xyz).all():
+        return farthest_point_sampling_torch(xyz, m)  # (non-finite points: the torch loop's NaN propagation)
     pts = xyz.detach().numpy()
     out = np.empty((B, m), dtype=np.int64)
     for b in range(B):

@@ -168,3 +168,23 @@ def test_protocol_loads_mapping_of_the_simulator():
     assert ProtocolLoads.from_protocol(loads) is loads
     with pytest.raises(ValueError, match="protocol_loads"):
         ProtocolLoads.from_protocol({"grip_force": 5.0})
+
+
+def test_flat_face_patch_is_the_same_under_rigid_transforms(box_object, gripper):
+    """Every grid ray hits a flat face at the same distance: the first hit is the lowest grid index among hits
+    within 1 nm of the nearest, so float rounding (pose, CPU) does not choose the patch."""
+    T = _box_grasps([0.0, 0.015, 0.03])
+    base = pad_patches(box_object, T, gripper)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        a, r = np.linalg.qr(rng.normal(size=(3, 3)))
+        rot = a * np.sign(np.diag(r))
+        rot = rot if np.linalg.det(rot) > 0 else -rot
+        M = np.eye(4)
+        M[:3, :3], M[:3, 3] = rot, rng.normal(size=3) * 0.2
+        mesh = box_object.mesh.copy()
+        mesh.apply_transform(M)
+        moved = pad_patches(mesh, M[None] @ T, gripper)
+        assert np.array_equal(moved.active, base.active)
+        back = (moved.points - M[:3, 3]) @ rot
+        np.testing.assert_allclose(np.nan_to_num(back), np.nan_to_num(base.points), atol=1e-9)

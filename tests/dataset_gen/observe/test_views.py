@@ -253,6 +253,15 @@ def test_farthest_point_sampling_equals_the_numpy_loop_with_ties_and_duplicates(
         assert np.array_equal(idx[: len(ref)], ref)
 
 
+def test_fps_kernel_refuses_an_empty_pick_or_a_first_index_out_of_range():
+    from dataset_gen.observe.views import fps_kernel
+
+    x = np.arange(5.0)
+    for first, k in ((0, 0), (5, 3), (-1, 2)):
+        with pytest.raises(ValueError, match="fps_kernel"):
+            fps_kernel(x, x, x, first, k)
+
+
 def test_farthest_point_sampling_rejects_non_finite_points(rng):
     pts = rng.normal(size=(20, 3))
     pts[4, 1] = np.nan

@@ -127,3 +127,10 @@ def test_shadow_test_blocks_only_what_lies_behind_an_observed_surface():
     assert below.tolist() == [True]
     with pytest.raises(ValueError, match="shadow_margin"):
         CollisionCheckConfig(shadow_margin=-0.01)
+
+
+def test_a_cloud_that_is_not_p_by_3_is_refused():
+    T = np.eye(4)[None]
+    for bad in (np.zeros((10, 6)), np.zeros((4, 5, 3)), np.zeros(9)):
+        with pytest.raises(ValueError, match=r"points must be \(P, 3\)"):
+            collision_free(T, np.array([0.04]), GripperSpec(), CollisionCheckConfig(), points=bad)

@@ -53,6 +53,13 @@ def test_compiled_fps_equals_the_torch_loop_ties_repeats_and_both_dtypes():
             assert torch.equal(farthest_point_sampling(xt, m), farthest_point_sampling_torch(xt, m)), (trial, dtype)
 
 
+def test_fps_with_non_finite_points_is_the_torch_loop():
+    x = torch.randn(2, 10, 3, generator=torch.Generator().manual_seed(0))
+    x[0, 3, 1] = float("nan")
+    x[1, 5, 0] = float("inf")
+    assert torch.equal(farthest_point_sampling(x, 6), farthest_point_sampling_torch(x, 6))
+
+
 def test_fps_spreads_points_on_a_line():
     x = torch.linspace(0, 1, 101).reshape(1, 101, 1) * torch.tensor([1.0, 0.0, 0.0])
     idx = farthest_point_sampling(x, 3)[0].tolist()
