@@ -22,10 +22,10 @@ The crops of the image dataset come from :func:`dataset_gen.observe.crop.crop_gr
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from dataset_gen.camera import IntrinsicsError, back_project, check_intrinsics, depth_to_points, project
@@ -254,9 +254,11 @@ def planar_grasp_pose(u, v, angle, depth, K: np.ndarray) -> np.ndarray:
     return T[0] if scalar else T
 
 
-@numba.njit(cache=True, nogil=True)
-def fps_kernel(x: np.ndarray, y: np.ndarray, z: np.ndarray, first: int, k: int) -> np.ndarray:  # pragma: no cover
+def fps_kernel(x: np.ndarray, y: np.ndarray, z: np.ndarray, first: int, k: int) -> np.ndarray:
     """Greedy farthest point sampling, compiled: (k,) int64 indices, the first ``first``.
+
+    numba is imported and the loop compiled (or loaded from its cache) on the first call, not when this module is
+    imported (numba's import alone takes about half a second).
 
     Args:
         x, y, z: (M,) contiguous coordinates (float32 or float64: the distances are computed in that type, summed
@@ -264,6 +266,18 @@ def fps_kernel(x: np.ndarray, y: np.ndarray, z: np.ndarray, first: int, k: int) 
             points picked) the picks repeat index 0.
         first: The first index (in [0, M)); ``k``: how many to pick (>= 1).
     """
+    return _compiled_fps()(x, y, z, first, k)
+
+
+@functools.cache
+def _compiled_fps():
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(_fps_loop)
+
+
+def _fps_loop(x: np.ndarray, y: np.ndarray, z: np.ndarray, first: int, k: int) -> np.ndarray:  # pragma: no cover
+    """The loop of :func:`fps_kernel` (run compiled)."""
     m = x.shape[0]
     if k < 1 or first < 0 or first >= m:
         raise ValueError("fps_kernel: need k >= 1 and 0 <= first < M")

@@ -99,6 +99,11 @@ def square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return d.clamp_min_(0.0)
 
 
+def _check_fps(n: int, m: int) -> None:
+    if n == 0 or m < 1:
+        raise ValueError(f"farthest_point_sampling: need N >= 1 points and m >= 1, got N={n}, m={m}")
+
+
 @torch.no_grad()
 def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """Indices of ``m`` points chosen by iterative farthest point sampling, starting at point 0.
@@ -117,8 +122,7 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
         (B, m) int64 indices into N.
     """
     B, N, _ = xyz.shape
-    if N == 0 or m < 1:
-        raise ValueError(f"farthest_point_sampling: need N >= 1 points and m >= 1, got N={N}, m={m}")
+    _check_fps(N, m)
     if xyz.device.type != "cpu" or xyz.dtype not in (torch.float32, torch.float64) or not torch.isfinite(xyz).all():
         return farthest_point_sampling_torch(xyz, m)  # (non-finite points: the torch loop's NaN propagation)
     pts = xyz.detach().numpy()
@@ -132,8 +136,7 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
 def farthest_point_sampling_torch(xyz: torch.Tensor, m: int) -> torch.Tensor:
     """:func:`farthest_point_sampling` as a loop of torch operations (any device; the reference of the tests)."""
     B, N, _ = xyz.shape
-    if N == 0 or m < 1:
-        raise ValueError(f"farthest_point_sampling: need N >= 1 points and m >= 1, got N={N}, m={m}")
+    _check_fps(N, m)
     idx = torch.zeros(B, m, dtype=torch.long, device=xyz.device)
     dist = torch.full((B, N), float("inf"), dtype=xyz.dtype, device=xyz.device)
     far = torch.zeros(B, dtype=torch.long, device=xyz.device)
