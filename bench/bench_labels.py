@@ -59,19 +59,21 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 _OLD_SOCP_COMMIT = "c38cec6^"  # the last grasp_force.py with the hand-written log-barrier SOCP
+_TRIPLET_COMMIT = "c30fe8a"  # the last grasp_force.py that built each Clarabel problem from scipy triplets
 
 
-def _old_grasp_force():
-    """The pre-Clarabel grasp_force module from git history, or None (no git checkout)."""
+def _old_grasp_force(commit: str = _OLD_SOCP_COMMIT):
+    """The grasp_force module of ``commit`` from git history, or None (no git checkout)."""
     root = Path(__file__).resolve().parents[1]
     try:
-        text = subprocess.run(["git", "show", f"{_OLD_SOCP_COMMIT}:dataset_gen/analytic/grasp_force.py"], cwd=root,
+        text = subprocess.run(["git", "show", f"{commit}:dataset_gen/analytic/grasp_force.py"], cwd=root,
                               capture_output=True, text=True, check=True, timeout=30).stdout
     except (OSError, subprocess.SubprocessError):
         return None
-    path = Path(tempfile.mkdtemp()) / "old_grasp_force.py"
+    name = f"old_grasp_force_{commit.strip('^')}"
+    path = Path(tempfile.mkdtemp()) / f"{name}.py"
     path.write_text(text)
-    spec = importlib.util.spec_from_file_location("old_grasp_force", path)
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # dataclasses look their module up
     spec.loader.exec_module(module)
@@ -90,10 +92,24 @@ def bench_gfo(obj, T: np.ndarray, gripper: GripperSpec, samples: int, grip: floa
     patches = pad_patches(obj, T, gripper, cfg.patch)
     com = np.broadcast_to(obj.center_mass, (n, 3))
     w = protocol_wrenches(T, com, np.full(n, obj.mass), obj.inertia, (0.0, 0.0, -1.0), cfg.loads)
-    _, t_patch = _timed(lambda: load_capacity(patches, w, com, np.full(n, 0.5), grip, 0.005, True, 10.0))
     k = int(patches.valid.sum())
-    print(f"  patch SOCP   {patches.active[patches.valid].sum() / max(k, 1):.1f} points, {w.shape[1]} loads: "
-          f"{t_patch / max(k, 1) * 1e3:.2f} ms/call (Clarabel)")
+    points = patches.active[patches.valid].sum() / max(k, 1)
+    s_new, t_patch = _timed(lambda: load_capacity(patches, w, com, np.full(n, 0.5), grip, 0.005, True, 10.0))
+    print(f"  patch SOCP   {points:.1f} points, {w.shape[1]} loads: {t_patch / max(k, 1) * 1e3:.2f} ms/call "
+          "(Clarabel, cached constraint layout)")
+    triplets = _old_grasp_force(_TRIPLET_COMMIT)
+    if triplets is not None:
+        from dataset_gen.analytic import gfo
+
+        current = gfo.capacity_scale
+        gfo.capacity_scale = triplets.capacity_scale
+        try:
+            s_old, t_old = _timed(lambda: load_capacity(patches, w, com, np.full(n, 0.5), grip, 0.005, True, 10.0))
+        finally:
+            gfo.capacity_scale = current
+        same = "identical capacities" if np.array_equal(s_new, s_old) else "CAPACITIES DIFFER"
+        print(f"  patch SOCP   {t_old / max(k, 1) * 1e3:.2f} ms/call (scipy triplets, {_TRIPLET_COMMIT}): "
+              f"{t_old / max(t_patch, 1e-12):.2f}x the time; {same}")
     c = find_contacts(obj, T, gripper)
     p, nn = c.points[c.valid][:50], c.normals[c.valid][:50]
     weight = grasp_force.gravity_wrench(obj.mass, center=obj.center_mass, point=obj.center_mass)

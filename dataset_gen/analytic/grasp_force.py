@@ -9,6 +9,7 @@ the pad-patch label of :mod:`dataset_gen.analytic.gfo`); polyhedral cones are an
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import clarabel
@@ -19,6 +20,7 @@ from scipy.optimize import linprog
 from dataset_gen.analytic.wrench import (
     ContactType,
     GraspQualityError,
+    cross3,
     reference_directions,
     tangent_basis,
     torsion_coefficient,
@@ -102,62 +104,8 @@ def capacity_scale(points: np.ndarray, normals: np.ndarray, group: np.ndarray, l
     q_n, n_l = points.shape[0], loads.shape[0]
     soft = gamma is not None
     nv = 4 if soft else 3
-    t1, t2 = tangent_basis(normals)
-    d = -normals
-    rel = points - center
-    length = max(float(np.max(np.linalg.norm(rel, axis=1), initial=0.0)), 1e-9)
-    dirs = np.stack((t1, t2, d), axis=1)  # (Q, 3, 3) columns a, b, c of each contact
-    g = np.zeros((q_n, nv, 6))
-    g[:, :3, :3] = dirs
-    g[:, :3, 3:] = np.cross(rel[:, None, :], dirs) / length
-    if soft:
-        g[:, 3, 3:] = d / length
-    ql = np.arange(q_n * n_l)
-    qq, ll = ql // n_l, ql % n_l
-    col = 1 + ql * nv  # column of a_lq; variable 0 is s
-    ones = np.ones(q_n * n_l)
-    rows, cols, vals = [], [], []
-
-    def put(r, c, v):
-        rows.append(np.ravel(r))
-        cols.append(np.ravel(c))
-        vals.append(np.ravel(v))
-
-    # Equilibrium (zero cone): 6 rows per load.
-    put(np.broadcast_to((ll * 6)[:, None, None] + np.arange(6), (q_n * n_l, nv, 6)),
-        np.broadcast_to(col[:, None, None] + np.arange(nv)[None, :, None], (q_n * n_l, nv, 6)), g[qq])
-    w = np.array(loads, dtype=np.float64)
-    w[:, 3:] /= length
-    put(np.arange(6 * n_l), np.zeros(6 * n_l, dtype=np.int64), w)
-    r = 6 * n_l
-    rhs = [np.zeros(r)]
-    if soft:  # gamma c -+ tau >= 0
-        for sign in (1.0, -1.0):
-            put(np.stack((r + ql, r + ql)), np.stack((col + 2, col + 3)), np.stack((-gamma * ones, -sign * ones)))
-            r += q_n * n_l
-        rhs.append(np.zeros(2 * q_n * n_l))
-    n_g = limit.shape[0]  # group totals: limit_g - sum c >= 0
-    put(r + ll * n_g + group[qq], col + 2, ones)
-    rhs.append(np.tile(limit, n_l))
-    r += n_g * n_l
-    put([r, r + 1], [0, 0], [-1.0, 1.0])  # 0 <= s <= cap
-    rhs.append(np.array([0.0, cap]))
-    r += 2
-    n_nonneg = r - 6 * n_l
-    base = r + 3 * ql  # Lorentz cones (mu c, a, b)
-    put(np.stack((base, base + 1, base + 2)), np.stack((col + 2, col, col + 1)),
-        np.stack((-friction * ones, -ones, -ones)))
-    rhs.append(np.zeros(3 * q_n * n_l))
-    r += 3 * q_n * n_l
-    nvar = 1 + q_n * n_l * nv
-    a_mat = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                              shape=(r, nvar))
-    cost = np.zeros(nvar)
-    cost[0] = -1.0
-    cones = [clarabel.ZeroConeT(6 * n_l), clarabel.NonnegativeConeT(n_nonneg)]
-    cones += [clarabel.SecondOrderConeT(3)] * (q_n * n_l)
-    solver = clarabel.DefaultSolver(sparse.csc_matrix((nvar, nvar)), cost, a_mat, np.concatenate(rhs), cones,
-                                    _CLARABEL_SETTINGS)
+    a_mat, rhs, lay, dirs = socp_problem(points, normals, group, limit, loads, center, friction, gamma, cap)
+    solver = clarabel.DefaultSolver(lay.p_mat, lay.cost, a_mat, rhs, lay.cones, _CLARABEL_SETTINGS)
     sol = solver.solve()
     if str(sol.status) not in ("Solved", "AlmostSolved"):  # pragma: no cover - s = 0 is always feasible
         raise GraspQualityError(f"grasp-force optimisation: the conic solver failed ({sol.status})")
@@ -166,6 +114,136 @@ def capacity_scale(points: np.ndarray, normals: np.ndarray, group: np.ndarray, l
     forces = np.einsum("lqk,qki->lqi", v[..., :3], dirs)
     torsion = v[..., 3] if soft else np.zeros((n_l, q_n))
     return float(np.clip(x[0], 0.0, cap)), forces, torsion
+
+
+def socp_problem(points: np.ndarray, normals: np.ndarray, group: np.ndarray, limit: np.ndarray, loads: np.ndarray,
+                 center: np.ndarray, friction: float, gamma: float | None, cap: float) -> tuple[Any, ...]:
+    """The constraint matrix and right-hand side of :func:`capacity_scale` (same arguments).
+
+    Returns:
+        ``(A (rows, 1 + Q L nv) CSC, b (rows,), layout, dirs (Q, 3, 3))``: the entries are written into the
+        cached pattern of this problem shape (:func:`_socp_layout`); ``dirs`` are each contact's force axes.
+    """
+    q_n, n_l = points.shape[0], loads.shape[0]
+    soft = gamma is not None
+    nv = 4 if soft else 3
+    t1, t2 = tangent_basis(normals)
+    d = -normals
+    rel = points - center
+    length = max(float(np.max(np.linalg.norm(rel, axis=1), initial=0.0)), 1e-9)
+    dirs = np.stack((t1, t2, d), axis=1)  # (Q, 3, 3) columns a, b, c of each contact
+    g = np.zeros((q_n, nv, 6))
+    g[:, :3, :3] = dirs
+    g[:, :3, 3:] = cross3(rel[:, None, :], dirs) / length  # np.cross's arithmetic, without its overhead
+    if soft:
+        g[:, 3, 3:] = d / length
+    w = np.array(loads, dtype=np.float64)
+    w[:, 3:] /= length  # torque rows scaled by the largest lever arm
+    group = np.asarray(group, dtype=np.int64)
+    lay = _socp_layout(q_n, n_l, int(limit.shape[0]), group.tobytes(), soft)
+    vals = lay.template.copy()  # the entries in the order of socp_triplets
+    vals[: lay.n_g_entries] = np.repeat(g, n_l, axis=0).ravel()
+    vals[lay.n_g_entries: lay.n_g_entries + w.size] = w.ravel()
+    if soft:
+        vals[lay.gamma_at] = -gamma
+    vals[lay.friction_at] = -friction
+    a_mat = sparse.csc_matrix((vals[lay.order], lay.indices, lay.indptr), shape=lay.shape)
+    rhs = np.zeros(lay.shape[0])
+    rhs[lay.limit_rows] = np.tile(limit, n_l)
+    rhs[lay.cap_row] = cap
+    return a_mat, rhs, lay, dirs
+
+
+def socp_triplets(q_n: int, n_l: int, n_g: int, group: np.ndarray, soft: bool) -> tuple[np.ndarray, ...]:
+    """Sparsity of :func:`capacity_scale`'s constraint matrix: ``(rows, cols, kinds, n_rows, n_nonneg)``.
+
+    ``kinds`` marks each entry: 0 the equilibrium block's ``G`` (``(Q n_l, nv, 6)`` in C order), 1 the loads,
+    2 a soft-finger ``-gamma``, 3 a ``-mu``, 4 a constant (``-1``, ``1``); ``n_rows`` is the number of rows,
+    ``n_nonneg`` the size of the non-negative cone. The row blocks: 6 equilibrium rows per load (zero cone), the
+    soft-finger torsion bounds, the group totals, ``0 <= s <= cap`` (non-negative cone), one Lorentz cone
+    ``(mu c, a, b)`` per contact and load. No (row, column) appears twice.
+    """
+    nv = 4 if soft else 3
+    ql = np.arange(q_n * n_l)
+    qq, ll = ql // n_l, ql % n_l
+    col = 1 + ql * nv  # column of a_lq; variable 0 is s
+    blocks: list[tuple[np.ndarray, np.ndarray, int]] = []
+    shape = (q_n * n_l, nv, 6)
+    blocks.append((np.broadcast_to((ll * 6)[:, None, None] + np.arange(6), shape),
+                   np.broadcast_to(col[:, None, None] + np.arange(nv)[None, :, None], shape), 0))
+    blocks.append((np.arange(6 * n_l), np.zeros(6 * n_l, dtype=np.int64), 1))
+    r = 6 * n_l
+    if soft:  # gamma c -+ tau >= 0
+        for _ in range(2):
+            blocks.append((r + ql, col + 2, 2))
+            blocks.append((r + ql, col + 3, 4))
+            r += q_n * n_l
+    blocks.append((r + ll * n_g + group[qq], col + 2, 4))  # group totals: limit_g - sum c >= 0
+    r += n_g * n_l
+    blocks.append((np.array([r, r + 1]), np.array([0, 0]), 4))  # 0 <= s <= cap
+    r += 2
+    n_nonneg = r - 6 * n_l
+    base = r + 3 * ql  # Lorentz cones (mu c, a, b)
+    blocks.append((base, col + 2, 3))
+    blocks.append((base + 1, col, 4))
+    blocks.append((base + 2, col + 1, 4))
+    r += 3 * q_n * n_l
+    rows = np.concatenate([np.ravel(b[0]) for b in blocks])
+    cols = np.concatenate([np.ravel(b[1]) for b in blocks])
+    kinds = np.concatenate([np.full(np.size(b[0]), b[2], dtype=np.int8) for b in blocks])
+    return rows, cols, kinds, r, n_nonneg
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _SocpLayout:
+    """The fixed part of one problem shape of :func:`capacity_scale` (built once, reused)."""
+
+    template: np.ndarray  # (nnz,) entries in triplet order, constants set
+    n_g_entries: int
+    gamma_at: np.ndarray
+    friction_at: np.ndarray
+    order: np.ndarray  # triplet order -> CSC order
+    indices: np.ndarray  # CSC row indices
+    indptr: np.ndarray  # CSC column pointers
+    p_mat: sparse.csc_matrix
+    cost: np.ndarray
+    cones: list
+    shape: tuple[int, int]
+    limit_rows: np.ndarray
+    cap_row: int
+
+
+@functools.lru_cache(maxsize=1024)
+def _socp_layout(q_n: int, n_l: int, n_g: int, group: bytes, soft: bool) -> _SocpLayout:
+    """CSC pattern of the constraint matrix, the same arrays ``scipy.sparse.csc_matrix`` builds from the
+    triplets (columns ascending, rows ascending in each column, explicit zeros kept), so Clarabel gets the
+    same problem bit for bit (tested)."""
+    nv = 4 if soft else 3
+    rows, cols, kinds, n_rows, n_nonneg = socp_triplets(q_n, n_l, n_g, np.frombuffer(group, dtype=np.int64), soft)
+    nvar = 1 + q_n * n_l * nv
+    template = np.zeros(len(kinds))
+    template[kinds == 4] = _constant_entries(q_n, n_l, soft)
+    order = np.lexsort((rows, cols))
+    index = np.int32 if max(len(rows), n_rows, nvar) < np.iinfo(np.int32).max else np.int64  # as scipy picks
+    indptr = np.zeros(nvar + 1, dtype=index)
+    np.cumsum(np.bincount(cols, minlength=nvar), out=indptr[1:])
+    indices = rows[order].astype(index)
+    cost = np.zeros(nvar)
+    cost[0] = -1.0
+    cones = [clarabel.ZeroConeT(6 * n_l), clarabel.NonnegativeConeT(n_nonneg)]
+    cones += [clarabel.SecondOrderConeT(3)] * (q_n * n_l)
+    first_limit = 6 * n_l + (2 * q_n * n_l if soft else 0)
+    return _SocpLayout(template, q_n * n_l * nv * 6, np.flatnonzero(kinds == 2), np.flatnonzero(kinds == 3),
+                       order, indices, indptr, sparse.csc_matrix((nvar, nvar)), cost, cones, (n_rows, nvar),
+                       np.arange(first_limit, first_limit + n_g * n_l), first_limit + n_g * n_l + 1)
+
+
+def _constant_entries(q_n: int, n_l: int, soft: bool) -> np.ndarray:
+    """The constant entries of :func:`socp_triplets` (kind 4), in their order."""
+    ones = np.ones(q_n * n_l)
+    parts = [-ones, ones] if soft else []  # the two torsion bounds' tau coefficients: -sign
+    parts += [ones, np.array([-1.0, 1.0]), -ones, -ones]  # group totals, s bounds, cone rows a and b
+    return np.concatenate(parts)
 
 
 def _clarabel_settings() -> Any:

@@ -267,8 +267,8 @@ class ContactModel:
 # ------------------------------------------------------------------------------------------- tangent frames
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (broadcasting), faster than ``np.cross`` for small stacks."""
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (broadcasting): ``np.cross``'s arithmetic, faster for small stacks."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
@@ -305,7 +305,7 @@ def tangent_basis(normals: np.ndarray, reference: np.ndarray | None = None) -> t
         scale = np.linalg.norm(reference, axis=-1)
         ok = norm > _REF_REL_TOL * np.maximum(scale, 1e-300)
         t1 = np.where(ok[..., None], r / np.where(ok, norm, 1.0)[..., None], t1)
-    return t1, _cross(n, t1)
+    return t1, cross3(n, t1)
 
 
 def reference_directions(points: np.ndarray, normals: np.ndarray, center: np.ndarray) -> np.ndarray:
@@ -361,7 +361,7 @@ def reference_directions(points: np.ndarray, normals: np.ndarray, center: np.nda
 
 def _cone_edges(normals: np.ndarray, t1: np.ndarray, friction: np.ndarray, m: int) -> np.ndarray:
     """(..., k, m, 3) edges ``-n + mu (cos t_j t1 + sin t_j t2)``; ``friction`` broadcasts to (..., k)."""
-    t2 = _cross(normals, t1)
+    t2 = cross3(normals, t1)
     theta = 2.0 * np.pi * np.arange(m) / m
     tangent = np.cos(theta)[:, None] * t1[..., None, :] + np.sin(theta)[:, None] * t2[..., None, :]
     mu = np.asarray(friction, dtype=np.float64)[..., None, None]
@@ -441,7 +441,7 @@ def wrench_points_batch(points: np.ndarray, normals: np.ndarray, friction: np.nd
     gamma = torsion_coefficient(friction, torsion_radius)[:, None]  # (N, 1) broadcast over contacts
     forces, torsion = _GENERATORS[model](points, normals, t1, friction[:, None], gamma, num_cone_edges)
     rel = (points - center[:, None, :])[:, :, None, :]
-    torques = (_cross(rel, forces) + torsion) * torque_scale[:, None, None, None]
+    torques = (cross3(rel, forces) + torsion) * torque_scale[:, None, None, None]
     return np.concatenate((forces, torques), axis=-1)
 
 
