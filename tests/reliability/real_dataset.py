@@ -29,7 +29,7 @@ REAL_TINY_CONFIG = {
     },
     "sampling": {"num_grasps": 16},
     "aligned": {"per_pose": 12, "max_poses": 2},
-    "analytic": {"robust": {"num_samples": 4}},
+    "analytic": {"robust": {"num_samples": 4}, "gfo": {"noise": {"num_samples": 4}}},  # labels: not under test here
     "physics": {"num_trials": 1},
     "physics_labels": {"enabled": True, "max_grasps": 0},
     "camera": {"width": 320, "height": 240, "fx": 262.5, "fy": 262.5, "views_per_pose": 2},

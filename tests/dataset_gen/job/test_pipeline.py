@@ -25,7 +25,7 @@ SMALL = {
         "max_stable_poses": 2,
     },
     "sampling": {"num_grasps": 12},
-    "analytic": {"robust": {"num_samples": 4}},
+    "analytic": {"robust": {"num_samples": 4}, "gfo": {"noise": {"num_samples": 4}}},  # labels: not under test here
     "physics": {"num_trials": 1, "decomposition": {"fine_resolutions": []}},  # the 1M-voxel stage: test_decompose
     "physics_labels": {"max_grasps": 4},
     "camera": {"width": 160, "height": 120, "fx": 131.25, "fy": 131.25, "views_per_pose": 1},

@@ -24,7 +24,7 @@ SCHEDULE_CFG = {
     "objects": {"name": "schedules", "sources": [{"kind": "random_urdfs", "ids": [2, 3]}], "max_stable_poses": 2},
     "sampling": {"num_grasps": 16},
     "aligned": {"per_pose": 6, "max_poses": 2},
-    "analytic": {"robust": {"num_samples": 2}},
+    "analytic": {"robust": {"num_samples": 2}, "gfo": {"noise": {"num_samples": 4}}},
     "physics": {"num_trials": 1, "rebuild_every": 0},
     "camera": {"width": 96, "height": 72, "fx": 78.75, "fy": 78.75, "views_per_pose": 1},
     "max_poses": 2,
