@@ -4,7 +4,8 @@ Run: ``python -m bench.bench_labels`` (or ``python bench/bench_labels.py``); ``-
 Prints, for a ~350-face pybullet_data random_urdfs object: sampling time for N grasps, robust epsilon
 grasps/s (25 samples, contact re-finding included) against a naive per-grasp / per-sample loop in the same
 process, a per-label time breakdown, the grasp-force label (grasps/s with its robust samples, and the
-Clarabel solver's ms per call against the log-barrier SOCP it replaced, read from git history when available),
+Clarabel solver's ms per call against the log-barrier SOCP it replaced, and the patch solve against the scipy
+triplet assembly it used before its cached constraint layout, both read from git history when available),
 the spread between two independent draws of the grasp-force label for plain and stratified (Latin hypercube) robust
 samples against the old default of 40 plain samples,
 the end-to-end sampling + labelling time, and peak RSS.
@@ -110,6 +111,8 @@ def bench_gfo(obj, T: np.ndarray, gripper: GripperSpec, samples: int, grip: floa
         same = "identical capacities" if np.array_equal(s_new, s_old) else "CAPACITIES DIFFER"
         print(f"  patch SOCP   {t_old / max(k, 1) * 1e3:.2f} ms/call (scipy triplets, {_TRIPLET_COMMIT}): "
               f"{t_old / max(t_patch, 1e-12):.2f}x the time; {same}")
+    else:
+        print(f"  (triplet assembly baseline skipped: {_TRIPLET_COMMIT} not in the git history)")
     c = find_contacts(obj, T, gripper)
     p, nn = c.points[c.valid][:50], c.normals[c.valid][:50]
     weight = grasp_force.gravity_wrench(obj.mass, center=obj.center_mass, point=obj.center_mass)
