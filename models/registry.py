@@ -23,6 +23,7 @@ EVAL_TASKS: dict[str, str] = {
     "labels": "models.benchmark.label_report",
     "clutter": "models.benchmark.clutter",
     "onpolicy_ranking": "models.benchmark.onpolicy_ranking",
+    "candidate_ceiling": "models.benchmark.candidate_ceiling",
 }
 
 

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from models.metrics import Reliability
 
 __all__ = ["Curve", "CropPanel", "plot_roc", "plot_pr", "plot_reliability", "plot_confusion", "plot_crop_grid",
-           "plot_success"]
+           "plot_success", "plot_ceiling"]
 
 
 @dataclass(frozen=True)
@@ -176,4 +176,28 @@ def plot_success(summary: Mapping[str, Mapping], path: str | Path, confidence: f
                  fontsize=9)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_ceiling(summary: Mapping[str, Mapping], ks: Sequence[int], path: str | Path) -> Path:
+    """Candidate ceiling (:mod:`models.benchmark.candidate_ceiling`): per policy, the perfect re-ranker's measured
+    success (solid) and the hindsight best (dashed) among the first k candidates, against k; the benchmark's pick
+    as a dot at k = 1."""
+    fig = Figure(figsize=(5.5, 4))
+    ax = fig.add_subplot()
+    ks = list(ks)
+    for i, (name, s) in enumerate(summary.items()):
+        colour = f"C{i}"
+        label = "mesh pool" if name == "oracle" else name
+        ax.plot(ks, [100 * s["reranked"][k] for k in ks], "-o", color=colour, label=f"{label}: perfect re-ranker")
+        ax.plot(ks, [100 * s["hindsight"][k] for k in ks], "--", color=colour, label=f"{label}: hindsight best")
+        if s.get("pick_success") is not None:
+            ax.plot([ks[0]], [100 * s["pick_success"]], "x", color=colour, ms=9, label=f"{label}: benchmark pick")
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(ks, [str(k) for k in ks])
+    ax.set_ylim(0, 100)
+    ax.set_xlabel("first k candidates of the planner")
+    ax.set_ylabel("noisy-execution success, %")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
     return _save(fig, path)

@@ -1,0 +1,115 @@
+"""Candidate ceiling: the statistics on scripted counts, config checks, and a tiny run on one box that plays the
+benchmark's own scenes and draws."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from dataset_gen.config import ConfigError, from_dict
+from models.benchmark.candidate_ceiling import Config, ceiling_summary
+
+BOX = {"sources": [{"kind": "primitive", "shape": "box", "size": [0.03, 0.05, 0.08]}]}
+
+
+def test_ceiling_summary_scripted():
+    """Three scenes, 4 measurements per candidate; the third has no plan and counts 0 everywhere."""
+    selected = [np.array([1, 3, 3, 0]), np.array([2, 0, 4, 4]), np.array([], dtype=int)]
+    measured = [np.array([2, 4, 1, 4]), np.array([1, 3, 3, 2]), np.array([], dtype=int)]
+    s = ceiling_summary(selected, measured, 4, (1, 2, 4), 0.75)
+    assert s["scenes"] == 3 and s["no_plan"] == 1
+    assert s["top1"] == pytest.approx((0.5 + 0.25) / 3)
+    # k=2: scene 0 picks candidate 1 (3 > 1) -> 1.0; scene 1 picks candidate 0 (2 > 0) -> 0.25
+    # k=4: scene 0: 3 = 3, the planner's order keeps candidate 1 -> 1.0; scene 1: candidate 2 first of the 4s -> 0.75
+    assert s["reranked"] == pytest.approx({1: 0.75 / 3, 2: 1.25 / 3, 4: 1.75 / 3})
+    assert s["hindsight"] == pytest.approx({1: 0.75 / 3, 2: 1.75 / 3, 4: 1.75 / 3})
+    assert s["any_robust"] == pytest.approx(2 / 3)  # scene 0 reaches 4/4, scene 1 3/4
+
+
+def test_ceiling_summary_bounds_and_errors():
+    """The re-ranker never beats hindsight, and hindsight never falls with k; mismatched shapes are refused."""
+    rng = np.random.default_rng(0)
+    sel = [rng.integers(0, 9, size=rng.integers(0, 7)) for _ in range(40)]
+    mea = [rng.integers(0, 9, size=len(a)) for a in sel]
+    s = ceiling_summary(sel, mea, 8, (1, 2, 3, 6), 0.75)
+    for k in (1, 2, 3, 6):
+        assert s["reranked"][k] <= s["hindsight"][k] + 1e-12
+    assert s["reranked"][1] == pytest.approx(s["top1"])
+    assert list(s["hindsight"].values()) == sorted(s["hindsight"].values())
+    with pytest.raises(ValueError, match="shape"):
+        ceiling_summary([np.array([1, 2])], [np.array([1])], 8, (1,), 0.75)
+    with pytest.raises(ValueError, match="scenes"):
+        ceiling_summary([np.array([1])], [], 8, (1,), 0.75)
+
+
+@pytest.mark.parametrize("data, msg", [
+    ({"ks": [1, 32], "top_k": 16}, "ks"),
+    ({"top_k": 0}, "top_k"),
+    ({"robust_rate": 0.0}, "robust_rate"),
+    ({"policies": ["telepathy"]}, "expected one of"),
+    ({"planes": 1}, "unknown key"),
+])
+def test_config_errors(data, msg):
+    with pytest.raises(ConfigError, match=msg):
+        from_dict(Config, data)
+
+
+def test_benchmark_of_another_kind_is_refused(tmp_path):
+    (tmp_path / "b.yaml").write_text(yaml.safe_dump({"kind": "sampler"}))
+    with pytest.raises(ConfigError, match="expected 'policy'"):
+        from_dict(Config, {"benchmark": str(tmp_path / "b.yaml")}).benchmark_config()
+
+
+def test_shipped_config_resolves():
+    from dataset_gen.config import load_yaml
+
+    cfg = from_dict(Config, load_yaml("configs/eval/candidate_ceiling.yaml"))
+    b = cfg.benchmark_config()
+    assert b.data.root is None and b.objects is not None and b.trials == 60 and b.policies == ("vae", "oracle")
+    assert b.perturb_execution and b.noise.gaussian_sigma > 0  # the benchmark's noisy protocol, unchanged
+
+
+def test_tiny_run_plays_the_benchmarks_scenes(tmp_path):
+    """eval.py kind candidate_ceiling on one box: the first candidate is the benchmark policy's pick on the same
+    scene, the pick's single execution is the benchmark's outcome, and the summary is that of the stored counts."""
+    import eval as eval_cli
+    from models.benchmark import policy_eval as pe
+    from models.planning.planner import GraspPlanner
+
+    bench = {"kind": "policy", "out": str(tmp_path / "bench"), "objects": BOX, "split": "all",
+             "policies": ["random", "oracle"], "trials": 2, "perturb_execution": True,
+             "oracle": {"sampler": {"num_grasps": 20, "max_attempts": 1500}}}
+    (tmp_path / "b.yaml").write_text(yaml.safe_dump(bench))
+    cfg = {"kind": "candidate_ceiling", "out": str(tmp_path / "out"), "benchmark": str(tmp_path / "b.yaml"),
+           "policies": ["random", "oracle"], "top_k": 3, "selection_trials": 1, "measure_trials": 2, "ks": [1, 3]}
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    assert eval_cli.main(["--config", str(tmp_path / "c.yaml")]) == 0
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    rows = report["scenes"]["random"]
+    assert [r["trial"] for r in rows] == [0, 1]
+    for name, scenes in report["scenes"].items():
+        for r in scenes:
+            assert 1 <= len(r["selected"]) == len(r["measured"]) <= 3
+            assert all(0 <= a <= 1 for a in r["selected"]) and all(0 <= b <= 2 for b in r["measured"])
+        s = ceiling_summary([np.array(r["selected"]) for r in scenes], [np.array(r["measured"]) for r in scenes],
+                            2, (1, 3), 0.75)
+        assert report["summary"][name]["reranked"] == {str(k): v for k, v in s["reranked"].items()}
+    assert report["summary"]["oracle"]["pick_success"] is None
+
+    bcfg = from_dict(pe.Config, bench)  # the benchmark's own pick on scene 0, the same draw
+    box = pe.load_benchmark_objects(bcfg, pe.GripperSpec())[0][0]
+    scene = pe.make_scene(box, 0, bcfg, np.random.default_rng([0, 0]))
+    pick = pe._image_policy(GraspPlanner.random(pe.GripperSpec(), bcfg.planner), False)(
+        scene, box, np.random.default_rng([0, 0, pe.policy_seed("random")]))
+    first = GraspPlanner.random(pe.GripperSpec(), bcfg.planner).plan(
+        scene.depth, scene.K, top_k=3, rng=np.random.default_rng([0, 0, pe.policy_seed("random")]))
+    np.testing.assert_allclose(np.linalg.inv(scene.T_cam_obj) @ first.pose[0], pick.T_obj_grasp)
+    assert eval_cli.main(["--config", str(tmp_path / "b.yaml")]) == 0
+    trials = json.loads((tmp_path / "bench" / "report.json").read_text())["trials"]
+    assert [r["success"] for r in trials if r["policy"] == "random"] == [r["pick_success"] for r in rows]
+    assert (tmp_path / "out" / "ceiling.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sum(report["summary"]["random"]["measured_reasons"].values()) == 2 * sum(len(r["measured"]) for r in rows)
+    assert "perfect re-ranker" in (tmp_path / "out" / "report.md").read_text()
