@@ -21,6 +21,8 @@ database of antipodal grasps on the TRUE mesh (:class:`~models.benchmark.clutter
 those clear of the table at the scene's pose. Its ``hindsight`` says how often this protocol allows a robust grasp
 at all, whatever the planner. Candidate draws: planner ``default_rng([seed, trial, policy_seed(name)])`` (the
 benchmark's), executions ``[seed, trial, policy_seed(name), 1000 + c, i]`` (selection) and ``2000 + c`` (measure).
+With the benchmark's ``perturb_execution: false`` every execution is the nominal trial (set both counts to 1: the
+re-ranker then equals hindsight, "does any of the first k work").
 
 Outputs in ``out``: ``config.yaml``, ``report.json`` (summary and every candidate's counts), ``report.md``,
 ``ceiling.png``.
@@ -38,7 +40,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from dataset_gen.config import ConfigError, from_dict, load_yaml, save_config, to_dict
+from dataset_gen.config import ConfigError, apply_overrides, from_dict, load_yaml, save_config, to_dict
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import ObjectSetConfig
 from models.benchmark import policy_eval as pe
@@ -63,6 +65,8 @@ class Config:
         data: Replaces the benchmark's ``data`` when given.
         objects: Replaces the benchmark's ``objects`` when given (then ``data.root`` is cleared).
         trials: Scenes (None: the benchmark's ``trials``).
+        benchmark_overrides: Dotted ``key=value`` overrides of the benchmark config, as on the command line (e.g.
+            ``perturb_execution=false``, ``noise.gaussian_sigma=0``), applied after the replacements above.
         policies: Whose candidates to examine: ``vae``, ``gqcnn``, ``random`` (planners), ``oracle`` (the mesh pool).
         top_k: Candidates per scene and policy.
         selection_trials: Noisy executions per candidate that the perfect re-ranker sees.
@@ -77,6 +81,7 @@ class Config:
     data: DataRef | None = None
     objects: ObjectSetConfig | None = None
     trials: int | None = None
+    benchmark_overrides: tuple[str, ...] = ()
     policies: tuple[pe.PolicyName, ...] = ("vae",)
     top_k: int = 16
     selection_trials: int = 8
@@ -105,7 +110,8 @@ class Config:
         if self.trials is not None:
             data["trials"] = self.trials
         data["policies"] = list(self.policies)
-        return from_dict(pe.Config, data, where=self.benchmark)
+        data = apply_overrides(data, self.benchmark_overrides)
+        return from_dict(pe.Config, data, where=f"{self.benchmark} (with benchmark_overrides)")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -237,7 +243,8 @@ def evaluate(cfg: Config) -> str:
                     for key, base, n in (("selected", 1000, cfg.selection_trials),
                                          ("measured", 2000, cfg.measure_trials)):
                         runs = [pe._execute(world, obj, scene, choice, gripper,
-                                            np.random.default_rng([bcfg.seed, t, ps, base + c, i])) for i in range(n)]
+                                            np.random.default_rng([bcfg.seed, t, ps, base + c, i])
+                                            if bcfg.perturb_execution else None) for i in range(n)]
                         row[key].append(sum(ok for ok, _, _ in runs))
                         if key == "measured":
                             reasons[name].update(reason for _, reason, _ in runs)

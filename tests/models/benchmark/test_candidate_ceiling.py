@@ -63,6 +63,14 @@ def test_benchmark_of_another_kind_is_refused(tmp_path):
         from_dict(Config, {"benchmark": str(tmp_path / "b.yaml")}).benchmark_config()
 
 
+def test_benchmark_overrides_apply_and_are_checked():
+    cfg = from_dict(Config, {"benchmark_overrides": ["perturb_execution=false", "noise.gaussian_sigma=0.0"]})
+    b = cfg.benchmark_config()
+    assert not b.perturb_execution and b.noise.gaussian_sigma == 0 and b.camera.fx == 525.0  # the rest is the benchmark's
+    with pytest.raises(ConfigError, match="unknown key"):
+        from_dict(Config, {"benchmark_overrides": ["planes=1"]}).benchmark_config()
+
+
 def test_shipped_config_resolves():
     from dataset_gen.config import load_yaml
 
