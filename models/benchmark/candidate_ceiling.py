@@ -279,8 +279,9 @@ def evaluate(cfg: Config) -> str:
 def markdown(report: dict) -> str:
     """The report's summary as a Markdown table per policy."""
     cfg = report["config"]
+    kind = "noisy" if report["benchmark_config"]["perturb_execution"] else "nominal"
     lines = [f"# Candidate ceiling ({cfg['benchmark']}, {cfg['top_k']} candidates, {cfg['selection_trials']} + "
-             f"{cfg['measure_trials']} noisy executions each)", ""]
+             f"{cfg['measure_trials']} {kind} executions each)", ""]
     for name, s in report["summary"].items():
         pick = "" if s["pick_success"] is None else f", the benchmark's pick {100 * s['pick_success']:.1f}%"
         lines += [f"## {'mesh pool (oracle database, true mesh, unranked)' if name == 'oracle' else name}", "",

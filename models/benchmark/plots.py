@@ -179,10 +179,11 @@ def plot_success(summary: Mapping[str, Mapping], path: str | Path, confidence: f
     return _save(fig, path)
 
 
-def plot_ceiling(summary: Mapping[str, Mapping], ks: Sequence[int], path: str | Path) -> Path:
+def plot_ceiling(summary: Mapping[str, Mapping], ks: Sequence[int], path: str | Path,
+                 target: float | None = None) -> Path:
     """Candidate ceiling (:mod:`models.benchmark.candidate_ceiling`): per policy, the perfect re-ranker's measured
     success (solid) and the hindsight best (dashed) among the first k candidates, against k; the benchmark's pick
-    as a dot at k = 1."""
+    as a cross at k = 1; ``target`` (a rate) as a dotted line."""
     fig = Figure(figsize=(5.5, 4))
     ax = fig.add_subplot()
     ks = list(ks)
@@ -193,11 +194,13 @@ def plot_ceiling(summary: Mapping[str, Mapping], ks: Sequence[int], path: str | 
         ax.plot(ks, [100 * s["hindsight"][k] for k in ks], "--", color=colour, label=f"{label}: hindsight best")
         if s.get("pick_success") is not None:
             ax.plot([ks[0]], [100 * s["pick_success"]], "x", color=colour, ms=9, label=f"{label}: benchmark pick")
+    if target is not None:
+        ax.axhline(100 * target, color="0.4", ls=":", lw=1, label=f"target {100 * target:.0f}%")
     ax.set_xscale("log", base=2)
     ax.set_xticks(ks, [str(k) for k in ks])
     ax.set_ylim(0, 100)
     ax.set_xlabel("first k candidates of the planner")
-    ax.set_ylabel("noisy-execution success, %")
+    ax.set_ylabel("success of the executed grasp, %")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     return _save(fig, path)

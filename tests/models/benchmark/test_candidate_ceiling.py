@@ -120,4 +120,5 @@ def test_tiny_run_plays_the_benchmarks_scenes(tmp_path):
     assert [r["success"] for r in trials if r["policy"] == "random"] == [r["pick_success"] for r in rows]
     assert (tmp_path / "out" / "ceiling.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sum(report["summary"]["random"]["measured_reasons"].values()) == 2 * sum(len(r["measured"]) for r in rows)
-    assert "perfect re-ranker" in (tmp_path / "out" / "report.md").read_text()
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "perfect re-ranker" in md and "1 + 2 noisy executions" in md
