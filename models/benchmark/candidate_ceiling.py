@@ -3,26 +3,30 @@
 The closed-loop benchmark (:mod:`models.benchmark.policy_eval`) executes each policy's best-scored grasp once.
 This diagnosis renders the SAME scenes (the benchmark config named by ``benchmark``, same seeds), asks each
 image policy for its ``top_k`` candidates (the planner's own ranking, distinct grasps), and executes every
-candidate ``selection_trials`` times and, with fresh noise, ``measure_trials`` times in the benchmark's protocol.
-Per policy and per ``k`` in ``ks`` it reports, averaged over scenes (a scene with no plan counts 0):
+candidate ``selection_trials`` times and, with fresh noise, ``measure_trials`` times, under each of the
+``protocols`` (benchmark overrides: e.g. the benchmark's noisy execution, and nominal execution). Per protocol,
+policy and ``k`` in ``ks`` it reports, averaged over scenes (a scene with no candidates counts 0):
 
-* ``reranked``: the measured success rate of the candidate a *perfect re-ranker* among the first ``k`` would pick,
-  i.e. the one with the most selection successes (ties: the planner's order). Selection and measurement use
-  different draws, so the winner's luck does not inflate it: this is what the best possible evaluator could reach
-  with this planner's candidates;
-* ``hindsight``: the best measured rate among the first ``k`` (an optimistic bound: it selects on the measurement);
-* ``top1``: the measured rate of the planner's own first candidate (k = 1 of both), beside ``pick_success``, the
-  benchmark's single execution of that grasp (the benchmark's figure, same draw);
+* ``reranked``: the measured success rate of the candidate with the most selection successes among the first
+  ``k`` (ties: the planner's order): a re-ranker that knows each candidate's outcome over ``selection_trials``
+  executions. Selection and measurement use different draws, so the winner's luck does not inflate it; with few
+  selection trials it is a lower bound on what a perfect ranker would reach;
+* ``hindsight``: the best measured rate among the first ``k``: it selects on the measurement, an upper bound.
+  A perfect ranker lies between the two;
+* ``top1``: the measured rate of the planner's own first candidate (k = 1 of both), beside ``pick_success``, a
+  re-execution of that grasp with the benchmark's noise draw (``[seed, trial, policy_seed(name), 1]``; the
+  reused pybullet world has simulated the other executions before it, so an outcome can differ from the
+  benchmark's);
 * ``any_robust``: the share of scenes with a candidate whose measured rate is at least ``robust_rate``;
 * ``measured_reasons``: the outcomes (``TrialResult`` reasons) of every measurement execution, counted.
 
-The policy ``oracle`` is read as the *mesh pool*: ``top_k`` grasps drawn at random (unranked) from the oracle's
-database of antipodal grasps on the TRUE mesh (:class:`~models.benchmark.clutter_oracle.GraspDatabaseOracle`),
-those clear of the table at the scene's pose. Its ``hindsight`` says how often this protocol allows a robust grasp
-at all, whatever the planner. Candidate draws: planner ``default_rng([seed, trial, policy_seed(name)])`` (the
-benchmark's), executions ``[seed, trial, policy_seed(name), 1000 + c, i]`` (selection) and ``2000 + c`` (measure).
-With the benchmark's ``perturb_execution: false`` every execution is the nominal trial (set both counts to 1: the
-re-ranker then equals hindsight, "does any of the first k work").
+The policy ``oracle`` is read as the *mesh pool*: ``top_k`` grasps drawn uniformly (unranked) from the oracle's
+candidates on the TRUE mesh (:class:`~models.benchmark.clutter_oracle.GraspDatabaseOracle`: its antipodal
+database, those with a finite label at the scene's pose, clear of the table). Its ``hindsight`` says how often a
+robust grasp exists among such grasps, whatever the planner. Draws: scenes and planners as the benchmark's
+``run_trials``; executions ``[seed, trial, policy_seed(name), 1000 + c, i]`` (selection) and ``2000 + c``
+(measurement; hence ``top_k`` < 1000). A protocol with ``perturb_execution=false`` executes every candidate once
+(the nominal trial is deterministic up to the world's history): there the re-ranker equals hindsight.
 
 Outputs in ``out``: ``config.yaml``, ``report.json`` (summary and every candidate's counts), ``report.md``,
 ``ceiling.png``.
@@ -34,7 +38,8 @@ import json
 import logging
 import time
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -42,15 +47,24 @@ import numpy as np
 
 from dataset_gen.config import ConfigError, apply_overrides, from_dict, load_yaml, save_config, to_dict
 from dataset_gen.gripper import GripperSpec
-from dataset_gen.objects import ObjectSetConfig
+from dataset_gen.objects import GraspableObject, ObjectSetConfig
 from models.benchmark import policy_eval as pe
+from models.benchmark.clutter_oracle import GraspDatabaseOracle, table_clearance
 from models.config import DataRef
+from models.planning.planner import GraspPlanner
 from models.planning.types import PlanningError
 from models.report import json_safe, policy_seed
 
 log = logging.getLogger(__name__)
 
 __all__ = ["Config", "ceiling_summary", "evaluate", "markdown"]
+
+
+_RESERVED = ("kind", "out", "policies", "trials", "data", "objects")
+
+
+def _override_keys(overrides: tuple[str, ...]) -> list[str]:
+    return [item.split("=", 1)[0].strip() for item in overrides]
 
 
 @dataclass(frozen=True)
@@ -62,17 +76,21 @@ class Config:
         out: Output folder.
         benchmark: A ``kind: policy`` config file: the scenes, camera, noise, physics protocol, planner settings
             and checkpoints (read with the same safe loader; nothing in it is evaluated).
-        data: Replaces the benchmark's ``data`` when given.
-        objects: Replaces the benchmark's ``objects`` when given (then ``data.root`` is cleared).
+        data: Replaces the benchmark's ``data`` (and drops its ``objects``) when given.
+        objects: Replaces the benchmark's ``objects`` (and clears its ``data.root``) when given; not with ``data``.
         trials: Scenes (None: the benchmark's ``trials``).
-        benchmark_overrides: Dotted ``key=value`` overrides of the benchmark config, as on the command line (e.g.
-            ``perturb_execution=false``, ``noise.gaussian_sigma=0``), applied after the replacements above.
+        benchmark_overrides: Dotted ``key=value`` overrides of the benchmark config for every protocol, as on the
+            command line (e.g. ``noise.gaussian_sigma=0``); ``kind``, ``out``, ``policies``, ``trials``, ``data``
+            and ``objects`` are set by the fields above instead.
+        protocols: Name -> further overrides of one execution protocol (default: the benchmark's own, ``noisy``),
+            e.g. ``nominal: [perturb_execution=false]``. Each protocol replays the same scenes and plans.
         policies: Whose candidates to examine: ``vae``, ``gqcnn``, ``random`` (planners), ``oracle`` (the mesh pool).
-        top_k: Candidates per scene and policy.
-        selection_trials: Noisy executions per candidate that the perfect re-ranker sees.
+        top_k: Candidates per scene and policy (< 1000).
+        selection_trials: Noisy executions per candidate that the re-ranker sees.
         measure_trials: Further noisy executions per candidate that measure it.
         ks: Prefix lengths reported (each <= ``top_k``).
         robust_rate: Measured rate at which a candidate counts as robust (``any_robust``).
+        plot_target: A success rate drawn as a dotted line in ``ceiling.png`` (None: none).
     """
 
     kind: Literal["candidate_ceiling"] = "candidate_ceiling"
@@ -82,24 +100,41 @@ class Config:
     objects: ObjectSetConfig | None = None
     trials: int | None = None
     benchmark_overrides: tuple[str, ...] = ()
+    protocols: dict[str, tuple[str, ...]] = field(default_factory=lambda: {"noisy": ()})
     policies: tuple[pe.PolicyName, ...] = ("vae",)
     top_k: int = 16
     selection_trials: int = 8
     measure_trials: int = 8
     ks: tuple[int, ...] = (1, 2, 4, 8, 16)
     robust_rate: float = 0.75
+    plot_target: float | None = None
 
     def __post_init__(self) -> None:
-        if self.top_k < 1 or self.selection_trials < 1 or self.measure_trials < 1:
-            raise ConfigError(f"top_k / selection_trials / measure_trials: expected >= 1, got {self.top_k} / "
-                              f"{self.selection_trials} / {self.measure_trials}")
+        if not 1 <= self.top_k < 1000 or self.selection_trials < 1 or self.measure_trials < 1:
+            raise ConfigError(f"top_k / selection_trials / measure_trials: expected 1-999 / >= 1 / >= 1, got "
+                              f"{self.top_k} / {self.selection_trials} / {self.measure_trials}")
         if not self.ks or any(k < 1 or k > self.top_k for k in self.ks):
             raise ConfigError(f"ks: expected values in [1, top_k = {self.top_k}], got {list(self.ks)}")
         if not 0 < self.robust_rate <= 1:
             raise ConfigError(f"robust_rate: expected in (0, 1], got {self.robust_rate}")
+        if self.data is not None and self.objects is not None:
+            raise ConfigError("data / objects: give one of them (or neither: the benchmark's)")
+        if not self.policies or len(set(self.policies)) != len(self.policies):
+            raise ConfigError(f"policies: expected distinct names, got {list(self.policies)}")
+        if not self.protocols:
+            raise ConfigError("protocols: expected at least one (e.g. {noisy: []})")
+        for where, overrides in (("benchmark_overrides", self.benchmark_overrides),
+                                 *((f"protocols.{n}", o) for n, o in self.protocols.items())):
+            bad = [k for k in _override_keys(overrides) if k.split(".")[0] in _RESERVED]
+            if bad:
+                raise ConfigError(f"{where}: {bad} are set by this config's own fields ({', '.join(_RESERVED)})")
 
-    def benchmark_config(self) -> pe.Config:
-        """The benchmark's config with this config's replacements (errors name the benchmark file)."""
+    def benchmark_config(self, protocol: str | None = None) -> pe.Config:
+        """The benchmark's config with this config's replacements and one protocol's overrides (default the
+        first); errors name the benchmark file."""
+        if not Path(self.benchmark).is_file():
+            raise ConfigError(f"benchmark: no such config file {self.benchmark!r}")
+        protocol = next(iter(self.protocols)) if protocol is None else protocol
         data = load_yaml(self.benchmark)
         if data.get("kind", "policy") != "policy":
             raise ConfigError(f"benchmark: {self.benchmark} is kind {data.get('kind')!r}, expected 'policy'")
@@ -107,11 +142,12 @@ class Config:
             data["objects"], data["data"] = to_dict(self.objects), {"root": None}
         if self.data is not None:
             data["data"] = to_dict(self.data)
+            data.pop("objects", None)
         if self.trials is not None:
             data["trials"] = self.trials
         data["policies"] = list(self.policies)
-        data = apply_overrides(data, self.benchmark_overrides)
-        return from_dict(pe.Config, data, where=f"{self.benchmark} (with benchmark_overrides)")
+        data = apply_overrides(data, (*self.benchmark_overrides, *self.protocols[protocol]))
+        return from_dict(pe.Config, data, where=f"{self.benchmark} (protocol {protocol!r})")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -161,65 +197,97 @@ def ceiling_summary(selected: list[np.ndarray], measured: list[np.ndarray], n_me
 # Candidates and executions
 # ---------------------------------------------------------------------------------------------
 
-
-def _planner_candidates(planner: Any, scene: pe.Scene, k: int, rng: np.random.Generator,
-                        use_true_mask: bool) -> list[pe.Choice]:
-    g = planner.plan(scene.depth, scene.K, mask=scene.mask if use_true_mask else None, top_k=k, rng=rng)
-    T_obj_cam = np.linalg.inv(scene.T_cam_obj)
-    return [pe.Choice(T_obj_cam @ g.pose[c], float(g.width[c]), float(g.quality[c])) for c in range(len(g.quality))]
+Candidates = Callable[[pe.Scene, GraspableObject, np.random.Generator], list[pe.Choice]]
 
 
-def _mesh_candidates(db: Any, cfg: pe.Config, gripper: GripperSpec, obj: Any, scene: pe.Scene, k: int,
-                     rng: np.random.Generator) -> list[pe.Choice]:
-    from models.benchmark.clutter_oracle import table_clearance
+def _planner_candidates(planner: GraspPlanner, k: int, use_true_mask: bool) -> Candidates:
+    """The planner's ``k`` best grasps on the scene's depth image, best first, in the object frame."""
 
-    e = db.grasps(obj)
-    clear = table_clearance(scene.T_world_obj @ e.T_obj_grasp, gripper, margin=cfg.oracle.table_margin,
-                            max_distance=cfg.oracle.clearance_range)
-    idx = np.flatnonzero(clear >= cfg.oracle.min_clearance)
-    if len(idx) == 0:
-        raise PlanningError("mesh pool: no database grasp clear of the table at this pose")
-    idx = np.sort(rng.choice(idx, size=min(k, len(idx)), replace=False))
-    return [pe.Choice(e.T_obj_grasp[g], float(e.width[g]), float("nan")) for g in idx]
+    def candidates(scene: pe.Scene, obj: GraspableObject, rng: np.random.Generator) -> list[pe.Choice]:
+        g = planner.plan(scene.depth, scene.K, mask=scene.mask if use_true_mask else None, top_k=k, rng=rng)
+        T_obj_cam = np.linalg.inv(scene.T_cam_obj)
+        return [pe.Choice(T_obj_cam @ g.pose[c], float(g.width[c]), float(g.quality[c]))
+                for c in range(len(g.quality))]
+
+    return candidates
 
 
-def _build_sources(cfg: Config, bcfg: pe.Config, gripper: GripperSpec) -> dict[str, Any]:
-    from models.planning.planner import GraspPlanner
+def _mesh_candidates(db: GraspDatabaseOracle, bcfg: pe.Config, gripper: GripperSpec, k: int) -> Candidates:
+    """``k`` of the oracle's candidates (finite label at the scene's pose, clear of the table), uniformly drawn."""
 
-    out: dict[str, Any] = {}
+    def candidates(scene: pe.Scene, obj: GraspableObject, rng: np.random.Generator) -> list[pe.Choice]:
+        e = db.grasps(obj)
+        label = db.label_at(obj, scene.T_world_obj)
+        clear = table_clearance(scene.T_world_obj @ e.T_obj_grasp, gripper, margin=bcfg.oracle.table_margin,
+                                max_distance=bcfg.oracle.clearance_range)
+        idx = np.flatnonzero((clear >= bcfg.oracle.min_clearance) & np.isfinite(label))
+        if len(idx) == 0:
+            raise PlanningError("mesh pool: no database grasp with a label, clear of the table at this pose")
+        idx = rng.choice(idx, size=min(k, len(idx)), replace=False)  # a uniform order: any prefix is uniform too
+        return [pe.Choice(e.T_obj_grasp[g], float(e.width[g]), float(label[g])) for g in idx]
+
+    return candidates
+
+
+def _build_sources(cfg: Config, bcfg: pe.Config, gripper: GripperSpec) -> dict[str, Candidates]:
+    """Policy name -> its candidate function (planners load their checkpoints here)."""
+    out: dict[str, Candidates] = {}
     for name in cfg.policies:
-        if name == "oracle":
-            from models.benchmark.clutter_oracle import GraspDatabaseOracle
-
-            db = GraspDatabaseOracle(bcfg.oracle, gripper, bcfg.seed, physics=bcfg.physics)
-            out[name] = lambda scene, obj, rng, db=db: _mesh_candidates(db, bcfg, gripper, obj, scene, cfg.top_k, rng)
-            continue
-        planner = {
-            "gqcnn": lambda: GraspPlanner.from_checkpoint(bcfg.gqcnn_checkpoint, config=bcfg.planner, gripper=gripper),
-            "vae": lambda: GraspPlanner.from_checkpoint(bcfg.vae_checkpoint, bcfg.evaluator_checkpoint,
-                                                        config=bcfg.planner, gripper=gripper),
-            "random": lambda: GraspPlanner.random(gripper, bcfg.planner),
-        }[name]()
-        out[name] = lambda scene, obj, rng, p=planner: _planner_candidates(p, scene, cfg.top_k, rng,
-                                                                                 bcfg.use_true_mask)
+        try:
+            if name == "oracle":
+                out[name] = _mesh_candidates(GraspDatabaseOracle(bcfg.oracle, gripper, bcfg.seed,
+                                                                 physics=bcfg.physics), bcfg, gripper, cfg.top_k)
+                continue
+            planner = {
+                "gqcnn": lambda: GraspPlanner.from_checkpoint(bcfg.gqcnn_checkpoint, config=bcfg.planner,
+                                                              gripper=gripper),
+                "vae": lambda: GraspPlanner.from_checkpoint(bcfg.vae_checkpoint, bcfg.evaluator_checkpoint,
+                                                            config=bcfg.planner, gripper=gripper),
+                "random": lambda: GraspPlanner.random(gripper, bcfg.planner),
+            }[name]()
+        except PlanningError as exc:
+            raise ConfigError(f"policies: {name}: {exc}") from None
+        out[name] = _planner_candidates(planner, cfg.top_k, bcfg.use_true_mask)
     return out
 
 
-def evaluate(cfg: Config) -> str:
-    """Run the diagnosis; writes config.yaml, report.json, report.md and ceiling.png into ``cfg.out``."""
-    from dataset_gen.sim.physics import PhysicsWorld
-    from models.common import set_threads
+def _run_scene(world: Any, bcfg: pe.Config, cfg: Config, name: str, candidates: Candidates, t: int,
+               scene: pe.Scene, obj: GraspableObject, gripper: GripperSpec, reasons: Counter) -> dict[str, Any]:
+    """One policy's candidates on one scene, each executed (selection, then measurement), then the pick again."""
+    ps = policy_seed(name)
+    row: dict[str, Any] = {"trial": t, "object_id": obj.id, "selected": [], "measured": [], "quality": [],
+                           "pick_success": None, "message": ""}
+    try:
+        cands = candidates(scene, obj, np.random.default_rng([bcfg.seed, t, ps]))
+    except PlanningError as exc:
+        row["message"] = str(exc)
+        return row
+    noisy = bcfg.perturb_execution
+    n_sel, n_mea = (cfg.selection_trials, cfg.measure_trials) if noisy else (1, 1)
+    for c, choice in enumerate(cands):
+        for key, base, n in (("selected", 1000, n_sel), ("measured", 2000, n_mea)):
+            runs = [pe.execute_choice(world, obj, scene, choice, gripper,
+                                      np.random.default_rng([bcfg.seed, t, ps, base + c, i]) if noisy else None)
+                    for i in range(n)]
+            row[key].append(sum(ok for ok, _, _ in runs))
+            if key == "measured":
+                reasons.update(reason for _, reason, _ in runs)
+        row["quality"].append(choice.quality)
+    if name != "oracle" and cands:
+        exec_rng = np.random.default_rng([bcfg.seed, t, ps, 1]) if noisy else None
+        row["pick_success"] = pe.execute_choice(world, obj, scene, cands[0], gripper, exec_rng)[0]
+    return row
 
-    bcfg = cfg.benchmark_config()
-    set_threads(bcfg.threads)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, out / "config.yaml")
-    objects, dataset_cfg = pe.load_benchmark_objects(bcfg, bcfg.gripper or GripperSpec())
-    gripper = pe.benchmark_gripper(bcfg, dataset_cfg)
+
+def _run_protocol(cfg: Config, bcfg: pe.Config, objects: list[GraspableObject], gripper: GripperSpec,
+                  protocol: str) -> tuple[dict[str, dict], dict[str, list[dict]]]:
+    """Every scene under one protocol: (summary per policy, per-scene rows per policy)."""
+    from dataset_gen.sim.physics import PhysicsWorld
+
     sources = _build_sources(cfg, bcfg, gripper)
-    log.info("candidate ceiling: %d scenes x %s, %d candidates x (%d + %d) executions", bcfg.trials,
-             list(sources), cfg.top_k, cfg.selection_trials, cfg.measure_trials)
+    n = (cfg.selection_trials, cfg.measure_trials) if bcfg.perturb_execution else (1, 1)
+    log.info("candidate ceiling, protocol %s: %d scenes x %s, %d candidates x (%d + %d) executions", protocol,
+             bcfg.trials, list(sources), cfg.top_k, *n)
     scenes: dict[str, list[dict]] = {name: [] for name in sources}
     reasons: dict[str, Counter] = {name: Counter() for name in sources}
     world = PhysicsWorld(bcfg.physics, gripper)
@@ -230,69 +298,71 @@ def evaluate(cfg: Config) -> str:
             obj = objects[obj_index]
             scene = pe.make_scene(obj, obj_index, bcfg, np.random.default_rng([bcfg.seed, t]))
             for name, candidates in sources.items():
-                ps = policy_seed(name)
-                row: dict[str, Any] = {"trial": t, "object_id": obj.id, "selected": [], "measured": [],
-                                       "quality": [], "pick_success": None, "message": ""}
-                try:
-                    cands = candidates(scene, obj, np.random.default_rng([bcfg.seed, t, ps]))
-                except PlanningError as exc:
-                    row["message"] = str(exc)
-                    scenes[name].append(row)
-                    continue
-                for c, choice in enumerate(cands):
-                    for key, base, n in (("selected", 1000, cfg.selection_trials),
-                                         ("measured", 2000, cfg.measure_trials)):
-                        runs = [pe._execute(world, obj, scene, choice, gripper,
-                                            np.random.default_rng([bcfg.seed, t, ps, base + c, i])
-                                            if bcfg.perturb_execution else None) for i in range(n)]
-                        row[key].append(sum(ok for ok, _, _ in runs))
-                        if key == "measured":
-                            reasons[name].update(reason for _, reason, _ in runs)
-                    row["quality"].append(choice.quality)
-                if name != "oracle" and cands:  # the benchmark's own execution of its pick (same draw)
-                    exec_rng = np.random.default_rng([bcfg.seed, t, ps, 1]) if bcfg.perturb_execution else None
-                    row["pick_success"] = pe._execute(world, obj, scene, cands[0], gripper, exec_rng)[0]
-                scenes[name].append(row)
+                scenes[name].append(_run_scene(world, bcfg, cfg, name, candidates, t, scene, obj, gripper,
+                                               reasons[name]))
             if (t + 1) % 10 == 0:
-                log.info("scene %d/%d (%.0f s)", t + 1, bcfg.trials, time.perf_counter() - t0)
+                log.info("%s: scene %d/%d (%.0f s)", protocol, t + 1, bcfg.trials, time.perf_counter() - t0)
     finally:
         world.close()
     summary = {}
     for name, rows in scenes.items():
         s = ceiling_summary([np.array(r["selected"]) for r in rows], [np.array(r["measured"]) for r in rows],
-                            cfg.measure_trials, cfg.ks, cfg.robust_rate)
-        picks = [bool(r["pick_success"]) for r in rows]
-        s["pick_success"] = float(np.mean(picks)) if name != "oracle" else None
+                            n[1], cfg.ks, cfg.robust_rate)
+        s["pick_success"] = float(np.mean([bool(r["pick_success"]) for r in rows])) if name != "oracle" else None
+        s["executions"] = {"selection": n[0], "measure": n[1]}
         s["measured_reasons"] = dict(reasons[name].most_common())
         summary[name] = s
+    return summary, scenes
+
+
+def evaluate(cfg: Config) -> str:
+    """Run the diagnosis; writes config.yaml, report.json, report.md and ceiling.png into ``cfg.out``."""
+    from models.common import set_threads
+
+    bcfgs = {p: cfg.benchmark_config(p) for p in cfg.protocols}  # every protocol checked before any work
+    first = next(iter(bcfgs.values()))
+    set_threads(first.threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "config.yaml")
+    objects, dataset_cfg = pe.load_benchmark_objects(first, first.gripper or GripperSpec())
+    gripper = pe.benchmark_gripper(first, dataset_cfg)
+    t0 = time.perf_counter()
+    summary, scenes = {}, {}
+    for protocol, bcfg in bcfgs.items():
+        summary[protocol], scenes[protocol] = _run_protocol(cfg, bcfg, objects, gripper, protocol)
     report = {"kind": "candidate_ceiling", "summary": summary, "objects": [o.id for o in objects],
-              "wall_time_s": time.perf_counter() - t0, "config": to_dict(cfg), "benchmark_config": to_dict(bcfg),
-              "scenes": scenes}
+              "wall_time_s": time.perf_counter() - t0, "config": to_dict(cfg),
+              "benchmark_configs": {p: to_dict(b) for p, b in bcfgs.items()}, "scenes": scenes}
     (out / "report.json").write_text(json.dumps(json_safe(report), indent=1) + "\n")
     (out / "report.md").write_text(markdown(report))
     from models.benchmark.plots import plot_ceiling
 
-    plot_ceiling(summary, cfg.ks, out / "ceiling.png")
+    curves = {f"{p}: {'mesh pool' if n == 'oracle' else n}": s for p, by in summary.items() for n, s in by.items()}
+    plot_ceiling(curves, cfg.ks, out / "ceiling.png", target=cfg.plot_target)
     return str(out)
 
 
 def markdown(report: dict) -> str:
-    """The report's summary as a Markdown table per policy."""
+    """The report's summary: one table per protocol and policy."""
     cfg = report["config"]
-    kind = "noisy" if report["benchmark_config"]["perturb_execution"] else "nominal"
-    lines = [f"# Candidate ceiling ({cfg['benchmark']}, {cfg['top_k']} candidates, {cfg['selection_trials']} + "
-             f"{cfg['measure_trials']} {kind} executions each)", ""]
-    for name, s in report["summary"].items():
-        pick = "" if s["pick_success"] is None else f", the benchmark's pick {100 * s['pick_success']:.1f}%"
-        lines += [f"## {'mesh pool (oracle database, true mesh, unranked)' if name == 'oracle' else name}", "",
-                  f"{s['scenes']} scenes ({s['no_plan']} without candidates): first candidate {100 * s['top1']:.1f}%"
-                  f"{pick}; a candidate with a measured rate >= {cfg['robust_rate']} in "
-                  f"{100 * s['any_robust']:.1f}% of the scenes.", "",
-                  "| k | perfect re-ranker of the first k (measured) | best measured of the first k (hindsight) |",
-                  "|---|---|---|"]
-        lines += [f"| {k} | {100 * s['reranked'][k]:.1f}% | {100 * s['hindsight'][k]:.1f}% |" for k in s["reranked"]]
-        total = sum(s["measured_reasons"].values())
-        lines += ["", "Outcomes of the measurement executions: " + ", ".join(
-            f"{r} {100 * n / total:.1f}%" for r, n in s["measured_reasons"].items()) + "." if total else ""]
-        lines.append("")
+    lines = [f"# Candidate ceiling ({cfg['benchmark']}, {cfg['top_k']} candidates per scene)", ""]
+    for protocol, by in report["summary"].items():
+        for name, s in by.items():
+            n = s["executions"]
+            pick = "" if s["pick_success"] is None else f", its re-execution {100 * s['pick_success']:.1f}%"
+            title = "mesh pool (oracle candidates, true mesh, unranked)" if name == "oracle" else name
+            lines += [f"## {protocol}: {title}", "",
+                      f"{s['scenes']} scenes ({s['no_plan']} without candidates), {n['selection']} + {n['measure']} "
+                      f"executions per candidate: first candidate {100 * s['top1']:.1f}%{pick}; a candidate with a "
+                      f"measured rate >= {cfg['robust_rate']} in {100 * s['any_robust']:.1f}% of the scenes.", "",
+                      f"| k | re-ranked by {n['selection']} executions (measured) | best measured (hindsight) |",
+                      "|---|---|---|"]
+            lines += [f"| {k} | {100 * s['reranked'][k]:.1f}% | {100 * s['hindsight'][k]:.1f}% |"
+                      for k in s["reranked"]]
+            total = sum(s["measured_reasons"].values())
+            if total:
+                lines += ["", "Outcomes of the measurement executions: " + ", ".join(
+                    f"{r} {100 * c / total:.1f}%" for r, c in s["measured_reasons"].items()) + "."]
+            lines.append("")
     return "\n".join(lines)

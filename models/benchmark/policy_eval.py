@@ -49,7 +49,7 @@ from models.report import json_safe, policy_seed
 log = logging.getLogger(__name__)
 
 __all__ = ["Config", "OracleConfig", "Scene", "TrialRow", "evaluate", "wilson_interval", "summarise",
-           "mcnemar_exact", "paired_comparison", "POLICY_NAMES"]
+           "mcnemar_exact", "paired_comparison", "POLICY_NAMES", "execute_choice"]
 
 PolicyName = Literal["gqcnn", "vae", "random", "oracle"]
 POLICY_NAMES: tuple[str, ...] = ("gqcnn", "vae", "random", "oracle")
@@ -462,8 +462,16 @@ def benchmark_gripper(cfg: Config, dataset_cfg: dict) -> GripperSpec:
 # ---------------------------------------------------------------------------------------------
 
 
-def _execute(world: Any, obj: GraspableObject, scene: Scene, choice: Choice, gripper: GripperSpec,
-             rng: np.random.Generator | None) -> tuple[bool, str, str]:
+def execute_choice(world: Any, obj: GraspableObject, scene: Scene, choice: Choice, gripper: GripperSpec,
+                   rng: np.random.Generator | None) -> tuple[bool, str, str]:
+    """Execute ``choice`` on the scene's object in ``world`` (a table-mode ``PhysicsWorld``).
+
+    Args:
+        rng: The execution noise draw (None: the nominal trial).
+
+    Returns:
+        (success, reason name, message); a trial the simulator or gripper refuses is ``EXEC_ERROR``.
+    """
     from dataset_gen.gripper import GripperError
     from dataset_gen.sim.physics import PhysicsError
 
@@ -501,7 +509,7 @@ def run_trials(cfg: Config, objects: list[GraspableObject], policies: dict[str, 
                     continue
                 dt = time.perf_counter() - t0 if name != "oracle" else math.nan  # the oracle reads the true mesh
                 exec_rng = np.random.default_rng([cfg.seed, t, policy_seed(name), 1]) if cfg.perturb_execution else None
-                ok, reason, msg = _execute(world, obj, scene, choice, gripper, exec_rng)
+                ok, reason, msg = execute_choice(world, obj, scene, choice, gripper, exec_rng)
                 rows.append(TrialRow(t, name, obj.id, scene.pose_index, ok, reason, dt, choice.quality,
                                      choice.width, msg))
             if progress is not None:

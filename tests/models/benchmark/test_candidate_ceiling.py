@@ -11,6 +11,7 @@ import yaml
 
 from dataset_gen.config import ConfigError, from_dict
 from models.benchmark.candidate_ceiling import Config, ceiling_summary
+from models.planning.planner import GraspPlanner
 
 BOX = {"sources": [{"kind": "primitive", "shape": "box", "size": [0.03, 0.05, 0.08]}]}
 
@@ -48,8 +49,14 @@ def test_ceiling_summary_bounds_and_errors():
 @pytest.mark.parametrize("data, msg", [
     ({"ks": [1, 32], "top_k": 16}, "ks"),
     ({"top_k": 0}, "top_k"),
+    ({"top_k": 1000, "ks": [1]}, "top_k"),
     ({"robust_rate": 0.0}, "robust_rate"),
     ({"policies": ["telepathy"]}, "expected one of"),
+    ({"policies": ["vae", "vae"]}, "distinct"),
+    ({"protocols": {}}, "protocols"),
+    ({"benchmark_overrides": ["policies=[gqcnn]"]}, "set by this config's own fields"),
+    ({"protocols": {"nominal": ["trials=3"]}}, "protocols.nominal"),
+    ({"data": {"root": "d"}, "objects": BOX}, "one of them"),
     ({"planes": 1}, "unknown key"),
 ])
 def test_config_errors(data, msg):
@@ -57,16 +64,20 @@ def test_config_errors(data, msg):
         from_dict(Config, data)
 
 
-def test_benchmark_of_another_kind_is_refused(tmp_path):
+def test_benchmark_file_errors_name_the_file(tmp_path):
+    with pytest.raises(ConfigError, match="benchmark: no such config file"):
+        from_dict(Config, {"benchmark": str(tmp_path / "missing.yaml")}).benchmark_config()
     (tmp_path / "b.yaml").write_text(yaml.safe_dump({"kind": "sampler"}))
     with pytest.raises(ConfigError, match="expected 'policy'"):
         from_dict(Config, {"benchmark": str(tmp_path / "b.yaml")}).benchmark_config()
 
 
-def test_benchmark_overrides_apply_and_are_checked():
-    cfg = from_dict(Config, {"benchmark_overrides": ["perturb_execution=false", "noise.gaussian_sigma=0.0"]})
-    b = cfg.benchmark_config()
-    assert not b.perturb_execution and b.noise.gaussian_sigma == 0 and b.camera.fx == 525.0  # the rest is the benchmark's
+def test_protocol_overrides_apply_and_are_checked():
+    cfg = from_dict(Config, {"benchmark_overrides": ["noise.gaussian_sigma=0.0"],
+                             "protocols": {"noisy": [], "nominal": ["perturb_execution=false"]}})
+    noisy, nominal = cfg.benchmark_config("noisy"), cfg.benchmark_config("nominal")
+    assert noisy.perturb_execution and not nominal.perturb_execution
+    assert noisy.noise.gaussian_sigma == nominal.noise.gaussian_sigma == 0 and noisy.camera.fx == 525.0
     with pytest.raises(ConfigError, match="unknown key"):
         from_dict(Config, {"benchmark_overrides": ["planes=1"]}).benchmark_config()
 
@@ -75,37 +86,44 @@ def test_shipped_config_resolves():
     from dataset_gen.config import load_yaml
 
     cfg = from_dict(Config, load_yaml("configs/eval/candidate_ceiling.yaml"))
-    b = cfg.benchmark_config()
+    b = cfg.benchmark_config("noisy")
     assert b.data.root is None and b.objects is not None and b.trials == 60 and b.policies == ("vae", "oracle")
     assert b.perturb_execution and b.noise.gaussian_sigma > 0  # the benchmark's noisy protocol, unchanged
+    assert not cfg.benchmark_config("nominal").perturb_execution
 
 
 def test_tiny_run_plays_the_benchmarks_scenes(tmp_path):
     """eval.py kind candidate_ceiling on one box: the first candidate is the benchmark policy's pick on the same
-    scene, the pick's single execution is the benchmark's outcome, and the summary is that of the stored counts."""
+    scene, the pick's re-execution matches the benchmark's outcome, the summary is that of the stored counts, and
+    the nominal protocol executes each candidate once."""
     import eval as eval_cli
     from models.benchmark import policy_eval as pe
-    from models.planning.planner import GraspPlanner
 
     bench = {"kind": "policy", "out": str(tmp_path / "bench"), "objects": BOX, "split": "all",
              "policies": ["random", "oracle"], "trials": 2, "perturb_execution": True,
              "oracle": {"sampler": {"num_grasps": 20, "max_attempts": 1500}}}
     (tmp_path / "b.yaml").write_text(yaml.safe_dump(bench))
     cfg = {"kind": "candidate_ceiling", "out": str(tmp_path / "out"), "benchmark": str(tmp_path / "b.yaml"),
-           "policies": ["random", "oracle"], "top_k": 3, "selection_trials": 1, "measure_trials": 2, "ks": [1, 3]}
+           "policies": ["random", "oracle"], "top_k": 3, "selection_trials": 1, "measure_trials": 2, "ks": [1, 3],
+           "protocols": {"noisy": [], "nominal": ["perturb_execution=false"]}, "plot_target": 0.85}
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
     assert eval_cli.main(["--config", str(tmp_path / "c.yaml")]) == 0
     report = json.loads((tmp_path / "out" / "report.json").read_text())
-    rows = report["scenes"]["random"]
-    assert [r["trial"] for r in rows] == [0, 1]
-    for name, scenes in report["scenes"].items():
-        for r in scenes:
-            assert 1 <= len(r["selected"]) == len(r["measured"]) <= 3
-            assert all(0 <= a <= 1 for a in r["selected"]) and all(0 <= b <= 2 for b in r["measured"])
-        s = ceiling_summary([np.array(r["selected"]) for r in scenes], [np.array(r["measured"]) for r in scenes],
-                            2, (1, 3), 0.75)
-        assert report["summary"][name]["reranked"] == {str(k): v for k, v in s["reranked"].items()}
-    assert report["summary"]["oracle"]["pick_success"] is None
+    assert set(report["summary"]) == {"noisy", "nominal"}
+    for protocol, n_measure in (("noisy", 2), ("nominal", 1)):
+        for name, scenes in report["scenes"][protocol].items():
+            assert [r["trial"] for r in scenes] == [0, 1]
+            for r in scenes:
+                assert 1 <= len(r["selected"]) == len(r["measured"]) <= 3
+                assert all(0 <= a <= 1 for a in r["selected"]) and all(0 <= b <= n_measure for b in r["measured"])
+            s = ceiling_summary([np.array(r["selected"]) for r in scenes],
+                                [np.array(r["measured"]) for r in scenes], n_measure, (1, 3), 0.75)
+            got = report["summary"][protocol][name]
+            assert got["reranked"] == {str(k): v for k, v in s["reranked"].items()}
+            assert got["executions"]["measure"] == n_measure
+            assert sum(got["measured_reasons"].values()) == n_measure * sum(len(r["measured"]) for r in scenes)
+        assert report["summary"][protocol]["oracle"]["pick_success"] is None
+    rows = report["scenes"]["noisy"]["random"]
 
     bcfg = from_dict(pe.Config, bench)  # the benchmark's own pick on scene 0, the same draw
     box = pe.load_benchmark_objects(bcfg, pe.GripperSpec())[0][0]
@@ -119,6 +137,5 @@ def test_tiny_run_plays_the_benchmarks_scenes(tmp_path):
     trials = json.loads((tmp_path / "bench" / "report.json").read_text())["trials"]
     assert [r["success"] for r in trials if r["policy"] == "random"] == [r["pick_success"] for r in rows]
     assert (tmp_path / "out" / "ceiling.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert sum(report["summary"]["random"]["measured_reasons"].values()) == 2 * sum(len(r["measured"]) for r in rows)
     md = (tmp_path / "out" / "report.md").read_text()
-    assert "perfect re-ranker" in md and "1 + 2 noisy executions" in md
+    assert "## noisy: random" in md and "## nominal: mesh pool" in md and "1 + 2 executions" in md
