@@ -229,14 +229,19 @@ def _mesh_candidates(db: GraspDatabaseOracle, bcfg: pe.Config, gripper: GripperS
     return candidates
 
 
-def _build_sources(cfg: Config, bcfg: pe.Config, gripper: GripperSpec) -> dict[str, Candidates]:
-    """Policy name -> its candidate function (planners load their checkpoints here)."""
+def _build_sources(cfg: Config, bcfg: pe.Config, gripper: GripperSpec,
+                   databases: dict[str, GraspDatabaseOracle]) -> dict[str, Candidates]:
+    """Policy name -> its candidate function (planners load their checkpoints here). ``databases`` keeps one
+    oracle database per oracle and physics config across protocols (its grasps and labels do not depend on the
+    execution noise), so a second protocol does not label the objects again."""
     out: dict[str, Candidates] = {}
     for name in cfg.policies:
         try:
             if name == "oracle":
-                out[name] = _mesh_candidates(GraspDatabaseOracle(bcfg.oracle, gripper, bcfg.seed,
-                                                                 physics=bcfg.physics), bcfg, gripper, cfg.top_k)
+                key = json.dumps(json_safe(to_dict((bcfg.oracle, bcfg.physics, bcfg.seed))), sort_keys=True)
+                if key not in databases:
+                    databases[key] = GraspDatabaseOracle(bcfg.oracle, gripper, bcfg.seed, physics=bcfg.physics)
+                out[name] = _mesh_candidates(databases[key], bcfg, gripper, cfg.top_k)
                 continue
             planner = {
                 "gqcnn": lambda: GraspPlanner.from_checkpoint(bcfg.gqcnn_checkpoint, config=bcfg.planner,
@@ -280,11 +285,12 @@ def _run_scene(world: Any, bcfg: pe.Config, cfg: Config, name: str, candidates: 
 
 
 def _run_protocol(cfg: Config, bcfg: pe.Config, objects: list[GraspableObject], gripper: GripperSpec,
-                  protocol: str) -> tuple[dict[str, dict], dict[str, list[dict]]]:
+                  protocol: str, databases: dict[str, GraspDatabaseOracle]
+                  ) -> tuple[dict[str, dict], dict[str, list[dict]]]:
     """Every scene under one protocol: (summary per policy, per-scene rows per policy)."""
     from dataset_gen.sim.physics import PhysicsWorld
 
-    sources = _build_sources(cfg, bcfg, gripper)
+    sources = _build_sources(cfg, bcfg, gripper, databases)
     n = (cfg.selection_trials, cfg.measure_trials) if bcfg.perturb_execution else (1, 1)
     log.info("candidate ceiling, protocol %s: %d scenes x %s, %d candidates x (%d + %d) executions", protocol,
              bcfg.trials, list(sources), cfg.top_k, *n)
@@ -328,9 +334,9 @@ def evaluate(cfg: Config) -> str:
     objects, dataset_cfg = pe.load_benchmark_objects(first, first.gripper or GripperSpec())
     gripper = pe.benchmark_gripper(first, dataset_cfg)
     t0 = time.perf_counter()
-    summary, scenes = {}, {}
+    summary, scenes, databases = {}, {}, {}
     for protocol, bcfg in bcfgs.items():
-        summary[protocol], scenes[protocol] = _run_protocol(cfg, bcfg, objects, gripper, protocol)
+        summary[protocol], scenes[protocol] = _run_protocol(cfg, bcfg, objects, gripper, protocol, databases)
     report = {"kind": "candidate_ceiling", "summary": summary, "objects": [o.id for o in objects],
               "wall_time_s": time.perf_counter() - t0, "config": to_dict(cfg),
               "benchmark_configs": {p: to_dict(b) for p, b in bcfgs.items()}, "scenes": scenes}

@@ -123,6 +123,9 @@ def test_tiny_run_plays_the_benchmarks_scenes(tmp_path):
             assert got["executions"]["measure"] == n_measure
             assert sum(got["measured_reasons"].values()) == n_measure * sum(len(r["measured"]) for r in scenes)
         assert report["summary"][protocol]["oracle"]["pick_success"] is None
+    for name in ("random", "oracle"):  # every protocol replays the same scenes and plans
+        assert [r["quality"] for r in report["scenes"]["noisy"][name]] == \
+            [r["quality"] for r in report["scenes"]["nominal"][name]]
     rows = report["scenes"]["noisy"]["random"]
 
     bcfg = from_dict(pe.Config, bench)  # the benchmark's own pick on scene 0, the same draw
