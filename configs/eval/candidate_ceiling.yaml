@@ -2,8 +2,8 @@
 # single-object benchmark policy_pretrained.yaml on the held-out random_urdfs 850-924 (object set, no dataset
 # needed), the shipped VAE + evaluator's 16 best candidates and 16 random table-clear grasps of the oracle's
 # true-mesh candidates, each executed 8 + 8 times under the execution noise, then once each in nominal execution.
-# About 40 min on one core (noisy: ~12 s a scene for the VAE, ~15 s for the mesh pool with its labels; nominal:
-# ~3 s a scene each):
+# About 50 min on one core of a busy machine (noisy: ~12 s a scene for the VAE, ~15 s for the mesh pool with its
+# labels; nominal: ~3 s a scene):
 #   python eval.py --config configs/eval/candidate_ceiling.yaml
 #   python eval.py --config configs/eval/candidate_ceiling.yaml policies=[vae] "protocols={noisy: []}"   (~12 min)
 # Keys: models/benchmark/candidate_ceiling.py (Config).

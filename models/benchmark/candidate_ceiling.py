@@ -362,7 +362,8 @@ def markdown(report: dict) -> str:
                       f"{s['scenes']} scenes ({s['no_plan']} without candidates), {n['selection']} + {n['measure']} "
                       f"executions per candidate: first candidate {100 * s['top1']:.1f}%{pick}; a candidate with a "
                       f"measured rate >= {cfg['robust_rate']} in {100 * s['any_robust']:.1f}% of the scenes.", "",
-                      f"| k | re-ranked by {n['selection']} executions (measured) | best measured (hindsight) |",
+                      f"| k | re-ranked by {n['selection']} execution{'s' * (n['selection'] != 1)} (measured) | "
+                      "best measured (hindsight) |",
                       "|---|---|---|"]
             lines += [f"| {k} | {100 * s['reranked'][k]:.1f}% | {100 * s['hindsight'][k]:.1f}% |"
                       for k in s["reranked"]]

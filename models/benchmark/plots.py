@@ -181,26 +181,28 @@ def plot_success(summary: Mapping[str, Mapping], path: str | Path, confidence: f
 
 def plot_ceiling(summary: Mapping[str, Mapping], ks: Sequence[int], path: str | Path,
                  target: float | None = None) -> Path:
-    """Candidate ceiling (:mod:`models.benchmark.candidate_ceiling`): per policy, the perfect re-ranker's measured
-    success (solid) and the hindsight best (dashed) among the first k candidates, against k; the benchmark's pick
-    as a cross at k = 1; ``target`` (a rate) as a dotted line."""
-    fig = Figure(figsize=(5.5, 4))
+    """Candidate ceiling (:mod:`models.benchmark.candidate_ceiling`): per curve, the measured success of the
+    candidate re-ranked by its selection executions (solid, a lower bound on a perfect ranker) and the hindsight
+    best (dashed, an upper bound) among the first k candidates, against k; the pick's re-execution as a cross at
+    k = 1; ``target`` (a rate) as a dotted line."""
+    fig = Figure(figsize=(8, 4))
     ax = fig.add_subplot()
+    fig.subplots_adjust(left=0.09, right=0.6, bottom=0.13, top=0.95)
     ks = list(ks)
     for i, (name, s) in enumerate(summary.items()):
         colour = f"C{i}"
         label = "mesh pool" if name == "oracle" else name
-        ax.plot(ks, [100 * s["reranked"][k] for k in ks], "-o", color=colour, label=f"{label}: perfect re-ranker")
+        ax.plot(ks, [100 * s["reranked"][k] for k in ks], "-o", color=colour, label=f"{label}: re-ranked")
         ax.plot(ks, [100 * s["hindsight"][k] for k in ks], "--", color=colour, label=f"{label}: hindsight best")
         if s.get("pick_success") is not None:
-            ax.plot([ks[0]], [100 * s["pick_success"]], "x", color=colour, ms=9, label=f"{label}: benchmark pick")
+            ax.plot([ks[0]], [100 * s["pick_success"]], "x", color=colour, ms=9, label=f"{label}: pick re-executed")
     if target is not None:
         ax.axhline(100 * target, color="0.4", ls=":", lw=1, label=f"target {100 * target:.0f}%")
     ax.set_xscale("log", base=2)
     ax.set_xticks(ks, [str(k) for k in ks])
     ax.set_ylim(0, 100)
-    ax.set_xlabel("first k candidates of the planner")
+    ax.set_xlabel("first k candidates")
     ax.set_ylabel("success of the executed grasp, %")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     return _save(fig, path)
