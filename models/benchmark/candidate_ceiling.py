@@ -202,14 +202,7 @@ Candidates = Callable[[pe.Scene, GraspableObject, np.random.Generator], list[pe.
 
 def _planner_candidates(planner: GraspPlanner, k: int, use_true_mask: bool) -> Candidates:
     """The planner's ``k`` best grasps on the scene's depth image, best first, in the object frame."""
-
-    def candidates(scene: pe.Scene, obj: GraspableObject, rng: np.random.Generator) -> list[pe.Choice]:
-        g = planner.plan(scene.depth, scene.K, mask=scene.mask if use_true_mask else None, top_k=k, rng=rng)
-        T_obj_cam = np.linalg.inv(scene.T_cam_obj)
-        return [pe.Choice(T_obj_cam @ g.pose[c], float(g.width[c]), float(g.quality[c]))
-                for c in range(len(g.quality))]
-
-    return candidates
+    return lambda scene, obj, rng: pe.planned_choices(planner, scene, k, rng, use_true_mask)
 
 
 def _mesh_candidates(db: GraspDatabaseOracle, bcfg: pe.Config, gripper: GripperSpec, k: int) -> Candidates:
@@ -243,22 +236,17 @@ def _build_sources(cfg: Config, bcfg: pe.Config, gripper: GripperSpec,
                     databases[key] = GraspDatabaseOracle(bcfg.oracle, gripper, bcfg.seed, physics=bcfg.physics)
                 out[name] = _mesh_candidates(databases[key], bcfg, gripper, cfg.top_k)
                 continue
-            planner = {
-                "gqcnn": lambda: GraspPlanner.from_checkpoint(bcfg.gqcnn_checkpoint, config=bcfg.planner,
-                                                              gripper=gripper),
-                "vae": lambda: GraspPlanner.from_checkpoint(bcfg.vae_checkpoint, bcfg.evaluator_checkpoint,
-                                                            config=bcfg.planner, gripper=gripper),
-                "random": lambda: GraspPlanner.random(gripper, bcfg.planner),
-            }[name]()
+            planner = pe.build_planner(name, bcfg, gripper)
         except PlanningError as exc:
             raise ConfigError(f"policies: {name}: {exc}") from None
         out[name] = _planner_candidates(planner, cfg.top_k, bcfg.use_true_mask)
     return out
 
 
-def _run_scene(world: Any, bcfg: pe.Config, cfg: Config, name: str, candidates: Candidates, t: int,
+def _run_scene(world: Any, bcfg: pe.Config, executions: tuple[int, int], name: str, candidates: Candidates, t: int,
                scene: pe.Scene, obj: GraspableObject, gripper: GripperSpec, reasons: Counter) -> dict[str, Any]:
-    """One policy's candidates on one scene, each executed (selection, then measurement), then the pick again."""
+    """One policy's candidates on one scene, each executed (``executions``: selection, then measurement times),
+    then the pick again."""
     ps = policy_seed(name)
     row: dict[str, Any] = {"trial": t, "object_id": obj.id, "selected": [], "measured": [], "quality": [],
                            "pick_success": None, "message": ""}
@@ -268,9 +256,8 @@ def _run_scene(world: Any, bcfg: pe.Config, cfg: Config, name: str, candidates: 
         row["message"] = str(exc)
         return row
     noisy = bcfg.perturb_execution
-    n_sel, n_mea = (cfg.selection_trials, cfg.measure_trials) if noisy else (1, 1)
     for c, choice in enumerate(cands):
-        for key, base, n in (("selected", 1000, n_sel), ("measured", 2000, n_mea)):
+        for key, base, n in (("selected", 1000, executions[0]), ("measured", 2000, executions[1])):
             runs = [pe.execute_choice(world, obj, scene, choice, gripper,
                                       np.random.default_rng([bcfg.seed, t, ps, base + c, i]) if noisy else None)
                     for i in range(n)]
@@ -304,7 +291,7 @@ def _run_protocol(cfg: Config, bcfg: pe.Config, objects: list[GraspableObject], 
             obj = objects[obj_index]
             scene = pe.make_scene(obj, obj_index, bcfg, np.random.default_rng([bcfg.seed, t]))
             for name, candidates in sources.items():
-                scenes[name].append(_run_scene(world, bcfg, cfg, name, candidates, t, scene, obj, gripper,
+                scenes[name].append(_run_scene(world, bcfg, n, name, candidates, t, scene, obj, gripper,
                                                reasons[name]))
             if (t + 1) % 10 == 0:
                 log.info("%s: scene %d/%d (%.0f s)", protocol, t + 1, bcfg.trials, time.perf_counter() - t0)

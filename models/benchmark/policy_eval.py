@@ -49,7 +49,8 @@ from models.report import json_safe, policy_seed
 log = logging.getLogger(__name__)
 
 __all__ = ["Config", "OracleConfig", "Scene", "TrialRow", "evaluate", "wilson_interval", "summarise",
-           "mcnemar_exact", "paired_comparison", "POLICY_NAMES", "execute_choice"]
+           "mcnemar_exact", "paired_comparison", "POLICY_NAMES", "execute_choice", "build_planner",
+           "planned_choices"]
 
 PolicyName = Literal["gqcnn", "vae", "random", "oracle"]
 POLICY_NAMES: tuple[str, ...] = ("gqcnn", "vae", "random", "oracle")
@@ -329,11 +330,34 @@ class Choice:
 Policy = Callable[[Scene, GraspableObject, np.random.Generator], Choice]
 
 
+def planned_choices(planner: Any, scene: Scene, k: int, rng: np.random.Generator,
+                    use_true_mask: bool) -> list[Choice]:
+    """The image planner's ``k`` best grasps on the scene's depth image, best first, in the object frame.
+
+    Raises:
+        PlanningError: No grasp (the planner's own error).
+    """
+    g = planner.plan(scene.depth, scene.K, mask=scene.mask if use_true_mask else None, top_k=k, rng=rng)
+    T_obj_cam = np.linalg.inv(scene.T_cam_obj)
+    return [Choice(T_obj_cam @ g.pose[c], float(g.width[c]), float(g.quality[c])) for c in range(len(g.quality))]
+
+
+def build_planner(name: str, cfg: Config, gripper: GripperSpec) -> Any:
+    """The :class:`~models.planning.planner.GraspPlanner` of image policy ``name`` (gqcnn, vae, random)."""
+    from models.planning.planner import GraspPlanner
+
+    builders: dict[str, Callable[[], Any]] = {
+        "gqcnn": lambda: GraspPlanner.from_checkpoint(cfg.gqcnn_checkpoint, config=cfg.planner, gripper=gripper),
+        "vae": lambda: GraspPlanner.from_checkpoint(cfg.vae_checkpoint, cfg.evaluator_checkpoint, config=cfg.planner,
+                                                    gripper=gripper),
+        "random": lambda: GraspPlanner.random(gripper, cfg.planner),
+    }
+    return builders[name]()
+
+
 def _image_policy(planner: Any, use_true_mask: bool) -> Policy:
     def choose(scene: Scene, obj: GraspableObject, rng: np.random.Generator) -> Choice:
-        g = planner.plan(scene.depth, scene.K, mask=scene.mask if use_true_mask else None, top_k=1, rng=rng)
-        T_obj_grasp = np.linalg.inv(scene.T_cam_obj) @ g.pose[0]
-        return Choice(T_obj_grasp, float(g.width[0]), float(g.quality[0]))
+        return planned_choices(planner, scene, 1, rng, use_true_mask)[0]
 
     return choose
 
@@ -359,18 +383,8 @@ class _Oracle:
 
 
 def _build_policies(cfg: Config, gripper: GripperSpec) -> dict[str, Policy]:
-    from models.planning.planner import GraspPlanner
-
-    builders: dict[str, Callable[[], Policy]] = {
-        "gqcnn": lambda: _image_policy(GraspPlanner.from_checkpoint(cfg.gqcnn_checkpoint, config=cfg.planner,
-                                                                    gripper=gripper), cfg.use_true_mask),
-        "vae": lambda: _image_policy(GraspPlanner.from_checkpoint(cfg.vae_checkpoint, cfg.evaluator_checkpoint,
-                                                                  config=cfg.planner, gripper=gripper),
-                                     cfg.use_true_mask),
-        "random": lambda: _image_policy(GraspPlanner.random(gripper, cfg.planner), cfg.use_true_mask),
-        "oracle": lambda: _Oracle(cfg, gripper),
-    }
-    return {name: builders[name]() for name in cfg.policies}
+    return {name: _Oracle(cfg, gripper) if name == "oracle" else
+            _image_policy(build_planner(name, cfg, gripper), cfg.use_true_mask) for name in cfg.policies}
 
 
 # ---------------------------------------------------------------------------------------------
