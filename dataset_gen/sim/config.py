@@ -152,7 +152,8 @@ class PhysicsConfig:
             ~1 KB per body created and removed, which only ``resetSimulation`` gives back. Results do not change
             (reuse and rebuild are bit-identical).
         decomposition: Convex decomposition settings (cache folder included).
-        max_cached_shapes: Object collision shapes kept in the client ("reuse" mode), LRU.
+        max_cached_shapes: Object collision shapes kept in the client ("reuse" mode): a trial that needs a shape
+            past it rebuilds the scene first (pybullet frees a used shape only with ``resetSimulation``).
     """
 
     mode: Literal["table", "floating"] = "floating"

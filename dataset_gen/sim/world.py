@@ -6,7 +6,6 @@ Pipeline stage 3 (labels, physics): one :class:`PhysicsWorld` per worker process
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Sequence
 
 import numpy as np
@@ -41,7 +40,7 @@ class PhysicsWorld:
         self.gripper = gripper or GripperSpec()
         with quiet_fds():  # pybullet prints "argv[0]=" on connect
             self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
-        self._shapes: OrderedDict[str, int] = OrderedDict()
+        self._shapes: dict[str, int] = {}
         self._visuals: dict[str, int] = {}
         self._object_body: int | None = None
         self._hand: SimGripper | None = None
@@ -110,7 +109,6 @@ class PhysicsWorld:
     def _collision_shape(self, pieces: ConvexPieces) -> int:
         shape = self._shapes.get(pieces.key)
         if shape is not None:
-            self._shapes.move_to_end(pieces.key)
             return shape
         c = self.client
         if pieces.path is None:
@@ -127,10 +125,19 @@ class PhysicsWorld:
         c.changeDynamics(probe, -1, collisionMargin=self.cfg.collision_margin)
         c.removeBody(probe)
         self._shapes[pieces.key] = shape
-        while len(self._shapes) > self.cfg.max_cached_shapes:
-            _, old = self._shapes.popitem(last=False)
-            c.removeCollisionShape(old)
         return shape
+
+    def _make_room(self, objects: Sequence[GraspableObject]) -> None:
+        """Rebuild the scene before a trial whose objects' shapes would grow the cache past ``max_cached_shapes``.
+
+        pybullet cannot free a collision shape that any body ever used (``removeCollisionShape`` then prints
+        "Don't remove collision shape: it is used" from C and keeps it), so evicting single shapes frees nothing;
+        ``resetSimulation`` frees them all. Results do not depend on it (a trial's outcome is independent of what
+        ran before, ``tests/dataset_gen/sim/test_determinism.py``).
+        """
+        new = {self.pieces(o).key for o in objects} - self._shapes.keys()
+        if new and len(self._shapes) + len(new) > self.cfg.max_cached_shapes:
+            self._build_static()
 
     def _visual_shape(self, obj: GraspableObject, key: str) -> int:
         vis = self._visuals.get(key)
@@ -239,6 +246,8 @@ class PhysicsWorld:
         T_obj_grasp = pert.T_obj_grasp
         if cfg.reset == "rebuild" or (cfg.rebuild_every and self._since_rebuild >= cfg.rebuild_every):
             self._build_static()
+        else:
+            self._make_room([obj] + [o for o, _ in neighbours or ()])
         self.trials_run += 1
         self._since_rebuild += 1
         trial = _Trial(self, obj, T_obj_grasp, opening, near, T_world_obj, pert, record, record_size, neighbours)

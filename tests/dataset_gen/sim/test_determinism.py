@@ -87,3 +87,18 @@ def test_importing_and_connecting_print_nothing():
             "PhysicsWorld().close()\n")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert run.stdout == "" and "pybullet build time" not in run.stderr and "argv[0]" not in run.stderr
+
+
+def test_a_full_shape_cache_rebuilds_the_scene_instead_of_evicting(setup, capfd):
+    """pybullet cannot free a shape a body used: a full cache rebuilds (silently, same results), never evicts."""
+    objects, batches, gripper, cfg = setup
+    with PhysicsWorld(cfg, gripper) as world:
+        ref = [_label(world, obj, batches[k], gripper, cfg, seed=k) for k, obj in enumerate(objects)]
+    small = dataclasses.replace(cfg, max_cached_shapes=1)
+    capfd.readouterr()
+    with PhysicsWorld(small, gripper) as world:
+        for k in (1, 0, 1):
+            _assert_same(_label(world, objects[k], batches[k], gripper, small, seed=k), ref[k], f"cache of 1: obj {k}")
+            assert len(world._shapes) == 1
+    out, err = capfd.readouterr()
+    assert out == "" and err == "", (out + err)[:300]  # no "Don't remove collision shape: it is used"
