@@ -102,3 +102,37 @@ def test_a_full_shape_cache_rebuilds_the_scene_instead_of_evicting(setup, capfd)
             assert len(world._shapes) == 1
     out, err = capfd.readouterr()
     assert out == "" and err == "", (out + err)[:300]  # no "Don't remove collision shape: it is used"
+
+
+def _table_clear(obj, T_obj_grasp, gripper, clearance=0.003):
+    """Grasps whose open gripper boxes stay ``clearance`` above the table in the object's most probable pose."""
+    T = obj.stable_poses[0] @ T_obj_grasp
+    ext, cen = gripper.collision_boxes()
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+    corners = (cen[:, None, :] + signs[None] * ext[:, None, :] / 2.0).reshape(-1, 3)
+    lowest = float((obj.mesh.vertices @ obj.stable_poses[0][2, :3]).min() + obj.stable_poses[0][2, 3])
+    z = np.einsum("nj,kj->nk", T[:, 2, :3], corners) + T[:, 2, 3:4]
+    return (z.min(axis=1) >= lowest + clearance) & (T[:, 2, 2] < -0.5)
+
+
+def test_table_mode_results_do_not_depend_on_the_schedule(setup):
+    """The benchmarks' protocol (table, settling, perturbed trials): fresh worlds, another order and rebuilds agree."""
+    objects, _, gripper, floating = setup
+    cfg = dataclasses.replace(floating, mode="table", num_trials=2)
+    batches = []
+    for k, obj in enumerate(objects):
+        g = sample_antipodal_grasps(obj, gripper, SamplerConfig(num_grasps=500), np.random.default_rng(10 + k))
+        sel = np.flatnonzero(g.valid & _table_clear(obj, g.T_obj_grasp, gripper))[:10]
+        assert len(sel) == 10
+        batches.append((g.T_obj_grasp[sel], g.width[sel]))
+    ref = []
+    for k, obj in enumerate(objects):
+        with PhysicsWorld(cfg, gripper) as world:
+            ref.append(_label(world, obj, batches[k], gripper, cfg, seed=k))
+    reached = np.concatenate([r["physics/approach_collision"] == 0 for r in ref])
+    assert reached.mean() > 0.5  # most trials close, lift and shake: the dynamics are what is compared
+    for changes in ({}, {"rebuild_every": 5}):
+        other = dataclasses.replace(cfg, **changes)
+        with PhysicsWorld(other, gripper) as world:
+            for k in (1, 0):
+                _assert_same(_label(world, objects[k], batches[k], gripper, other, seed=k), ref[k], f"{changes}: {k}")
