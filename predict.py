@@ -169,8 +169,20 @@ def _require_file(path: str | Path, what: str) -> Path:
 def _load_npy(path: Path, what: str) -> np.ndarray:
     """A ``.npy`` array (never unpickled); a trailing singleton channel (H, W, 1) is dropped."""
     try:
+        with open(path, "rb") as f:
+            magic = f.read(6)
+    except OSError as exc:
+        raise InputFileError(f"{what} {path}: cannot read the file ({_one_line(exc)})") from None
+    if magic != b"\x93NUMPY" and not magic.startswith(b"PK"):  # PK: an .npz archive, refused below
+        raise InputFileError(f"{what} {path}: not a .npy file (no NumPy header; save it with numpy.save)")
+    try:
         arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
+    except ValueError as exc:
+        if "allow_pickle" in str(exc) or "pickled" in str(exc):
+            raise InputFileError(f"{what} {path}: refused: the array holds Python objects (pickled data, which "
+                                 f"could run code); save a numeric array") from None
+        raise InputFileError(f"{what} {path}: not a readable .npy array ({_one_line(exc)})") from None
+    except (OSError, EOFError) as exc:
         raise InputFileError(f"{what} {path}: not a readable .npy array ({_one_line(exc)})") from None
     if not isinstance(arr, np.ndarray):
         raise InputFileError(f"{what} {path}: expected a single array, got an archive")
@@ -201,8 +213,19 @@ def load_depth(path: str | Path) -> np.ndarray:
     raise InputFileError(f"--depth {p}: expected a .npy (metres) or .png (16-bit millimetres) file")
 
 
+_INTRINSICS_KEYS = ("fx", "fy", "cx", "cy", "K", "width", "height")
+"""The keys an intrinsics JSON may hold."""
+
+
+def _has_bool(x: Any) -> bool:
+    """Whether a JSON value holds a boolean anywhere (``float(True)`` would read it as 1)."""
+    return isinstance(x, bool) or (isinstance(x, list) and any(_has_bool(v) for v in x))
+
+
 def _k_from_values(fx: Any, fy: Any, cx: Any, cy: Any, where: str) -> np.ndarray:
     try:
+        if any(isinstance(x, bool) for x in (fx, fy, cx, cy)):
+            raise TypeError("a boolean is no focal length or principal point")
         vals = [float(x) for x in (fx, fy, cx, cy)]
     except (TypeError, ValueError):
         raise InputFileError(f"{where}: fx, fy, cx, cy must be numbers, got {[fx, fy, cx, cy]}") from None
@@ -229,9 +252,16 @@ def load_intrinsics(spec: str) -> tuple[np.ndarray, tuple[int, int] | None]:
         where = f"--intrinsics {p}"
         if not isinstance(data, dict):
             raise InputFileError(f"{where}: expected an object with fx, fy, cx, cy or with a 3x3 'K'")
+        unknown = sorted(set(data) - set(_INTRINSICS_KEYS))
+        if unknown:
+            raise InputFileError(f"{where}: unknown key(s) {unknown}; expected {list(_INTRINSICS_KEYS)}")
+        if "K" in data and any(k in data for k in ("fx", "fy", "cx", "cy")):
+            raise InputFileError(f"{where}: give either 'K' or fx, fy, cx, cy, not both")
         size = _image_size(data, where)
         if "K" in data:
             try:
+                if _has_bool(data["K"]):
+                    raise TypeError("booleans in K")
                 K = np.asarray(data["K"], dtype=np.float64)
             except (TypeError, ValueError):
                 raise InputFileError(f"{where}: 'K' must be a 3x3 list of numbers") from None
@@ -264,7 +294,7 @@ def load_mask(path: str | Path) -> np.ndarray:
     """An object mask (non-zero = object) from a PNG (any bit depth; colour channels are OR-ed) or a ``.npy``.
 
     Raises:
-        InputFileError: Missing or unreadable file, unknown suffix, or not a 2-D array.
+        InputFileError: Missing or unreadable file, unknown suffix, not a 2-D array, or not bool / integer.
     """
     p = _require_file(path, "--mask")
     suffix = p.suffix.lower()
@@ -278,8 +308,9 @@ def load_mask(path: str | Path) -> np.ndarray:
         raise InputFileError(f"--mask {p}: expected a .png or .npy file")
     if m.ndim != 2:
         raise InputFileError(f"--mask {p}: expected a 2-D mask, got shape {m.shape}")
-    if not (m.dtype == bool or np.issubdtype(m.dtype, np.number)):
-        raise InputFileError(f"--mask {p}: expected a numeric or bool mask, got dtype {m.dtype}")
+    if not (m.dtype == bool or np.issubdtype(m.dtype, np.integer)):
+        raise InputFileError(f"--mask {p}: expected a bool or integer mask (non-zero = object), got dtype {m.dtype}"
+                             f"{' (a depth image?)' if np.issubdtype(m.dtype, np.floating) else ''}")
     return np.asarray(m) != 0
 
 

@@ -62,7 +62,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminate)
 
     try:
-        data = apply_overrides(load_yaml(args.config), args.overrides)
+        raw = load_yaml(args.config)
+        if not raw:
+            raise ConfigError(f"{args.config}: the config is empty; start from configs/dataset/default.yaml (a "
+                              f"dataset job is too long to run on defaults by accident)")
+        data = apply_overrides(raw, args.overrides)
         if data.get("kind") == "onpolicy":
             raise ConfigError(f"{args.config}: an on-policy mining config (kind: onpolicy); run it with "
                               f"python -m models.sixdof.onpolicy --config {args.config}")

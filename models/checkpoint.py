@@ -17,6 +17,7 @@ can never run code; anything else is refused with a one-line :class:`CheckpointE
 from __future__ import annotations
 
 import pickle
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,8 @@ __all__ = [
     "require_dataset_root",
     "checkpoint_gripper",
     "module_state",
+    "model_args",
+    "load_weights",
     "load_module",
 ]
 
@@ -92,6 +95,7 @@ def safe_load(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found")
+    _check_archive(path)
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -103,6 +107,22 @@ def safe_load(path: str | Path) -> Any:
     except Exception as exc:  # torch raises several types for corrupt files
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {first})") from None
+
+
+def _check_archive(path: Path) -> None:
+    """Refuse a torch zip archive whose bytes changed after it was written (``torch.load`` reads a damaged
+    tensor without complaint; each zip entry's CRC-32 catches it). Files that are no zip archive are left to
+    ``torch.load``."""
+    if not zipfile.is_zipfile(path):
+        return
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        raise CheckpointError(f"{path}: not a readable checkpoint (damaged archive: {exc})") from None
+    if bad is not None:
+        raise CheckpointError(f"{path}: damaged checkpoint: the bytes of {bad!r} do not match their checksum "
+                              f"(a truncated copy or a disk error); copy or train it again")
 
 
 def read_checkpoint(path: str | Path, expected_kinds: tuple[str, ...] | None = None) -> dict:
@@ -188,6 +208,40 @@ def module_state(checkpoint: dict, prefix: str = "model.") -> dict[str, torch.Te
     return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
 
 
+def model_args(meta: Mapping[str, Any], where: str | Path) -> dict:
+    """The ``model_args`` (``nn.Module`` constructor arguments) a checkpoint records.
+
+    Raises:
+        CheckpointError: None recorded, or not a mapping.
+    """
+    args = meta.get("model_args")
+    if not isinstance(args, dict):
+        raise CheckpointError(f"{where}: checkpoint lacks its model_args metadata (the model cannot be rebuilt)")
+    return args
+
+
+def load_weights(model: torch.nn.Module, checkpoint: dict, where: str | Path) -> torch.nn.Module:
+    """Load a checkpoint's ``model.`` weights into ``model`` after checking that every one is finite.
+
+    Raises:
+        CheckpointError: A NaN or inf weight (names the tensor: a diverged run, which would score every input
+            NaN), or weights that do not fit the model.
+    """
+    state = module_state(checkpoint)
+    for name, value in state.items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise CheckpointError(f"{where}: weight {name!r} holds NaN or inf values (a diverged training run?); "
+                                  f"use another checkpoint")
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        detail = " ".join(lines[1:2] or lines[:1] or [type(exc).__name__])
+        detail = detail if len(detail) <= 240 else detail[:237] + "..."
+        raise CheckpointError(f"{where}: weights do not match the stored model_args ({detail})") from None
+    return model
+
+
 def load_module(path: str | Path, kind: str, model_cls: type, config_cls: type) -> tuple[torch.nn.Module, dict]:
     """Rebuild ``model_cls(config_cls(**model_args))`` in eval mode from a checkpoint of ``kind`` alone.
 
@@ -195,15 +249,12 @@ def load_module(path: str | Path, kind: str, model_cls: type, config_cls: type) 
         (model, graspq metadata dict with ``config``, ``model_args`` and ``stats``).
 
     Raises:
-        CheckpointError: Missing/unreadable file, another model kind, or weights that do not fit the model args.
+        CheckpointError: Missing/unreadable/damaged file, another model kind, no model args, non-finite weights,
+            or weights that do not fit the model args.
     """
     from dataset_gen.config import from_dict
 
     ckpt = read_checkpoint(path, (kind,))
     meta = ckpt["graspq"]
-    model = model_cls(from_dict(config_cls, meta["model_args"], where=f"{path}: model_args"))
-    try:
-        model.load_state_dict(module_state(ckpt))
-    except RuntimeError as exc:
-        raise CheckpointError(f"{path}: weights do not match the stored model_args ({exc})") from None
-    return model.eval(), meta
+    model = model_cls(from_dict(config_cls, model_args(meta, path), where=f"{path}: model_args"))
+    return load_weights(model, ckpt, path).eval(), meta

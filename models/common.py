@@ -6,6 +6,7 @@ Training side only (inference never imports it); the checkpoint format lives in 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,6 +64,29 @@ class TrainerConfig:
     log_every_n_steps: int = 10
     resume: bool = True
     init_from: str = ""
+
+    def __post_init__(self) -> None:
+        bad = [f"{name}: expected {want}, got {getattr(self, name)!r}" for name, ok, want in (
+            ("max_epochs", self.max_epochs >= 1, ">= 1"),
+            ("max_steps", self.max_steps == -1 or self.max_steps >= 1, "-1 (none) or >= 1"),
+            ("batch_size", self.batch_size >= 1, ">= 1"),
+            ("lr", math.isfinite(self.lr) and self.lr >= 0, "a finite number >= 0"),
+            ("weight_decay", math.isfinite(self.weight_decay) and self.weight_decay >= 0, "a finite number >= 0"),
+            ("early_stopping_patience", self.early_stopping_patience >= 0, ">= 0 (0: off)"),
+            ("monitor", self.monitor.startswith("val/"), "a validation metric ('val/...')"),
+            ("monitor_mode", self.monitor_mode in ("min", "max"), "'min' or 'max'"),
+            ("threads", self.threads >= 1, ">= 1"),
+            ("limit_val_batches", self.limit_val_batches > 0, "> 0 (a fraction <= 1 or a batch count)"),
+            ("log_every_n_steps", self.log_every_n_steps >= 1, ">= 1"),
+        ) if not ok]
+        if bad:
+            raise ValueError("; ".join(bad))
+
+    def check_monitor(self, metrics: tuple[str, ...]) -> None:
+        """Raise a ValueError unless ``monitor`` is one of the validation ``metrics`` the model logs."""
+        if self.monitor not in metrics:
+            raise ValueError(f"trainer.monitor: {self.monitor!r} is not logged by this model; expected one of "
+                             f"{list(metrics)}")
 
 
 def set_threads(n: int) -> None:

@@ -44,3 +44,31 @@ def test_every_shipped_config_parses():
         for path in sorted(Path(f"configs/{folder}").glob("*.yaml")):
             data = load_yaml(path)
             from_dict(task_module(table, data.get("kind"), str(path)).Config, data, where=str(path))
+
+
+def test_out_of_range_training_and_eval_values_name_the_field(capsys):
+    """Values Lightning or numpy would trip over deep inside (a traceback) are refused up front, by field."""
+    cases = [
+        (train_cli, "configs/train/gqcnn_tiny.yaml", "trainer.batch_size=0", "batch_size: expected >= 1, got 0"),
+        (train_cli, "configs/train/gqcnn_tiny.yaml", "trainer.monitor_mode=best", "monitor_mode: expected 'min'"),
+        (train_cli, "configs/train/gqcnn_tiny.yaml", "trainer.monitor=val/nosuch",
+         "trainer.monitor: 'val/nosuch' is not logged by this model; expected one of ['val/loss'"),
+        (train_cli, "configs/train/vae_tiny.yaml", "trainer.lr=-1", "lr: expected a finite number >= 0, got -1.0"),
+        (train_cli, "configs/train/evaluator_tiny.yaml", "max_minutes=-2", "max_minutes: expected >= 0"),
+        (train_cli, "configs/train/vae_tiny.yaml", "prior_samples=0", "prior_samples: expected >= 1, got 0"),
+        (eval_cli, "configs/eval/gqcnn_tiny.yaml", "threshold=2", "threshold: expected a probability in [0, 1], got 2"),
+        (eval_cli, "configs/eval/gqcnn_tiny.yaml", "reliability_bins=-3", "reliability_bins: expected >= 1, got -3"),
+    ]
+    for cli, config, override, expected in cases:
+        assert cli.main(["--config", config, override, "out=/nonexistent/never_written"]) == 2, override
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and config in err and expected in err, (override, err)
+
+
+def test_dataset_job_refuses_an_empty_config(tmp_path, capsys):
+    from dataset_gen.__main__ import main
+
+    (tmp_path / "empty.yaml").write_text("# nothing\n")
+    assert main(["--config", str(tmp_path / "empty.yaml"), "--out", str(tmp_path / "d")]) == 2
+    assert "empty.yaml: the config is empty" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()

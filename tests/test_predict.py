@@ -164,6 +164,14 @@ def _bad_cases(files):
     ckpt = torch.load(r / "g.ckpt", weights_only=True)
     torch.save({**ckpt, "graspq": {k: v for k, v in ckpt["graspq"].items() if k != "inputs"}}, r / "old.ckpt")
     cv2.imwrite(str(r / "small_mask.png"), np.ones((10, 10), np.uint8))
+    (r / "text.npy").write_text("0.5 0.5\n0.5 0.5\n")
+    np.save(r / "objects.npy", np.array([{"depth": 1}], dtype=object), allow_pickle=True)
+    (r / "typo.json").write_text(json.dumps({**kk, "fz": 1.0}))
+    (r / "both.json").write_text(json.dumps({**kk, "K": K.tolist()}))
+    (r / "bool.json").write_text(json.dumps({**kk, "fx": True}))
+    raw = bytearray((r / "g.ckpt").read_bytes())
+    raw[len(raw) // 2:len(raw) // 2 + 64] = bytes(64)
+    (r / "damaged.ckpt").write_bytes(bytes(raw))
     table = np.full_like(d, 0.6)
     np.save(r / "table.npy", table)
     h, w = d.shape
@@ -222,6 +230,16 @@ def _bad_cases(files):
                                                                     r"x0,y0,z0,x1,y1,z1 \(6 finite numbers\)"),
         "workspace order": ([*dep, *k, *g, "--workspace", "0,0,0.3,1,1,0.0"], "workspace: expected lo < hi"),
         "target words": ([*dep, *k, *g, "--target", "here"], "argument --target: expected u,v"),
+        "target outside": ([*dep, *k, *g, "--target", f"{w + 3},1"], f"target: pixel \\({w + 3}, 1\\) lies outside "
+                                                                     f"the {w} x {h} image"),
+        "text as npy": (["--depth", r / "text.npy", *k, *g], "--depth .*text.npy: not a .npy file"),
+        "object npy": (["--depth", r / "objects.npy", *k, *g], "objects.npy: refused: the array holds Python objects"),
+        "float mask": ([*dep, *k, *g, "--mask", r / "depth.npy"], "--mask .*depth.npy: expected a bool or integer "
+                                                                   "mask .*float32"),
+        "json typo": ([*dep, "--intrinsics", r / "typo.json", *g], r"typo.json: unknown key\(s\) \['fz'\]"),
+        "json K and fx": ([*dep, "--intrinsics", r / "both.json", *g], "both.json: give either 'K' or fx, fy, cx, cy"),
+        "json bool": ([*dep, "--intrinsics", r / "bool.json", *g], "bool.json: fx, fy, cx, cy must be numbers"),
+        "damaged ckpt": ([*dep, *k, "--checkpoint", r / "damaged.ckpt"], "damaged.ckpt: damaged checkpoint"),
     }
 
 
@@ -230,7 +248,8 @@ BAD = ["missing depth", "depth suffix", "8-bit png", "broken png", "integer npy"
        "principal point", "negative focal", "mask size", "missing mask", "missing ckpt", "corrupt ckpt",
        "malicious ckpt", "old ckpt", "vae alone", "no object", "top-k 0", "top-k word", "no checkpoint flag",
        "unknown flag", "json folder", "overlay suffix", "gripper preset", "roi words", "roi outside", "roi mask size",
-       "workspace count", "workspace order", "target words"]
+       "workspace count", "workspace order", "target words", "target outside", "text as npy", "object npy",
+       "float mask", "json typo", "json K and fx", "json bool", "damaged ckpt"]
 
 
 @pytest.mark.parametrize("case", BAD)

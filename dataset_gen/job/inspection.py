@@ -79,8 +79,13 @@ def inspect_dataset(root: str | Path, out: str | Path | None = None, *, num_crop
     Returns:
         Lines of text; the last ones name the PNGs written.
     """
+    if num_crops < 1:
+        raise ValueError(f"--num-crops: expected an integer >= 1, got {num_crops}")
     ds = open_dataset(root)
     m = ds.manifest
+    known = sorted(m.stats.get("labels", {}))
+    if known and label not in known:
+        raise ValueError(f"--label: {label!r} is not a label column of {root}; expected one of {known}")
     out = Path(out) if out is not None else Path(root) / "inspect"
     out.mkdir(parents=True, exist_ok=True)
     c = m.stats.get("counts", {})

@@ -94,6 +94,18 @@ class Config:
     threads: int = 2
     grid_crops: int = 8
 
+    def __post_init__(self) -> None:
+        bad = [f"{name}: expected {want}, got {getattr(self, name)!r}" for name, ok, want in (
+            ("threshold", 0.0 <= self.threshold <= 1.0, "a probability in [0, 1]"),
+            ("analytic_threshold", math.isfinite(self.analytic_threshold), "a finite number"),
+            ("reliability_bins", self.reliability_bins >= 1, ">= 1"),
+            ("batch_size", self.batch_size >= 1, ">= 1"),
+            ("threads", self.threads >= 1, ">= 1"),
+            ("grid_crops", self.grid_crops >= 1, ">= 1"),
+        ) if not ok]
+        if bad:
+            raise ValueError("; ".join(bad))
+
 
 @dataclass
 class _Scored:

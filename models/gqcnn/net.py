@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from dataset_gen.config import from_dict, to_dict
-from models.checkpoint import CheckpointError, module_state, read_checkpoint
+from models.checkpoint import CheckpointError, load_weights, model_args, read_checkpoint
 
 __all__ = [
     "KIND",
@@ -218,7 +218,8 @@ class GQCNN(nn.Module):
         """Rebuild a trained model (weights + normalisation) from a ``gqcnn`` checkpoint alone, in eval mode.
 
         Raises:
-            models.checkpoint.CheckpointError: Missing file, not a graspq checkpoint, or another model kind.
+            models.checkpoint.CheckpointError: Missing or damaged file, not a graspq checkpoint, another model kind, or
+                non-finite or mismatched weights.
         """
         return cls.from_loaded(read_checkpoint(path, (KIND,)), where=str(path))
 
@@ -228,8 +229,8 @@ class GQCNN(nn.Module):
         meta = ckpt.get("graspq") or {}
         if meta.get("kind") != KIND:
             raise CheckpointError(f"{where}: checkpoint is a {meta.get('kind')!r} model, expected {KIND!r}")
-        model = cls(from_dict(GQCNNConfig, meta["model_args"], where=f"{where}: model_args"))
-        model.load_state_dict(module_state(ckpt))
+        model = cls(from_dict(GQCNNConfig, model_args(meta, where), where=f"{where}: model_args"))
+        load_weights(model, ckpt, where)
         if meta.get("stats"):
             model._n_stat_crops = int(meta["stats"].get("n_crops", 0))
         return model.eval()

@@ -66,6 +66,11 @@ class Config:
     trainer: TrainerConfig = field(default_factory=lambda: TrainerConfig(monitor="val/loss"))
     max_minutes: float = 0.0
 
+    def __post_init__(self) -> None:
+        self.trainer.check_monitor(("val/loss", "val/acc", "val/auc", "val/ece"))
+        if not self.max_minutes >= 0:
+            raise ValueError(f"max_minutes: expected >= 0 (0: no limit), got {self.max_minutes}")
+
 
 class GQCNNLitModule(L.LightningModule):
     """Binary cross-entropy training of a :class:`GQCNN` on ``{"crop", "depth", "y"}`` batches.

@@ -388,6 +388,9 @@ class GraspPlanner:
                 raise PlanningError(f"target: expected a pixel (u, v), got {target!r}") from None
             if not (np.isfinite(tu) and np.isfinite(tv)):
                 raise PlanningError(f"target: expected finite pixel coordinates, got {target!r}")
+            h, w = d.shape[:2]
+            if not (0 <= tu < w and 0 <= tv < h):
+                raise PlanningError(f"target: pixel ({tu:g}, {tv:g}) lies outside the {w} x {h} image")
             obj = seg.object_mask(seg.object_at(tu, tv))
         return self._MODES[self.mode](self, d, Km, obj, seg.plane, int(k), rng)
 

@@ -56,6 +56,11 @@ class Config:
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     max_minutes: float = 0.0
 
+    def __post_init__(self) -> None:
+        self.trainer.check_monitor(("val/loss", "val/acc", "val/acc_hard", "val/auc"))
+        if not self.max_minutes >= 0:
+            raise ValueError(f"max_minutes: expected >= 0 (0: no limit), got {self.max_minutes}")
+
 
 class EvaluatorModule(CloudTaskModule):
     """LightningModule around an evaluator of ``model.arch`` (:func:`build_evaluator`)."""

@@ -71,6 +71,13 @@ class Config:
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     max_minutes: float = 0.0
 
+    def __post_init__(self) -> None:
+        self.trainer.check_monitor(("val/loss", "val/recon", "val/kl", "val/prior_min_cp"))
+        if not self.max_minutes >= 0:
+            raise ValueError(f"max_minutes: expected >= 0 (0: no limit), got {self.max_minutes}")
+        if self.prior_samples < 1:
+            raise ValueError(f"prior_samples: expected >= 1, got {self.prior_samples}")
+
 
 class VAEModule(CloudTaskModule):
     """LightningModule around :class:`GraspVAE` (``model_cfg`` already carries the gripper's ``max_width``)."""

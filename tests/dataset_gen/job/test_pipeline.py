@@ -165,6 +165,10 @@ def test_cli_errors_and_inspect(reference, tmp_path, capsys):
     assert "checksums: all ok" in printed
     assert (tmp_path / "insp" / "crops.png").stat().st_size > 1000
     assert (tmp_path / "insp" / "depth_grasps.png").stat().st_size > 1000
+    assert cli_main(["inspect", str(ref_out), "--out", str(tmp_path / "i2"), "--label", "analytic/nosuch"]) == 2
+    assert "--label: 'analytic/nosuch' is not a label column of" in capsys.readouterr().err
+    assert cli_main(["inspect", str(ref_out), "--out", str(tmp_path / "i2"), "--num-crops", "-5"]) == 2
+    assert "--num-crops: expected an integer >= 1, got -5" in capsys.readouterr().err
 
 
 def test_ray_backend_identical(reference, tmp_path):

@@ -139,3 +139,30 @@ def test_wrong_kind_and_bad_checkpoints(tmp_path, model):
     with pytest.raises(CheckpointError, match="not found"):
         GQCNN.from_checkpoint(tmp_path / "missing.ckpt")
     assert issubclass(CheckpointError, ValueError)
+
+
+def test_damaged_diverged_and_incomplete_checkpoints_are_refused(tmp_path, model):
+    """torch.load reads a damaged tensor or a NaN weight without complaint: the loader must not."""
+    path = write_gqcnn_checkpoint(model, tmp_path / "m.ckpt", config={})
+    raw = bytearray(path.read_bytes())
+    mid = len(raw) // 2
+    raw[mid:mid + 64] = bytes(64)  # zero 64 bytes inside the archive (a tensor's data)
+    (tmp_path / "damaged.ckpt").write_bytes(bytes(raw))
+    with pytest.raises(CheckpointError, match=r"damaged.ckpt: damaged checkpoint: the bytes of .* checksum"):
+        GQCNN.from_checkpoint(tmp_path / "damaged.ckpt")
+    ckpt = torch.load(path, weights_only=True)
+    name = next(k for k, v in ckpt["state_dict"].items() if v.is_floating_point() and v.numel() > 1)
+    ckpt["state_dict"][name][0] = float("nan")
+    torch.save(ckpt, tmp_path / "nan.ckpt")
+    with pytest.raises(CheckpointError, match=rf"nan.ckpt: weight '{name[len('model.'):]}' holds NaN or inf"):
+        GQCNN.from_checkpoint(tmp_path / "nan.ckpt")
+    ckpt = torch.load(path, weights_only=True)
+    ckpt["state_dict"].pop(name)
+    torch.save(ckpt, tmp_path / "missing_weight.ckpt")
+    with pytest.raises(CheckpointError, match=r"weights do not match the stored model_args \(Missing key"):
+        GQCNN.from_checkpoint(tmp_path / "missing_weight.ckpt")
+    ckpt = torch.load(path, weights_only=True)
+    del ckpt["graspq"]["model_args"]
+    torch.save(ckpt, tmp_path / "no_args.ckpt")
+    with pytest.raises(CheckpointError, match="no_args.ckpt: checkpoint lacks its model_args"):
+        GQCNN.from_checkpoint(tmp_path / "no_args.ckpt")
