@@ -23,7 +23,12 @@ __all__ = [
     "set_threads",
     "warm_start",
     "time_limit_callbacks",
+    "prepare_run",
 ]
+
+RESUMABLE_KEYS = ("out", "max_minutes", "trainer.max_epochs", "trainer.max_steps", "trainer.progress_bar",
+                  "trainer.threads", "trainer.tensorboard", "trainer.log_every_n_steps", "trainer.resume")
+"""Config keys a resumed run may change (how long and how it runs, not what it trains)."""
 
 
 @dataclass(frozen=True)
@@ -187,6 +192,43 @@ def resume_path(cfg: TrainerConfig, out_dir: str | Path) -> str | None:
         return None
     safe_load(last)
     return str(last)
+
+
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, dict):
+        out: dict[str, Any] = {}
+        for k, v in data.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: data}
+
+
+def prepare_run(cfg: Any, out: str | Path) -> Path:
+    """Create the run folder and write ``config.yaml``; a run that will resume must have the same config.
+
+    Resuming continues ``<out>/checkpoints/last.ckpt`` (``trainer.resume``); with another config it would
+    silently keep training (or, finished, return) the old run. Only :data:`RESUMABLE_KEYS` may differ.
+
+    Raises:
+        ValueError: The folder holds a resumable run of another config (names the differing keys).
+    """
+    import json
+
+    from dataset_gen.config import load_yaml, save_config, to_dict
+
+    out = Path(out)
+    saved = out / "config.yaml"
+    if cfg.trainer.resume and (out / "checkpoints" / "last.ckpt").is_file() and saved.is_file():
+        norm = lambda d: _flat(json.loads(json.dumps(d)))  # noqa: E731 - tuples -> lists, as YAML stores them
+        old, new = norm(load_yaml(saved)), norm(to_dict(cfg))
+        diff = sorted(k for k in set(old) | set(new) if k not in RESUMABLE_KEYS and old.get(k) != new.get(k))
+        if diff:
+            shown = ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in diff[:4])
+            raise ValueError(f"out {out}: holds a run of another config ({shown}{', ...' if len(diff) > 4 else ''});"
+                             f" a resumed run must keep it: pass a new out= or trainer.resume=false to start over")
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, saved)
+    return out
 
 
 def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path, *, kind: str,

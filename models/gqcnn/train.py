@@ -16,18 +16,18 @@ import json
 import logging
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
 import lightning as L
 import torch
 import torch.nn.functional as F
 
-from dataset_gen.config import save_config, to_dict
+from dataset_gen.config import to_dict
 from models.checkpoint import attach_metadata
 from models.common import (
     TrainerConfig,
     build_trainer,
+    prepare_run,
     resume_path,
     seed_everything,
     set_threads,
@@ -137,9 +137,7 @@ def train(cfg: Config) -> str:
         models.gqcnn.data.ImageDataError, models.label_rules.LabelError, dataset_gen.job.storage.StorageError:
             unusable data.
     """
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, out / "config.yaml")
+    out = prepare_run(cfg, cfg.out)
     set_threads(cfg.trainer.threads)
     seed_everything(cfg.seed)
     t0 = time.perf_counter()

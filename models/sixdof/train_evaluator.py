@@ -11,16 +11,14 @@ from __future__ import annotations
 import dataclasses
 import logging
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from dataset_gen.config import save_config
 from dataset_gen.gripper import GripperSpec
-from models.common import TrainerConfig, seed_everything, set_threads
+from models.common import TrainerConfig, prepare_run, seed_everything, set_threads
 from models.metrics import roc_auc
 from models.sixdof.data import KIND_HARD_NEGATIVE, CloudDataConfig, CloudDataModule
 from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator
@@ -107,9 +105,7 @@ def train(cfg: Config) -> str:
     """Train the evaluator and return the path of the best checkpoint."""
     set_threads(cfg.trainer.threads)
     seed_everything(cfg.seed)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, out / "config.yaml")
+    out = prepare_run(cfg, cfg.out)
     model_cfg = dataclasses.replace(cfg.model, gripper=cfg.gripper)
     dm = CloudDataModule(cfg.data, "evaluator", cfg.gripper, cfg.seed, cfg.trainer.batch_size)
     log.info("evaluator: %d train / %d val views", len(dm.train_set.views), len(dm.val_set.views))

@@ -21,11 +21,12 @@ from typing import Literal
 
 import torch
 
-from dataset_gen.config import save_config, to_dict
+from dataset_gen.config import to_dict
 from dataset_gen.gripper import GripperSpec
 from models.common import (
     TrainerConfig,
     build_trainer,
+    prepare_run,
     resume_path,
     seed_everything,
     set_threads,
@@ -149,9 +150,7 @@ def train(cfg: Config) -> str:
     """Train the VAE and return the path of the best checkpoint."""
     set_threads(cfg.trainer.threads)
     seed_everything(cfg.seed)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, out / "config.yaml")
+    out = prepare_run(cfg, cfg.out)
     model_cfg = dataclasses.replace(cfg.model, max_width=cfg.gripper.max_opening)
     dm = CloudDataModule(cfg.data, "vae", cfg.gripper, cfg.seed, cfg.trainer.batch_size)
     log.info("vae: %d train / %d val views", len(dm.train_set.views), len(dm.val_set.views))

@@ -141,3 +141,33 @@ def test_warm_start_grows_a_zero_read_out_beside_the_evaluator_head(tmp_path):
     with pytest.raises(CheckpointError, match=r"differ in \['head'\]"):
         warm_start(grown, cfg, tmp_path / "run3", kind="evaluator",
                    model_args=to_dict(dataclasses.replace(skip, head=(16, 16))))
+
+
+def test_a_resumed_run_must_keep_its_config(tmp_path):
+    """Resuming another config would silently continue (or, finished, return) the old run: refused by key."""
+    import dataclasses
+
+    import yaml
+
+    from models.common import prepare_run
+
+    @dataclasses.dataclass(frozen=True)
+    class Run:
+        out: str
+        seed: int = 0
+        max_minutes: float = 0.0
+        sizes: tuple[int, ...] = (1, 2)
+        trainer: TrainerConfig = TrainerConfig()
+
+    out = tmp_path / "run"
+    assert prepare_run(Run(str(out)), out) == out
+    assert yaml.safe_load((out / "config.yaml").read_text())["seed"] == 0
+    prepare_run(Run(str(out), seed=1), out)  # nothing to resume yet: a new config is fine
+    (out / "checkpoints").mkdir()
+    (out / "checkpoints" / "last.ckpt").write_bytes(b"")
+    prepare_run(Run(str(out), seed=1, max_minutes=5.0, trainer=TrainerConfig(max_epochs=30)), out)  # longer: ok
+    with pytest.raises(ValueError, match=r"holds a run of another config \(seed: 1 -> 2\).*trainer.resume=false"):
+        prepare_run(Run(str(out), seed=2), out)
+    with pytest.raises(ValueError, match=r"trainer.lr: 0.001 -> 0.01"):
+        prepare_run(Run(str(out), seed=1, trainer=TrainerConfig(lr=0.01)), out)
+    prepare_run(Run(str(out), seed=2, trainer=TrainerConfig(resume=False)), out)  # starting over: allowed
