@@ -164,6 +164,12 @@ class ObjectSetConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        lo, hi = self.size_range
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):
+            raise ObjectLoadError(f"objects.size_range: expected [min, max] with 0 < min <= max (m), got {[lo, hi]}")
+        if self.max_stable_poses < 1 or not self.max_rescale >= 1:
+            raise ObjectLoadError(f"objects: max_stable_poses >= 1 and max_rescale >= 1 expected, got "
+                                  f"{self.max_stable_poses}, {self.max_rescale}")
         for name in ("density_range", "friction_range"):
             lo, hi = getattr(self, name)
             if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo <= hi):

@@ -72,3 +72,24 @@ def test_dataset_job_refuses_an_empty_config(tmp_path, capsys):
     assert main(["--config", str(tmp_path / "empty.yaml"), "--out", str(tmp_path / "d")]) == 2
     assert "empty.yaml: the config is empty" in capsys.readouterr().err
     assert not (tmp_path / "d").exists()
+
+
+def test_out_of_range_dataset_values_name_the_field():
+    import pytest
+
+    from dataset_gen.config import ConfigError, from_dict
+    from dataset_gen.job.pipeline import DatasetConfig
+    from dataset_gen.objects import ObjectLoadError
+
+    cases = {
+        "shard_size": ({"shard_size": 0}, "shard_size >= 1"),
+        "max_poses": ({"max_poses": -1}, "max_poses >= 1"),
+        "crop": ({"image": {"crop_size": -96}}, "image: crop_size >= 1"),
+        "points": ({"cloud": {"num_points": 0}}, "cloud: num_points >= 1"),
+        "size": ({"objects": {"size_range": [0.2, 0.1]}}, r"objects.size_range: expected \[min, max\]"),
+        "friction": ({"analytic": {"friction": float("inf")}}, "analytic.friction: expected a finite number"),
+        "budget": ({"physics_labels": {"max_grasps": -1}}, "physics_labels.max_grasps: expected >= 0"),
+    }
+    for data, expected in cases.values():
+        with pytest.raises((ConfigError, ObjectLoadError), match=expected):
+            from_dict(DatasetConfig, data, where="d.yaml")

@@ -113,8 +113,8 @@ class AnalyticLabelConfig:
     collision: CollisionConfig | None = field(default_factory=CollisionConfig)
 
     def __post_init__(self) -> None:
-        if not self.friction >= 0:
-            raise ValueError(f"analytic.friction: expected >= 0, got {self.friction}")
+        if not (np.isfinite(self.friction) and self.friction >= 0):
+            raise ValueError(f"analytic.friction: expected a finite number >= 0, got {self.friction}")
         unknown = sorted(set(self.norms) - set(_EPSILON_KEYS))
         if unknown:
             raise ValueError(f"analytic.norms: unknown {unknown}; expected a subset of {sorted(_EPSILON_KEYS)}")

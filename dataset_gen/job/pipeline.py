@@ -84,6 +84,11 @@ class ImageDatasetConfig:
     planar_tol_deg: float = 10.0
     inpaint: bool = False
 
+    def __post_init__(self) -> None:
+        if self.crop_size < 1 or self.out_size < 1 or not 0 <= self.planar_tol_deg <= 90:
+            raise ValueError(f"image: crop_size >= 1, out_size >= 1 (px) and planar_tol_deg in [0, 90] expected, "
+                             f"got {self.crop_size}, {self.out_size}, {self.planar_tol_deg}")
+
 
 @dataclass(frozen=True)
 class CloudDatasetConfig:
@@ -99,6 +104,11 @@ class CloudDatasetConfig:
     num_points: int = 1024
     table_clearance: float = 0.0
 
+    def __post_init__(self) -> None:
+        if self.num_points < 1 or not np.isfinite(self.table_clearance):
+            raise ValueError(f"cloud: num_points >= 1 and a finite table_clearance expected, got {self.num_points}, "
+                             f"{self.table_clearance}")
+
 
 @dataclass(frozen=True)
 class PhysicsLabelConfig:
@@ -106,6 +116,10 @@ class PhysicsLabelConfig:
 
     enabled: bool = True
     max_grasps: int = 0  # 0: every valid grasp; otherwise the first N valid grasps (the rest get NaN)
+
+    def __post_init__(self) -> None:
+        if self.max_grasps < 0:
+            raise ValueError(f"physics_labels.max_grasps: expected >= 0 (0: every grasp), got {self.max_grasps}")
 
 
 @dataclass(frozen=True)
@@ -155,6 +169,10 @@ class DatasetConfig:
         "analytic/p_force_closure": 0.5,
         "physics/success_rate": 0.5,
     })
+
+    def __post_init__(self) -> None:
+        if self.max_poses < 1 or self.shard_size < 1:
+            raise ValueError(f"max_poses >= 1 and shard_size >= 1 expected, got {self.max_poses}, {self.shard_size}")
 
 
 # ---------------------------------------------------------------------------------------------
