@@ -92,6 +92,8 @@ def safe_load(path: str | Path) -> Any:
     Raises:
         CheckpointError: Missing or unreadable file, or one that holds Python objects (refused, nothing runs).
     """
+    if not isinstance(path, (str, Path)):
+        raise CheckpointError(f"checkpoint: expected a file path, got {type(path).__name__}")
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found")

@@ -370,6 +370,9 @@ class GraspPlanner:
         """
         k = self.config.top_k if top_k is None else top_k
         d, Km, m = check_inputs(depth, K, mask, k, max_depth=self.config.max_depth, image_size=image_size)
+        if rng is not None and not isinstance(rng, np.random.Generator):
+            raise PlanningError(f"rng: expected a numpy.random.Generator (numpy.random.default_rng(seed)) or None, "
+                                f"got {type(rng).__name__}")
         rng = rng if rng is not None else np.random.default_rng(self.config.seed)
         region = roi_mask(self.config.roi if roi is None else roi, d.shape)
         seg = segment_objects(d, Km, rng, mask=m, roi=region, workspace=self.config.workspace,

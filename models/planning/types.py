@@ -69,6 +69,14 @@ def check_inputs(depth: Any, K: Any, mask: Any = None, top_k: Any = 1, *, max_de
     if float(d.max()) > max_depth:
         raise PlanningError(f"depth: readings up to {float(d.max()):.4g} exceed {max_depth} m; expected metres "
                             f"(millimetres? divide by 1000)")
+    if image_size is not None:
+        try:
+            size = tuple(int(x) for x in image_size)
+            ok = len(size) == 2 and min(size) >= 1 and all(float(a) == b for a, b in zip(image_size, size))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise PlanningError(f"image_size: expected (height, width) in pixels, got {image_size!r}")
     if image_size is not None and tuple(image_size) != d.shape:
         raise PlanningError(f"K: the intrinsics are for a {image_size[1]} x {image_size[0]} image but the depth is "
                             f"{d.shape[1]} x {d.shape[0]} (width x height)")

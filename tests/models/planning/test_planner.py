@@ -270,6 +270,11 @@ def test_singleton_channel_accepted_and_stated_size_checked(scene):
     assert np.array_equal(a.pose, b.pose) and np.array_equal(a.u, b.u)
     with pytest.raises(PlanningError, match=r"K: the intrinsics are for a 100 x 50 image but the depth is"):
         planner.plan(depth, K, image_size=(50, 100))
+    for size in ((*depth.shape, 1), "ab", (depth.shape[0] + 0.5, depth.shape[1])):
+        with pytest.raises(PlanningError, match=r"image_size: expected \(height, width\) in pixels"):
+            planner.plan(depth, K, image_size=size)
+    with pytest.raises(PlanningError, match="rng: expected a numpy.random.Generator"):
+        planner.plan(depth, K, rng=5)
 
 
 def test_bad_top_k(scene):
@@ -298,6 +303,7 @@ def test_bad_checkpoints_raise_planning_error(tmp_path):
     write_gqcnn_checkpoint(tmp_path / "g.ckpt")
     cases = {
         (tmp_path / "missing.ckpt", None): "not found",
+        (None, None): "checkpoint: expected a file path, got NoneType",
         (tmp_path / "junk.ckpt", None): "not a readable checkpoint",
         (tmp_path / "nometa.ckpt", None): "not a graspq checkpoint",
         (tmp_path / "other.ckpt", None): "expected one of",
