@@ -214,7 +214,20 @@ def load_depth(path: str | Path) -> np.ndarray:
 
 
 _INTRINSICS_KEYS = ("fx", "fy", "cx", "cy", "K", "width", "height")
-"""The keys an intrinsics JSON may hold."""
+"""The keys an intrinsics JSON is read for (others, e.g. ``distortion``, are ignored unless they look like a typo)."""
+
+
+def _check_intrinsics_keys(data: dict, where: str) -> None:
+    """Refuse keys that look like a misspelt intrinsics key (``fz``, ``Cx``, ``widht``): read as absent, a typo
+    would pass as another camera. Other extra keys (``distortion``, ``model``, ...) are a tool's and are ignored."""
+    import difflib
+
+    for key in sorted(set(data) - set(_INTRINSICS_KEYS)):
+        near = [k for k in _INTRINSICS_KEYS if str(key).lower() == k.lower()] or difflib.get_close_matches(
+            str(key), _INTRINSICS_KEYS, n=1, cutoff=0.5)
+        if near:
+            raise InputFileError(f"{where}: unknown key {key!r} (did you mean {near[0]!r}?); expected keys "
+                                 f"{list(_INTRINSICS_KEYS)}")
 
 
 def _has_bool(x: Any) -> bool:
@@ -252,11 +265,7 @@ def load_intrinsics(spec: str) -> tuple[np.ndarray, tuple[int, int] | None]:
         where = f"--intrinsics {p}"
         if not isinstance(data, dict):
             raise InputFileError(f"{where}: expected an object with fx, fy, cx, cy or with a 3x3 'K'")
-        unknown = sorted(set(data) - set(_INTRINSICS_KEYS))
-        if unknown:
-            raise InputFileError(f"{where}: unknown key(s) {unknown}; expected {list(_INTRINSICS_KEYS)}")
-        if "K" in data and any(k in data for k in ("fx", "fy", "cx", "cy")):
-            raise InputFileError(f"{where}: give either 'K' or fx, fy, cx, cy, not both")
+        _check_intrinsics_keys(data, where)
         size = _image_size(data, where)
         if "K" in data:
             try:
@@ -267,6 +276,10 @@ def load_intrinsics(spec: str) -> tuple[np.ndarray, tuple[int, int] | None]:
                 raise InputFileError(f"{where}: 'K' must be a 3x3 list of numbers") from None
             if K.shape != (3, 3):
                 raise InputFileError(f"{where}: 'K' must be 3x3, got shape {K.shape}")
+            if all(k in data for k in ("fx", "fy", "cx", "cy")):
+                own = _k_from_values(data["fx"], data["fy"], data["cx"], data["cy"], where)
+                if not np.allclose(own, K, rtol=1e-9, atol=1e-9):
+                    raise InputFileError(f"{where}: 'K' and fx, fy, cx, cy disagree; give one of them")
             return K, size
         if all(k in data for k in ("fx", "fy", "cx", "cy")):
             return _k_from_values(data["fx"], data["fy"], data["cx"], data["cy"], where), size
@@ -294,7 +307,7 @@ def load_mask(path: str | Path) -> np.ndarray:
     """An object mask (non-zero = object) from a PNG (any bit depth; colour channels are OR-ed) or a ``.npy``.
 
     Raises:
-        InputFileError: Missing or unreadable file, unknown suffix, not a 2-D array, or not bool / integer.
+        InputFileError: Missing or unreadable file, unknown suffix, not a 2-D array, or not bool / integer / 0-1.
     """
     p = _require_file(path, "--mask")
     suffix = p.suffix.lower()
@@ -308,9 +321,12 @@ def load_mask(path: str | Path) -> np.ndarray:
         raise InputFileError(f"--mask {p}: expected a .png or .npy file")
     if m.ndim != 2:
         raise InputFileError(f"--mask {p}: expected a 2-D mask, got shape {m.shape}")
+    if np.issubdtype(m.dtype, np.floating) and np.isin(m, (0.0, 1.0)).all():
+        m = m.astype(np.uint8)  # a 0/1 mask saved as floats
     if not (m.dtype == bool or np.issubdtype(m.dtype, np.integer)):
-        raise InputFileError(f"--mask {p}: expected a bool or integer mask (non-zero = object), got dtype {m.dtype}"
-                             f"{' (a depth image?)' if np.issubdtype(m.dtype, np.floating) else ''}")
+        hint = " holding values other than 0 and 1 (a depth image?)" if np.issubdtype(m.dtype, np.floating) else ""
+        raise InputFileError(f"--mask {p}: expected a bool, integer or 0/1 mask (non-zero = object), got dtype "
+                             f"{m.dtype}{hint}")
     return np.asarray(m) != 0
 
 

@@ -34,7 +34,8 @@ def make_inspect_parser() -> argparse.ArgumentParser:
     p.add_argument("root", help="dataset folder")
     p.add_argument("--out", default=None, help="where to save PNGs (default ROOT/inspect)")
     p.add_argument("--num-crops", type=int, default=64, help="crops in the grid")
-    p.add_argument("--label", default="analytic/robust_epsilon", help="label shown on the crops")
+    p.add_argument("--label", default=None, help="label shown on the crops (default analytic/robust_epsilon when the "
+                                                 "dataset has it)")
     return p
 
 

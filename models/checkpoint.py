@@ -119,12 +119,19 @@ def _check_archive(path: Path) -> None:
         return
     try:
         with zipfile.ZipFile(path) as z:
-            bad = z.testzip()
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+            for info in z.infolist():
+                if info.CRC == 0 and info.file_size > 0:
+                    continue  # written with torch.serialization.set_crc32_options(False): nothing to check
+                try:
+                    with z.open(info) as f:
+                        while f.read(1 << 22):  # zipfile checks the CRC-32 at the end of the entry
+                            pass
+                except zipfile.BadZipFile:
+                    raise CheckpointError(f"{path}: damaged checkpoint: the bytes of {info.filename!r} do not match "
+                                          f"their checksum (a truncated copy or a disk error); copy or train it "
+                                          f"again") from None
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError) as exc:
         raise CheckpointError(f"{path}: not a readable checkpoint (damaged archive: {exc})") from None
-    if bad is not None:
-        raise CheckpointError(f"{path}: damaged checkpoint: the bytes of {bad!r} do not match their checksum "
-                              f"(a truncated copy or a disk error); copy or train it again")
 
 
 def read_checkpoint(path: str | Path, expected_kinds: tuple[str, ...] | None = None) -> dict:

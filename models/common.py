@@ -26,9 +26,11 @@ __all__ = [
     "prepare_run",
 ]
 
-RESUMABLE_KEYS = ("out", "max_minutes", "trainer.max_epochs", "trainer.max_steps", "trainer.progress_bar",
-                  "trainer.threads", "trainer.tensorboard", "trainer.log_every_n_steps", "trainer.resume")
-"""Config keys a resumed run may change (how long and how it runs, not what it trains)."""
+RESUMABLE_KEYS = ("out", "max_minutes", "trainer.max_epochs", "trainer.max_steps", "trainer.early_stopping_patience",
+                  "trainer.progress_bar", "trainer.threads", "trainer.tensorboard", "trainer.log_every_n_steps",
+                  "trainer.resume", "trainer.init_from", "data.num_workers")
+"""Config keys a resumed run may change (how long and how it runs, not what it trains; ``init_from`` is ignored
+when a run resumes)."""
 
 
 @dataclass(frozen=True)
@@ -207,25 +209,41 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
     """Create the run folder and write ``config.yaml``; a run that will resume must have the same config.
 
     Resuming continues ``<out>/checkpoints/last.ckpt`` (``trainer.resume``); with another config it would
-    silently keep training (or, finished, return) the old run. Only :data:`RESUMABLE_KEYS` may differ.
+    silently keep training (or, finished, return) the old run. Only :data:`RESUMABLE_KEYS` may differ. With
+    ``trainer.resume: false`` an old run's ``checkpoints/`` moves to ``checkpoints.previous/`` (replacing an older
+    one), so no later rerun resumes it.
 
     Raises:
         ValueError: The folder holds a resumable run of another config (names the differing keys).
     """
     import json
+    import logging
+    import shutil
 
-    from dataset_gen.config import load_yaml, save_config, to_dict
+    from dataset_gen.config import from_dict, load_yaml, save_config, to_dict
 
     out = Path(out)
     saved = out / "config.yaml"
-    if cfg.trainer.resume and (out / "checkpoints" / "last.ckpt").is_file() and saved.is_file():
+    checkpoints = out / "checkpoints"
+    if (checkpoints / "last.ckpt").is_file() and cfg.trainer.resume and saved.is_file():
+        raw = load_yaml(saved)
+        try:  # the saved config with today's defaults filled in: a key added since does not count as a change
+            raw = to_dict(from_dict(type(cfg), raw, where=str(saved)))
+        except (TypeError, ValueError):
+            pass  # a key removed since: compare what was saved
         norm = lambda d: _flat(json.loads(json.dumps(d)))  # noqa: E731 - tuples -> lists, as YAML stores them
-        old, new = norm(load_yaml(saved)), norm(to_dict(cfg))
+        old, new = norm(raw), norm(to_dict(cfg))
         diff = sorted(k for k in set(old) | set(new) if k not in RESUMABLE_KEYS and old.get(k) != new.get(k))
         if diff:
             shown = ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in diff[:4])
             raise ValueError(f"out {out}: holds a run of another config ({shown}{', ...' if len(diff) > 4 else ''});"
                              f" a resumed run must keep it: pass a new out= or trainer.resume=false to start over")
+    elif (checkpoints / "last.ckpt").is_file() and not cfg.trainer.resume:
+        # Starting over: the old run's checkpoints move aside, so a later plain rerun cannot resume them.
+        previous = out / "checkpoints.previous"
+        shutil.rmtree(previous, ignore_errors=True)
+        checkpoints.replace(previous)
+        logging.getLogger(__name__).info("trainer.resume=false: the old checkpoints of %s moved to %s", out, previous)
     out.mkdir(parents=True, exist_ok=True)
     save_config(cfg, saved)
     return out

@@ -103,16 +103,19 @@ def test_mask_selects_the_second_object(files, capsys):
     np.save(r / "two.npy", depth)
     cv2.imwrite(str(r / "second.png"), ((seg == 3) * 255).astype(np.uint8))
     np.save(r / "second.npy", (seg == 3)[..., None])
-    argv = ["--depth", r / "two.npy", "--intrinsics", f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}",
-            "--checkpoint", r / "g.ckpt"]
+    np.save(r / "second_float.npy", (seg == 3).astype(np.float64))  # a 0/1 mask saved as floats
+    (r / "K_tool.json").write_text(json.dumps({"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2],
+                                               "K": K.tolist(), "distortion": [0.0] * 5, "model": "plumb_bob"}))
+    argv = ["--depth", r / "two.npy", "--intrinsics", r / "K_tool.json", "--checkpoint", r / "g.ckpt"]
     outcomes = {}
-    for name, extra in (("none", []), ("png", ["--mask", r / "second.png"]), ("npy", ["--mask", r / "second.npy"])):
+    for name, extra in (("none", []), ("png", ["--mask", r / "second.png"]), ("npy", ["--mask", r / "second.npy"]),
+                        ("float", ["--mask", r / "second_float.npy"])):
         rc, _, err = run(argv + extra + ["--json", r / f"two_{name}.json"], capsys)
         assert rc == 0, err
         grasps = json.loads((r / f"two_{name}.json").read_text())["grasps"]
         assert grasps
         outcomes[name] = {int(seg[round(g["v"]), round(g["u"])]) for g in grasps}
-    assert outcomes["none"] <= {2, 3} and outcomes["png"] == outcomes["npy"] == {3}
+    assert outcomes["none"] <= {2, 3} and outcomes["png"] == outcomes["npy"] == outcomes["float"] == {3}
 
 
 def test_roi_target_and_workspace_flags_choose_the_object(files, capsys):
@@ -167,7 +170,7 @@ def _bad_cases(files):
     (r / "text.npy").write_text("0.5 0.5\n0.5 0.5\n")
     np.save(r / "objects.npy", np.array([{"depth": 1}], dtype=object), allow_pickle=True)
     (r / "typo.json").write_text(json.dumps({**kk, "fz": 1.0}))
-    (r / "both.json").write_text(json.dumps({**kk, "K": K.tolist()}))
+    (r / "both.json").write_text(json.dumps({**kk, "fx": kk["fx"] + 1.0, "K": K.tolist()}))
     (r / "bool.json").write_text(json.dumps({**kk, "fx": True}))
     raw = bytearray((r / "g.ckpt").read_bytes())
     raw[len(raw) // 2:len(raw) // 2 + 64] = bytes(64)
@@ -234,10 +237,10 @@ def _bad_cases(files):
                                                                      f"the {w} x {h} image"),
         "text as npy": (["--depth", r / "text.npy", *k, *g], "--depth .*text.npy: not a .npy file"),
         "object npy": (["--depth", r / "objects.npy", *k, *g], "objects.npy: refused: the array holds Python objects"),
-        "float mask": ([*dep, *k, *g, "--mask", r / "depth.npy"], "--mask .*depth.npy: expected a bool or integer "
-                                                                   "mask .*float32"),
-        "json typo": ([*dep, "--intrinsics", r / "typo.json", *g], r"typo.json: unknown key\(s\) \['fz'\]"),
-        "json K and fx": ([*dep, "--intrinsics", r / "both.json", *g], "both.json: give either 'K' or fx, fy, cx, cy"),
+        "float mask": ([*dep, *k, *g, "--mask", r / "depth.npy"], "--mask .*depth.npy: expected a bool, integer or "
+                                                                   "0/1 mask .*float32 holding values other than 0"),
+        "json typo": ([*dep, "--intrinsics", r / "typo.json", *g], r"typo.json: unknown key 'fz' \(did you mean 'fy'"),
+        "json K and fx": ([*dep, "--intrinsics", r / "both.json", *g], "both.json: 'K' and fx, fy, cx, cy disagree"),
         "json bool": ([*dep, "--intrinsics", r / "bool.json", *g], "bool.json: fx, fy, cx, cy must be numbers"),
         "damaged ckpt": ([*dep, *k, "--checkpoint", r / "damaged.ckpt"], "damaged.ckpt: damaged checkpoint"),
     }

@@ -73,8 +73,11 @@ def _draw_preview(preview: dict[str, np.ndarray], path: Path, title: str) -> Non
 
 
 def inspect_dataset(root: str | Path, out: str | Path | None = None, *, num_crops: int = 64,
-                    label: str = "analytic/robust_epsilon") -> list[str]:
+                    label: str | None = None) -> list[str]:
     """Print-ready statistics of a dataset and PNGs (crops grid, depth image with grasps) under ``out``.
+
+    ``label`` titles the crops; it must be one of the dataset's label columns (None: ``analytic/robust_epsilon``,
+    crops untitled when the dataset lacks it).
 
     Returns:
         Lines of text; the last ones name the PNGs written.
@@ -84,8 +87,9 @@ def inspect_dataset(root: str | Path, out: str | Path | None = None, *, num_crop
     ds = open_dataset(root)
     m = ds.manifest
     known = sorted(m.stats.get("labels", {}))
-    if known and label not in known:
+    if label is not None and known and label not in known:
         raise ValueError(f"--label: {label!r} is not a label column of {root}; expected one of {known}")
+    label = label or "analytic/robust_epsilon"
     out = Path(out) if out is not None else Path(root) / "inspect"
     out.mkdir(parents=True, exist_ok=True)
     c = m.stats.get("counts", {})

@@ -170,4 +170,12 @@ def test_a_resumed_run_must_keep_its_config(tmp_path):
         prepare_run(Run(str(out), seed=2), out)
     with pytest.raises(ValueError, match=r"trainer.lr: 0.001 -> 0.01"):
         prepare_run(Run(str(out), seed=1, trainer=TrainerConfig(lr=0.01)), out)
-    prepare_run(Run(str(out), seed=2, trainer=TrainerConfig(resume=False)), out)  # starting over: allowed
+    prepare_run(Run(str(out), seed=2, trainer=TrainerConfig(resume=False)), out)  # starting over: allowed, and ...
+    assert not (out / "checkpoints").exists() and (out / "checkpoints.previous" / "last.ckpt").is_file()
+    (out / "checkpoints").mkdir()  # ... the old run cannot be resumed by a later plain rerun
+    (out / "checkpoints" / "last.ckpt").write_bytes(b"")
+    prepare_run(Run(str(out), seed=2, trainer=TrainerConfig(init_from="other.ckpt")), out)  # ignored on resume
+    saved = yaml.safe_load((out / "config.yaml").read_text())
+    del saved["sizes"]  # a key added to the config since that run was saved: its default is no change
+    (out / "config.yaml").write_text(yaml.safe_dump(saved))
+    prepare_run(Run(str(out), seed=2), out)

@@ -166,3 +166,17 @@ def test_damaged_diverged_and_incomplete_checkpoints_are_refused(tmp_path, model
     torch.save(ckpt, tmp_path / "no_args.ckpt")
     with pytest.raises(CheckpointError, match="no_args.ckpt: checkpoint lacks its model_args"):
         GQCNN.from_checkpoint(tmp_path / "no_args.ckpt")
+
+
+def test_a_checkpoint_written_without_crc32_still_loads(tmp_path, model):
+    """torch.serialization.set_crc32_options(False) stores CRC 0: nothing to check, not a damaged file."""
+    path = write_gqcnn_checkpoint(model, tmp_path / "m.ckpt", config={})
+    ckpt = torch.load(path, weights_only=True)
+    torch.serialization.set_crc32_options(False)
+    try:
+        torch.save(ckpt, tmp_path / "nocrc.ckpt")
+    finally:
+        torch.serialization.set_crc32_options(True)
+    back = GQCNN.from_checkpoint(tmp_path / "nocrc.ckpt")
+    for (k, a), (_, b) in zip(model.state_dict().items(), back.state_dict().items()):
+        assert torch.equal(a, b), k
