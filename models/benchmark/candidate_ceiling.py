@@ -57,7 +57,7 @@ from models.report import json_safe, policy_seed
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Config", "ceiling_summary", "evaluate", "markdown"]
+__all__ = ["Config", "pooled_best", "ceiling_summary", "evaluate", "markdown"]
 
 
 _RESERVED = ("kind", "out", "policies", "trials", "data", "objects")
@@ -191,6 +191,46 @@ def ceiling_summary(selected: list[np.ndarray], measured: list[np.ndarray], n_me
     return {"scenes": n, "no_plan": int(sum(len(a) == 0 for a in selected)), "top1": top1 * scale,
             "any_robust": robust * scale, "reranked": {k: v * scale for k, v in rer.items()},
             "hindsight": {k: v * scale for k, v in hind.items()}}
+
+
+def pooled_best(rows: dict[str, list[dict]], executions: dict[str, int], robust_rate: float = 0.75,
+                few: int = 16) -> dict[str, Any]:
+    """Per scene, the best candidate of each pool by its pooled rate (selection + measurement executions together).
+
+    An optimistic bound: it selects on the executions it reports (use it for "no candidate is robust", where the
+    optimism only strengthens the statement, not for a success rate a ranker could reach).
+
+    Args:
+        rows: Pool name -> per-scene rows of candidate_ceiling reports (``selected``/``measured`` counts), the same
+            scenes in the same order in every pool.
+        executions: Pool name -> selection + measurement executions per candidate.
+        robust_rate: A candidate whose pooled rate reaches this is robust.
+        few: Scenes where a pool has fewer candidates than this count as "few" for it.
+
+    Returns:
+        ``{"scenes", "pools": {name: {"mean_best", "robust_scenes", "few_scenes", "few_robust_scenes"}},
+        "any_pool": {"mean_best", "robust_scenes", "no_robust_scenes", "no_robust_and_few": {name: count}}}``.
+    """
+    names = list(rows)
+    if not names or set(names) != set(executions):
+        raise ValueError(f"rows and executions must name the same pools, got {names} and {list(executions)}")
+    n = {len(rows[k]) for k in names}
+    if len(n) != 1:
+        raise ValueError(f"every pool needs the same scenes, got {dict((k, len(rows[k])) for k in names)}")
+    best, count = {}, {}
+    for k in names:
+        best[k] = np.array([max(((a + b) / executions[k] for a, b in zip(r["selected"], r["measured"],
+                                                                      strict=True)), default=0.0) for r in rows[k]])
+        count[k] = np.array([len(r["selected"]) for r in rows[k]])
+    top = np.max(np.stack([best[k] for k in names]), axis=0)
+    none = top < robust_rate
+    pools = {k: {"mean_best": float(best[k].mean()), "robust_scenes": int((best[k] >= robust_rate).sum()),
+                 "few_scenes": int((count[k] < few).sum()),
+                 "few_robust_scenes": int(((count[k] < few) & (best[k] >= robust_rate)).sum())} for k in names}
+    return {"scenes": n.pop(), "robust_rate": robust_rate, "few": few, "pools": pools,
+            "any_pool": {"mean_best": float(top.mean()), "robust_scenes": int((~none).sum()),
+                         "no_robust_scenes": int(none.sum()),
+                         "no_robust_and_few": {k: int((none & (count[k] < few)).sum()) for k in names}}}
 
 
 # ---------------------------------------------------------------------------------------------

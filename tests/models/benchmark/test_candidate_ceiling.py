@@ -142,3 +142,38 @@ def test_tiny_run_plays_the_benchmarks_scenes(tmp_path):
     assert (tmp_path / "out" / "ceiling.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (tmp_path / "out" / "report.md").read_text()
     assert "## noisy: random" in md and "## nominal: mesh pool" in md and "1 + 2 executions" in md
+
+
+def test_pooled_best_scripted_and_the_cli(tmp_path, capsys):
+    """Two pools over three scenes, each candidate's rate pooling its selection and measurement executions."""
+    from models.benchmark.candidate_ceiling import pooled_best
+    from scripts.ceiling_pool import main as pool_main
+
+    a = [{"selected": [8, 2], "measured": [4, 0]}, {"selected": [3], "measured": [1]}, {"selected": [], "measured": []}]
+    b = [{"selected": [1], "measured": [1]}, {"selected": [9, 0], "measured": [3, 0]},
+         {"selected": [5], "measured": [1]}]
+    res = pooled_best({"a": a, "b": b}, {"a": 12, "b": 12}, robust_rate=0.75, few=2)
+    # best per scene: a 12/12, 4/12, 0 (no candidate); b 2/12, 12/12, 6/12
+    assert res["scenes"] == 3
+    assert res["pools"]["a"] == {"mean_best": pytest.approx((1 + 4 / 12 + 0) / 3), "robust_scenes": 1,
+                                 "few_scenes": 2, "few_robust_scenes": 0}
+    assert res["pools"]["b"]["mean_best"] == pytest.approx((2 / 12 + 1 + 6 / 12) / 3)
+    assert res["any_pool"] == {"mean_best": pytest.approx((1 + 1 + 0.5) / 3), "robust_scenes": 2,
+                               "no_robust_scenes": 1, "no_robust_and_few": {"a": 1, "b": 1}}
+    with pytest.raises(ValueError, match="same scenes"):
+        pooled_best({"a": a, "b": b[:2]}, {"a": 12, "b": 12})
+    with pytest.raises(ValueError, match="same pools"):
+        pooled_best({"a": a}, {"b": 12})
+    for name, rows, ex in (("ra", a, (8, 4)), ("rb", b, (8, 4))):
+        report = {"kind": "candidate_ceiling", "scenes": {"noisy": {"vae": rows}},
+                  "summary": {"noisy": {"vae": {"executions": {"selection": ex[0], "measure": ex[1]}}}}}
+        (tmp_path / f"{name}.json").write_text(json.dumps(report))
+    argv = [f"a={tmp_path / 'ra.json'}:noisy/vae", f"b={tmp_path / 'rb.json'}:noisy/vae", "--few", "2",
+            "--json", str(tmp_path / "out.json")]
+    assert pool_main(argv) == 0
+    assert "| any pool | 83.3% | 2 | no robust one in 1 scenes" in capsys.readouterr().out
+    assert json.loads((tmp_path / "out.json").read_text())["any_pool"]["robust_scenes"] == 2
+    assert pool_main([f"a={tmp_path / 'ra.json'}:noisy/oracle"]) == 2
+    assert "no rows for protocol 'noisy' and policy 'oracle'" in capsys.readouterr().err
+    assert pool_main(["a=ra.json"]) == 2
+    assert "expected NAME=REPORT:PROTOCOL/POLICY" in capsys.readouterr().err
