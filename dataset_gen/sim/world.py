@@ -135,6 +135,8 @@ class PhysicsWorld:
         ``resetSimulation`` frees them all. Results do not depend on it (a trial's outcome is independent of what
         ran before, ``tests/dataset_gen/sim/test_determinism.py``).
         """
+        if len(self._shapes) + len(objects) <= self.cfg.max_cached_shapes:
+            return  # room for every one of them: no need to hash the meshes (the trial's hot path)
         new = {self.pieces(o).key for o in objects} - self._shapes.keys()
         if new and len(self._shapes) + len(new) > self.cfg.max_cached_shapes:
             self._build_static()
