@@ -38,6 +38,7 @@ __all__ = [
     "apply_overrides",
     "config_hash",
     "save_config",
+    "require_fields",
 ]
 
 
@@ -280,3 +281,15 @@ def save_config(cfg: Any, path: str | Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     tmp.replace(path)
+
+
+def require_fields(cfg: Any, checks: Sequence[tuple[str, bool, str]]) -> None:
+    """Raise one ValueError naming every field of ``cfg`` whose check failed (call from ``__post_init__``).
+
+    Args:
+        cfg: The config dataclass (its failing fields' values are quoted).
+        checks: ``(field name, passed, what was expected)`` per field.
+    """
+    bad = [f"{name}: expected {want}, got {getattr(cfg, name)!r}" for name, ok, want in checks if not ok]
+    if bad:
+        raise ValueError("; ".join(bad))

@@ -24,6 +24,7 @@ __all__ = [
     "warm_start",
     "time_limit_callbacks",
     "prepare_run",
+    "check_task_config",
 ]
 
 RESUMABLE_KEYS = ("out", "max_minutes", "trainer.max_epochs", "trainer.max_steps", "trainer.early_stopping_patience",
@@ -73,7 +74,9 @@ class TrainerConfig:
     init_from: str = ""
 
     def __post_init__(self) -> None:
-        bad = [f"{name}: expected {want}, got {getattr(self, name)!r}" for name, ok, want in (
+        from dataset_gen.config import require_fields
+
+        require_fields(self, (
             ("max_epochs", self.max_epochs >= 1, ">= 1"),
             ("max_steps", self.max_steps == -1 or self.max_steps >= 1, "-1 (none) or >= 1"),
             ("batch_size", self.batch_size >= 1, ">= 1"),
@@ -85,15 +88,21 @@ class TrainerConfig:
             ("threads", self.threads >= 1, ">= 1"),
             ("limit_val_batches", self.limit_val_batches > 0, "> 0 (a fraction <= 1 or a batch count)"),
             ("log_every_n_steps", self.log_every_n_steps >= 1, ">= 1"),
-        ) if not ok]
-        if bad:
-            raise ValueError("; ".join(bad))
+        ))
 
-    def check_monitor(self, metrics: tuple[str, ...]) -> None:
-        """Raise a ValueError unless ``monitor`` is one of the validation ``metrics`` the model logs."""
-        if self.monitor not in metrics:
-            raise ValueError(f"trainer.monitor: {self.monitor!r} is not logged by this model; expected one of "
-                             f"{list(metrics)}")
+
+def check_task_config(cfg: Any, metrics: tuple[str, ...]) -> None:
+    """The checks every training task's ``Config.__post_init__`` shares: ``trainer.monitor`` is one of the
+    validation ``metrics`` the model logs, and ``max_minutes`` >= 0.
+
+    Raises:
+        ValueError: Naming the field.
+    """
+    if cfg.trainer.monitor not in metrics:
+        raise ValueError(f"trainer.monitor: {cfg.trainer.monitor!r} is not logged by this model; expected one of "
+                         f"{list(metrics)}")
+    if not cfg.max_minutes >= 0:
+        raise ValueError(f"max_minutes: expected >= 0 (0: no limit), got {cfg.max_minutes}")
 
 
 def set_threads(n: int) -> None:
@@ -225,7 +234,8 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
     out = Path(out)
     saved = out / "config.yaml"
     checkpoints = out / "checkpoints"
-    if (checkpoints / "last.ckpt").is_file() and cfg.trainer.resume and saved.is_file():
+    has_run = (checkpoints / "last.ckpt").is_file()
+    if has_run and cfg.trainer.resume and saved.is_file():
         raw = load_yaml(saved)
         try:  # the saved config with today's defaults filled in: a key added since does not count as a change
             raw = to_dict(from_dict(type(cfg), raw, where=str(saved)))
@@ -238,7 +248,7 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
             shown = ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in diff[:4])
             raise ValueError(f"out {out}: holds a run of another config ({shown}{', ...' if len(diff) > 4 else ''});"
                              f" a resumed run must keep it: pass a new out= or trainer.resume=false to start over")
-    elif (checkpoints / "last.ckpt").is_file() and not cfg.trainer.resume:
+    elif has_run and not cfg.trainer.resume:
         # Starting over: the old run's checkpoints move aside, so a later plain rerun cannot resume them.
         previous = out / "checkpoints.previous"
         shutil.rmtree(previous, ignore_errors=True)

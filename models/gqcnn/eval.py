@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from dataset_gen.config import to_dict
+from dataset_gen.config import require_fields, to_dict
 from dataset_gen.job.storage import DatasetReader, ShardRecord, atomic_write_bytes, atomic_write_json, open_dataset
 from models.benchmark import plots
 from models.checkpoint import read_checkpoint, require_dataset_root
@@ -95,16 +95,14 @@ class Config:
     grid_crops: int = 8
 
     def __post_init__(self) -> None:
-        bad = [f"{name}: expected {want}, got {getattr(self, name)!r}" for name, ok, want in (
+        require_fields(self, (
             ("threshold", 0.0 <= self.threshold <= 1.0, "a probability in [0, 1]"),
             ("analytic_threshold", math.isfinite(self.analytic_threshold), "a finite number"),
             ("reliability_bins", self.reliability_bins >= 1, ">= 1"),
             ("batch_size", self.batch_size >= 1, ">= 1"),
             ("threads", self.threads >= 1, ">= 1"),
             ("grid_crops", self.grid_crops >= 1, ">= 1"),
-        ) if not ok]
-        if bad:
-            raise ValueError("; ".join(bad))
+        ))
 
 
 @dataclass

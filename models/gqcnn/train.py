@@ -27,6 +27,7 @@ from models.checkpoint import attach_metadata
 from models.common import (
     TrainerConfig,
     build_trainer,
+    check_task_config,
     prepare_run,
     resume_path,
     seed_everything,
@@ -67,9 +68,7 @@ class Config:
     max_minutes: float = 0.0
 
     def __post_init__(self) -> None:
-        self.trainer.check_monitor(("val/loss", "val/acc", "val/auc", "val/ece"))
-        if not self.max_minutes >= 0:
-            raise ValueError(f"max_minutes: expected >= 0 (0: no limit), got {self.max_minutes}")
+        check_task_config(self, ("val/loss", "val/acc", "val/auc", "val/ece"))
 
 
 class GQCNNLitModule(L.LightningModule):

@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from dataset_gen.gripper import GripperSpec
-from models.common import TrainerConfig, prepare_run, seed_everything, set_threads
+from models.common import TrainerConfig, check_task_config, prepare_run, seed_everything, set_threads
 from models.metrics import roc_auc
 from models.sixdof.data import KIND_HARD_NEGATIVE, CloudDataConfig, CloudDataModule
 from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator
@@ -55,9 +55,7 @@ class Config:
     max_minutes: float = 0.0
 
     def __post_init__(self) -> None:
-        self.trainer.check_monitor(("val/loss", "val/acc", "val/acc_hard", "val/auc"))
-        if not self.max_minutes >= 0:
-            raise ValueError(f"max_minutes: expected >= 0 (0: no limit), got {self.max_minutes}")
+        check_task_config(self, ("val/loss", "val/acc", "val/acc_hard", "val/auc"))
 
 
 class EvaluatorModule(CloudTaskModule):

@@ -26,6 +26,7 @@ from dataset_gen.gripper import GripperSpec
 from models.common import (
     TrainerConfig,
     build_trainer,
+    check_task_config,
     prepare_run,
     resume_path,
     seed_everything,
@@ -73,9 +74,7 @@ class Config:
     max_minutes: float = 0.0
 
     def __post_init__(self) -> None:
-        self.trainer.check_monitor(("val/loss", "val/recon", "val/kl", "val/prior_min_cp"))
-        if not self.max_minutes >= 0:
-            raise ValueError(f"max_minutes: expected >= 0 (0: no limit), got {self.max_minutes}")
+        check_task_config(self, ("val/loss", "val/recon", "val/kl", "val/prior_min_cp"))
         if self.prior_samples < 1:
             raise ValueError(f"prior_samples: expected >= 1, got {self.prior_samples}")
 
