@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ __all__ = [
     "pretrained_dir",
     "pretrained_paths",
     "require_pretrained",
+    "check_manifest",
     "export_checkpoint",
     "sha256_file",
 ]
@@ -40,6 +42,9 @@ KINDS = ("gqcnn", "vae", "evaluator")
 
 MAX_BYTES = 5_000_000
 """Largest pretrained file the repository takes (5 MB)."""
+
+MANIFEST = "manifest.json"
+"""The file beside the models that records each one's sha256 (written by ``scripts/pretrained.py``)."""
 
 
 class PretrainedError(PlanningError):
@@ -90,7 +95,41 @@ def require_pretrained(kind: str, root: str | Path | None = None) -> Path:
     if not path.is_file():
         raise PretrainedError(f"pretrained {kind} model not found: {path}; run `make pretrained` or pass "
                               f"--checkpoint (or set {ENV_VAR} to the folder holding {path.name})")
+    check_manifest(path)
     return path
+
+
+def check_manifest(path: str | Path) -> None:
+    """Check a pretrained file against the sha256 its folder's ``manifest.json`` records for it.
+
+    Nothing is checked when the folder has no manifest, or the manifest does not list the file (a folder of the
+    user's own models); a listed file must match.
+
+    Raises:
+        PretrainedError: The manifest is not a JSON object of the expected shape, or the file's sha256 differs
+            from the recorded one (names both and says how to restore the file).
+    """
+    path = Path(path)
+    manifest = path.parent / MANIFEST
+    if not manifest.is_file():
+        return
+    try:
+        data = json.loads(manifest.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PretrainedError(f"{manifest}: not a readable JSON manifest ({exc})") from None
+    files = data.get("files", {}) if isinstance(data, dict) else None
+    entry = files.get(path.name) if isinstance(files, dict) else None
+    if files is None or not isinstance(files, dict) or not isinstance(entry, (dict, type(None))):
+        raise PretrainedError(f"{manifest}: expected {{\"files\": {{\"<name>.ckpt\": {{\"sha256\": ...}}}}}}")
+    expected = entry.get("sha256") if entry else None
+    if not expected:
+        return
+    actual = sha256_file(path)
+    if actual != expected:
+        raise PretrainedError(f"{path}: sha256 {actual[:16]}... differs from the {expected[:16]}... that {manifest} "
+                              "records: the file changed after it was exported. Restore it (`git checkout "
+                              f"{path.parent.name}/`), re-export it (`make pretrained`), or pass it as --checkpoint "
+                              "to use it as it is")
 
 
 def sha256_file(path: str | Path) -> str:

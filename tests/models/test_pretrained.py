@@ -21,6 +21,7 @@ from models.pretrained import (
     ENV_VAR,
     PRETRAINED_DIR,
     PretrainedError,
+    check_manifest,
     export_checkpoint,
     pretrained_dir,
     pretrained_paths,
@@ -117,6 +118,32 @@ def test_paths_follow_the_env_var_and_missing_files_say_what_to_do(tmp_path, mon
         require_pretrained("resnet")
     (tmp_path / "vae.ckpt").write_bytes(b"x")
     assert require_pretrained("vae") == tmp_path / "vae.ckpt"
+
+
+def test_a_file_that_differs_from_its_manifest_is_refused(sources, tmp_path, monkeypatch):
+    for path in pretrained_paths(PRETRAINED_DIR).values():  # the committed models match their manifest
+        check_manifest(path)
+    monkeypatch.setenv(ENV_VAR, str(tmp_path))
+    _, out = sources
+    shutil.copy(out / "vae.ckpt", tmp_path / "vae.ckpt")
+    shutil.copy(out / "evaluator.ckpt", tmp_path / "evaluator.ckpt")
+    digest = hashlib.sha256((tmp_path / "vae.ckpt").read_bytes()).hexdigest()
+    manifest = tmp_path / "manifest.json"
+    manifest.write_text(json.dumps({"files": {"vae.ckpt": {"sha256": digest}}}))
+    assert require_pretrained("vae") == tmp_path / "vae.ckpt"
+    assert require_pretrained("evaluator") == tmp_path / "evaluator.ckpt"  # not listed: not checked
+    manifest.write_text(json.dumps({"files": {"vae.ckpt": {"sha256": "0" * 64}}}))
+    for call in (lambda: require_pretrained("vae"), lambda: GraspPlanner.pretrained("6dof")):
+        with pytest.raises(PlanningError, match=r"vae.ckpt: sha256 [0-9a-f]{16}\.\.\. differs from the 0{16}\.\.\. "
+                                                r"that .*manifest.json records.*git checkout") as info:
+            call()
+        assert len(str(info.value).splitlines()) == 1
+    for text in ("{not json", json.dumps([1]), json.dumps({"files": {"vae.ckpt": "abc"}})):
+        manifest.write_text(text)
+        with pytest.raises(PretrainedError, match="manifest.json"):
+            require_pretrained("vae")
+    manifest.unlink()
+    assert require_pretrained("vae") == tmp_path / "vae.ckpt"  # no manifest: a folder of the user's own models
 
 
 # ------------------------------------------------------------------------------------------------ the planner
