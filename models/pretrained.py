@@ -102,12 +102,12 @@ def require_pretrained(kind: str, root: str | Path | None = None) -> Path:
 def check_manifest(path: str | Path) -> None:
     """Check a pretrained file against the sha256 its folder's ``manifest.json`` records for it.
 
-    Nothing is checked when the folder has no manifest, or the manifest does not list the file (a folder of the
-    user's own models); a listed file must match.
+    Nothing is checked when the folder has no manifest, or the manifest's ``files`` does not list the file (a
+    folder of the user's own models); a listed file must match its 64-hex-digit ``sha256`` (any case).
 
     Raises:
-        PretrainedError: The manifest is not a JSON object of the expected shape, or the file's sha256 differs
-            from the recorded one (names both and says how to restore the file).
+        PretrainedError: The manifest is not of the shape ``{"files": {"<name>.ckpt": {"sha256": "<64 hex>"}}}``,
+            or the file's sha256 differs from the recorded one (names both and says how to restore the file).
     """
     path = Path(path)
     manifest = path.parent / MANIFEST
@@ -117,19 +117,27 @@ def check_manifest(path: str | Path) -> None:
         data = json.loads(manifest.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise PretrainedError(f"{manifest}: not a readable JSON manifest ({exc})") from None
-    files = data.get("files", {}) if isinstance(data, dict) else None
-    entry = files.get(path.name) if isinstance(files, dict) else None
-    if files is None or not isinstance(files, dict) or not isinstance(entry, (dict, type(None))):
-        raise PretrainedError(f"{manifest}: expected {{\"files\": {{\"<name>.ckpt\": {{\"sha256\": ...}}}}}}")
-    expected = entry.get("sha256") if entry else None
-    if not expected:
+    files = data.get("files") if isinstance(data, dict) else None
+    if isinstance(files, dict) and path.name not in files:
         return
+    entry = files.get(path.name) if isinstance(files, dict) else None
+    digest = entry.get("sha256") if isinstance(entry, dict) else None
+    if not _is_digest(digest):
+        raise PretrainedError(f'{manifest}: expected {{"files": {{"{path.name}": {{"sha256": "<64 hex digits>", '
+                              "...}}}, as `make pretrained` writes it")
+    expected = digest.lower()
     actual = sha256_file(path)
     if actual != expected:
-        raise PretrainedError(f"{path}: sha256 {actual[:16]}... differs from the {expected[:16]}... that {manifest} "
-                              "records: the file changed after it was exported. Restore it (`git checkout "
-                              f"{path.parent.name}/`), re-export it (`make pretrained`), or pass it as --checkpoint "
-                              "to use it as it is")
+        restore = ("`git checkout pretrained/`" if path.parent.resolve() == PRETRAINED_DIR.resolve()
+                   else "the copy it came from")
+        raise PretrainedError(f"{path}: sha256 {actual} is not the {expected} that {manifest} records: the file or "
+                              f"the manifest changed after the export. Restore them ({restore}), re-export them "
+                              "(`make pretrained`), or pass the file as --checkpoint to use it as it is")
+
+
+def _is_digest(value: Any) -> bool:
+    """Whether ``value`` is a hex SHA-256 digest (64 hex digits, any case)."""
+    return isinstance(value, str) and len(value) == 64 and all(c in "0123456789abcdefABCDEF" for c in value)
 
 
 def sha256_file(path: str | Path) -> str:

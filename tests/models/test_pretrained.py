@@ -125,25 +125,47 @@ def test_a_file_that_differs_from_its_manifest_is_refused(sources, tmp_path, mon
         check_manifest(path)
     monkeypatch.setenv(ENV_VAR, str(tmp_path))
     _, out = sources
-    shutil.copy(out / "vae.ckpt", tmp_path / "vae.ckpt")
-    shutil.copy(out / "evaluator.ckpt", tmp_path / "evaluator.ckpt")
+    for kind in ("gqcnn", "vae", "evaluator"):
+        shutil.copy(out / f"{kind}.ckpt", tmp_path / f"{kind}.ckpt")
     digest = hashlib.sha256((tmp_path / "vae.ckpt").read_bytes()).hexdigest()
     manifest = tmp_path / "manifest.json"
-    manifest.write_text(json.dumps({"files": {"vae.ckpt": {"sha256": digest}}}))
+
+    def write(entries):
+        manifest.write_text(json.dumps({"files": entries}))
+
+    write({"vae.ckpt": {"sha256": digest.upper()}})  # any case
     assert require_pretrained("vae") == tmp_path / "vae.ckpt"
     assert require_pretrained("evaluator") == tmp_path / "evaluator.ckpt"  # not listed: not checked
-    manifest.write_text(json.dumps({"files": {"vae.ckpt": {"sha256": "0" * 64}}}))
-    for call in (lambda: require_pretrained("vae"), lambda: GraspPlanner.pretrained("6dof")):
-        with pytest.raises(PlanningError, match=r"vae.ckpt: sha256 [0-9a-f]{16}\.\.\. differs from the 0{16}\.\.\. "
-                                                r"that .*manifest.json records.*git checkout") as info:
+    wrong = "0" * 64
+    write({"vae.ckpt": {"sha256": wrong}, "gqcnn.ckpt": {"sha256": wrong}})
+    for kind, call in (("vae", lambda: require_pretrained("vae")), ("vae", lambda: GraspPlanner.pretrained("6dof")),
+                       ("gqcnn", lambda: GraspPlanner.pretrained())):
+        with pytest.raises(PlanningError, match=rf"{kind}.ckpt: sha256 [0-9a-f]{{64}} is not the 0{{64}} that "
+                                                r".*manifest.json records.*Restore them \(the copy it came from\)"
+                                                r".*--checkpoint") as info:
             call()
         assert len(str(info.value).splitlines()) == 1
-    for text in ("{not json", json.dumps([1]), json.dumps({"files": {"vae.ckpt": "abc"}})):
+    for text in ("{not json", json.dumps([1]), json.dumps({"models": {}}), json.dumps({"files": []}),
+                 json.dumps({"files": {"vae.ckpt": "abc"}}), json.dumps({"files": {"vae.ckpt": {}}}),
+                 json.dumps({"files": {"vae.ckpt": {"sha256": ""}}}),
+                 json.dumps({"files": {"vae.ckpt": {"sha256": 123}}}),
+                 json.dumps({"files": {"vae.ckpt": {"sha256": "g" * 64}}})):
         manifest.write_text(text)
-        with pytest.raises(PretrainedError, match="manifest.json"):
+        with pytest.raises(PretrainedError, match="manifest.json: (not a readable JSON manifest|expected "
+                                                  '{"files": {"vae.ckpt": {"sha256": "<64 hex digits>", ...}}}, as)'):
             require_pretrained("vae")
     manifest.unlink()
     assert require_pretrained("vae") == tmp_path / "vae.ckpt"  # no manifest: a folder of the user's own models
+
+
+def test_the_repository_folder_says_git_checkout(tmp_path, monkeypatch):
+    import models.pretrained as mp
+
+    (tmp_path / "vae.ckpt").write_bytes(b"weights")
+    (tmp_path / "manifest.json").write_text(json.dumps({"files": {"vae.ckpt": {"sha256": "0" * 64}}}))
+    monkeypatch.setattr(mp, "PRETRAINED_DIR", tmp_path)
+    with pytest.raises(PretrainedError, match=r"Restore them \(`git checkout pretrained/`\)"):
+        check_manifest(tmp_path / "vae.ckpt")
 
 
 # ------------------------------------------------------------------------------------------------ the planner
