@@ -1,6 +1,8 @@
-"""Strict-JSON values for the reports that training and evaluation write (NaN and inf become null).
+"""Strict-JSON values for the reports that training and evaluation write (NaN and inf become null), and the
+record of the machine that made them.
 
-Sits at the end of every train/eval task: ``metrics.json``, ``report.json`` (GQ-CNN, sampler, policy benchmarks).
+Sits at the end of every train/eval task: ``metrics.json``, ``report.json`` (GQ-CNN, sampler, policy benchmarks),
+``environment.json`` (:func:`dataset_gen.environment.record_environment`).
 """
 
 from __future__ import annotations
@@ -8,7 +10,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["json_safe", "policy_seed"]
+from dataset_gen.environment import environment, record_environment
+
+__all__ = ["json_safe", "policy_seed", "environment", "record_environment"]
 
 
 def json_safe(x: Any) -> Any:
@@ -34,4 +38,5 @@ def policy_seed(name: str) -> int:
     import zlib
 
     return zlib.crc32(name.encode()) + 1
+
 

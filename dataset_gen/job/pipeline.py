@@ -38,6 +38,7 @@ import numpy as np
 from dataset_gen import __version__
 from dataset_gen.analytic.labels import ROBUST_EPSILON_THRESHOLD, AnalyticLabelConfig, analytic_labels
 from dataset_gen.config import ConfigError, config_hash, save_config, to_dict
+from dataset_gen.environment import record_environment
 from dataset_gen.grasps import GraspBatch, concatenate
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.job.executors import EXECUTORS
@@ -502,6 +503,7 @@ def run_job(cfg: DatasetConfig, out: str | Path, *, workers: int = 1, resume: bo
     split = split_objects([s.id for s in specs], cfg.objects.split, cfg.objects.seed)
     state = _load_state(out, cfg, resume)
     save_config(cfg, out / "config.yaml")
+    record_environment(out)  # which machine's kernels made these shards (results are per machine, docs/conventions.md)
     mapper = EXECUTORS[backend]
     t_start = time.perf_counter()
     stage_wall: dict[str, float] = {}

@@ -58,6 +58,8 @@ def test_dataset_contents(reference):
     out, manifest = reference
     ds = open_dataset(out)
     assert ds.verify() == []
+    (machine,) = json.loads((out / "environment.json").read_text())["environments"]  # the machine that made it
+    assert machine["versions"]["pybullet"] and machine["blas"]
     counts = manifest.stats["counts"]
     assert counts["objects_done"] == 3 and counts["grasps"] > 0
     assert {o["split"] for o in manifest.objects} == {"train", "val", "test"}

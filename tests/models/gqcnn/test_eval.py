@@ -179,6 +179,8 @@ def test_eval_cli_and_errors(setup, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "held-out ROC-AUC vs analytic label" in printed and "eval.py: done:" in printed
     assert (out / "report.json").is_file()
+    (machine,) = json.loads((out / "environment.json").read_text())["environments"]  # where it was made
+    assert machine["versions"]["torch"] and machine["torch_cpu_capability"]
     # a checkpoint of another kind
     other = {"state_dict": {}}
     other["graspq"] = {"kind": "vae", "config": {}, "model_args": {}}
