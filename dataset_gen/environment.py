@@ -122,7 +122,8 @@ def record_environment(folder: str | Path) -> Path | None:
         log.warning("could not write %s (%s)", path, exc.strerror or exc)
         return None
     if old:
-        log.warning("%s: this folder now holds results from %d machines (see the file)", path, len(old) + 1)
+        log.warning("%s: this folder now holds results from %d machines or software versions (see the file)", path,
+                    len(old) + 1)
     return path
 
 

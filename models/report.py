@@ -10,9 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from dataset_gen.environment import environment, record_environment
-
-__all__ = ["json_safe", "policy_seed", "environment", "record_environment"]
+__all__ = ["json_safe", "policy_seed"]
 
 
 def json_safe(x: Any) -> Any:
@@ -38,5 +36,3 @@ def policy_seed(name: str) -> int:
     import zlib
 
     return zlib.crc32(name.encode()) + 1
-
-

@@ -29,7 +29,7 @@ def test_one_entry_per_machine(tmp_path, caplog):
         record_environment(tmp_path)  # resumed elsewhere: both listed, and said
     entries = json.loads(path.read_text())["environments"]
     assert [e["cpu"] for e in entries] == ["another CPU", first["environments"][0]["cpu"]]
-    assert "results from 2 machines" in caplog.text
+    assert "results from 2 machines or software versions" in caplog.text
     path.write_text("{broken")
     record_environment(tmp_path)  # an unreadable record is replaced
     assert json.loads(path.read_text()) == first
