@@ -13,6 +13,7 @@ import logging
 import os
 import platform
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -29,11 +30,12 @@ log = logging.getLogger(__name__)
 def environment() -> dict[str, Any]:
     """Where a result was made: Python, package versions, the CPU, and the numeric kernels picked for it.
 
-    Nothing is imported for the purpose: torch's kernel level is read only when torch is already loaded, and it is
-    not part of what makes two records the same machine (:func:`record_environment`).
+    Nothing is imported for the purpose: torch's kernel level is read only when torch is already loaded. It and the
+    OS release are not part of what makes two records the same machine (:func:`record_environment`).
 
     Returns:
-        A JSON-able dict: ``python``, ``platform``, ``cpu`` (the model name, None if unknown), ``cpu_count``,
+        A JSON-able dict: ``python``, ``platform`` (OS and architecture), ``kernel`` (OS release), ``cpu`` (the
+        model name, None if unknown), ``cpu_count``,
         ``cpu_flags`` (which of the vector extensions the kernels dispatch on the CPU has), ``versions`` (package ->
         version or None), ``blas`` (each loaded BLAS / OpenMP library: name, version, kernel architecture; [] without
         threadpoolctl), ``torch_cpu_capability`` (None when torch is not loaded).
@@ -49,8 +51,9 @@ def environment() -> dict[str, Any]:
     torch = sys.modules.get("torch")
     model, flags = _cpu_info()
     return {
-        "python": platform.python_version(), "platform": platform.platform(), "cpu": model,
-        "cpu_count": os.cpu_count(), "cpu_flags": flags, "versions": versions, "blas": _blas_pools(),
+        "python": platform.python_version(), "platform": f"{platform.system()}-{platform.machine()}",
+        "kernel": platform.release(), "cpu": model, "cpu_count": os.cpu_count(), "cpu_flags": flags,
+        "versions": versions, "blas": _blas_pools(),
         "torch_cpu_capability": torch.backends.cpu.get_cpu_capability() if torch is not None else None,
     }
 
@@ -96,29 +99,40 @@ def record_environment(folder: str | Path) -> Path | None:
     """Add this machine's :func:`environment` to ``folder/environment.json`` unless it is there already.
 
     The file is ``{"environments": [...]}``, one entry per distinct machine that wrote into the folder (a job
-    resumed elsewhere lists both). A folder that cannot be written logs a warning; nothing is raised.
+    resumed elsewhere lists both). Called by the one process that owns the folder (the dataset job's main process,
+    a training run, an evaluation); workers never write it, and a Ray cluster's other nodes are not listed. Nothing
+    is raised: a record that cannot be made or written logs a warning.
 
     Returns:
         The file's path, or None if it could not be written.
     """
     path = Path(folder) / ENVIRONMENT_FILE
-    here = environment()
+    try:
+        here = environment()
+    except Exception as exc:  # noqa: BLE001 - a record must never fail the job it describes
+        log.warning("could not describe this machine for %s (%s: %s)", path, type(exc).__name__, exc)
+        return None
     same = _machine(here)
     try:
         old = json.loads(path.read_text()).get("environments", []) if path.is_file() else []
-        if not isinstance(old, list):
-            old = []
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError, AttributeError, RecursionError):
         old = []  # an unreadable record is replaced, not trusted
-    if any(isinstance(e, dict) and _machine(e) == same for e in old):
+    old = [e for e in old if isinstance(e, dict)] if isinstance(old, list) else []
+    if any(_machine(e) == same for e in old):
         return path
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        tmp.write_text(json.dumps({"environments": [*old, here]}, indent=1) + "\n")
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        log.warning("could not write %s (%s)", path, exc.strerror or exc)
+        return None
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps({"environments": [*old, here]}, indent=1) + "\n")
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide the record from other users
         os.replace(tmp, path)
     except OSError as exc:
         with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
+            os.unlink(tmp)
         log.warning("could not write %s (%s)", path, exc.strerror or exc)
         return None
     if old:
@@ -129,5 +143,5 @@ def record_environment(folder: str | Path) -> Path | None:
 
 def _machine(record: dict[str, Any]) -> dict[str, Any]:
     """The part of a record that identifies the machine and software (torch's level depends on whether it was
-    loaded, so it is left out)."""
-    return {k: v for k, v in record.items() if k != "torch_cpu_capability"}
+    loaded, and a kernel update does not make another machine, so both are left out)."""
+    return {k: v for k, v in record.items() if k not in ("torch_cpu_capability", "kernel")}

@@ -230,6 +230,7 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
     import shutil
 
     from dataset_gen.config import from_dict, load_yaml, save_config, to_dict
+    from dataset_gen.environment import record_environment
 
     out = Path(out)
     saved = out / "config.yaml"
@@ -256,6 +257,7 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
         logging.getLogger(__name__).info("trainer.resume=false: the old checkpoints of %s moved to %s", out, previous)
     out.mkdir(parents=True, exist_ok=True)
     save_config(cfg, saved)
+    record_environment(out)  # at the start too, so a run killed part-way and resumed elsewhere names both machines
     return out
 
 

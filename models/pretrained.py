@@ -102,12 +102,14 @@ def require_pretrained(kind: str, root: str | Path | None = None) -> Path:
 def check_manifest(path: str | Path) -> None:
     """Check a pretrained file against the sha256 its folder's ``manifest.json`` records for it.
 
-    Nothing is checked when the folder has no manifest, or the manifest's ``files`` does not list the file (a
-    folder of the user's own models); a listed file must match its 64-hex-digit ``sha256`` (any case).
+    Nothing is checked when the folder has no manifest, its manifest is not a pretrained one (no ``files`` object),
+    or ``files`` does not list the file (a folder of the user's own models); a listed file must match its
+    64-hex-digit ``sha256`` (any case).
 
     Raises:
-        PretrainedError: The manifest is not of the shape ``{"files": {"<name>.ckpt": {"sha256": "<64 hex>"}}}``,
-            or the file's sha256 differs from the recorded one (names both and says how to restore the file).
+        PretrainedError: The manifest is not JSON, the file's entry is not ``{"sha256": "<64 hex digits>", ...}``,
+            the file cannot be read, or its sha256 differs from the recorded one (names both and says how to
+            restore the file).
     """
     path = Path(path)
     manifest = path.parent / MANIFEST
@@ -115,18 +117,21 @@ def check_manifest(path: str | Path) -> None:
         return
     try:
         data = json.loads(manifest.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise PretrainedError(f"{manifest}: not a readable JSON manifest ({exc})") from None
     files = data.get("files") if isinstance(data, dict) else None
-    if isinstance(files, dict) and path.name not in files:
-        return
-    entry = files.get(path.name) if isinstance(files, dict) else None
+    if not isinstance(files, dict) or path.name not in files:
+        return  # not a pretrained manifest (e.g. a dataset's), or a file it does not list
+    entry = files[path.name]
     digest = entry.get("sha256") if isinstance(entry, dict) else None
     if not _is_digest(digest):
         raise PretrainedError(f'{manifest}: expected {{"files": {{"{path.name}": {{"sha256": "<64 hex digits>", '
                               "...}}}, as `make pretrained` writes it")
     expected = digest.lower()
-    actual = sha256_file(path)
+    try:
+        actual = sha256_file(path)
+    except OSError as exc:
+        raise PretrainedError(f"{path}: could not be read ({exc.strerror or exc})") from None
     if actual != expected:
         restore = ("`git checkout pretrained/`" if path.parent.resolve() == PRETRAINED_DIR.resolve()
                    else "the copy it came from")

@@ -69,22 +69,18 @@ def run_task_cli(table: dict[str, str], func_name: str, parser, argv: list[str] 
             raise
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    _write_environment(result)
+    _write_environment(cfg)
     print(f"{parser.prog}: done: {result}")
     return 0
 
 
-def _write_environment(result: object) -> None:
-    """Record the machine (:func:`dataset_gen.environment.record_environment`) in a task's output folder: the
-    folder an evaluation returns (or the folder of its returned report), or the run folder of a returned
-    ``<run>/checkpoints/<name>.ckpt``."""
+def _write_environment(cfg: object) -> None:
+    """Record the machine (:func:`dataset_gen.environment.record_environment`) in the task's output folder, its
+    config's ``out`` (training runs record it at the start too: ``models.common.prepare_run``)."""
     from pathlib import Path
 
     from dataset_gen.environment import record_environment
 
-    if not isinstance(result, (str, Path)):
-        return
-    path = Path(result)
-    folder = path if path.is_dir() else path.parent.parent if path.parent.name == "checkpoints" else path.parent
-    if folder.is_dir():
-        record_environment(folder)
+    out = getattr(cfg, "out", None)
+    if isinstance(out, (str, Path)) and out and Path(out).is_dir():
+        record_environment(out)

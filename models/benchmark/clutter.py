@@ -207,10 +207,16 @@ def build_policies(cfg: Config) -> tuple[dict[str, Policy], dict[str, str]]:
     from models.benchmark.clutter_oracle import GraspDatabaseOracle
     from models.planning.planner import GraspPlanner
     from models.planning.types import PlanningError
-    from models.pretrained import pretrained_paths
+    from models.pretrained import PretrainedError, check_manifest, pretrained_paths
 
     shipped = {k: str(p) for k, p in pretrained_paths().items() if p.is_file()}
     ck = Checkpoints(**{k: getattr(cfg.checkpoints, k) or shipped.get(k) for k in ("gqcnn", "vae", "evaluator")})
+    for kind, path in shipped.items():  # the shipped files stand in: they must be the ones their manifest records
+        if not getattr(cfg.checkpoints, kind) and {"evaluator": "vae"}.get(kind, kind) in cfg.policies:
+            try:
+                check_manifest(path)
+            except PretrainedError as exc:
+                raise ConfigError(f"checkpoints.{kind}: {exc}") from None
     policies, skipped = {}, {}
     for name in cfg.policies:
         try:

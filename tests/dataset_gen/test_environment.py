@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import logging
+import subprocess
+import sys
 
 from dataset_gen.environment import ENVIRONMENT_FILE, environment, record_environment
 
@@ -41,3 +43,24 @@ def test_an_unwritable_folder_is_a_warning_not_an_error(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="dataset_gen.environment"):
         assert record_environment(blocker) is None  # a file, not a folder
     assert "could not write" in caplog.text
+
+
+def test_odd_records_are_replaced_and_a_folder_named_like_the_file_is_a_warning(tmp_path, caplog):
+    path = tmp_path / ENVIRONMENT_FILE
+    for text in ("[1]", '{"environments": 3}', '{"environments": [1, "x"]}', "[" * 100_000):
+        path.write_text(text)
+        assert record_environment(tmp_path) == path
+        assert len(json.loads(path.read_text())["environments"]) == 1
+    path.unlink()
+    path.mkdir()
+    with caplog.at_level(logging.WARNING, logger="dataset_gen.environment"):
+        assert record_environment(tmp_path) is None
+    assert "could not write" in caplog.text
+
+
+def test_the_record_does_not_depend_on_what_the_process_imported():
+    code = ("import json, sys\n{}\nfrom dataset_gen.environment import environment, _machine\n"
+            "print(json.dumps(_machine(environment()), sort_keys=True))")
+    bare, loaded = (subprocess.run([sys.executable, "-c", code.format(pre)], capture_output=True, text=True,
+                                   check=True).stdout for pre in ("", "import torch, pybullet, trimesh, sklearn"))
+    assert json.loads(bare) == json.loads(loaded)

@@ -162,6 +162,7 @@ def test_a_resumed_run_must_keep_its_config(tmp_path):
     out = tmp_path / "run"
     assert prepare_run(Run(str(out)), out) == out
     assert yaml.safe_load((out / "config.yaml").read_text())["seed"] == 0
+    assert (out / "environment.json").is_file()  # recorded at the start: a run killed part-way names its machine
     prepare_run(Run(str(out), seed=1), out)  # nothing to resume yet: a new config is fine
     (out / "checkpoints").mkdir()
     (out / "checkpoints" / "last.ckpt").write_bytes(b"")

@@ -145,8 +145,11 @@ def test_a_file_that_differs_from_its_manifest_is_refused(sources, tmp_path, mon
                                                 r".*--checkpoint") as info:
             call()
         assert len(str(info.value).splitlines()) == 1
-    for text in ("{not json", json.dumps([1]), json.dumps({"models": {}}), json.dumps({"files": []}),
-                 json.dumps({"files": {"vae.ckpt": "abc"}}), json.dumps({"files": {"vae.ckpt": {}}}),
+    for text in (json.dumps([1]), json.dumps({"models": {}}), json.dumps({"files": []})):  # not a pretrained manifest
+        manifest.write_text(text)  # (e.g. a dataset's): not checked
+        assert require_pretrained("vae") == tmp_path / "vae.ckpt"
+    for text in ("{not json", "[" * 100_000, json.dumps({"files": {"vae.ckpt": "abc"}}),
+                 json.dumps({"files": {"vae.ckpt": {}}}),
                  json.dumps({"files": {"vae.ckpt": {"sha256": ""}}}),
                  json.dumps({"files": {"vae.ckpt": {"sha256": 123}}}),
                  json.dumps({"files": {"vae.ckpt": {"sha256": "g" * 64}}})):

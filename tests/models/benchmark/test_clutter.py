@@ -247,6 +247,17 @@ def test_configs_load_and_reject_unknown_keys():
         from_dict(Config, {"kind": "clutter", "physics": {"mode": "floating"}})
 
 
+def test_shipped_files_that_differ_from_their_manifest_are_refused(tmp_path, monkeypatch):
+    from models.benchmark.clutter import build_policies
+
+    (tmp_path / "gqcnn.ckpt").write_bytes(b"not the exported file")
+    (tmp_path / "manifest.json").write_text(json.dumps({"files": {"gqcnn.ckpt": {"sha256": "0" * 64}}}))
+    monkeypatch.setenv("GRASPQ_PRETRAINED_DIR", str(tmp_path))
+    cfg = from_dict(Config, {"kind": "clutter", "policies": ["gqcnn"]})
+    with pytest.raises(ConfigError, match=r"checkpoints.gqcnn: .*gqcnn.ckpt: sha256 [0-9a-f]{64} is not the 0{64}"):
+        build_policies(cfg)
+
+
 def test_tiny_run_end_to_end(tmp_path, monkeypatch):
     monkeypatch.setenv("GRASPQ_PRETRAINED_DIR", str(tmp_path / "no_pretrained"))  # null checkpoints: skipped
     objects = {"name": "t", "sources": [{"kind": "primitive", "shape": "box", "size": [0.03, 0.05, 0.07]},
