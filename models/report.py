@@ -1,8 +1,6 @@
-"""Strict-JSON values for the reports that training and evaluation write (NaN and inf become null), and the
-record of the machine that made them.
+"""Strict-JSON values for the reports that training and evaluation write (NaN and inf become null).
 
-Sits at the end of every train/eval task: ``metrics.json``, ``report.json`` (GQ-CNN, sampler, policy benchmarks),
-``environment.json`` (:func:`dataset_gen.environment.record_environment`).
+Sits at the end of every train/eval task: ``metrics.json``, ``report.json`` (GQ-CNN, sampler, policy benchmarks).
 """
 
 from __future__ import annotations
@@ -36,3 +34,4 @@ def policy_seed(name: str) -> int:
     import zlib
 
     return zlib.crc32(name.encode()) + 1
+
