@@ -1,9 +1,15 @@
 """Reproduce the pretrained models of ``pretrained/``: dataset -> train GQ-CNN, VAE, evaluator -> export.
 
-    python -m scripts.pretrained [--workers N] [--data DIR] [--skip-dataset] [--steps dataset,gqcnn,...]
+    python -m scripts.pretrained [--root DIR] [--workers N] [--skip-dataset] [--steps dataset,gqcnn,...]
                                                                                   (what ``make pretrained`` runs)
 
-Steps, in this order, each resumable and skipped when its output is already there:
+The recipe is sized to run from an empty folder to exported, evaluated models and their card in at most 2 hours
+on one 2-core machine (docs/pretrained.md). ``--root DIR`` (or ``$GRASPQ_RECIPE_ROOT``) puts every product
+(``DIR/data/...``, ``DIR/runs/pretrained``) outside the repository, so that a stopped run continues from there;
+each step's wall time goes to ``RUNS/recipe.json`` with the commit and the machine (``RUNS/environment.json``).
+
+Steps, in this order, each resumable and skipped when its output is already there (``onpolicy`` runs only when
+named in ``--steps``: the default recipe leaves it out, docs/pretrained.md says why):
 
 ``dataset``   ``python -m dataset_gen --config configs/dataset/pretrained.yaml --out DATA --workers N --resume``
               (skipped when DATA holds a finished dataset of that config).
@@ -21,9 +27,10 @@ Steps, in this order, each resumable and skipped when its output is already ther
               ONPOLICY_TABLE (``configs/dataset/onpolicy_table_pretrained.yaml``: table mode, faithful shapes, the
               execution label). The last round's best checkpoint is the evaluator exported.
 ``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
-              finished): the clutter benchmark (packed and pile, 40 rounds, random_urdfs 850-999), then the
-              held-out dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on)
-              into HELDOUT and ``configs/eval/{gqcnn,sampler,policy}_pretrained.yaml`` on it.
+              finished), in two lanes side by side: the clutter benchmark (packed and pile, 40 rounds, headline
+              protocol, random_urdfs 850-999) then the sampler; and the held-out dataset
+              (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on) into HELDOUT, then
+              ``configs/eval/{gqcnn,policy}_pretrained.yaml`` on it.
 ``card``      ``OUT/README.md``, the model card, written from those files by :mod:`scripts.model_card`.
 ``export``    each kind's last run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
               :func:`models.pretrained.export_checkpoint` (weights + graspq metadata, <= 5 MB, verified), then
@@ -42,6 +49,7 @@ import os
 import shlex
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -50,6 +58,7 @@ from typing import Any
 
 from dataset_gen import __version__
 from dataset_gen.config import from_dict, load_yaml
+from dataset_gen.environment import record_environment
 from dataset_gen.job.pipeline import DatasetConfig, accepted_hashes
 from models.checkpoint import read_checkpoint
 from models.pretrained import MAX_BYTES, export_checkpoint, pretrained_dir, sha256_file
@@ -69,6 +78,9 @@ from scripts.recipe_runs import (  # re-exported: the recipe's run layout
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = ("dataset", *KINDS, "onpolicy", "export", "evaluate", "card")
+DEFAULT_STEPS = tuple(s for s in STEPS if s != "onpolicy")  # the <= 2 h recipe (docs/pretrained.md)
+ROOT_ENV = "GRASPQ_RECIPE_ROOT"  # where the products go when --root is not given (default: the working directory)
+RECIPE_RECORD = "recipe.json"  # RUNS/recipe.json: each step's wall time, the commit, the start and the end
 HELDOUT_CONFIG = "configs/dataset/heldout.yaml"
 EVAL_MARKER = "pretrained_eval.json"
 EVALUATIONS = (  # name, eval config, overrides: the model card's figures (pretrained/README.md)
@@ -78,6 +90,9 @@ EVALUATIONS = (  # name, eval config, overrides: the model card's figures (pretr
     ("sampler", "configs/eval/sampler_pretrained.yaml", ()),
     ("policy", "configs/eval/policy_pretrained.yaml", ()),
 )
+LANES = (("clutter_packed", "clutter_pile", "sampler"), ("gqcnn", "policy"))
+"""The evaluate step's two lanes, run side by side (one process each): the held-out dataset job runs first in the
+second lane, and an evaluation that reads it waits for it in either lane."""
 DATASET_CONFIG = "configs/dataset/pretrained.yaml"
 TRAIN_CALLS = "pretrained_train_calls.json"  # every train.py call of a run (a resumed run has several)
 MANIFEST = "manifest.json"
@@ -92,21 +107,24 @@ def make_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m scripts.pretrained", description=__doc__.split("\n\n", 2)[2],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--workers", type=int, default=2, help="dataset worker processes (default 2)")
-    p.add_argument("--data", default="data/pretrained", help="dataset folder (default data/pretrained)")
-    p.add_argument("--runs", default="runs/pretrained", help="training runs folder (default runs/pretrained)")
+    p.add_argument("--root", default=None,
+                   help=f"folder under which the dataset and runs folders below lie (default ${ROOT_ENV}, else the "
+                        "working directory): put it outside the repository so a stopped run resumes there")
+    p.add_argument("--data", default=None, help="dataset folder (default ROOT/data/pretrained)")
+    p.add_argument("--runs", default=None, help="training runs folder (default ROOT/runs/pretrained)")
     p.add_argument("--out", default=str(pretrained_dir()),
                    help="where the exported models go (default pretrained/, or $GRASPQ_PRETRAINED_DIR)")
-    p.add_argument("--onpolicy", default="data/onpolicy",
-                   help="on-policy grasps of the onpolicy step's first round (default data/onpolicy)")
-    p.add_argument("--onpolicy-table", default="data/onpolicy_table",
-                   help="on-policy grasps of its second round, table mode (default data/onpolicy_table)")
-    p.add_argument("--heldout", default="data/heldout", help="held-out dataset folder (default data/heldout)")
+    p.add_argument("--onpolicy", default=None,
+                   help="on-policy grasps of the onpolicy step's first round (default ROOT/data/onpolicy)")
+    p.add_argument("--onpolicy-table", default=None,
+                   help="on-policy grasps of its second round, table mode (default ROOT/data/onpolicy_table)")
+    p.add_argument("--heldout", default=None, help="held-out dataset folder (default ROOT/data/heldout)")
     p.add_argument("--skip-dataset", action="store_true", help="do not run the dataset step (DATA must exist)")
     p.add_argument("--sequential", action="store_true",
                    help="train the three models one after the other (default: side by side, one thread each, each "
                         "logging to RUNS/<kind>/train.log)")
-    p.add_argument("--steps", default=",".join(STEPS),
-                   help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all)")
+    p.add_argument("--steps", default=",".join(DEFAULT_STEPS),
+                   help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all but onpolicy)")
     names = ",".join(n for n, _, _ in EVALUATIONS)
     p.add_argument("--evaluations", default=names,
                    help=f"the evaluate step runs only these (comma-separated subset of {names}; default: all). Two "
@@ -302,13 +320,15 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
 def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequence[str] | None = None) -> None:
     """Every evaluation of :data:`EVALUATIONS` (or those named in ``only``) into ``runs/eval/<name>``.
 
-    The held-out dataset job (when not finished) runs in the background with ``workers - 1`` workers (at least one)
-    while the clutter evaluations run (one thread each), and is waited for before the first evaluation that reads it.
+    With ``workers`` >= 2 the evaluations run in the two :data:`LANES` side by side (one process each; each lane in
+    its order), else one after the other in :data:`EVALUATIONS`' order. The held-out dataset job (when not finished)
+    starts first, with ``workers - 1`` workers (at least one), in the second lane's place; an evaluation that reads
+    the held-out dataset waits for it.
     """
     ckpt = {k: _rel(out / f"{k}.ckpt") for k in KINDS}
     chosen = [e for e in EVALUATIONS if only is None or e[0] in only]
     todo = [e for e in chosen if not (runs / "eval" / e[0] / EVAL_MARKER).is_file()]
-    job = None
+    job: list[subprocess.Popen] = []
     if any(not n.startswith("clutter") for n, _, _ in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG):
         cmd = [sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out", _rel(heldout),
                "--workers", str(max(1, workers - 1)), "--resume"]
@@ -316,28 +336,26 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
         log.parent.mkdir(parents=True, exist_ok=True)
         print(f"+ {shlex.join(cmd)} > {_rel(log)} &", flush=True)
         with open(log, "a") as f:  # the child keeps its own descriptor
-            job = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
-    for name, config, extra in chosen:
+            job.append(subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT))
+    lock = threading.Lock()
+
+    def wait_heldout() -> None:
+        with lock:  # the first reader waits; the others find it done
+            if job:
+                print(f"evaluate: waiting for the held-out dataset job ({_rel(heldout)})", flush=True)
+                if job[0].wait():
+                    raise StepError(f"evaluate: the held-out dataset job failed with exit code {job[0].returncode} "
+                                    f"(see {_rel(runs / 'eval' / 'heldout_dataset.log')})")
+                job.clear()
+
+    def evaluate(name: str, config: str, extra: Sequence[str]) -> None:
         dest = runs / "eval" / name
         if (dest / EVAL_MARKER).is_file():
             print(f"evaluate: {_rel(dest)} is done: skipped", flush=True)
-            continue
-        if not name.startswith("clutter") and job is not None:
-            print(f"evaluate: waiting for the held-out dataset job ({_rel(heldout)})", flush=True)
-            if job.wait():
-                raise StepError(f"evaluate: the held-out dataset job failed with exit code {job.returncode} "
-                                f"(see {_rel(runs / 'eval' / 'heldout_dataset.log')})")
-            job = None
-        if name == "gqcnn":
-            paths = [f"checkpoint={ckpt['gqcnn']}", f"data.root={_rel(heldout)}"]
-        elif name == "sampler":
-            paths = [f"vae_checkpoint={ckpt['vae']}", f"evaluator_checkpoint={ckpt['evaluator']}",
-                     f"data.root={_rel(heldout)}"]
-        elif name == "policy":
-            paths = [f"gqcnn_checkpoint={ckpt['gqcnn']}", f"vae_checkpoint={ckpt['vae']}",
-                     f"evaluator_checkpoint={ckpt['evaluator']}", f"data.root={_rel(heldout)}"]
-        else:
-            paths = [f"checkpoints.{k}={ckpt[k]}" for k in KINDS]
+            return
+        if not name.startswith("clutter"):
+            wait_heldout()
+        paths = _evaluation_paths(name, ckpt, heldout)
         t0 = time.time()
         rc = run_command([sys.executable, _rel(ROOT / "eval.py"), "--config", _rel(ROOT / config), *extra, *paths,
                           f"out={_rel(dest)}"])
@@ -346,23 +364,86 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
         dest.mkdir(parents=True, exist_ok=True)
         _write_json(dest / EVAL_MARKER, {"config": config, "overrides": [*extra, *paths],
                                          "wall_s": round(time.time() - t0, 1)})
-    if job is not None and job.wait():
-        raise StepError(f"evaluate: the held-out dataset job failed with exit code {job.returncode}")
+
+    lanes = [[e for e in chosen if e[0] in lane] for lane in LANES] if workers >= 2 else [chosen]
+    lanes = [lane for lane in lanes if lane]
+
+    def run_lane(lane: Sequence[tuple[str, str, tuple[str, ...]]]) -> None:
+        for evaluation in lane:
+            evaluate(*evaluation)
+
+    with ThreadPoolExecutor(max(1, len(lanes))) as pool:
+        for fut in [pool.submit(run_lane, lane) for lane in lanes]:
+            fut.result()  # the first failure raises its StepError (the other lane finishes first)
+    if job and job[0].wait():
+        raise StepError(f"evaluate: the held-out dataset job failed with exit code {job[0].returncode}")
+
+
+def _evaluation_paths(name: str, ckpt: dict[str, str], heldout: Path) -> list[str]:
+    """The checkpoint (and held-out dataset) overrides of one evaluation."""
+    if name == "gqcnn":
+        return [f"checkpoint={ckpt['gqcnn']}", f"data.root={_rel(heldout)}"]
+    if name == "sampler":
+        return [f"vae_checkpoint={ckpt['vae']}", f"evaluator_checkpoint={ckpt['evaluator']}",
+                f"data.root={_rel(heldout)}"]
+    if name == "policy":
+        return [f"gqcnn_checkpoint={ckpt['gqcnn']}", f"vae_checkpoint={ckpt['vae']}",
+                f"evaluator_checkpoint={ckpt['evaluator']}", f"data.root={_rel(heldout)}"]
+    return [f"checkpoints.{k}={ckpt[k]}" for k in KINDS]
+
+
+def recipe_paths(args: argparse.Namespace) -> dict[str, Path]:
+    """The recipe's folders: each given flag as it is, the others under ``--root`` (else ``$GRASPQ_RECIPE_ROOT``,
+    else the working directory)."""
+    root = Path(args.root or os.environ.get(ROOT_ENV) or ".")
+    defaults = {"data": "data/pretrained", "runs": "runs/pretrained", "onpolicy": "data/onpolicy",
+                "onpolicy_table": "data/onpolicy_table", "heldout": "data/heldout"}
+    return {k: Path(getattr(args, k)) if getattr(args, k) else root / v for k, v in defaults.items()}
+
+
+def git_commit(root: Path = ROOT) -> dict[str, Any]:
+    """``{"commit", "dirty"}`` of the repository the recipe runs from (None each without git)."""
+    def git(*a: str) -> str | None:
+        try:
+            done = subprocess.run(["git", "-C", str(root), *a], capture_output=True, text=True, timeout=30, check=False)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit or None, "dirty": None if status is None else bool(status)}
+
+
+def record_step(runs: Path, step: str, wall_s: float) -> None:
+    """Add one step's wall time to ``RUNS/recipe.json`` (a resumed step adds its calls; the card sums them), with the
+    commit the step ran from."""
+    runs.mkdir(parents=True, exist_ok=True)
+    rec = read_json(runs / RECIPE_RECORD) or {}
+    calls = rec.get("steps", [])
+    calls.append({"step": step, "wall_s": round(float(wall_s), 1), **git_commit(),
+                  "ended": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    _write_json(runs / RECIPE_RECORD, {**rec, "steps": calls})
+    record_environment(runs)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the asked steps; returns 0, or 2 with one line on stderr when a step cannot run or fails."""
     args = make_parser().parse_args(argv)
-    data, runs, out = Path(args.data), Path(args.runs), Path(args.out)
+    paths = recipe_paths(args)
+    data, runs, out, heldout = paths["data"], paths["runs"], Path(args.out), paths["heldout"]
     try:
         steps = _steps(args.steps, args.skip_dataset)
         only = _evaluations(args.evaluations)
+        t0 = time.time()
         if "dataset" in steps:
             print("\n=== pretrained: dataset ===", flush=True)
             step_dataset(data, args.workers)
+            record_step(runs, "dataset", time.time() - t0)
         kinds = [s for s in steps if s in KINDS]
         if kinds and not (data / "manifest.json").is_file():
             raise StepError(f"{kinds[0]}: no dataset in {_rel(data)} (run the dataset step, or pass --data)")
+        t0 = time.time()
         if args.sequential or len(kinds) < 2:
             for kind in kinds:
                 print(f"\n=== pretrained: {kind} ===", flush=True)
@@ -372,18 +453,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             with ThreadPoolExecutor(len(kinds)) as pool:
                 for fut in [pool.submit(step_train, kind, data, runs, True) for kind in kinds]:
                     fut.result()  # the first failure raises its StepError (the others finish first)
-        if "onpolicy" in steps:
-            print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
-            step_onpolicy(data, [Path(args.onpolicy), Path(args.onpolicy_table)], runs, args.workers)
-        if "export" in steps:
-            print("\n=== pretrained: export ===", flush=True)
-            step_export(data, runs, out)
-        if "evaluate" in steps:
-            print("\n=== pretrained: evaluate ===", flush=True)
-            step_evaluate(Path(args.heldout), runs, out, args.workers, only)
-        if "card" in steps:
-            print("\n=== pretrained: card ===", flush=True)
-            print(f"card: wrote {_rel(write_card(out, runs, data, Path(args.heldout)))}", flush=True)
+        if kinds:
+            record_step(runs, "train", time.time() - t0)
+        for step, run in (("onpolicy", lambda: step_onpolicy(data, [paths["onpolicy"], paths["onpolicy_table"]], runs,
+                                                                args.workers)),
+                          ("export", lambda: step_export(data, runs, out)),
+                          ("evaluate", lambda: step_evaluate(heldout, runs, out, args.workers, only)),
+                          ("card", lambda: print(f"card: wrote {_rel(write_card(out, runs, data, heldout))}",
+                                                 flush=True))):
+            if step not in steps:
+                continue
+            print(f"\n=== pretrained: {step} ===", flush=True)
+            t0 = time.time()
+            run()
+            if step != "card":
+                record_step(runs, step, time.time() - t0)
     except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
         print(f"scripts.pretrained: error: {exc}", file=sys.stderr)
         return 2

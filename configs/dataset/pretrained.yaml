@@ -1,6 +1,6 @@
-# Pretrained dataset: 300 pybullet_data random_urdfs objects (000-299; 850-999 are the held-out range) + 200 clutter
-# scenes of them. ~90 min on 2 cores (--workers 2).
-# Sized so that generating it and training the three pretrained models fit in ~2.5 h on one 2-core machine (pretrained/README.md).
+# Pretrained dataset: 240 pybullet_data random_urdfs objects (000-239; 850-999 are the held-out range) + 200 clutter
+# scenes of them (pile, packed, and in a bin and a tray whose walls stay), each image with one real sensor's noise.
+# About 35 min on 2 cores (--workers 2): the first step of the <= 2 h recipe (make pretrained, docs/pretrained.md).
 # Every key is documented in dataset_gen/job/pipeline.py (DatasetConfig) and the modules it names.
 base: default.yaml
 name: pretrained
@@ -8,16 +8,20 @@ objects:
   name: pretrained
   sources:
     - kind: random_urdfs
-      range: [0, 300]   # train/val/test split inside; 850-999 never enter training or tuning
+      range: [0, 240]   # train/val/test split inside; 850-999 never enter training or tuning
 analytic:
-  robust:
-    stratified: false  # the committed pretrained models' labels: plain Monte Carlo draws (the default is now a
-  gfo:                 # Latin hypercube, with 64 grasp-force samples; docs/labels.md). Drop both pins when the
-    noise:             # dataset is next regenerated.
-      num_samples: 40
-      stratified: false
-scenes:                # stage 3: cluttered scenes of the labelled objects (docs/dataset.md), as Dex-Net 2.1 / VGN train on
-  count: 200           # ~5 s each on one core; pile and packed in turn, 5 objects of one split, 2 views
+  gfo:
+    noise:
+      num_samples: 16   # stratified (a Latin hypercube): on random_urdfs 000-005 (947 grasps) margin >= 1 agrees with
+                        # the former 40 plain samples on 94.7 % of the grasps (two 40-sample draws: 95.8 %), for 0.4x
+                        # the analytic time (docs/pretrained.md)
+physics_labels:
+  max_grasps: 80        # the pybullet check on the 6-DoF sampler's grasps (the evaluator's label); the top-down grasps
+                        # (the GQ-CNN's, labelled analytic/gfo_margin) are not simulated: half the physics time
+noise_mix: [structured_light, industrial, giga_dex]  # one sensor's noise per image: Primesense-like, PhoXi-like,
+                                                      # GIGA / Dex-Net 2.0's (docs/observations.md)
+scenes:                # stage 3: cluttered scenes of the labelled objects (docs/dataset.md, docs/scenes.md)
+  count: 200
   objects_per_scene: 5
-  kinds: [pile, packed]
+  kinds: [pile, packed, bin, tray]  # bin / tray: walls static in the physics; a grasp through a wall is a negative
   views_per_scene: 2

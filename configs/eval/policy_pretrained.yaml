@@ -11,7 +11,7 @@ data:
 gqcnn_checkpoint: pretrained/gqcnn.ckpt
 vae_checkpoint: pretrained/vae.ckpt
 evaluator_checkpoint: pretrained/evaluator.ckpt
-trials: 60                      # per policy (95% Wilson interval at most +-13 points; 200 for +-7) to fit the session
+trials: 40                      # per policy (95% Wilson interval at most +-16 points; 200 for +-7): the <= 2 h recipe
 oracle:                         # the clutter benchmark's grasp-database oracle on one object (docs/clutter.md)
   label: analytic/gfo_margin    # the robust load capacity, for the stress protocol's noisy execution (the label report's best
   labels: {norms: [], robust: null, friction_grid: [], volume: false, gfo: {noise: {num_samples: 16}},

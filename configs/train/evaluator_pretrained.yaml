@@ -1,7 +1,7 @@
-# The pretrained evaluator (pretrained/evaluator.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-299 + clutter scenes).
+# The pretrained evaluator (pretrained/evaluator.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-239 + clutter scenes).
 # make pretrained (scripts/pretrained.py) trains it; the three models train side by side, one thread each, each
-# stopped at max_minutes (GQ-CNN 15, VAE 60, this evaluator 45); the best checkpoint on the validation objects is
-# kept. Model card: pretrained/README.md.
+# stopped at max_minutes (GQ-CNN 8, VAE 22, evaluator 22: the <= 2 h recipe, docs/pretrained.md) or when validation
+# stops improving; the best checkpoint on the validation objects is kept. Model card: pretrained/README.md.
 base: evaluator.yaml
 out: runs/pretrained/evaluator
 data:
@@ -15,7 +15,7 @@ data:
 model:
   arch: grasp_frame             # v3: the cloud seen from the gripper (models/sixdof/grasp_frame.py); v2: pointnet2
   grasp_frame: {num_points: 128, point_mlp: [64, 128, 256], coarse_points: 64, coarse_mlp: [64, 128]}
-max_minutes: 45.0               # in all: Lightning's Timer counts across resumes (v3: a 25-min call, resumed for 22)
+max_minutes: 22.0               # in all: Lightning's Timer counts across resumes
 trainer:
   threads: 1
   max_epochs: 40

@@ -1,10 +1,10 @@
-# The pretrained gqcnn (pretrained/gqcnn.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-299 + clutter scenes).
+# The pretrained gqcnn (pretrained/gqcnn.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-239 + clutter scenes).
 # make pretrained (scripts/pretrained.py) trains it; the three models train side by side, one thread each, each
-# stopped at max_minutes (GQ-CNN 15, the 6-DoF pair 60: it still improved at 15); the best checkpoint on the
-# validation objects is kept. Model card: pretrained/README.md.
+# stopped at max_minutes (GQ-CNN 8, VAE 22, evaluator 22: the <= 2 h recipe, docs/pretrained.md) or when validation
+# stops improving; the best checkpoint on the validation objects is kept. Model card: pretrained/README.md.
 base: gqcnn.yaml
 out: runs/pretrained/gqcnn
-max_minutes: 15.0
+max_minutes: 8.0
 data:
   root: data/pretrained
   augment:

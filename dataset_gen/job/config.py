@@ -135,6 +135,9 @@ class DatasetConfig:
         physics_labels: Physics label switch and budget.
         camera: Intrinsics, view sphere and views per stable pose.
         noise: Depth sensor noise (off by default).
+        noise_mix: Sensor noise models to draw from, one per rendered image (uniformly, from the view's stream):
+            e.g. ``[structured_light, industrial, giga_dex]`` so that the training images hold each real sensor's
+            noise; empty (the default): every image gets ``noise``. Needs ``noise`` left clean.
         max_poses: Stable poses rendered per object (most probable first).
         image: Image dataset options.
         cloud: Cloud dataset options.
@@ -154,6 +157,7 @@ class DatasetConfig:
     physics_labels: PhysicsLabelConfig = field(default_factory=PhysicsLabelConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    noise_mix: tuple[NoiseConfig, ...] = ()
     max_poses: int = 3
     image: ImageDatasetConfig = field(default_factory=ImageDatasetConfig)
     cloud: CloudDatasetConfig = field(default_factory=CloudDatasetConfig)
@@ -170,6 +174,9 @@ class DatasetConfig:
     def __post_init__(self) -> None:
         if self.max_poses < 1 or self.shard_size < 1:
             raise ValueError(f"max_poses >= 1 and shard_size >= 1 expected, got {self.max_poses}, {self.shard_size}")
+        if self.noise_mix and self.noise.enabled:
+            raise ValueError("noise_mix: each image draws its noise from the mixture, so noise must be left clean "
+                             "(set one or the other)")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ from dataset_gen.job.config import DatasetConfig
 from dataset_gen.job.layout import STREAMS, cloud_file, image_file, object_file, preview_file, stage_rngs
 from dataset_gen.job.storage import ShardRecord, read_shard, write_shard
 from dataset_gen.objects import GraspableObject, object_from_arrays
-from dataset_gen.observe.noise import apply_depth_noise
+from dataset_gen.observe.noise import apply_depth_noise, pick_noise
 from dataset_gen.observe.render import OBJECT_ID_START, render_depth
 from dataset_gen.observe.viewpoints import Camera, sample_views
 from dataset_gen.observe.views import (
@@ -89,12 +89,12 @@ def render_view(cfg: DatasetConfig, mesh_world: Any, T_world_cam: np.ndarray,
 
     Returns:
         camera: The posed camera.
-        depth: (H, W) float32 depth along camera z, m, 0 = no reading (noisy when ``cfg.noise`` is on).
+        depth: (H, W) float32 depth along camera z, m, 0 = no reading (``cfg.noise`` or one of ``cfg.noise_mix``).
         seg: (H, W) int32 segmentation (``OBJECT_ID_START`` on the object).
     """
     camera = cfg.camera.camera(T_world_cam)
     depth, seg = render_depth([(mesh_world, OBJECT_ID_START)], camera)
-    depth = apply_depth_noise(depth, cfg.noise, rng)
+    depth = apply_depth_noise(depth, pick_noise(cfg.noise, cfg.noise_mix, rng), rng)
     return camera, depth, seg
 
 

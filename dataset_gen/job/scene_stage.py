@@ -41,6 +41,7 @@ from dataset_gen.job.config import DatasetConfig, SceneDatasetConfig  # re-expor
 from dataset_gen.job.layout import JobError, object_seed, scene_cloud_file, scene_image_file
 from dataset_gen.job.render_stage import LabelledObject, cloud_grasps, cloud_view, image_rows, load_labelled_object
 from dataset_gen.job.storage import ShardRecord, write_shard
+from dataset_gen.observe.noise import pick_noise
 from dataset_gen.observe.views import depth_to_points, farthest_point_sampling, grasps_above_table
 from dataset_gen.sim.container import swept_gripper_hits
 from dataset_gen.sim.scene import ClutterScene, SceneConfig
@@ -166,7 +167,8 @@ def render_scene(cfg: DatasetConfig, k: int, members: Sequence[tuple[int, str, s
     """Work unit of stage 3: build, settle and render scene ``k``; write its image and cloud shards.
 
     Args:
-        cfg: The dataset config (``scenes``, ``physics``, ``gripper``, ``camera``, ``noise``, ``image``, ``cloud``).
+        cfg: The dataset config (``scenes``, ``physics``, ``gripper``, ``camera``, ``noise``, ``noise_mix``, ``image``,
+            ``cloud``).
         k: Scene index.
         members: ``(index, object id, object shard sha256)`` of the scene's objects.
         split: Their split (recorded on the shards).
@@ -189,7 +191,7 @@ def render_scene(cfg: DatasetConfig, k: int, members: Sequence[tuple[int, str, s
         image_parts, view_parts, grasp_parts = [], [], []
         for view_index in range(sc.views_per_scene):
             t0 = time.perf_counter()
-            view = scene.render(cfg.camera, cfg.noise, rng)
+            view = scene.render(cfg.camera, pick_noise(cfg.noise, cfg.noise_mix, rng), rng)
             timings["render"] += time.perf_counter() - t0
             camera = cfg.camera.camera(view.T_world_cam)
             T_cam_world = np.linalg.inv(view.T_world_cam)

@@ -27,6 +27,7 @@ __all__ = [
     "NoiseConfig",
     "NOISE_PRESETS",
     "make_noise",
+    "pick_noise",
     "apply_depth_noise",
     "depth_edges",
     "projector_shadow",
@@ -194,6 +195,18 @@ def make_noise(preset: str = "clean", **overrides: Any) -> NoiseConfig:
         ConfigError: Unknown preset, unknown field or an invalid value.
     """
     return _from_preset(preset, overrides, "noise")
+
+
+def pick_noise(noise: NoiseConfig, mix: tuple[NoiseConfig, ...], rng: np.random.Generator) -> NoiseConfig:
+    """The noise model of one image: ``noise`` when ``mix`` is empty (nothing is drawn, so a dataset without a
+    mixture stays bit-identical), else one model of ``mix`` drawn uniformly (one integer from ``rng``).
+
+    A training set rendered through a mixture of sensor models (``DatasetConfig.noise_mix``) holds images of each,
+    as real deployments see one sensor or another.
+    """
+    if not mix:
+        return noise
+    return mix[int(rng.integers(len(mix)))]
 
 
 # ---------------------------------------------------------------------------------------------
