@@ -385,14 +385,34 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
     monkeypatch.setattr(sp, "run_command", lambda cmd, log=None: calls.append(cmd) or 0)
     monkeypatch.setattr(sp.subprocess, "Popen", FakeJob)
     monkeypatch.setattr(sp, "dataset_finished", lambda data, config=None: False)
+    monkeypatch.setattr(sp, "git_commit", lambda root=None: {"commit": "c0ffee", "dirty": False})
     runs, out, heldout = tmp_path / "runs", tmp_path / "pretrained", tmp_path / "heldout"
     argv = ["--runs", str(runs), "--out", str(out), "--heldout", str(heldout), "--steps", "evaluate"]
-    assert sp.main(argv) == 0, capsys.readouterr().err
+
+    def name(cmd):
+        return Path(next(a for a in cmd if a.startswith("out="))[4:]).name
+
+    # one worker: one lane, in EVALUATIONS' order, the held-out job waited for before its first reader
+    assert sp.main(argv + ["--workers", "1"]) == 0, capsys.readouterr().err
     assert "heldout.yaml" in calls[0][calls[0].index("--config") + 1]  # started first, in the background
+    assert calls[0][calls[0].index("--workers") + 1] == "1"
     evals = [c for c in calls[1:] if c != ["waited"]]
-    names = [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in evals]
+    names = [name(c) for c in evals]
     assert names == [e[0] for e in sp.EVALUATIONS]
     assert calls.index(["waited"]) == 1 + names.index("gqcnn")  # waited for before its first reader
+    rec = json.loads((runs / sp.RECIPE_RECORD).read_text())["steps"]
+    assert [(r["step"], r["commit"]) for r in rec] == [("evaluate", "c0ffee")] and rec[0]["wall_s"] >= 0
+    assert (runs / "environment.json").is_file()
+    # two workers (the default): the two lanes side by side, each in its order, every evaluation once
+    shutil.rmtree(runs / "eval")
+    calls.clear()
+    assert sp.main(argv) == 0, capsys.readouterr().err
+    names = [name(c) for c in calls[1:] if c != ["waited"]]
+    assert sorted(names) == sorted(e[0] for e in sp.EVALUATIONS)
+    for lane in sp.LANES:
+        assert [n for n in names if n in lane] == list(lane)
+    readers = [i for i, c in enumerate(calls) if c != ["waited"] and i and name(c) in ("gqcnn", "sampler", "policy")]
+    assert calls.count(["waited"]) == 1 and calls.index(["waited"]) < min(readers)
     assert all(any(a.startswith(("checkpoint=", "vae_checkpoint=", "gqcnn_checkpoint=", "checkpoints."))
                    and str(out) in a for a in c) for c in evals)
     calls.clear()  # a second run skips what finished
@@ -541,3 +561,21 @@ def test_model_card_onpolicy_section_shows_each_evaluator_or_says_it_was_not_run
                            "`data/onpolicy_heldout`.")
     assert "| v3 | 1.000 / 1.000 | 1.000 | 0.500 | 0.000 | 0.500, 1.000 |" in text and "| v4 |" in text
     assert onpolicy_section(None).startswith("Not measured")
+
+
+def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch):
+    import scripts.pretrained as sp
+
+    monkeypatch.delenv(sp.ROOT_ENV, raising=False)
+    paths = sp.recipe_paths(sp.make_parser().parse_args(["--root", str(tmp_path / "r")]))
+    assert paths == {"data": tmp_path / "r/data/pretrained", "runs": tmp_path / "r/runs/pretrained",
+                     "onpolicy": tmp_path / "r/data/onpolicy", "onpolicy_table": tmp_path / "r/data/onpolicy_table",
+                     "heldout": tmp_path / "r/data/heldout"}
+    monkeypatch.setenv(sp.ROOT_ENV, str(tmp_path / "env"))
+    paths = sp.recipe_paths(sp.make_parser().parse_args(["--data", str(tmp_path / "d")]))
+    assert paths["data"] == tmp_path / "d" and paths["runs"] == tmp_path / "env/runs/pretrained"
+    monkeypatch.delenv(sp.ROOT_ENV)
+    assert sp.recipe_paths(sp.make_parser().parse_args([]))["heldout"] == Path("data/heldout")
+    # the default recipe leaves the on-policy rounds out; naming them runs them
+    assert sp._steps(sp.make_parser().parse_args([]).steps, False) == [
+        "dataset", "gqcnn", "vae", "evaluator", "export", "evaluate", "card"]

@@ -17,6 +17,7 @@ from dataset_gen.observe.noise import (
     apply_depth_noise,
     bilinear_grid_field,
     make_noise,
+    pick_noise,
     projector_shadow,
     quantize_disparity,
 )
@@ -278,3 +279,52 @@ def test_a_dataset_made_before_the_new_noise_and_camera_fields_still_counts_as_i
     before = config_hash({k: v for k, v in old.items() if k != "scenes"})
     accepted = [h[0] for h in accepted_hashes(cfg)]
     assert before in accepted and before != accepted[0]
+
+
+# ------------------------------------------------------------------------------------------------ sensor mixtures
+def test_pick_noise_draws_nothing_without_a_mixture_and_each_model_of_one():
+    rng = np.random.default_rng(3)
+    state = rng.bit_generator.state
+    clean = NOISE_PRESETS["clean"]
+    assert pick_noise(clean, (), rng) is clean and rng.bit_generator.state == state  # no draw: old datasets unchanged
+    mix = tuple(NOISE_PRESETS[k] for k in ("structured_light", "industrial", "giga_dex"))
+    picks = [pick_noise(clean, mix, rng) for _ in range(300)]
+    counts = [sum(p is m for p in picks) for m in mix]
+    assert sum(counts) == 300 and min(counts) > 70  # uniform: 100 each expected
+    again = np.random.default_rng(3)
+    assert [pick_noise(clean, mix, again) for _ in range(300)] == picks  # the same stream, the same choices
+
+
+def test_dataset_noise_mix_is_typed_from_presets_and_excludes_a_second_noise():
+    from dataset_gen.job.config import DatasetConfig
+
+    cfg = from_dict(DatasetConfig, {"noise_mix": ["structured_light", {"preset": "industrial", "dropout_prob": 0.02}]})
+    assert cfg.noise_mix[0] == NOISE_PRESETS["structured_light"] and cfg.noise_mix[1].dropout_prob == 0.02
+    assert from_dict(DatasetConfig, {}).noise_mix == ()
+    with pytest.raises(ConfigError, match="noise must be left clean"):
+        from_dict(DatasetConfig, {"noise": "giga_dex", "noise_mix": ["industrial"]})
+    with pytest.raises(ConfigError, match="unknown noise preset 'kinect'"):
+        from_dict(DatasetConfig, {"noise_mix": ["kinect"]})
+
+
+def test_render_view_applies_the_drawn_model_of_the_mixture():
+    import trimesh
+
+    from dataset_gen.job.config import DatasetConfig
+    from dataset_gen.job.render_stage import render_view
+    from dataset_gen.observe.render import OBJECT_ID_START, render_depth
+
+    cfg = from_dict(DatasetConfig, {"noise_mix": ["structured_light", "industrial", "giga_dex"],
+                                    "camera": {"width": 64, "height": 48, "fx": 60.0, "fy": 60.0}})
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    box.apply_translation((0.0, 0.0, 0.025))
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking straight down from 0.6 m
+    T[2, 3] = 0.6
+    for seed in range(6):
+        _, noisy, _ = render_view(cfg, box, T, np.random.default_rng(seed))
+        rng = np.random.default_rng(seed)
+        camera = cfg.camera.camera(T)
+        clean, _ = render_depth([(box, OBJECT_ID_START)], camera)
+        model = pick_noise(cfg.noise, cfg.noise_mix, rng)
+        assert np.array_equal(noisy, apply_depth_noise(clean, model, rng))
