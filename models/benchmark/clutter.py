@@ -16,7 +16,7 @@ p50 / p95. Policies (callables ``(depth, K, mask or None, SceneInfo) -> ClutterG
 ``gqcnn``   the planar GQ-CNN planner (:class:`models.planning.planner.GraspPlanner`, ``checkpoints.gqcnn``);
 ``vae``     the 6-DoF VAE + evaluator planner (``checkpoints.vae`` and ``checkpoints.evaluator``);
 ``random``  a uniformly random antipodal image grasp;
-``oracle``  the grasp-database oracle (:mod:`models.benchmark.clutter_oracle`): true objects and poses.
+``oracle``  the grasp-database oracle (:mod:`models.benchmark.clutter_oracle`): true objects, poses and walls.
 
 A learned policy without its checkpoint(s) is skipped with a logged note (recorded in the report). Outputs in
 ``out``: ``report.json``, ``report.md`` and ``clutter.png``.
@@ -399,10 +399,12 @@ def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: A
     times: list[float] = []
     end, note = "max_steps", ""
     grip = cfg.gripper
+    walls = tuple(scene.walls())  # static: the same for every step of the round
     start = getattr(policy, "start_round", None)
     if start is not None:
         objs = tuple((o.uid, o.obj, o.T_world_obj) for o in initial)
-        start(SceneInfo(round_index, -1, np.eye(4), objs, np.random.default_rng([cfg.seed, round_index, 0])))
+        start(SceneInfo(round_index, -1, np.eye(4), objs, np.random.default_rng([cfg.seed, round_index, 0]),
+                        walls=walls))
     for step in range(cfg.step_limit):
         if len(scene) == 0:
             end = "clear"
@@ -410,7 +412,7 @@ def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: A
         view = scene.render(cfg.camera, cfg.depth_noise, np.random.default_rng([cfg.seed, round_index, step, 0]))
         present = scene.objects()
         info = SceneInfo(round_index, step, view.T_world_cam, tuple((o.uid, o.obj, o.T_world_obj) for o in present),
-                         np.random.default_rng([cfg.seed, round_index, step, policy_seed(name)]))
+                         np.random.default_rng([cfg.seed, round_index, step, policy_seed(name)]), walls=walls)
         observe = getattr(policy, "observe", None)  # the oracle labels moved objects here, outside the timer
         if observe is not None:
             observe(info)
@@ -430,7 +432,7 @@ def run_round(cfg: Config, round_index: int, name: str, policy: Policy, scene: A
         attempts += 1
         try:
             res = world.run_trial(target.obj, T_obj_grasp, width, T_table_obj=target.T_world_obj,
-                                  neighbours=[(o.obj, o.T_world_obj) for o in others], obstacles=scene.walls())
+                                  neighbours=[(o.obj, o.T_world_obj) for o in others], obstacles=walls)
             ok, reason, up = bool(res.success), res.reason.name, bool(res.lifted)
             after = dict(zip([target.uid] + [o.uid for o in others], world.last_poses))
         except (PhysicsError, GripperError) as exc:

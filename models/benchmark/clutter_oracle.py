@@ -17,6 +17,13 @@ before every grasp that does not, and clearance is the longest collision-free di
 back along its approach (a frustum around the gripper's boxes, widening by ``cone_angle``) before it meets a
 neighbour or the table, capped at ``clearance_range`` and divided by it. Grasps with less than ``min_clearance``
 are never chosen. It tries them in that order: a grasp it has returned in the current round is not returned again.
+
+In a ``bin`` or ``tray`` scene (:attr:`SceneInfo.walls <models.benchmark.clutter_policy.SceneInfo.walls>`) a grasp
+whose swept open gripper meets a container wall, from the trial's pre-grasp pose (``physics.pregrasp_offset`` back
+along the approach) to the grasp, is dropped before the ranking: the dataset's wall test
+(:func:`dataset_gen.sim.container.swept_gripper_hits`, as :mod:`dataset_gen.job.scene_stage` labels wall hits
+failures), with the gripper boxes inflated by ``wall_margin``. Without walls nothing is tested and the choice is the
+open table's.
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import GraspableObject
 from dataset_gen.sample.antipodal import SamplerConfig, sample_antipodal_grasps
 from dataset_gen.sim.config import PhysicsConfig
+from dataset_gen.sim.container import swept_gripper_hits
 from dataset_gen.sim.protocol import Protocol
 from models.benchmark.clutter_policy import ClutterGrasp
 
@@ -83,6 +91,8 @@ class OracleConfig:
         cone_angle: Half-angle by which the swept gripper footprint widens per metre backed off, rad.
         point_spacing: Spacing of the neighbours' surface points the sweep is tested against, m.
         table_margin: The gripper's boxes may reach this far below the table top at the grasp, m.
+        wall_margin: In a container, the swept gripper's boxes are inflated by this on every side before the wall
+            test, m (0: the dataset's own test, ``analytic.collision.margin``'s default).
     """
 
     sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(num_grasps=320, approaches_per_pair=8,
@@ -100,6 +110,7 @@ class OracleConfig:
     cone_angle: float = 0.1
     point_spacing: float = 0.004
     table_margin: float = 0.0
+    wall_margin: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_clearance <= self.clearance_range or self.clearance_range <= 0:
@@ -109,6 +120,8 @@ class OracleConfig:
             raise ConfigError(f"oracle.cone_angle: expected in [0, pi/2), got {self.cone_angle}")
         if not self.approach_shifts or min(self.approach_shifts) < 0:
             raise ConfigError(f"oracle.approach_shifts: expected non-negative distances, got {self.approach_shifts}")
+        if not (math.isfinite(self.wall_margin) and self.wall_margin >= 0):
+            raise ConfigError(f"oracle.wall_margin: expected a finite number >= 0, got {self.wall_margin}")
         if not self.point_spacing > 0:
             raise ConfigError(f"oracle.point_spacing: expected > 0, got {self.point_spacing}")
         if not (math.isfinite(self.label_cap) and self.label_cap > 0):
@@ -343,8 +356,11 @@ class GraspDatabaseOracle:
             self.label_at(obj, T_world_obj)
 
     def __call__(self, depth, K, mask, info):
-        """Best untried grasp of any object by the score of the module docstring, or None."""
+        """Best untried grasp of any object by the score of the module docstring, or None (grasps through one of
+        ``info.walls`` are never chosen)."""
         cfg = self.cfg
+        walls = tuple(getattr(info, "walls", ()))  # a caller's scene description without walls: an open table
+        n_wall = 0
         world_pts = {uid: self.grasps(obj).points @ T[:3, :3].T + T[:3, 3] for uid, obj, T in info.objects}
         # Candidates: untried, labelled, clear of the table; their upper bound is the score at table clearance.
         cand_uid, cand_g, tiers, labels, tables, poses, widths = [], [], [], [], [], [], []
@@ -362,6 +378,12 @@ class GraspDatabaseOracle:
                                     max_distance=cfg.clearance_range)
             ok = (clear >= cfg.min_clearance) & np.isfinite(label)
             ok &= np.array([(uid, g) not in self.tried for g in range(len(ok))], dtype=bool)
+            if walls:
+                sel = np.flatnonzero(ok)
+                hit = swept_gripper_hits(T_world_grasp[sel], self.gripper, walls, self.physics.pregrasp_offset,
+                                         cfg.wall_margin)
+                ok[sel[hit]] = False
+                n_wall += int(hit.sum())
             idx = np.flatnonzero(ok)
             cand_uid.append(np.full(len(idx), uid))
             cand_g.append(idx)
@@ -397,7 +419,8 @@ class GraspDatabaseOracle:
                             best = (float(score[k]), int(uid), int(gs[i]), T_all[i], float(W_all[i]))
         if best is None:
             self.last_error = (f"no untried grasp with >= {cfg.min_clearance} m approach clearance on the "
-                               f"{len(info.objects)} objects left")
+                               f"{len(info.objects)} objects left"
+                               + (f"; {n_wall} others go through a container wall" if n_wall else ""))
             return None
         score, uid, g, T_world_grasp, width = best
         self.tried.add((uid, g))

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dataset_gen.objects import GraspableObject
+from dataset_gen.sim.container import StaticBox
 
 __all__ = ["ClutterGrasp", "SceneInfo", "Policy"]
 
@@ -37,7 +38,7 @@ class ClutterGrasp:
 
 @dataclass(frozen=True, eq=False)
 class SceneInfo:
-    """What a policy may know beyond the image (the oracle reads ``objects``; image policies only ``rng``).
+    """What a policy may know beyond the image (the oracle reads ``objects`` and ``walls``; image policies ``rng``).
 
     Attributes:
         round: Round index.
@@ -45,6 +46,7 @@ class SceneInfo:
         T_world_cam: (4, 4) camera pose.
         objects: (uid, object, (4, 4) T_world_obj) of every object on the table.
         rng: The policy's generator for this step.
+        walls: The container walls standing in the scene, world frame (``bin``, ``tray``; () on an open table).
     """
 
     round: int
@@ -52,6 +54,7 @@ class SceneInfo:
     T_world_cam: np.ndarray
     objects: tuple[tuple[int, GraspableObject, np.ndarray], ...]
     rng: np.random.Generator
+    walls: tuple[StaticBox, ...] = ()
 
 
 Policy = Callable[[np.ndarray, np.ndarray, "np.ndarray | None", SceneInfo], "ClutterGrasp | None"]
