@@ -26,6 +26,7 @@ from models.benchmark.onpolicy_ranking import markdown
 from models.benchmark.paired import paired_lines, report_paired
 from models.label_rules import LabelConfig, describe_label
 from scripts.recipe_runs import FINETUNE, final_run, kind_runs, read_json
+from scripts.results import machine_line
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,6 +61,48 @@ def _ms(x: Any) -> str:
 def _table_head(*cells: str) -> list[str]:
     """A markdown table's header row and its separator (one ``---`` per column)."""
     return ["| " + " | ".join(cells) + " |", "|" + "---|" * len(cells)]
+
+
+RECIPE_LIMIT_S = 2 * 3600.0  # the recipe's budget on one 2-core machine (issue 30)
+
+
+def run_section(runs: Path) -> list[str]:
+    """The run this card describes: commit, machine and each step's wall time (``RUNS/recipe.json``,
+    ``RUNS/environment.json``: :mod:`scripts.pretrained`)."""
+    rec = read_json(runs / "recipe.json")
+    if not rec or not rec.get("steps"):
+        return ["Not recorded (`RUNS/recipe.json` not found: the models come from a run older than the recipe's "
+                "record)."]
+    steps: dict[str, float] = {}
+    for call in rec["steps"]:
+        steps[call.get("step", "?")] = steps.get(call.get("step", "?"), 0.0) + float(call.get("wall_s") or 0.0)
+    commits = sorted({(c.get("commit") or "not recorded", bool(c.get("dirty"))) for c in rec["steps"]})
+    total = sum(steps.values())
+    ends = [c.get("ended") for c in rec["steps"] if c.get("ended")]
+    lines = [f"- Commit: {', '.join(f'`{c[:12]}`' + (' (tree dirty)' if d else '') for c, d in commits)}"
+             f"{' (the run resumed across commits)' if len(commits) > 1 else ''}; "
+             f"finished {max(ends) if ends else '?'}.",
+             f"- Machine: {machine_line(read_json(runs / 'environment.json'))} (`environment.json` beside the runs).",
+             "- Wall time per step: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in steps.items())
+             + f"; **{total / 60:.1f} min in all** (budget {RECIPE_LIMIT_S / 60:.0f} min: "
+             + ("met" if total <= RECIPE_LIMIT_S else "not met") + ")."]
+    return lines
+
+
+def protocol_words(rep: dict | None) -> str:
+    """A report's closed-loop protocol in words, from what it recorded."""
+    p = (rep or {}).get("protocol") or {}
+    if not p:
+        return "Protocol not recorded."
+    noise = p.get("depth_noise") or {}
+    terms = [name for name, on in (("gamma", noise.get("gamma_shape") is not None),
+                                   ("Gaussian", (noise.get("gaussian_sigma") or 0) > 0),
+                                   ("triangulation", noise.get("triangulation") is not None),
+                                   ("dropout", (noise.get("dropout_prob") or 0) > 0 or
+                                    (noise.get("edge_dropout_prob") or 0) > 0)) if on]
+    return (f"Protocol `{p.get('name')}`: {p.get('grip_force_n'):g} N per finger, "
+            f"{'noisy' if p.get('execution_noise') else 'nominal'} execution, depth noise "
+            f"{' + '.join(terms) or 'none'}. Success: {p.get('success')}; VGN's: {p.get('success_vgn')}.")
 
 
 def files_section(manifest: dict | None) -> list[str]:
@@ -168,9 +211,11 @@ def policy_section(rep: dict | None) -> list[str]:
     if not rep:
         return ["Not measured."]
 
-    lines = _table_head("policy", "trials", "success", "95% CI", "plan p50 / p95")
+    lines = [protocol_words(rep), "",
+             *_table_head("policy", "trials", "success", "95% CI", "success (VGN)", "plan p50 / p95")]
     for name, s in rep.get("summary", {}).items():
         lines.append(f"| {name} | {s['trials']} | {_pct(s['success_rate'])} | {_ci(s.get('ci'))} | "
+                     f"{_pct(s.get('success_rate_vgn'))} | "
                      f"{_ms(s.get('plan_time_p50_s'))} / {_ms(s.get('plan_time_p95_s'))} |")
     paired = report_paired(rep)
     return lines + (["", "Paired, scene by scene:", "", *paired_lines(paired)] if paired else [])
@@ -178,27 +223,34 @@ def policy_section(rep: dict | None) -> list[str]:
 
 def clutter_section(reps: dict[str, dict | None]) -> list[str]:
     rounds = sorted({f"{r.get('rounds')} rounds x {r.get('objects_per_round')} objects" for r in reps.values() if r})
-    lines = [f"{' / '.join(rounds) or 'Not measured'} per scene (`configs/eval/clutter.yaml`).", "",
-             *_table_head("scene", "policy", "GSR", "95% CI", "DR", "95% CI", "attempts", "plan p50 / p95")]
+    words = sorted({protocol_words(r) for r in reps.values() if r})
+    lines = [f"{' / '.join(rounds) or 'Not measured'} per scene (`configs/eval/clutter.yaml`). {' '.join(words)}", "",
+             *_table_head("scene", "policy", "GSR", "95% CI", "GSR (VGN)", "DR", "95% CI", "attempts",
+                          "plan p50 / p95")]
     for scene, rep in reps.items():
         if not rep:
-            lines.append(f"| {scene} | not measured | | | | | | |")
+            lines.append(f"| {scene} | not measured | | | | | | | |")
             continue
         for name, s in rep["policies"].items():
-            lines.append(f"| {scene} | {name} | {_pct(s.get('gsr'))} | {_ci(s.get('gsr_ci'))} | {_pct(s.get('dr'))} | "
+            lines.append(f"| {scene} | {name} | {_pct(s.get('gsr'))} | {_ci(s.get('gsr_ci'))} | "
+                         f"{_pct(s.get('gsr_vgn'))} | {_pct(s.get('dr'))} | "
                          f"{_ci(s.get('dr_ci'))} | {s.get('attempts')} | {_ms(s.get('plan_p50_s'))} / "
                          f"{_ms(s.get('plan_p95_s'))} |")
         for name, why in (rep.get("skipped") or {}).items():
-            lines.append(f"| {scene} | {name}: skipped ({why}) | | | | | | |")
+            lines.append(f"| {scene} | {name}: skipped ({why}) | | | | | | | |")
     return lines
 
 
 TEMPLATE = """# Pretrained models: model card
 
-Three models trained on CPU from `random_urdfs` 000-299 (the training dataset below, with its own object-wise
-train / val / test split); **850-999 never enter any training or tuning run**: every figure here is measured on them.
-Reproduce everything with `make pretrained` (dataset, training, export, evaluation, this card); each step resumes.
-This card is written by `python -m scripts.model_card` from the files the runs left: nothing is typed in.
+Three models trained on CPU from {objects} (the training dataset below, with its own object-wise train / val / test
+split); **850-999 never enter any training or tuning run**: every figure here is measured on them.
+Reproduce everything with `make pretrained` (dataset, training, export, evaluation, this card; docs/pretrained.md);
+each step resumes. This card is written by `python -m scripts.model_card` from the files the runs left: nothing is
+typed in.
+
+## The run
+{run}
 
 ## Files
 {files}
@@ -209,15 +261,18 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
 
 ## Data and label
 {data}
+- {sensors}
+- {scenes}
 
 {labels}
 - `analytic/gfo_margin >= 1`: the grasp-force optimisation of seed 002 over pad-patch contacts,
   averaged over {gfo_samples} robust samples of pose, friction, mass and centre of mass, holds the physics
   protocol's weight + lift + shake loads with the set 5 N grip (docs/labels.md: the analytic label that best
-  predicts the pybullet check: AUC 0.86 on the label report's objects, random_urdfs 700-739).
+  predicts the pybullet check: AUC 0.86 on the label report's objects, random_urdfs 700-739; labels made at the
+  headline protocol's 20 N rank its outcomes no better: docs/protocol.md).
 - `physics/success_rate >= 0.5`: the dataset's own pybullet check (floating hand, 2 perturbed trials per grasp)
   held in at least one of them.
-- Grasps that hit a neighbour in a clutter scene are negatives.
+- Grasps that hit a neighbour or a container wall in a clutter scene are negatives.
 - Training configs: `configs/train/{{gqcnn,vae,evaluator}}_pretrained.yaml` (the three side by side, one thread each,
   at most {train_minutes}; the best validation checkpoint is kept){finetune}.
 
@@ -226,24 +281,8 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
 
 ## 6-DoF sampler on held-out objects (`configs/eval/sampler_pretrained.yaml`)
 {sampler}
-
-## The evaluator on the planner's own candidates (`configs/eval/onpolicy_ranking.yaml`)
 {onpolicy}
-
-The same candidates labelled as the closed loop executes them (table mode, faithful shapes), success judged by the
-execution rate, which counts a collision under the execution noise as a failure
-(`configs/eval/onpolicy_ranking_table.yaml`):
-
-{onpolicy_table}
-
-The same candidates, each labelled by 8 noisy executions instead of 2 (`configs/eval/onpolicy_ranking_table8.yaml`;
-a 2-trial rate is 0, 0.5 or 1, which caps the AUC any evaluator can reach against it):
-
-{onpolicy_table8}
-
 ## Single held-out objects in the closed loop (`configs/eval/policy_pretrained.yaml`)
-Noisy depth (1 mm correlated noise, edge dropout), execution under the physics noise model, panda gripper.
-
 {policy}
 
 ## Clutter removal on random_urdfs 850-999
@@ -252,8 +291,8 @@ Noisy depth (1 mm correlated noise, edge dropout), execution under the physics n
 ## Limitations
 - Trained and measured in simulation only (pybullet, rendered depth); the label is analytic (grasp-force
   optimisation), the physics check is the judge of every closed-loop figure.
-- CPU budget: 300 objects and {train_minutes} of training; more data and time are the obvious next step
-  (`configs/dataset/large.yaml`).
+- CPU budget: {objects} and {train_minutes} of training (the <= 2 h recipe); more data and time are the obvious
+  next step (`configs/dataset/large.yaml`).
 - The panda gripper (8 cm opening); other grippers need their own dataset.
 {shapes}- The targets these figures are held to, and which are met: the README's "Where we stand".
 """
@@ -356,10 +395,65 @@ def train_minutes(runs: Path) -> str:
     return ", ".join(parts)
 
 
+def objects_words(manifest: dict | None) -> str:
+    """The training objects as its config names them, e.g. "`random_urdfs` 000-239"."""
+    sources = ((((manifest or {}).get("config") or {}).get("objects") or {}).get("sources")) or []
+    words = []
+    for src in sources:
+        rng, ids = src.get("range"), src.get("ids")
+        if src.get("kind") == "random_urdfs" and isinstance(rng, list) and len(rng) == 2:
+            words.append(f"`random_urdfs` {rng[0]:03d}-{rng[1] - 1:03d}")
+        elif src.get("kind") == "random_urdfs" and ids:
+            words.append(f"`random_urdfs` {', '.join(f'{i:03d}' for i in ids)}")
+        else:
+            words.append(f"a {src.get('kind')} {src.get('shape', '')}".rstrip())
+    return ", ".join(words) or "(objects not recorded)"
+
+
+def sensors_line(manifest: dict | None) -> str:
+    """How the training images' depth noise was drawn (``noise`` / ``noise_mix`` of the recorded config)."""
+    cfg = (manifest or {}).get("config") or {}
+    mix = cfg.get("noise_mix") or []
+    if mix:
+        return (f"Sensor noise: each training image draws one of {len(mix)} sensor models (`noise_mix`: structured "
+                "light, industrial, GIGA's dex in the shipped config; docs/observations.md).")
+    noise = cfg.get("noise") or {}
+    on = any(noise.get(k) for k in ("gamma_shape", "gaussian_sigma", "triangulation", "dropout_prob",
+                                    "edge_dropout_prob"))
+    return "Sensor noise: " + ("one model for every image (`noise`)." if on else "none (clean rendered depth).")
+
+
+def scenes_line(manifest: dict | None) -> str:
+    sc = ((manifest or {}).get("config") or {}).get("scenes") or {}
+    if not sc.get("count"):
+        return "No clutter scenes."
+    return (f"{sc['count']} clutter scenes of {sc.get('objects_per_scene')} objects, kinds "
+            f"{', '.join(sc.get('kinds') or [])} in turn (bin / tray: walls static in the physics; docs/scenes.md).")
+
+
+def onpolicy_sections(ev: Path) -> str:
+    """The on-policy rankings, when their reports exist (the default recipe does not mine them)."""
+    reps = [(name, read_json(ev / name / "report.json")) for name in
+            ("onpolicy_ranking", "onpolicy_ranking_table", "onpolicy_ranking_table8")]
+    if not any(r for _, r in reps):
+        return ("\nThe evaluator is not fine-tuned on the planner's own candidates: the default recipe leaves the "
+                "on-policy rounds out (docs/pretrained.md).\n")
+    heads = {"onpolicy_ranking": "The evaluator on the planner's own candidates",
+             "onpolicy_ranking_table": "The same candidates labelled as the closed loop executes them (table mode)",
+             "onpolicy_ranking_table8": "The same candidates, each labelled by 8 noisy executions"}
+    return "".join(f"\n## {heads[name]} (`configs/eval/{name}.yaml`)\n{onpolicy_section(rep)}\n"
+                   for name, rep in reps if rep)
+
+
 def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
     """Render the card into ``out/README.md``; returns its path."""
     ev = runs / "eval"
+    dm = read_json(data / "manifest.json")
     text = TEMPLATE.format(
+        objects=objects_words(dm),
+        run="\n".join(run_section(runs)),
+        sensors=sensors_line(dm),
+        scenes=scenes_line(dm),
         files="\n".join(files_section(read_json(out / "manifest.json"))),
         gfo_samples=gfo_samples(read_json(data / "manifest.json")),
         train_minutes=train_minutes(runs),
@@ -370,9 +464,7 @@ def write_card(out: Path, runs: Path, data: Path, heldout: Path) -> Path:
         gqcnn="\n".join(gqcnn_section(read_json(ev / "gqcnn" / "report.json"))),
         sampler="\n".join(sampler_section(read_json(ev / "sampler" / "report.json"))),
         policy="\n".join(policy_section(read_json(ev / "policy" / "report.json"))),
-        onpolicy=onpolicy_section(read_json(ev / "onpolicy_ranking" / "report.json")),
-        onpolicy_table=onpolicy_section(read_json(ev / "onpolicy_ranking_table" / "report.json")),
-        onpolicy_table8=onpolicy_section(read_json(ev / "onpolicy_ranking_table8" / "report.json")),
+        onpolicy=onpolicy_sections(ev),
         clutter="\n".join(clutter_section({s: read_json(ev / f"clutter_{s}" / "report.json")
                                            for s in ("packed", "pile")})),
     )

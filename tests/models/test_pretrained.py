@@ -467,9 +467,11 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
                   "plan_p50_s": 0.1, "plan_p95_s": 0.2}}, "skipped": {"vae": "no checkpoints"}}))
     text = write_card(out, runs, tmp_path / "no_data", tmp_path / "no_heldout").read_text()
     assert "| `gqcnn.ckpt` | 1.23 MB | `abababababababab...` |" in text and "10.0 min" in text
-    assert "| packed | gqcnn | 81.2% | 70.0-90.0 | 75.0% | 60.0-85.0 | 32 | 100 ms / 200 ms |" in text
+    assert "| packed | gqcnn | 81.2% | 70.0-90.0 | n/a | 75.0% | 60.0-85.0 | 32 | 100 ms / 200 ms |" in text
     assert "| packed | vae: skipped (no checkpoints)" in text and "| pile | not measured |" in text
-    assert "training dataset: not found" in text and text.count("Not measured") == 6
+    assert "training dataset: not found" in text and text.count("Not measured") == 3
+    assert "Not recorded (`RUNS/recipe.json` not found" in text and "the default recipe leaves the" in text
+    assert "Sensor noise: none (clean rendered depth)." in text and "(objects not recorded)" in text
     assert "averaged over (not recorded) robust samples" in text and "gqcnn (no time limit recorded)" in text
     # what the runs recorded: the dataset's robust draws and each run's max_minutes
     data = tmp_path / "data"
@@ -489,7 +491,7 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     from scripts.model_card import gfo_samples
 
     assert gfo_samples({"config": {"analytic": {"gfo": None}}}) == "(not recorded)" == gfo_samples(None)
-    assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text and "fine-tuned" not in text
+    assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text and "was fine-tuned" not in text
     # a fine-tuned evaluator: both runs' minutes, and how the second one ran
     (runs / "evaluator_onpolicy" / "checkpoints").mkdir(parents=True)  # a finished fine-tuning run
     (runs / "evaluator_onpolicy" / "checkpoints" / "best.ckpt").write_bytes(b"")
@@ -579,3 +581,38 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
     # the default recipe leaves the on-policy rounds out; naming them runs them
     assert sp._steps(sp.make_parser().parse_args([]).steps, False) == [
         "dataset", "gqcnn", "vae", "evaluator", "export", "evaluate", "card"]
+
+
+def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):
+    from scripts.model_card import protocol_words, run_section, scenes_line, sensors_line
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    assert run_section(runs)[0].startswith("Not recorded")
+    steps = [{"step": "dataset", "wall_s": 1800.0, "commit": "a" * 40, "dirty": False, "ended": "2026-12-24T00:30:00Z"},
+             {"step": "train", "wall_s": 1500.0, "commit": "a" * 40, "dirty": False, "ended": "2026-12-24T00:55:00Z"},
+             {"step": "evaluate", "wall_s": 2400.0, "commit": "a" * 40, "dirty": False, "ended": "2026-12-24T01:35:00Z"},
+             {"step": "evaluate", "wall_s": 600.0, "commit": "a" * 40, "dirty": False, "ended": "2026-12-24T02:00:00Z"}]
+    (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
+    (runs / "environment.json").write_text(json.dumps({"environments": [{"cpu": "AMD EPYC", "cpu_count": 2}]}))
+    lines = run_section(runs)
+    assert lines[0] == "- Commit: `aaaaaaaaaaaa`; finished 2026-12-24T02:00:00Z."
+    assert lines[1].startswith("- Machine: AMD EPYC, 2 cores")
+    assert lines[2] == ("- Wall time per step: dataset 30.0 min, train 25.0 min, evaluate 50.0 min; **105.0 min in "
+                        "all** (budget 120 min: met).")
+    steps.append({"step": "card", "wall_s": 1200.0, "commit": "b" * 40, "dirty": True})
+    (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
+    lines = run_section(runs)
+    assert "`bbbbbbbbbbbb` (tree dirty)" in lines[0] and "resumed across commits" in lines[0]
+    assert "125.0 min in all** (budget 120 min: not met)" in lines[2]
+    rep = {"protocol": {"name": "headline", "grip_force_n": 20.0, "execution_noise": False,
+                        "depth_noise": {"gamma_shape": 1000.0, "gaussian_sigma": 0.005},
+                        "success": "held after the shake", "success_vgn": "held after the lift"}}
+    assert protocol_words(rep) == ("Protocol `headline`: 20 N per finger, nominal execution, depth noise gamma + "
+                                   "Gaussian. Success: held after the shake; VGN's: held after the lift.")
+    assert protocol_words({}) == "Protocol not recorded."
+    m = {"config": {"noise_mix": [{}, {}, {}], "scenes": {"count": 200, "objects_per_scene": 5,
+                                                          "kinds": ["pile", "bin"]}}}
+    assert sensors_line(m).startswith("Sensor noise: each training image draws one of 3 sensor models")
+    assert scenes_line(m).startswith("200 clutter scenes of 5 objects, kinds pile, bin in turn")
+    assert scenes_line({"config": {"scenes": {"count": 0}}}) == "No clutter scenes."
