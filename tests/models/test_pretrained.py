@@ -589,10 +589,9 @@ def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):
     runs = tmp_path / "runs"
     runs.mkdir()
     assert run_section(runs)[0].startswith("Not recorded")
-    steps = [{"step": "dataset", "wall_s": 1800.0, "commit": "a" * 40, "dirty": False, "ended": "2026-12-24T00:30:00Z"},
-             {"step": "train", "wall_s": 1500.0, "commit": "a" * 40, "dirty": False, "ended": "2026-12-24T00:55:00Z"},
-             {"step": "evaluate", "wall_s": 2400.0, "commit": "a" * 40, "dirty": False, "ended": "2026-12-24T01:35:00Z"},
-             {"step": "evaluate", "wall_s": 600.0, "commit": "a" * 40, "dirty": False, "ended": "2026-12-24T02:00:00Z"}]
+    steps = [{"step": step, "wall_s": wall, "commit": "a" * 40, "dirty": False, "ended": f"2026-12-24T{end}:00Z"}
+             for step, wall, end in (("dataset", 1800.0, "00:30"), ("train", 1500.0, "00:55"),
+                                     ("evaluate", 2400.0, "01:35"), ("evaluate", 600.0, "02:00"))]
     (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
     (runs / "environment.json").write_text(json.dumps({"environments": [{"cpu": "AMD EPYC", "cpu_count": 2}]}))
     lines = run_section(runs)
