@@ -20,7 +20,8 @@ from typing import Any
 
 import yaml
 
-from dataset_gen.config import from_dict
+from dataset_gen.config import ConfigError, from_dict
+from dataset_gen.observe.noise import NoiseConfig
 from dataset_gen.sim.decompose import as_recorded
 from models.benchmark.onpolicy_ranking import markdown
 from models.benchmark.paired import paired_lines, report_paired
@@ -66,43 +67,63 @@ def _table_head(*cells: str) -> list[str]:
 RECIPE_LIMIT_S = 2 * 3600.0  # the recipe's budget on one 2-core machine (issue 30)
 
 
+RECIPE_STEPS = ("dataset", "train", "export", "evaluate")  # what a complete recipe run records (the card is not timed)
+
+
 def run_section(runs: Path) -> list[str]:
     """The run this card describes: commit, machine and each step's wall time (``RUNS/recipe.json``,
-    ``RUNS/environment.json``: :mod:`scripts.pretrained`)."""
+    ``RUNS/environment.json``: :mod:`scripts.pretrained`). The budget is judged only when every step of the recipe
+    was recorded as finished; failed calls count in the time."""
     rec = read_json(runs / "recipe.json")
-    if not rec or not rec.get("steps"):
+    calls = [c for c in (rec or {}).get("steps", []) if isinstance(c, dict)] if isinstance(
+        (rec or {}).get("steps"), list) else []
+    if not calls:
         return ["Not recorded (`RUNS/recipe.json` not found: the models come from a run older than the recipe's "
                 "record)."]
     steps: dict[str, float] = {}
-    for call in rec["steps"]:
-        steps[call.get("step", "?")] = steps.get(call.get("step", "?"), 0.0) + float(call.get("wall_s") or 0.0)
-    commits = sorted({(c.get("commit") or "not recorded", bool(c.get("dirty"))) for c in rec["steps"]})
+    for call in calls:
+        name = str(call.get("step", "?"))
+        steps[name] = steps.get(name, 0.0) + float(call.get("wall_s") or 0.0)
+    failed = sum(1 for c in calls if c.get("ok") is False)
+    commits = sorted({(c.get("commit") or "not recorded", bool(c.get("dirty"))) for c in calls})
     total = sum(steps.values())
-    ends = [c.get("ended") for c in rec["steps"] if c.get("ended")]
-    lines = [f"- Commit: {', '.join(f'`{c[:12]}`' + (' (tree dirty)' if d else '') for c, d in commits)}"
-             f"{' (the run resumed across commits)' if len(commits) > 1 else ''}; "
-             f"finished {max(ends) if ends else '?'}.",
-             f"- Machine: {machine_line(read_json(runs / 'environment.json'))} (`environment.json` beside the runs).",
-             "- Wall time per step: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in steps.items())
-             + f"; **{total / 60:.1f} min in all** (budget {RECIPE_LIMIT_S / 60:.0f} min: "
-             + ("met" if total <= RECIPE_LIMIT_S else "not met") + ")."]
-    return lines
+    ends = [c.get("ended") for c in calls if c.get("ended")]
+    done = {str(c.get("step")) for c in calls if c.get("ok") is not False}
+    missing = [s for s in RECIPE_STEPS if s not in done]
+    verdict = (f"budget {RECIPE_LIMIT_S / 60:.0f} min: " + ("met" if total <= RECIPE_LIMIT_S else "not met")
+               if not missing else f"incomplete: {', '.join(missing)} not recorded as finished, so the budget is "
+                                   "not judged")
+    return [f"- Commit: {', '.join(f'`{c[:12]}`' + (' (tree dirty)' if d else '') for c, d in commits)}"
+            f"{' (the run resumed across commits)' if len(commits) > 1 else ''}; "
+            f"last step ended {max(ends) if ends else '?'}.",
+            f"- Machine: {machine_line(read_json(runs / 'environment.json'))} (`environment.json` beside the runs).",
+            "- Wall time per step: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in steps.items())
+            + f"; **{total / 60:.1f} min in all** ({verdict})"
+            + (f"; {failed} failed call(s) included" if failed else "") + "."]
+
+
+def _noise_words(raw: Any) -> str:
+    """A recorded noise model (a NoiseConfig's dict) in words: its preset's name, else its terms."""
+    try:
+        noise = from_dict(NoiseConfig, raw or {}, where="noise")
+    except ConfigError:
+        return "(not readable)"
+    name = noise.preset_name()
+    return f"`{name}`" if name and name != "clean" else " + ".join(noise.terms()) or "none"
 
 
 def protocol_words(rep: dict | None) -> str:
-    """A report's closed-loop protocol in words, from what it recorded."""
+    """A report's closed-loop protocol in words, from what it recorded ("not recorded" for a missing field)."""
     p = (rep or {}).get("protocol") or {}
     if not p:
         return "Protocol not recorded."
-    noise = p.get("depth_noise") or {}
-    terms = [name for name, on in (("gamma", noise.get("gamma_shape") is not None),
-                                   ("Gaussian", (noise.get("gaussian_sigma") or 0) > 0),
-                                   ("triangulation", noise.get("triangulation") is not None),
-                                   ("dropout", (noise.get("dropout_prob") or 0) > 0 or
-                                    (noise.get("edge_dropout_prob") or 0) > 0)) if on]
-    return (f"Protocol `{p.get('name')}`: {p.get('grip_force_n'):g} N per finger, "
-            f"{'noisy' if p.get('execution_noise') else 'nominal'} execution, depth noise "
-            f"{' + '.join(terms) or 'none'}. Success: {p.get('success')}; VGN's: {p.get('success_vgn')}.")
+    force = p.get("grip_force_n")
+    noisy = p.get("execution_noise")
+    return (f"Protocol `{p.get('name', 'not recorded')}`: "
+            f"{f'{force:g} N' if isinstance(force, (int, float)) else 'grip force not recorded'} per finger, "
+            f"{'noisy' if noisy else 'nominal' if noisy is False else 'not recorded'} execution, depth noise "
+            f"{_noise_words(p.get('depth_noise'))}. Success: {p.get('success', 'not recorded')}; VGN's: "
+            f"{p.get('success_vgn', 'not recorded')}.")
 
 
 def files_section(manifest: dict | None) -> list[str]:
@@ -412,19 +433,21 @@ def objects_words(manifest: dict | None) -> str:
 
 def sensors_line(manifest: dict | None) -> str:
     """How the training images' depth noise was drawn (``noise`` / ``noise_mix`` of the recorded config)."""
-    cfg = (manifest or {}).get("config") or {}
+    cfg = (manifest or {}).get("config")
+    if not cfg:
+        return "Sensor noise: not recorded."
     mix = cfg.get("noise_mix") or []
     if mix:
-        return (f"Sensor noise: each training image draws one of {len(mix)} sensor models (`noise_mix`: structured "
-                "light, industrial, GIGA's dex in the shipped config; docs/observations.md).")
-    noise = cfg.get("noise") or {}
-    on = any(noise.get(k) for k in ("gamma_shape", "gaussian_sigma", "triangulation", "dropout_prob",
-                                    "edge_dropout_prob"))
-    return "Sensor noise: " + ("one model for every image (`noise`)." if on else "none (clean rendered depth).")
+        return (f"Sensor noise: each training image draws one of {len(mix)} sensor models (`noise_mix`: "
+                f"{', '.join(_noise_words(m) for m in mix)}; docs/observations.md).")
+    return f"Sensor noise: {_noise_words(cfg.get('noise'))} for every image."
 
 
 def scenes_line(manifest: dict | None) -> str:
-    sc = ((manifest or {}).get("config") or {}).get("scenes") or {}
+    cfg = (manifest or {}).get("config")
+    if not cfg:
+        return "Clutter scenes: not recorded."
+    sc = cfg.get("scenes") or {}
     if not sc.get("count"):
         return "No clutter scenes."
     return (f"{sc['count']} clutter scenes of {sc.get('objects_per_scene')} objects, kinds "

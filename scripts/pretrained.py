@@ -44,6 +44,7 @@ printed before it runs, with this interpreter (``sys.executable``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shlex
@@ -51,8 +52,9 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -80,19 +82,50 @@ ROOT = Path(__file__).resolve().parents[1]
 STEPS = ("dataset", *KINDS, "onpolicy", "export", "evaluate", "card")
 DEFAULT_STEPS = tuple(s for s in STEPS if s != "onpolicy")  # the <= 2 h recipe (docs/pretrained.md)
 ROOT_ENV = "GRASPQ_RECIPE_ROOT"  # where the products go when --root is not given (default: the working directory)
-RECIPE_RECORD = "recipe.json"  # RUNS/recipe.json: each step's wall time, the commit, the start and the end
+RECIPE_RECORD = "recipe.json"  # RUNS/recipe.json: each step call's wall time, success, commit and end time
 HELDOUT_CONFIG = "configs/dataset/heldout.yaml"
 EVAL_MARKER = "pretrained_eval.json"
-EVALUATIONS = (  # name, eval config, overrides: the model card's figures (pretrained/README.md)
-    ("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=40")),  # objects from their meshes
-    ("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=40")),
-    ("gqcnn", "configs/eval/gqcnn_pretrained.yaml", ()),  # these three read the held-out dataset
-    ("sampler", "configs/eval/sampler_pretrained.yaml", ()),
-    ("policy", "configs/eval/policy_pretrained.yaml", ()),
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One evaluation of the ``evaluate`` step: ``eval.py --config CONFIG EXTRA... <checkpoints> out=RUNS/eval/NAME``.
+
+    Attributes:
+        name: Its folder under ``RUNS/eval`` (and its name in ``--evaluations``).
+        config: The eval config.
+        extra: Overrides of that config.
+        checkpoints: ``(override key, kind)``: the exported ``<kind>.ckpt`` each key is set to.
+        reads_heldout: It reads the held-out dataset (``data.root=HELDOUT``), so it waits for that job.
+        lane: The lane it runs in (:func:`step_evaluate`).
+    """
+
+    name: str
+    config: str
+    extra: tuple[str, ...]
+    checkpoints: tuple[tuple[str, str], ...]
+    reads_heldout: bool
+    lane: int
+
+    def overrides(self, out: Path, heldout: Path) -> list[str]:
+        """The checkpoint (and held-out dataset) overrides, with the exported models in ``out``."""
+        return ([f"{key}={_rel(out / f'{kind}.ckpt')}" for key, kind in self.checkpoints]
+                + ([f"data.root={_rel(heldout)}"] if self.reads_heldout else []))
+
+
+_CLUTTER_CKPTS = tuple((f"checkpoints.{k}", k) for k in ("gqcnn", "vae", "evaluator"))
+_SIXDOF_CKPTS = (("vae_checkpoint", "vae"), ("evaluator_checkpoint", "evaluator"))
+EVALUATIONS = (  # the model card's figures (pretrained/README.md), in the order one lane runs them
+    Evaluation("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=40"), _CLUTTER_CKPTS, False, 0),
+    Evaluation("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=40"), _CLUTTER_CKPTS, False, 0),
+    Evaluation("gqcnn", "configs/eval/gqcnn_pretrained.yaml", (), (("checkpoint", "gqcnn"),), True, 1),
+    Evaluation("sampler", "configs/eval/sampler_pretrained.yaml", (), _SIXDOF_CKPTS, True, 0),
+    Evaluation("policy", "configs/eval/policy_pretrained.yaml", (), (("gqcnn_checkpoint", "gqcnn"), *_SIXDOF_CKPTS),
+               True, 1),
 )
-LANES = (("clutter_packed", "clutter_pile", "sampler"), ("gqcnn", "policy"))
-"""The evaluate step's two lanes, run side by side (one process each): the held-out dataset job runs first in the
-second lane, and an evaluation that reads it waits for it in either lane."""
+LANES = tuple(tuple(e.name for e in EVALUATIONS if e.lane == k) for k in (0, 1))
+"""The evaluate step's two lanes, run side by side (one process each): the clutter runs need no held-out dataset,
+so they start at once while the held-out dataset job runs in the second lane's place."""
 DATASET_CONFIG = "configs/dataset/pretrained.yaml"
 TRAIN_CALLS = "pretrained_train_calls.json"  # every train.py call of a run (a resumed run has several)
 MANIFEST = "manifest.json"
@@ -112,8 +145,9 @@ def make_parser() -> argparse.ArgumentParser:
                         "working directory): put it outside the repository so a stopped run resumes there")
     p.add_argument("--data", default=None, help="dataset folder (default ROOT/data/pretrained)")
     p.add_argument("--runs", default=None, help="training runs folder (default ROOT/runs/pretrained)")
-    p.add_argument("--out", default=str(pretrained_dir()),
-                   help="where the exported models go (default pretrained/, or $GRASPQ_PRETRAINED_DIR)")
+    p.add_argument("--out", default=None,
+                   help="where the exported models go (default ROOT/pretrained with a root, else pretrained/ or "
+                        "$GRASPQ_PRETRAINED_DIR)")
     p.add_argument("--onpolicy", default=None,
                    help="on-policy grasps of the onpolicy step's first round (default ROOT/data/onpolicy)")
     p.add_argument("--onpolicy-table", default=None,
@@ -125,7 +159,7 @@ def make_parser() -> argparse.ArgumentParser:
                         "logging to RUNS/<kind>/train.log)")
     p.add_argument("--steps", default=",".join(DEFAULT_STEPS),
                    help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all but onpolicy)")
-    names = ",".join(n for n, _, _ in EVALUATIONS)
+    names = ",".join(e.name for e in EVALUATIONS)
     p.add_argument("--evaluations", default=names,
                    help=f"the evaluate step runs only these (comma-separated subset of {names}; default: all). Two "
                         "calls with disjoint subsets can run side by side")
@@ -141,7 +175,7 @@ def _subset(text: str, names: Sequence[str], flag: str) -> list[str]:
 
 
 def _evaluations(text: str) -> tuple[str, ...]:
-    return tuple(_subset(text, [n for n, _, _ in EVALUATIONS], "--evaluations"))
+    return tuple(_subset(text, [e.name for e in EVALUATIONS], "--evaluations"))
 
 
 def _steps(text: str, skip_dataset: bool) -> list[str]:
@@ -317,88 +351,139 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
     return manifest
 
 
+class HeldoutJob:
+    """The held-out dataset job, started in the background: its first reader waits for it (thread-safe), and
+    :meth:`stop` ends it when the step fails, so no second writer ever meets it in the same folder."""
+
+    def __init__(self, heldout: Path, runs: Path, workers: int) -> None:
+        self.heldout, self.log = heldout, runs / "eval" / "heldout_dataset.log"
+        self._lock = threading.Lock()
+        cmd = [sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out", _rel(heldout),
+               "--workers", str(max(1, workers)), "--resume"]
+        self.log.parent.mkdir(parents=True, exist_ok=True)
+        print(f"+ {shlex.join(cmd)} > {_rel(self.log)} &", flush=True)
+        with open(self.log, "a") as f:  # the child keeps its own descriptor
+            self._proc: subprocess.Popen | None = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+
+    def wait(self) -> None:
+        """Wait for the job (once; later calls return at once); a failure is a StepError naming its log."""
+        with self._lock:
+            if self._proc is None:
+                return
+            print(f"evaluate: waiting for the held-out dataset job ({_rel(self.heldout)})", flush=True)
+            rc = self._proc.wait()
+            self._proc = None
+            if rc:
+                raise StepError(f"evaluate: the held-out dataset job failed with exit code {rc} (see "
+                                f"{_rel(self.log)}; rerun to resume)")
+
+    def stop(self) -> None:
+        """End the job if it still runs (the step failed elsewhere); what it wrote stays resumable."""
+        proc, self._proc = self._proc, None
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
 def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequence[str] | None = None) -> None:
     """Every evaluation of :data:`EVALUATIONS` (or those named in ``only``) into ``runs/eval/<name>``.
 
-    With ``workers`` >= 2 the evaluations run in the two :data:`LANES` side by side (one process each; each lane in
-    its order), else one after the other in :data:`EVALUATIONS`' order. The held-out dataset job (when not finished)
-    starts first, with ``workers - 1`` workers (at least one), in the second lane's place; an evaluation that reads
-    the held-out dataset waits for it.
+    With ``workers`` >= 2 the evaluations run in the two :data:`LANES` side by side (one process each, each lane in
+    its order, each evaluation logging to ``RUNS/eval/<name>/eval.log``), else one after the other in
+    :data:`EVALUATIONS`' order. The held-out dataset job (when an evaluation still to run reads it and it is not
+    finished) starts first in the background with ``workers - 1`` workers (at least one: with one worker it runs
+    beside the evaluations that do not read it); those that read it wait for it. When an evaluation fails the job is
+    stopped and the step raises once the other lane's running evaluation has ended.
     """
-    ckpt = {k: _rel(out / f"{k}.ckpt") for k in KINDS}
-    chosen = [e for e in EVALUATIONS if only is None or e[0] in only]
-    todo = [e for e in chosen if not (runs / "eval" / e[0] / EVAL_MARKER).is_file()]
-    job: list[subprocess.Popen] = []
-    if any(not n.startswith("clutter") for n, _, _ in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG):
-        cmd = [sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out", _rel(heldout),
-               "--workers", str(max(1, workers - 1)), "--resume"]
-        log = runs / "eval" / "heldout_dataset.log"
-        log.parent.mkdir(parents=True, exist_ok=True)
-        print(f"+ {shlex.join(cmd)} > {_rel(log)} &", flush=True)
-        with open(log, "a") as f:  # the child keeps its own descriptor
-            job.append(subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT))
+    chosen = [e for e in EVALUATIONS if only is None or e.name in only]
+    todo = [e for e in chosen if not (runs / "eval" / e.name / EVAL_MARKER).is_file()]
+    lanes = [[e for e in chosen if e.lane == k] for k in (0, 1)] if workers >= 2 else [chosen]
+    lanes = [lane for lane in lanes if lane]
+    log_each = len(lanes) > 1
+    job = (HeldoutJob(heldout, runs, workers - 1)
+           if any(e.reads_heldout for e in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG) else None)
+    errors: list[BaseException] = []  # the first failure (a lane's, or the held-out job's)
     lock = threading.Lock()
 
-    def wait_heldout() -> None:
-        with lock:  # the first reader waits; the others find it done
-            if job:
-                print(f"evaluate: waiting for the held-out dataset job ({_rel(heldout)})", flush=True)
-                if job[0].wait():
-                    raise StepError(f"evaluate: the held-out dataset job failed with exit code {job[0].returncode} "
-                                    f"(see {_rel(runs / 'eval' / 'heldout_dataset.log')})")
-                job.clear()
-
-    def evaluate(name: str, config: str, extra: Sequence[str]) -> None:
-        dest = runs / "eval" / name
+    def evaluate(e: Evaluation) -> None:
+        dest = runs / "eval" / e.name
         if (dest / EVAL_MARKER).is_file():
             print(f"evaluate: {_rel(dest)} is done: skipped", flush=True)
             return
-        if not name.startswith("clutter"):
-            wait_heldout()
-        paths = _evaluation_paths(name, ckpt, heldout)
+        if e.reads_heldout and job is not None:
+            job.wait()
+        if errors:  # the other lane failed while this one waited
+            return
+        paths = e.overrides(out, heldout)
+        log = dest / "eval.log" if log_each else None
         t0 = time.time()
-        rc = run_command([sys.executable, _rel(ROOT / "eval.py"), "--config", _rel(ROOT / config), *extra, *paths,
-                          f"out={_rel(dest)}"])
+        rc = run_command([sys.executable, _rel(ROOT / "eval.py"), "--config", _rel(ROOT / e.config), *e.extra,
+                          *paths, f"out={_rel(dest)}"], log=log)
         if rc:
-            raise StepError(f"evaluate: {name} failed with exit code {rc}")
+            raise StepError(f"evaluate: {e.name} failed with exit code {rc}" + (f" (see {_rel(log)})" if log else ""))
         dest.mkdir(parents=True, exist_ok=True)
-        _write_json(dest / EVAL_MARKER, {"config": config, "overrides": [*extra, *paths],
+        _write_json(dest / EVAL_MARKER, {"config": e.config, "overrides": [*e.extra, *paths],
                                          "wall_s": round(time.time() - t0, 1)})
 
-    lanes = [[e for e in chosen if e[0] in lane] for lane in LANES] if workers >= 2 else [chosen]
-    lanes = [lane for lane in lanes if lane]
+    def run_lane(lane: Sequence[Evaluation]) -> None:
+        for e in lane:
+            if errors:  # the other lane failed: start nothing more
+                return
+            try:
+                evaluate(e)
+            except BaseException as exc:  # noqa: BLE001 - re-raised by the step below, first failure first
+                with lock:
+                    if not errors:
+                        errors.append(exc)
+                if job is not None:
+                    job.stop()  # a lane waiting for it then finds the step failed
+                return
 
-    def run_lane(lane: Sequence[tuple[str, str, tuple[str, ...]]]) -> None:
-        for evaluation in lane:
-            evaluate(*evaluation)
-
-    with ThreadPoolExecutor(max(1, len(lanes))) as pool:
-        for fut in [pool.submit(run_lane, lane) for lane in lanes]:
-            fut.result()  # the first failure raises its StepError (the other lane finishes first)
-    if job and job[0].wait():
-        raise StepError(f"evaluate: the held-out dataset job failed with exit code {job[0].returncode}")
-
-
-def _evaluation_paths(name: str, ckpt: dict[str, str], heldout: Path) -> list[str]:
-    """The checkpoint (and held-out dataset) overrides of one evaluation."""
-    if name == "gqcnn":
-        return [f"checkpoint={ckpt['gqcnn']}", f"data.root={_rel(heldout)}"]
-    if name == "sampler":
-        return [f"vae_checkpoint={ckpt['vae']}", f"evaluator_checkpoint={ckpt['evaluator']}",
-                f"data.root={_rel(heldout)}"]
-    if name == "policy":
-        return [f"gqcnn_checkpoint={ckpt['gqcnn']}", f"vae_checkpoint={ckpt['vae']}",
-                f"evaluator_checkpoint={ckpt['evaluator']}", f"data.root={_rel(heldout)}"]
-    return [f"checkpoints.{k}={ckpt[k]}" for k in KINDS]
+    try:
+        with ThreadPoolExecutor(max(1, len(lanes))) as pool:
+            for lane in lanes:
+                pool.submit(run_lane, lane)
+        if errors:
+            raise errors[0]
+        if job is not None:
+            job.wait()
+    finally:
+        if job is not None:
+            job.stop()
 
 
-def recipe_paths(args: argparse.Namespace) -> dict[str, Path]:
-    """The recipe's folders: each given flag as it is, the others under ``--root`` (else ``$GRASPQ_RECIPE_ROOT``,
-    else the working directory)."""
-    root = Path(args.root or os.environ.get(ROOT_ENV) or ".")
-    defaults = {"data": "data/pretrained", "runs": "runs/pretrained", "onpolicy": "data/onpolicy",
-                "onpolicy_table": "data/onpolicy_table", "heldout": "data/heldout"}
-    return {k: Path(getattr(args, k)) if getattr(args, k) else root / v for k, v in defaults.items()}
+@dataclass(frozen=True)
+class RecipePaths:
+    """The recipe's folders (:func:`recipe_paths`)."""
+
+    data: Path
+    runs: Path
+    out: Path
+    onpolicy: Path
+    onpolicy_table: Path
+    heldout: Path
+
+
+def recipe_paths(args: argparse.Namespace) -> RecipePaths:
+    """The recipe's folders: each given flag as it is; the others under ``--root`` (else ``$GRASPQ_RECIPE_ROOT``),
+    the exported models included (``ROOT/pretrained``), so that a run with a root never touches the shipped
+    ``pretrained/``; without a root, under the working directory, and ``--out`` is ``pretrained/`` (or
+    ``$GRASPQ_PRETRAINED_DIR``)."""
+    given = args.root or os.environ.get(ROOT_ENV)
+    root = Path(given).expanduser() if given else Path(".")
+    out_default = root / "pretrained" if given else pretrained_dir()
+
+    def pick(flag: str | None, default: Path) -> Path:
+        return Path(flag).expanduser() if flag else default
+
+    return RecipePaths(data=pick(args.data, root / "data/pretrained"), runs=pick(args.runs, root / "runs/pretrained"),
+                       out=pick(args.out, out_default), onpolicy=pick(args.onpolicy, root / "data/onpolicy"),
+                       onpolicy_table=pick(args.onpolicy_table, root / "data/onpolicy_table"),
+                       heldout=pick(args.heldout, root / "data/heldout"))
 
 
 def git_commit(root: Path = ROOT) -> dict[str, Any]:
@@ -415,63 +500,73 @@ def git_commit(root: Path = ROOT) -> dict[str, Any]:
     return {"commit": commit or None, "dirty": None if status is None else bool(status)}
 
 
-def record_step(runs: Path, step: str, wall_s: float) -> None:
-    """Add one step's wall time to ``RUNS/recipe.json`` (a resumed step adds its calls; the card sums them), with the
-    commit the step ran from."""
-    runs.mkdir(parents=True, exist_ok=True)
-    rec = read_json(runs / RECIPE_RECORD) or {}
-    calls = rec.get("steps", [])
-    calls.append({"step": step, "wall_s": round(float(wall_s), 1), **git_commit(),
-                  "ended": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-    _write_json(runs / RECIPE_RECORD, {**rec, "steps": calls})
-    record_environment(runs)
+@contextlib.contextmanager
+def timed_step(runs: Path, step: str) -> Iterator[None]:
+    """Record one call of ``step`` in ``RUNS/recipe.json`` when it ends, successful or not (``ok``), with its wall
+    time and the commit it ran from; the machine goes to ``RUNS/environment.json``. The card sums the calls."""
+    t0, ok = time.time(), False
+    try:
+        yield
+        ok = True
+    finally:
+        runs.mkdir(parents=True, exist_ok=True)
+        rec = read_json(runs / RECIPE_RECORD) or {}
+        calls = rec.get("steps") if isinstance(rec.get("steps"), list) else []
+        calls.append({"step": step, "wall_s": round(time.time() - t0, 1), "ok": ok, **git_commit(),
+                      "ended": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        _write_json(runs / RECIPE_RECORD, {**rec, "steps": calls})
+        record_environment(runs)
+
+
+def train_step(kinds: Sequence[str], data: Path, runs: Path, sequential: bool) -> None:
+    """Train ``kinds``: one after the other, or side by side (one thread each, each logging to its run's train.log)."""
+    if sequential or len(kinds) < 2:
+        for kind in kinds:
+            print(f"\n=== pretrained: {kind} ===", flush=True)
+            step_train(kind, data, runs)
+        return
+    print(f"\n=== pretrained: {', '.join(kinds)} side by side ===", flush=True)
+    with ThreadPoolExecutor(len(kinds)) as pool:
+        for fut in [pool.submit(step_train, kind, data, runs, True) for kind in kinds]:
+            fut.result()  # the first failure raises its StepError (the others finish first)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the asked steps; returns 0, or 2 with one line on stderr when a step cannot run or fails."""
     args = make_parser().parse_args(argv)
-    paths = recipe_paths(args)
-    data, runs, out, heldout = paths["data"], paths["runs"], Path(args.out), paths["heldout"]
+    p = recipe_paths(args)
     try:
         steps = _steps(args.steps, args.skip_dataset)
         only = _evaluations(args.evaluations)
-        t0 = time.time()
         if "dataset" in steps:
             print("\n=== pretrained: dataset ===", flush=True)
-            step_dataset(data, args.workers)
-            record_step(runs, "dataset", time.time() - t0)
+            with timed_step(p.runs, "dataset"):
+                step_dataset(p.data, args.workers)
         kinds = [s for s in steps if s in KINDS]
-        if kinds and not (data / "manifest.json").is_file():
-            raise StepError(f"{kinds[0]}: no dataset in {_rel(data)} (run the dataset step, or pass --data)")
-        t0 = time.time()
-        if args.sequential or len(kinds) < 2:
-            for kind in kinds:
-                print(f"\n=== pretrained: {kind} ===", flush=True)
-                step_train(kind, data, runs)
-        elif kinds:
-            print(f"\n=== pretrained: {', '.join(kinds)} side by side ===", flush=True)
-            with ThreadPoolExecutor(len(kinds)) as pool:
-                for fut in [pool.submit(step_train, kind, data, runs, True) for kind in kinds]:
-                    fut.result()  # the first failure raises its StepError (the others finish first)
+        if kinds and not (p.data / "manifest.json").is_file():
+            raise StepError(f"{kinds[0]}: no dataset in {_rel(p.data)} (run the dataset step, or pass --data)")
         if kinds:
-            record_step(runs, "train", time.time() - t0)
-        for step, run in (("onpolicy", lambda: step_onpolicy(data, [paths["onpolicy"], paths["onpolicy_table"]], runs,
-                                                                args.workers)),
-                          ("export", lambda: step_export(data, runs, out)),
-                          ("evaluate", lambda: step_evaluate(heldout, runs, out, args.workers, only)),
-                          ("card", lambda: print(f"card: wrote {_rel(write_card(out, runs, data, heldout))}",
-                                                 flush=True))):
-            if step not in steps:
-                continue
-            print(f"\n=== pretrained: {step} ===", flush=True)
-            t0 = time.time()
-            run()
-            if step != "card":
-                record_step(runs, step, time.time() - t0)
+            with timed_step(p.runs, "train"):
+                train_step(kinds, p.data, p.runs, args.sequential)
+        if "onpolicy" in steps:
+            print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
+            with timed_step(p.runs, "onpolicy"):
+                step_onpolicy(p.data, [p.onpolicy, p.onpolicy_table], p.runs, args.workers)
+        if "export" in steps:
+            print("\n=== pretrained: export ===", flush=True)
+            with timed_step(p.runs, "export"):
+                step_export(p.data, p.runs, p.out)
+        if "evaluate" in steps:
+            print("\n=== pretrained: evaluate ===", flush=True)
+            with timed_step(p.runs, "evaluate"):
+                step_evaluate(p.heldout, p.runs, p.out, args.workers, only)
+        if "card" in steps:
+            print("\n=== pretrained: card ===", flush=True)
+            print(f"card: wrote {_rel(write_card(p.out, p.runs, p.data, p.heldout))}", flush=True)
     except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
         print(f"scripts.pretrained: error: {exc}", file=sys.stderr)
         return 2
-    print(f"\npretrained: done ({', '.join(steps)}); models in {_rel(out)}/", flush=True)
+    print(f"\npretrained: done ({', '.join(steps)}); models in {_rel(p.out)}/", flush=True)
     return 0
 
 

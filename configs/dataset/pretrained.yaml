@@ -16,8 +16,9 @@ analytic:
                         # the former 40 plain samples on 94.7 % of the grasps (two 40-sample draws: 95.8 %), for 0.4x
                         # the analytic time (docs/pretrained.md)
 physics_labels:
-  max_grasps: 80        # the pybullet check on the 6-DoF sampler's grasps (the evaluator's label); the top-down grasps
-                        # (the GQ-CNN's, labelled analytic/gfo_margin) are not simulated: half the physics time
+  max_grasps: 80        # the pybullet check on each object's first 80 valid grasps: the 6-DoF sampler's (they come
+                        # first), topped up with top-down ones where it found fewer; half the physics time, at the cost
+                        # of the evaluator's labels on the other top-down grasps (docs/pretrained.md)
 noise_mix: [structured_light, industrial, giga_dex]  # one sensor's noise per image: Primesense-like, PhoXi-like,
                                                       # GIGA / Dex-Net 2.0's (docs/observations.md)
 scenes:                # stage 3: cluttered scenes of the labelled objects (docs/dataset.md, docs/scenes.md)

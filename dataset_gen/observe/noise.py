@@ -135,6 +135,21 @@ class NoiseConfig:
         return (self.gamma_shape is not None or (self.gaussian_sigma > 0 and self.gaussian_prob > 0)
                 or self.triangulation is not None or self.dropout_prob > 0 or self.edge_dropout_prob > 0)
 
+    def terms(self) -> tuple[str, ...]:
+        """The names of the terms that are on, in the order they are applied (for reports and cards)."""
+        tri = self.triangulation
+        return tuple(name for name, on in (
+            ("gamma", self.gamma_shape is not None),
+            ("Gaussian", self.gaussian_sigma > 0 and self.gaussian_prob > 0),
+            ("quantisation", tri is not None and tri.disparity_step > 0),
+            ("shadows", tri is not None and tri.shadow),
+            ("dropout", self.dropout_prob > 0),
+            ("edge dropout", self.edge_dropout_prob > 0)) if on)
+
+    def preset_name(self) -> str | None:
+        """The name of the preset this model equals, or None (a custom model)."""
+        return next((name for name, preset in NOISE_PRESETS.items() if preset == self), None)
+
     # --- config -------------------------------------------------------------------------------
     @classmethod
     def _from_config_value(cls, value: Any, where: str) -> NoiseConfig | None:

@@ -398,17 +398,17 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
     assert calls[0][calls[0].index("--workers") + 1] == "1"
     evals = [c for c in calls[1:] if c != ["waited"]]
     names = [name(c) for c in evals]
-    assert names == [e[0] for e in sp.EVALUATIONS]
+    assert names == [e.name for e in sp.EVALUATIONS]
     assert calls.index(["waited"]) == 1 + names.index("gqcnn")  # waited for before its first reader
     rec = json.loads((runs / sp.RECIPE_RECORD).read_text())["steps"]
-    assert [(r["step"], r["commit"]) for r in rec] == [("evaluate", "c0ffee")] and rec[0]["wall_s"] >= 0
+    assert [(r["step"], r["commit"], r["ok"]) for r in rec] == [("evaluate", "c0ffee", True)] and rec[0]["wall_s"] >= 0
     assert (runs / "environment.json").is_file()
     # two workers (the default): the two lanes side by side, each in its order, every evaluation once
     shutil.rmtree(runs / "eval")
     calls.clear()
     assert sp.main(argv) == 0, capsys.readouterr().err
     names = [name(c) for c in calls[1:] if c != ["waited"]]
-    assert sorted(names) == sorted(e[0] for e in sp.EVALUATIONS)
+    assert sorted(names) == sorted(e.name for e in sp.EVALUATIONS)
     for lane in sp.LANES:
         assert [n for n in names if n in lane] == list(lane)
     readers = [i for i, c in enumerate(calls) if c != ["waited"] and i and name(c) in ("gqcnn", "sampler", "policy")]
@@ -471,7 +471,8 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert "| packed | vae: skipped (no checkpoints)" in text and "| pile | not measured |" in text
     assert "training dataset: not found" in text and text.count("Not measured") == 3
     assert "Not recorded (`RUNS/recipe.json` not found" in text and "the default recipe leaves the" in text
-    assert "Sensor noise: none (clean rendered depth)." in text and "(objects not recorded)" in text
+    assert "Sensor noise: not recorded." in text and "(objects not recorded)" in text
+    assert "Clutter scenes: not recorded." in text
     assert "averaged over (not recorded) robust samples" in text and "gqcnn (no time limit recorded)" in text
     # what the runs recorded: the dataset's robust draws and each run's max_minutes
     data = tmp_path / "data"
@@ -569,15 +570,21 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
     import scripts.pretrained as sp
 
     monkeypatch.delenv(sp.ROOT_ENV, raising=False)
-    paths = sp.recipe_paths(sp.make_parser().parse_args(["--root", str(tmp_path / "r")]))
-    assert paths == {"data": tmp_path / "r/data/pretrained", "runs": tmp_path / "r/runs/pretrained",
-                     "onpolicy": tmp_path / "r/data/onpolicy", "onpolicy_table": tmp_path / "r/data/onpolicy_table",
-                     "heldout": tmp_path / "r/data/heldout"}
+    monkeypatch.setenv(ENV_VAR, str(tmp_path / "shipped"))
+    r = tmp_path / "r"
+    paths = sp.recipe_paths(sp.make_parser().parse_args(["--root", str(r)]))
+    assert paths == sp.RecipePaths(data=r / "data/pretrained", runs=r / "runs/pretrained", out=r / "pretrained",
+                                   onpolicy=r / "data/onpolicy", onpolicy_table=r / "data/onpolicy_table",
+                                   heldout=r / "data/heldout")  # the exported models too: never the shipped ones
     monkeypatch.setenv(sp.ROOT_ENV, str(tmp_path / "env"))
     paths = sp.recipe_paths(sp.make_parser().parse_args(["--data", str(tmp_path / "d")]))
-    assert paths["data"] == tmp_path / "d" and paths["runs"] == tmp_path / "env/runs/pretrained"
+    assert paths.data == tmp_path / "d" and paths.runs == tmp_path / "env/runs/pretrained"
+    assert paths.out == tmp_path / "env/pretrained"
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert sp.recipe_paths(sp.make_parser().parse_args(["--root", "~/x"])).runs == tmp_path / "home/x/runs/pretrained"
     monkeypatch.delenv(sp.ROOT_ENV)
-    assert sp.recipe_paths(sp.make_parser().parse_args([]))["heldout"] == Path("data/heldout")
+    paths = sp.recipe_paths(sp.make_parser().parse_args([]))
+    assert paths.heldout == Path("data/heldout") and paths.out == tmp_path / "shipped"  # no root: pretrained/
     # the default recipe leaves the on-policy rounds out; naming them runs them
     assert sp._steps(sp.make_parser().parse_args([]).steps, False) == [
         "dataset", "gqcnn", "vae", "evaluator", "export", "evaluate", "card"]
@@ -595,23 +602,100 @@ def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):
     (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
     (runs / "environment.json").write_text(json.dumps({"environments": [{"cpu": "AMD EPYC", "cpu_count": 2}]}))
     lines = run_section(runs)
-    assert lines[0] == "- Commit: `aaaaaaaaaaaa`; finished 2026-12-24T02:00:00Z."
+    assert lines[0] == "- Commit: `aaaaaaaaaaaa`; last step ended 2026-12-24T02:00:00Z."
     assert lines[1].startswith("- Machine: AMD EPYC, 2 cores")
     assert lines[2] == ("- Wall time per step: dataset 30.0 min, train 25.0 min, evaluate 50.0 min; **105.0 min in "
-                        "all** (budget 120 min: met).")
-    steps.append({"step": "card", "wall_s": 1200.0, "commit": "b" * 40, "dirty": True})
+                        "all** (incomplete: export not recorded as finished, so the budget is not judged).")
+    steps.append({"step": "export", "wall_s": 6.0, "commit": "a" * 40, "ok": True})
+    (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
+    assert "105.1 min in all** (budget 120 min: met)." in run_section(runs)[2]
+    steps.append({"step": "evaluate", "wall_s": 1200.0, "commit": "b" * 40, "dirty": True, "ok": False})
     (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
     lines = run_section(runs)
     assert "`bbbbbbbbbbbb` (tree dirty)" in lines[0] and "resumed across commits" in lines[0]
-    assert "125.0 min in all** (budget 120 min: not met)" in lines[2]
+    assert "125.1 min in all** (budget 120 min: not met); 1 failed call(s) included." in lines[2]
+    (runs / "recipe.json").write_text(json.dumps({"steps": "nonsense"}))
+    assert run_section(runs)[0].startswith("Not recorded")
     rep = {"protocol": {"name": "headline", "grip_force_n": 20.0, "execution_noise": False,
-                        "depth_noise": {"gamma_shape": 1000.0, "gaussian_sigma": 0.005},
+                        "depth_noise": {"gamma_shape": 1000.0, "gaussian_sigma": 0.005, "gaussian_corr_length": 4.0,
+                                        "gaussian_prob": 0.5, "gaussian_grid": "bilinear"},
                         "success": "held after the shake", "success_vgn": "held after the lift"}}
-    assert protocol_words(rep) == ("Protocol `headline`: 20 N per finger, nominal execution, depth noise gamma + "
-                                   "Gaussian. Success: held after the shake; VGN's: held after the lift.")
+    assert protocol_words(rep) == ("Protocol `headline`: 20 N per finger, nominal execution, depth noise "
+                                   "`giga_dex`. Success: held after the shake; VGN's: held after the lift.")
+    rep["protocol"]["depth_noise"] = {"gaussian_sigma": 0.002, "dropout_prob": 0.01}
+    assert "depth noise Gaussian + dropout." in protocol_words(rep)
     assert protocol_words({}) == "Protocol not recorded."
-    m = {"config": {"noise_mix": [{}, {}, {}], "scenes": {"count": 200, "objects_per_scene": 5,
-                                                          "kinds": ["pile", "bin"]}}}
-    assert sensors_line(m).startswith("Sensor noise: each training image draws one of 3 sensor models")
+    assert protocol_words({"protocol": {"name": "x"}}).startswith(  # a partial record: words, not a traceback
+        "Protocol `x`: grip force not recorded per finger, not recorded execution")
+    from dataset_gen.config import to_dict
+    from dataset_gen.observe.noise import NOISE_PRESETS, make_noise
+
+    mix = [to_dict(NOISE_PRESETS["structured_light"]), to_dict(make_noise("industrial", dropout_prob=0.02))]
+    m = {"config": {"noise_mix": mix, "scenes": {"count": 200, "objects_per_scene": 5, "kinds": ["pile", "bin"]}}}
+    assert sensors_line(m) == ("Sensor noise: each training image draws one of 2 sensor models (`noise_mix`: "
+                               "`structured_light`, Gaussian + shadows + dropout + edge dropout; "
+                               "docs/observations.md).")
+    assert sensors_line({"config": {"noise": {}}}) == "Sensor noise: none for every image."
     assert scenes_line(m).startswith("200 clutter scenes of 5 objects, kinds pile, bin in turn")
     assert scenes_line({"config": {"scenes": {"count": 0}}}) == "No clutter scenes."
+
+
+def test_make_pretrained_evaluate_lanes_overlap_and_a_failure_stops_the_held_out_job(tmp_path, monkeypatch, capsys):
+    import threading
+
+    import scripts.pretrained as sp
+
+    class FakeJob:  # the held-out dataset job: runs until stopped (or until it is waited for)
+        started, terminated = [], []
+
+        def __init__(self, cmd, **kw):
+            FakeJob.started.append(cmd)
+            self.returncode = None
+
+        def poll(self):
+            return self.returncode
+
+        def wait(self, timeout=None):
+            if self.returncode is None:
+                self.returncode = 0
+            return self.returncode
+
+        def terminate(self):
+            FakeJob.terminated.append(True)
+            self.returncode = -15
+
+    monkeypatch.setattr(sp.subprocess, "Popen", FakeJob)
+    monkeypatch.setattr(sp, "dataset_finished", lambda data, config=None: False)
+    monkeypatch.setattr(sp, "git_commit", lambda root=None: {"commit": None, "dirty": None})
+    barrier = threading.Barrier(2, timeout=10)
+    logs = []
+
+    def overlapping(cmd, log=None):  # the first evaluation of each lane meets the other's: they run side by side
+        logs.append(log)
+        if any(a.endswith(("clutter_packed", "gqcnn")) for a in cmd):
+            barrier.wait()
+        return 0
+
+    monkeypatch.setattr(sp, "run_command", overlapping)
+    runs, out, heldout = tmp_path / "runs", tmp_path / "out", tmp_path / "heldout"
+    argv = ["--runs", str(runs), "--out", str(out), "--heldout", str(heldout), "--steps", "evaluate"]
+    assert sp.main(argv) == 0, capsys.readouterr().err
+    assert len(logs) == 5 and all(log is not None and log.name == "eval.log" for log in logs)  # one log each
+    # a lane that fails: the other lane starts nothing more, the held-out job is stopped, the step says which
+    shutil.rmtree(runs / "eval")
+    FakeJob.started.clear()
+    calls = []
+
+    def failing(cmd, log=None):
+        calls.append(cmd)
+        return 3 if any(a.endswith("clutter_packed") for a in cmd) else 0
+
+    monkeypatch.setattr(sp, "run_command", failing)
+    monkeypatch.setattr(FakeJob, "wait", lambda self, timeout=None: self.returncode or 0)
+    assert sp.main(argv + ["--evaluations", "clutter_packed,gqcnn,sampler"]) == 2  # lanes: packed, sampler | gqcnn
+    err = capsys.readouterr().err
+    assert "evaluate: clutter_packed failed with exit code 3 (see " in err and "clutter_packed/eval.log)" in err
+    ran = [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in calls]
+    assert len(FakeJob.started) == 1 and FakeJob.terminated and "sampler" not in ran and "clutter_packed" in ran
+    rec = json.loads((runs / sp.RECIPE_RECORD).read_text())["steps"]
+    assert [(r["step"], r["ok"]) for r in rec] == [("evaluate", True), ("evaluate", False)]
