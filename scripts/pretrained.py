@@ -1,4 +1,4 @@
-"""Reproduce the pretrained models of ``pretrained/``: dataset -> train GQ-CNN, VAE, evaluator -> export.
+"""The pretrained recipe (`make pretrained`): dataset -> train GQ-CNN, VAE, evaluator -> export -> evaluate -> card.
 
     python -m scripts.pretrained [--root DIR] [--workers N] [--skip-dataset] [--steps dataset,gqcnn,...]
                                                                                   (what ``make pretrained`` runs)
