@@ -54,11 +54,18 @@ def provenance(command: Sequence[str], config: str, *, root: Path = ROOT,
         ``dirty``: whether tracked files differ from that commit (None without a commit); ``date``; ``command``;
         ``config``.
     """
+    when = (now or datetime.now(UTC)).astimezone(UTC)
+    return {**git_state(root), "date": when.strftime("%Y-%m-%dT%H:%M:%SZ"), "command": list(command),
+            "config": str(config)}
+
+
+def git_state(root: Path = ROOT) -> dict[str, Any]:
+    """``{"commit", "dirty"}`` of the checkout at ``root``: ``git rev-parse HEAD`` (None outside a git checkout or
+    without git) and whether tracked files differ from it (None without a commit). :func:`provenance` and the
+    pretrained recipe's step record (``scripts.pretrained``) both use it."""
     commit = _git(["rev-parse", "HEAD"], root)
     status = _git(["status", "--porcelain", "--untracked-files=no"], root) if commit else None
-    when = (now or datetime.now(UTC)).astimezone(UTC)
-    return {"commit": commit or None, "dirty": None if status is None else bool(status),
-            "date": when.strftime("%Y-%m-%dT%H:%M:%SZ"), "command": list(command), "config": str(config)}
+    return {"commit": commit or None, "dirty": None if status is None else bool(status)}
 
 
 def write_provenance(folder: str | Path, record: dict[str, Any]) -> Path:

@@ -75,8 +75,8 @@ def run_section(runs: Path) -> list[str]:
     ``RUNS/environment.json``: :mod:`scripts.pretrained`). The budget is judged only when every step of the recipe
     was recorded as finished; failed calls count in the time."""
     rec = read_json(runs / "recipe.json")
-    calls = [c for c in (rec or {}).get("steps", []) if isinstance(c, dict)] if isinstance(
-        (rec or {}).get("steps"), list) else []
+    recorded = (rec or {}).get("steps")
+    calls = [c for c in recorded if isinstance(c, dict)] if isinstance(recorded, list) else []
     if not calls:
         return ["Not recorded (`RUNS/recipe.json` not found: the models come from a run older than the recipe's "
                 "record)."]

@@ -62,6 +62,7 @@ from dataset_gen import __version__
 from dataset_gen.config import from_dict, load_yaml
 from dataset_gen.environment import record_environment
 from dataset_gen.job.pipeline import DatasetConfig, accepted_hashes
+from eval import git_state
 from models.checkpoint import read_checkpoint
 from models.pretrained import MAX_BYTES, export_checkpoint, pretrained_dir, sha256_file
 from scripts.model_card import write_card
@@ -486,20 +487,6 @@ def recipe_paths(args: argparse.Namespace) -> RecipePaths:
                        heldout=pick(args.heldout, root / "data/heldout"))
 
 
-def git_commit(root: Path = ROOT) -> dict[str, Any]:
-    """``{"commit", "dirty"}`` of the repository the recipe runs from (None each without git)."""
-    def git(*a: str) -> str | None:
-        try:
-            done = subprocess.run(["git", "-C", str(root), *a], capture_output=True, text=True, timeout=30, check=False)
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return done.stdout.strip() if done.returncode == 0 else None
-
-    commit = git("rev-parse", "HEAD")
-    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
-    return {"commit": commit or None, "dirty": None if status is None else bool(status)}
-
-
 @contextlib.contextmanager
 def timed_step(runs: Path, step: str) -> Iterator[None]:
     """Record one call of ``step`` in ``RUNS/recipe.json`` when it ends, successful or not (``ok``), with its wall
@@ -512,7 +499,7 @@ def timed_step(runs: Path, step: str) -> Iterator[None]:
         runs.mkdir(parents=True, exist_ok=True)
         rec = read_json(runs / RECIPE_RECORD) or {}
         calls = rec.get("steps") if isinstance(rec.get("steps"), list) else []
-        calls.append({"step": step, "wall_s": round(time.time() - t0, 1), "ok": ok, **git_commit(),
+        calls.append({"step": step, "wall_s": round(time.time() - t0, 1), "ok": ok, **git_state(ROOT),
                       "ended": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
         _write_json(runs / RECIPE_RECORD, {**rec, "steps": calls})
         record_environment(runs)

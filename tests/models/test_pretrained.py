@@ -385,7 +385,7 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
     monkeypatch.setattr(sp, "run_command", lambda cmd, log=None: calls.append(cmd) or 0)
     monkeypatch.setattr(sp.subprocess, "Popen", FakeJob)
     monkeypatch.setattr(sp, "dataset_finished", lambda data, config=None: False)
-    monkeypatch.setattr(sp, "git_commit", lambda root=None: {"commit": "c0ffee", "dirty": False})
+    monkeypatch.setattr(sp, "git_state", lambda root=None: {"commit": "c0ffee", "dirty": False})
     runs, out, heldout = tmp_path / "runs", tmp_path / "pretrained", tmp_path / "heldout"
     argv = ["--runs", str(runs), "--out", str(out), "--heldout", str(heldout), "--steps", "evaluate"]
 
@@ -666,7 +666,7 @@ def test_make_pretrained_evaluate_lanes_overlap_and_a_failure_stops_the_held_out
 
     monkeypatch.setattr(sp.subprocess, "Popen", FakeJob)
     monkeypatch.setattr(sp, "dataset_finished", lambda data, config=None: False)
-    monkeypatch.setattr(sp, "git_commit", lambda root=None: {"commit": None, "dirty": None})
+    monkeypatch.setattr(sp, "git_state", lambda root=None: {"commit": None, "dirty": None})
     barrier = threading.Barrier(2, timeout=10)
     logs = []
 
