@@ -690,12 +690,23 @@ def test_make_pretrained_evaluate_lanes_overlap_and_a_failure_stops_the_held_out
         calls.append(cmd)
         return 3 if any(a.endswith("clutter_packed") for a in cmd) else 0
 
+    stopped = threading.Event()
+
+    class LongJob(FakeJob):  # still generating when the lane fails: its readers wait until it is stopped
+        def wait(self, timeout=None):
+            stopped.wait(10)
+            return self.returncode
+
+        def terminate(self):
+            super().terminate()
+            stopped.set()
+
     monkeypatch.setattr(sp, "run_command", failing)
-    monkeypatch.setattr(FakeJob, "wait", lambda self, timeout=None: self.returncode or 0)
+    monkeypatch.setattr(sp.subprocess, "Popen", LongJob)
     assert sp.main(argv + ["--evaluations", "clutter_packed,gqcnn,sampler"]) == 2  # lanes: packed, sampler | gqcnn
     err = capsys.readouterr().err
     assert "evaluate: clutter_packed failed with exit code 3 (see " in err and "clutter_packed/eval.log)" in err
     ran = [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in calls]
-    assert len(FakeJob.started) == 1 and FakeJob.terminated and "sampler" not in ran and "clutter_packed" in ran
+    assert len(FakeJob.started) == 1 and FakeJob.terminated and ran == ["clutter_packed"]  # gqcnn waited, never ran
     rec = json.loads((runs / sp.RECIPE_RECORD).read_text())["steps"]
     assert [(r["step"], r["ok"]) for r in rec] == [("evaluate", True), ("evaluate", False)]
