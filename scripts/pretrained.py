@@ -8,8 +8,7 @@ on one 2-core machine (docs/pretrained.md). ``--root DIR`` (or ``$GRASPQ_RECIPE_
 (``DIR/data/...``, ``DIR/runs/pretrained``) outside the repository, so that a stopped run continues from there;
 each step's wall time goes to ``RUNS/recipe.json`` with the commit and the machine (``RUNS/environment.json``).
 
-Steps, in this order, each resumable and skipped when its output is already there (``onpolicy`` runs only when
-named in ``--steps``: the default recipe leaves it out, docs/pretrained.md says why):
+Steps, in this order, each resumable and skipped when its output is already there:
 
 ``dataset``   ``python -m dataset_gen --config configs/dataset/pretrained.yaml --out DATA --workers N --resume``
               (skipped when DATA holds a finished dataset of that config).
@@ -18,14 +17,13 @@ named in ``--steps``: the default recipe leaves it out, docs/pretrained.md says 
               (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
               ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``). Every call's wall
               time is kept in ``pretrained_train_calls.json``; the finished run's ``wall_s`` is their sum.
-``onpolicy``  after those, the evaluator's fine-tuning rounds (:data:`ONPOLICY_ROUNDS`), each mining the planner's
-              own candidates on DATA's train and val views with the VAE and the previous round's evaluator
-              (``python -m models.sixdof.onpolicy``, resumable), then fine-tuning that evaluator on them
-              (``configs/train/<run>_pretrained.yaml`` into ``RUNS/<run>`` with ``trainer.init_from`` = the previous
-              run's best checkpoint and ``data.extra_grasps=[<mined>]``): ``evaluator_onpolicy`` on ONPOLICY
-              (``configs/dataset/onpolicy_pretrained.yaml``: DATA's physics protocol), then ``evaluator_exec`` on
-              ONPOLICY_TABLE (``configs/dataset/onpolicy_table_pretrained.yaml``: table mode, faithful shapes, the
-              execution label). The last round's best checkpoint is the evaluator exported.
+``onpolicy``  after those, the evaluator's fine-tuning round (:data:`ONPOLICY_ROUNDS`): mine the planner's own
+              candidates on DATA's train and val views (every third view) with the VAE and the first-stage evaluator
+              (``python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_table_pretrained.yaml``: table
+              mode, faithful shapes; resumable) into ONPOLICY_TABLE, then fine-tune that evaluator on them
+              (``configs/train/evaluator_exec_pretrained.yaml`` into ``RUNS/evaluator_exec`` with
+              ``trainer.init_from`` = its best checkpoint and ``data.extra_grasps=[<mined>]``, the execution label).
+              That run's best checkpoint is the evaluator exported.
 ``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
               finished), in two lanes side by side: the clutter benchmark (packed and pile, 40 rounds, headline
               protocol, random_urdfs 850-999) then the sampler; and the held-out dataset
@@ -81,7 +79,7 @@ from scripts.recipe_runs import (  # re-exported: the recipe's run layout
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = ("dataset", *KINDS, "onpolicy", "export", "evaluate", "card")
-DEFAULT_STEPS = tuple(s for s in STEPS if s != "onpolicy")  # the <= 2 h recipe (docs/pretrained.md)
+DEFAULT_STEPS = STEPS  # the <= 2 h recipe (docs/pretrained.md)
 ROOT_ENV = "GRASPQ_RECIPE_ROOT"  # where the products go when --root is not given (default: the working directory)
 RECIPE_RECORD = "recipe.json"  # RUNS/recipe.json: each step call's wall time, success, commit and end time
 HELDOUT_CONFIG = "configs/dataset/heldout.yaml"
@@ -149,17 +147,15 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None,
                    help="where the exported models go (default ROOT/pretrained with a root, else pretrained/ or "
                         "$GRASPQ_PRETRAINED_DIR)")
-    p.add_argument("--onpolicy", default=None,
-                   help="on-policy grasps of the onpolicy step's first round (default ROOT/data/onpolicy)")
     p.add_argument("--onpolicy-table", default=None,
-                   help="on-policy grasps of its second round, table mode (default ROOT/data/onpolicy_table)")
+                   help="on-policy grasps of the onpolicy step, table mode (default ROOT/data/onpolicy_table)")
     p.add_argument("--heldout", default=None, help="held-out dataset folder (default ROOT/data/heldout)")
     p.add_argument("--skip-dataset", action="store_true", help="do not run the dataset step (DATA must exist)")
     p.add_argument("--sequential", action="store_true",
                    help="train the three models one after the other (default: side by side, one thread each, each "
                         "logging to RUNS/<kind>/train.log)")
     p.add_argument("--steps", default=",".join(DEFAULT_STEPS),
-                   help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all but onpolicy)")
+                   help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all)")
     names = ",".join(e.name for e in EVALUATIONS)
     p.add_argument("--evaluations", default=names,
                    help=f"the evaluate step runs only these (comma-separated subset of {names}; default: all). Two "
@@ -464,7 +460,6 @@ class RecipePaths:
     data: Path
     runs: Path
     out: Path
-    onpolicy: Path
     onpolicy_table: Path
     heldout: Path
 
@@ -482,7 +477,7 @@ def recipe_paths(args: argparse.Namespace) -> RecipePaths:
         return Path(flag).expanduser() if flag else default
 
     return RecipePaths(data=pick(args.data, root / "data/pretrained"), runs=pick(args.runs, root / "runs/pretrained"),
-                       out=pick(args.out, out_default), onpolicy=pick(args.onpolicy, root / "data/onpolicy"),
+                       out=pick(args.out, out_default),
                        onpolicy_table=pick(args.onpolicy_table, root / "data/onpolicy_table"),
                        heldout=pick(args.heldout, root / "data/heldout"))
 
@@ -538,7 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if "onpolicy" in steps:
             print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
             with timed_step(p.runs, "onpolicy"):
-                step_onpolicy(p.data, [p.onpolicy, p.onpolicy_table], p.runs, args.workers)
+                step_onpolicy(p.data, [p.onpolicy_table], p.runs, args.workers)
         if "export" in steps:
             print("\n=== pretrained: export ===", flush=True)
             with timed_step(p.runs, "export"):

@@ -14,8 +14,9 @@ __all__ = ["KINDS", "ONPOLICY_ROUNDS", "FINETUNE", "TRAIN_MARKER", "read_json", 
 
 KINDS = ("gqcnn", "vae", "evaluator")
 ONPOLICY_ROUNDS = (  # the evaluator's fine-tuning rounds of the onpolicy step, in order: (mining config, run)
-    ("configs/dataset/onpolicy_pretrained.yaml", "evaluator_onpolicy"),  # v4: the dataset's protocol
-    ("configs/dataset/onpolicy_table_pretrained.yaml", "evaluator_exec"),  # v5: table mode, the execution label
+    # one round: the first-stage evaluator's planner mined in table mode (as the closed loop executes) on a third
+    # of the train and val views, fine-tuned on the execution label (docs/pretrained.md)
+    ("configs/dataset/onpolicy_table_pretrained.yaml", "evaluator_exec"),
 )
 FINETUNE = {"evaluator": tuple(run for _, run in ONPOLICY_ROUNDS)}  # kind -> its fine-tuning runs, in order
 TRAIN_MARKER = "pretrained_train.json"

@@ -5,4 +5,5 @@
 base: onpolicy_table_pretrained.yaml
 out: data/onpolicy_exec
 seed: 1                         # new planner draws (round 2 drew with seed 0)
+view_stride: 1                  # every view (round 2 of the shipped models' recipe mined every view too)
 evaluator_checkpoint: runs/pretrained/evaluator_exec/checkpoints/best.ckpt  # v5 (make pretrained passes it)

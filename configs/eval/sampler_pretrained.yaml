@@ -6,4 +6,5 @@ data:
   root: data/heldout
 vae_checkpoint: pretrained/vae.ckpt
 evaluator_checkpoint: pretrained/evaluator.ckpt
-max_objects: 12                 # of the 75 held-out objects (time: ~20 s a view with physics trials per sampled set)
+max_objects: 8                  # of the 75 held-out objects (time: about a minute a view with the physics trials of
+                                # every method's sampled set; 12 objects took 26 of the recipe's 39 evaluation minutes)

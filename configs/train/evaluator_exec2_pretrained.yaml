@@ -9,3 +9,4 @@ data:
                                                          #   onpolicy_{table,exec}_pretrained.yaml
 trainer:
   init_from: runs/pretrained/evaluator_exec/checkpoints/best.ckpt   # v5 (make pretrained passes it)
+max_minutes: 25.0               # as the shipped models' rounds (the <= 2 h recipe's round takes 12)

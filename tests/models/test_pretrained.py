@@ -258,7 +258,7 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     src, _ = sources
     fake_root = tmp_path / "repo"  # the train configs of the real repository may not exist yet
     (fake_root / "configs" / "train").mkdir(parents=True)
-    for kind in [*src, "evaluator_onpolicy", "evaluator_exec"]:
+    for kind in [*src, "evaluator_exec"]:
         (fake_root / "configs" / "train" / f"{kind}_pretrained.yaml").write_text(f"kind: {kind.split('_')[0]}\n")
     monkeypatch.setattr(sp, "ROOT", fake_root)
     data, runs, out = tmp_path / "data", tmp_path / "runs", tmp_path / "pretrained"
@@ -282,36 +282,28 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
 
     monkeypatch.setattr(sp, "run_command", fake_run)
     argv = ["--data", str(data), "--runs", str(runs), "--out", str(out), "--workers", "3", "--sequential",
-            "--onpolicy", str(tmp_path / "mined"), "--onpolicy-table", str(tmp_path / "mined_table"),
-            "--steps", "dataset,gqcnn,vae,evaluator,onpolicy,export"]
+            "--onpolicy-table", str(tmp_path / "mined_table"), "--steps", "dataset,gqcnn,vae,evaluator,onpolicy,export"]
     assert sp.main(argv) == 0, capsys.readouterr().err
     train_py = [sys.executable, str(fake_root / "train.py"), "--config"]
     mine = [sys.executable, "-m", "models.sixdof.onpolicy"]
-    assert [c[:3] for c in calls] == [[sys.executable, "-m", "dataset_gen"]] + [train_py] * 3 + [mine, train_py] * 2
+    assert [c[:3] for c in calls] == [[sys.executable, "-m", "dataset_gen"]] + [train_py] * 3 + [mine, train_py]
     assert calls[0][-3:] == ["--workers", "3", "--resume"]
-    # the mining job plans with the first VAE and evaluator, on DATA, into --onpolicy
+    # the one round mines with the first VAE and evaluator, in table mode, on DATA, into --onpolicy-table
     first = {k: runs / k / "checkpoints" / "best.ckpt" for k in ("vae", "evaluator")}
-    assert calls[4][3:] == ["--config", str(fake_root / "configs/dataset/onpolicy_pretrained.yaml"),
-                            f"data.root={data}", f"out={tmp_path / 'mined'}", f"vae_checkpoint={first['vae']}",
-                            f"evaluator_checkpoint={first['evaluator']}", "workers=3"]
-    # the second round mines with the first round's evaluator, in table mode, into --onpolicy-table
-    tuned = runs / "evaluator_onpolicy" / "checkpoints" / "best.ckpt"
-    assert calls[6][3:] == ["--config", str(fake_root / "configs/dataset/onpolicy_table_pretrained.yaml"),
+    assert calls[4][3:] == ["--config", str(fake_root / "configs/dataset/onpolicy_table_pretrained.yaml"),
                             f"data.root={data}", f"out={tmp_path / 'mined_table'}", f"vae_checkpoint={first['vae']}",
-                            f"evaluator_checkpoint={tuned}", "workers=3"]
-    trains = calls[1:4] + [calls[5], calls[7]]
-    names = ("gqcnn", "vae", "evaluator", "evaluator_onpolicy", "evaluator_exec")
+                            f"evaluator_checkpoint={first['evaluator']}", "workers=3"]
+    trains = calls[1:4] + [calls[5]]
+    names = ("gqcnn", "vae", "evaluator", "evaluator_exec")
     assert [Path(c[3]).name for c in trains] == [f"{k}_pretrained.yaml" for k in names]
     assert all(c[4:6] == [f"data.root={data}", f"out={runs / Path(c[3]).name.rsplit('_', 1)[0]}"] for c in trains)
-    # each round fine-tunes the previous evaluator's best weights on its mined grasps; the last is exported
+    # the round fine-tunes the first evaluator's best weights on its mined grasps; that run is exported
     assert [c[6:] for c in trains] == [[], [], [], [f"trainer.init_from={first['evaluator']}",
-                                                    f"data.extra_grasps=[{tmp_path / 'mined'}]"],
-                                       [f"trainer.init_from={tuned}",
-                                        f"data.extra_grasps=[{tmp_path / 'mined_table'}]"]]
+                                                    f"data.extra_grasps=[{tmp_path / 'mined_table'}]"]]
     manifest = json.loads((out / "manifest.json").read_text())
     assert sorted(manifest["files"]) == ["evaluator.ckpt", "gqcnn.ckpt", "vae.ckpt"]
     ev = manifest["files"]["evaluator.ckpt"]
-    assert ev["source_run"] == str(runs / "evaluator_exec") and ev["init_from_run"] == str(runs / "evaluator_onpolicy")
+    assert ev["source_run"] == str(runs / "evaluator_exec") and ev["init_from_run"] == str(runs / "evaluator")
     assert ev["stages"] == [str(runs / n) for n in names[2:]]
     assert ev["train_config"] == "configs/train/evaluator_exec_pretrained.yaml"
     walls = [json.loads((runs / r / sp.TRAIN_MARKER).read_text())["wall_s"] for r in names[2:]]
@@ -326,7 +318,7 @@ def test_make_pretrained_runs_the_steps_in_order_resumes_and_exports(sources, tm
     calls.clear()
     assert sp.main(argv + ["--skip-dataset"]) == 0
     text = capsys.readouterr().out
-    assert calls == [] and text.count("is trained: skipped") == 5 and text.count("is up to date") == 3
+    assert calls == [] and text.count("is trained: skipped") == 4 and text.count("is up to date") == 3
     assert json.loads((out / "manifest.json").read_text()) == manifest
     assert sp.main(argv + ["--steps", "export,train"]) == 2
     assert "--steps: expected a comma-separated subset" in capsys.readouterr().err
@@ -494,22 +486,22 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert gfo_samples({"config": {"analytic": {"gfo": None}}}) == "(not recorded)" == gfo_samples(None)
     assert "at most gqcnn 15 min, vae 60 min, evaluator 60 min;" in text and "was fine-tuned" not in text
     # a fine-tuned evaluator: both runs' minutes, and how the second one ran
-    (runs / "evaluator_onpolicy" / "checkpoints").mkdir(parents=True)  # a finished fine-tuning run
-    (runs / "evaluator_onpolicy" / "checkpoints" / "best.ckpt").write_bytes(b"")
-    (runs / "evaluator_onpolicy" / "pretrained_train.json").write_text("{}")
+    (runs / "evaluator_exec" / "checkpoints").mkdir(parents=True)  # a finished fine-tuning run
+    (runs / "evaluator_exec" / "checkpoints" / "best.ckpt").write_bytes(b"")
+    (runs / "evaluator_exec" / "pretrained_train.json").write_text("{}")
     mined = tmp_path / "mined"
     mined.mkdir()
     (mined / "index.json").write_text(json.dumps({"shards": {"a": {"count": 120}, "b": {"count": 24}}}))
     share = phys.replace("data:\n", f"data:\n  hard_negative_fraction: 0.1\n  extra_fraction: 0.5\n"
                                      f"  extra_grasps: [{mined}]\n")
-    (runs / "evaluator_onpolicy" / "config.yaml").write_text(
+    (runs / "evaluator_exec" / "config.yaml").write_text(
         f"kind: evaluator\nmax_minutes: 25.0\ntrainer: {{lr: 0.0003}}\n{share}")
     text = write_card(out, runs, data, tmp_path / "no_heldout").read_text()
     assert "at most gqcnn 15 min, vae 60 min, evaluator 60 + 25 min;" in text
     flat = " ".join(text.split())
     assert (f"then the evaluator was fine-tuned from that checkpoint on 144 on-policy grasps from 2 cloud shards in "
             f"`{mined}`") in flat and "0.5 of each item" in flat
-    assert ("by `configs/train/evaluator_onpolicy_pretrained.yaml` (lr 0.0003, hard-negative share 0.1, at most 25 "
+    assert ("by `configs/train/evaluator_exec_pretrained.yaml` (lr 0.0003, hard-negative share 0.1, at most 25 "
             "min)") in flat
     assert "- Label of evaluator (grasp_frame): `physics/success_rate >= 0.5`." in text
 
@@ -574,7 +566,7 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
     r = tmp_path / "r"
     paths = sp.recipe_paths(sp.make_parser().parse_args(["--root", str(r)]))
     assert paths == sp.RecipePaths(data=r / "data/pretrained", runs=r / "runs/pretrained", out=r / "pretrained",
-                                   onpolicy=r / "data/onpolicy", onpolicy_table=r / "data/onpolicy_table",
+                                   onpolicy_table=r / "data/onpolicy_table",
                                    heldout=r / "data/heldout")  # the exported models too: never the shipped ones
     monkeypatch.setenv(sp.ROOT_ENV, str(tmp_path / "env"))
     paths = sp.recipe_paths(sp.make_parser().parse_args(["--data", str(tmp_path / "d")]))
@@ -585,9 +577,9 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
     monkeypatch.delenv(sp.ROOT_ENV)
     paths = sp.recipe_paths(sp.make_parser().parse_args([]))
     assert paths.heldout == Path("data/heldout") and paths.out == tmp_path / "shipped"  # no root: pretrained/
-    # the default recipe leaves the on-policy rounds out; naming them runs them
+    # the default recipe runs every step, its one on-policy round included
     assert sp._steps(sp.make_parser().parse_args([]).steps, False) == [
-        "dataset", "gqcnn", "vae", "evaluator", "export", "evaluate", "card"]
+        "dataset", "gqcnn", "vae", "evaluator", "onpolicy", "export", "evaluate", "card"]
 
 
 def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):
