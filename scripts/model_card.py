@@ -455,12 +455,12 @@ def scenes_line(manifest: dict | None) -> str:
 
 
 def onpolicy_sections(ev: Path) -> str:
-    """The on-policy rankings, when their reports exist (the default recipe does not mine them)."""
+    """The on-policy rankings, when their reports exist (the recipe's evaluation does not mine held-out candidates)."""
     reps = [(name, read_json(ev / name / "report.json")) for name in
             ("onpolicy_ranking", "onpolicy_ranking_table", "onpolicy_ranking_table8")]
     if not any(r for _, r in reps):
-        return ("\nThe evaluator is not fine-tuned on the planner's own candidates: the default recipe leaves the "
-                "on-policy rounds out (docs/pretrained.md).\n")
+        return ("\nThe evaluator's ranking of the planner's own candidates on held-out objects is not measured: the "
+                "recipe's evaluation mines none (`configs/eval/onpolicy_ranking_table.yaml` does, docs/sampler.md).\n")
     heads = {"onpolicy_ranking": "The evaluator on the planner's own candidates",
              "onpolicy_ranking_table": "The same candidates labelled as the closed loop executes them (table mode)",
              "onpolicy_ranking_table8": "The same candidates, each labelled by 8 noisy executions"}

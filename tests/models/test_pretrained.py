@@ -462,7 +462,7 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert "| packed | gqcnn | 81.2% | 70.0-90.0 | n/a | 75.0% | 60.0-85.0 | 32 | 100 ms / 200 ms |" in text
     assert "| packed | vae: skipped (no checkpoints)" in text and "| pile | not measured |" in text
     assert "training dataset: not found" in text and text.count("Not measured") == 3
-    assert "Not recorded (`RUNS/recipe.json` not found" in text and "the default recipe leaves the" in text
+    assert "Not recorded (`RUNS/recipe.json` not found" in text and "the recipe's evaluation mines none" in text
     assert "Sensor noise: not recorded." in text and "(objects not recorded)" in text
     assert "Clutter scenes: not recorded." in text
     assert "averaged over (not recorded) robust samples" in text and "gqcnn (no time limit recorded)" in text
