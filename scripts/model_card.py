@@ -344,10 +344,13 @@ def _mined_note(folder: str) -> str:
     counts = [r.get("count", 0) for r in (index.get("shards") or {}).values()]
     if not counts:
         return f"the on-policy grasps of `{folder}` (index not found)"
-    phys = _run_config(Path(folder)).get("physics") or {}
+    cfg = _run_config(Path(folder))
+    phys = cfg.get("physics") or {}
     how = (f"the dataset's protocol with {', '.join(f'{k}: {v}' for k, v in phys.items())}" if phys
            else "the dataset's protocol")
-    return f"{sum(counts):,} on-policy grasps from {len(counts)} cloud shards in `{folder}` (physics: {how})"
+    stride = int(cfg.get("view_stride") or 1)
+    views = f"; one view in {stride} mined" if stride > 1 else ""
+    return f"{sum(counts):,} on-policy grasps from {len(counts)} cloud shards in `{folder}` (physics: {how}{views})"
 
 
 def finetune_note(runs: Path) -> str:

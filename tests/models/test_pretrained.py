@@ -492,6 +492,7 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     mined = tmp_path / "mined"
     mined.mkdir()
     (mined / "index.json").write_text(json.dumps({"shards": {"a": {"count": 120}, "b": {"count": 24}}}))
+    (mined / "config.yaml").write_text("kind: onpolicy\nview_stride: 3\nphysics: {mode: table}\n")
     share = phys.replace("data:\n", f"data:\n  hard_negative_fraction: 0.1\n  extra_fraction: 0.5\n"
                                      f"  extra_grasps: [{mined}]\n")
     (runs / "evaluator_exec" / "config.yaml").write_text(
@@ -500,7 +501,8 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert "at most gqcnn 15 min, vae 60 min, evaluator 60 + 25 min;" in text
     flat = " ".join(text.split())
     assert (f"then the evaluator was fine-tuned from that checkpoint on 144 on-policy grasps from 2 cloud shards in "
-            f"`{mined}`") in flat and "0.5 of each item" in flat
+            f"`{mined}` (physics: the dataset's protocol with mode: table; one view in 3 mined)") in flat
+    assert "0.5 of each item" in flat
     assert ("by `configs/train/evaluator_exec_pretrained.yaml` (lr 0.0003, hard-negative share 0.1, at most 25 "
             "min)") in flat
     assert "- Label of evaluator (grasp_frame): `physics/success_rate >= 0.5`." in text
