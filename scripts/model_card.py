@@ -290,7 +290,7 @@ Use them with `GraspPlanner.pretrained()` / `GraspPlanner.pretrained("6dof")` or
   averaged over {gfo_samples} robust samples of pose, friction, mass and centre of mass, holds the physics
   protocol's weight + lift + shake loads with the set 5 N grip (docs/labels.md: the analytic label that best
   predicts the pybullet check: AUC 0.86 on the label report's objects, random_urdfs 700-739; labels made at the
-  headline protocol's 20 N rank its outcomes no better: docs/protocol.md).
+  headline protocol's 20 N rank its outcomes no better, 40 objects: docs/protocol.md).
 - `physics/success_rate >= 0.5`: the dataset's own pybullet check (floating hand, 2 perturbed trials per grasp)
   held in at least one of them.
 - Grasps that hit a neighbour or a container wall in a clutter scene are negatives.
