@@ -67,7 +67,7 @@ def _table_head(*cells: str) -> list[str]:
 RECIPE_LIMIT_S = 2 * 3600.0  # the recipe's budget on one 2-core machine (issue 30)
 
 
-RECIPE_STEPS = ("dataset", "train", "export", "evaluate")  # what a complete recipe run records (the card is not timed)
+RECIPE_STEPS = ("dataset", "train", "onpolicy", "export", "evaluate")  # a complete run records these (card untimed)
 
 
 def run_section(runs: Path) -> list[str]:
@@ -349,8 +349,8 @@ def _mined_note(folder: str) -> str:
     how = (f"the dataset's protocol with {', '.join(f'{k}: {v}' for k, v in phys.items())}" if phys
            else "the dataset's protocol")
     stride = int(cfg.get("view_stride") or 1)
-    views = f"; one view in {stride} mined" if stride > 1 else ""
-    return f"{sum(counts):,} on-policy grasps from {len(counts)} cloud shards in `{folder}` (physics: {how}{views})"
+    views = f", one view in {stride}," if stride > 1 else ""
+    return f"{sum(counts):,} on-policy grasps from {len(counts)} cloud shards{views} in `{folder}` (physics: {how})"
 
 
 def finetune_note(runs: Path) -> str:
@@ -372,7 +372,7 @@ def finetune_note(runs: Path) -> str:
             parts.append(f"; then the {kind} was fine-tuned from that checkpoint{on} by "
                          f"`configs/train/{name}_pretrained.yaml` (lr {t.get('lr')}, hard-negative share "
                          f"{d.get('hard_negative_fraction')}, at most {cfg.get('max_minutes', 0):g} min)")
-    return "".join(parts) + ("; the last run's best checkpoint is the one shipped" if parts else "")
+    return "".join(parts) + ("; the last run's best checkpoint is the one exported" if parts else "")
 
 
 def train_labels(runs: Path) -> str:
@@ -463,7 +463,8 @@ def onpolicy_sections(ev: Path) -> str:
             ("onpolicy_ranking", "onpolicy_ranking_table", "onpolicy_ranking_table8")]
     if not any(r for _, r in reps):
         return ("\nThe evaluator's ranking of the planner's own candidates on held-out objects is not measured: the "
-                "recipe's evaluation mines none (`configs/eval/onpolicy_ranking_table.yaml` does, docs/sampler.md).\n")
+                "recipe's evaluation mines none (`configs/eval/onpolicy_ranking_table.yaml` does, with its evaluators "
+                "set to this run's, docs/sampler.md).\n")
     heads = {"onpolicy_ranking": "The evaluator on the planner's own candidates",
              "onpolicy_ranking_table": "The same candidates labelled as the closed loop executes them (table mode)",
              "onpolicy_ranking_table8": "The same candidates, each labelled by 8 noisy executions"}

@@ -1,4 +1,5 @@
-"""The pretrained recipe (`make pretrained`): dataset -> train GQ-CNN, VAE, evaluator -> export -> evaluate -> card.
+"""The pretrained recipe (`make pretrained`): dataset -> train GQ-CNN, VAE, evaluator -> on-policy round -> export ->
+evaluate -> card.
 
     python -m scripts.pretrained [--root DIR] [--workers N] [--skip-dataset] [--steps dataset,gqcnn,...]
                                                                                   (what ``make pretrained`` runs)

@@ -18,6 +18,7 @@ ONPOLICY_ROUNDS = (  # the evaluator's fine-tuning rounds of the onpolicy step, 
     # of the train and val views, fine-tuned on the execution label (docs/pretrained.md)
     ("configs/dataset/onpolicy_table_pretrained.yaml", "evaluator_exec"),
 )
+# A runs folder of the shipped models' two-round recipe (evaluator_onpolicy, then evaluator_exec) is read as one round.
 FINETUNE = {"evaluator": tuple(run for _, run in ONPOLICY_ROUNDS)}  # kind -> its fine-tuning runs, in order
 TRAIN_MARKER = "pretrained_train.json"
 

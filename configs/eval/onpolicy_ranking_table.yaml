@@ -2,7 +2,8 @@
 # candidates as onpolicy_ranking.yaml (v3's plans on random_urdfs 850-924), labelled in table mode with faithful
 # shapes, success = the execution rate (a perturbed approach collision fails; docs/sampler.md, "The execution label"):
 # python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_table_pretrained.yaml data.root=data/heldout \
-#     splits=[test] out=data/onpolicy_heldout_table evaluator_checkpoint=runs/pretrained/evaluator/checkpoints/best.ckpt
+#     splits=[test] out=data/onpolicy_heldout_table evaluator_checkpoint=runs/pretrained/evaluator/checkpoints/best.ckpt \
+#     view_stride=1
 # python eval.py --config configs/eval/onpolicy_ranking_table.yaml
 base: onpolicy_ranking.yaml     # the same data, VAE and evaluators
 out: runs/pretrained/eval/onpolicy_ranking_table

@@ -4,7 +4,7 @@
 # evaluator can reach against it near 0.86.
 # python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_table_pretrained.yaml data.root=data/heldout \
 #     splits=[test] out=data/onpolicy_heldout_table8 evaluator_checkpoint=runs/pretrained/evaluator/checkpoints/best.ckpt \
-#     physics.num_trials=8
+#     physics.num_trials=8 view_stride=1
 # python eval.py --config configs/eval/onpolicy_ranking_table8.yaml
 base: onpolicy_ranking_table.yaml
 out: runs/pretrained/eval/onpolicy_ranking_table8

@@ -500,8 +500,8 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     text = write_card(out, runs, data, tmp_path / "no_heldout").read_text()
     assert "at most gqcnn 15 min, vae 60 min, evaluator 60 + 25 min;" in text
     flat = " ".join(text.split())
-    assert (f"then the evaluator was fine-tuned from that checkpoint on 144 on-policy grasps from 2 cloud shards in "
-            f"`{mined}` (physics: the dataset's protocol with mode: table; one view in 3 mined)") in flat
+    assert (f"then the evaluator was fine-tuned from that checkpoint on 144 on-policy grasps from 2 cloud shards, one "
+            f"view in 3, in `{mined}` (physics: the dataset's protocol with mode: table)") in flat
     assert "0.5 of each item" in flat
     assert ("by `configs/train/evaluator_exec_pretrained.yaml` (lr 0.0003, hard-negative share 0.1, at most 25 "
             "min)") in flat
@@ -592,22 +592,24 @@ def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):
     assert run_section(runs)[0].startswith("Not recorded")
     steps = [{"step": step, "wall_s": wall, "commit": "a" * 40, "dirty": False, "ended": f"2026-12-24T{end}:00Z"}
              for step, wall, end in (("dataset", 1800.0, "00:30"), ("train", 1500.0, "00:55"),
-                                     ("evaluate", 2400.0, "01:35"), ("evaluate", 600.0, "02:00"))]
+                                     ("onpolicy", 600.0, "01:05"), ("evaluate", 2400.0, "01:45"),
+                                     ("evaluate", 600.0, "02:00"))]
     (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
     (runs / "environment.json").write_text(json.dumps({"environments": [{"cpu": "AMD EPYC", "cpu_count": 2}]}))
     lines = run_section(runs)
     assert lines[0] == "- Commit: `aaaaaaaaaaaa`; last step ended 2026-12-24T02:00:00Z."
     assert lines[1].startswith("- Machine: AMD EPYC, 2 cores")
-    assert lines[2] == ("- Wall time per step: dataset 30.0 min, train 25.0 min, evaluate 50.0 min; **105.0 min in "
-                        "all** (incomplete: export not recorded as finished, so the budget is not judged).")
+    assert lines[2] == ("- Wall time per step: dataset 30.0 min, train 25.0 min, onpolicy 10.0 min, evaluate 50.0 min; "
+                        "**115.0 min in all** (incomplete: export not recorded as finished, so the budget is not "
+                        "judged).")
     steps.append({"step": "export", "wall_s": 6.0, "commit": "a" * 40, "ok": True})
     (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
-    assert "105.1 min in all** (budget 120 min: met)." in run_section(runs)[2]
+    assert "115.1 min in all** (budget 120 min: met)." in run_section(runs)[2]
     steps.append({"step": "evaluate", "wall_s": 1200.0, "commit": "b" * 40, "dirty": True, "ok": False})
     (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
     lines = run_section(runs)
     assert "`bbbbbbbbbbbb` (tree dirty)" in lines[0] and "resumed across commits" in lines[0]
-    assert "125.1 min in all** (budget 120 min: not met); 1 failed call(s) included." in lines[2]
+    assert "135.1 min in all** (budget 120 min: not met); 1 failed call(s) included." in lines[2]
     (runs / "recipe.json").write_text(json.dumps({"steps": "nonsense"}))
     assert run_section(runs)[0].startswith("Not recorded")
     rep = {"protocol": {"name": "headline", "grip_force_n": 20.0, "execution_noise": False,
