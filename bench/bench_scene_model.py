@@ -33,6 +33,7 @@ from models.planning.types import PlanningError
 
 STRUCTURE = 50  # segment id of bin walls, bin floor, tray and arm
 KINDS = ("bin", "tray", "table")
+INPUTS = ("mask", "no-mask", "no-mask-off")
 NOISE = {
     "none": NoiseConfig(),
     # structured light (Primesense-like, as tests/models/planning/test_clutter_planning.py): 1.5 mm correlated
@@ -152,13 +153,20 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-objects", type=int, default=20, help="objects drawn from")
     p.add_argument("--noise", choices=sorted(NOISE), default="primesense")
     p.add_argument("--policies", default="planar,6dof")
+    p.add_argument("--kinds", default=",".join(KINDS), help="scene kinds to plan on (all are rendered: same scenes)")
+    p.add_argument("--inputs", default=",".join(INPUTS),
+                   help=f"rows per kind, of {', '.join(INPUTS)} (no-mask-off: no mask, scene model off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timing-reps", type=int, default=3, help="timed plans per table scene and variant")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = make_parser().parse_args(argv)
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    for flag, value, allowed in (("--kinds", args.kinds, KINDS), ("--inputs", args.inputs, INPUTS)):
+        if not set(value.split(",")) <= set(allowed):
+            parser.error(f"{flag}: expected a comma-separated subset of {', '.join(allowed)}, got {value!r}")
     torch.set_num_threads(1)
     rng = np.random.default_rng(args.seed)
     ids = tuple(range(args.first_object, args.first_object + args.num_objects))
@@ -171,9 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     off = PlannerConfig(scene=SceneModelConfig(enabled=False))
     for mode in args.policies.split(","):
         planner, plain = GraspPlanner.pretrained(mode), GraspPlanner.pretrained(mode, config=off)
-        for kind in KINDS:
-            for name, p, mask in (("mask", planner, True), ("no mask", planner, False),
-                                  ("no mask, scene model off", plain, False)):
+        rows = {"mask": ("mask", planner, True), "no-mask": ("no mask", planner, False),
+                "no-mask-off": ("no mask, scene model off", plain, False)}
+        for kind in args.kinds.split(","):
+            for name, p, mask in (rows[r] for r in args.inputs.split(",")):
                 res = [outcome(s, p, mask) for s in scenes if s.kind == kind]
                 print(f"| {mode} | {kind} | {name} | {res.count('object')} / {len(res)} | {res.count('structure')} | "
                       f"{res.count('table')} | {res.count('no plan')} |", flush=True)

@@ -11,7 +11,8 @@ its 3x3 K; camera frame OpenCV (x right, y down, z forward), metres. Every pixel
   pixels' feet, rasterised at ``cell`` m) encloses at least ``container_min_area`` m^2, whose outline rises at least
   ``container_min_rim`` m and whose inside lies lower than its rim is a container: its pixels whose feet lie within
   ``wall_band`` m of the footprint's outline and at least half the rim's height are wall, and so is the surface that
-  continues them inwards without a height step (a tray's sloped wall); what else is inside is split off as objects.
+  continues them inwards without a height step (a tray's sloped wall) unless it turns level there (an object's top
+  leaning on the slope, :func:`_terraces`); what else is inside is split off as objects.
   When the container's floor lies above the support (a bin on a table), the support is refitted to the floor once
   (the container found below is kept there).
 - ``ROBOT``: structure that is not graspable: pixels more than ``max_object_height`` above the support (coming
@@ -424,7 +425,9 @@ def _container_walls(depth: np.ndarray, K: np.ndarray, plane: Plane, comp: np.nd
         return None
     if (top[outline] >= 0.5 * rim).mean() < 0.7:  # the walls go (nearly) all round
         return None
-    wall_cells = _grow_walls(occ > 0, filled & (dist <= band_cells) & (occ > 0) & (top >= 0.5 * rim), top)
+    seeds = filled & (dist <= band_cells) & (occ > 0) & (top >= 0.5 * rim)
+    wall_cells = _grow_walls(occ > 0, seeds, top)
+    wall_cells &= ~_terraces(wall_cells & ~seeds, top, cfg.cell)
     wall = np.zeros(comp.shape, dtype=bool)
     is_wall = wall_cells[cell[:, 0], cell[:, 1]]
     wall[vv[is_wall], uu[is_wall]] = True
@@ -446,11 +449,11 @@ def _grow_walls(occ: np.ndarray, wall: np.ndarray, top: np.ndarray, step: float 
     A cell of ``occ`` next to a wall cell joins the wall when it lies less than ``step`` below it and at most ``rise``
     above it (``top``: the highest point of each cell, m): a slope continues the rim cell by cell, while an object
     standing beside a vertical wall meets it with a jump (its top against the rim) and one on a tray's floor rises
-    from the slope's foot. Not separated: an object leaning on a slope with its top level with the slope where they
-    touch (2 of 25 tray scenes of bench/bench_scene_model.py; requiring the slope to fall 1 mm per cell lost the
-    tray's own lower slope; also an object touching a bin's wall with its top near the rim: 1 of 15 PhoXi-like bin
-    scenes). The seeds are the band's cells at least half the rim high, not the floor inside the band. (G0, G1) bool
-    grids; at most ``rounds`` cells inwards.
+    from the slope's foot. Not separated here: an object leaning on a slope with its top level with the slope where
+    they touch (requiring the slope to fall 1 mm per cell lost the tray's own lower slope; :func:`_terraces` takes
+    such level tops back), and an object touching a bin's wall with its top near the rim. The seeds are the band's
+    cells at least half the rim high, not the floor inside the band. (G0, G1) bool grids; at most ``rounds`` cells
+    inwards.
     """
     wall = wall.copy()
     free = occ & ~wall
@@ -470,6 +473,32 @@ def _grow_walls(occ: np.ndarray, wall: np.ndarray, top: np.ndarray, step: float 
         wall |= new
         free &= ~new
     return wall
+
+
+def _terraces(grown: np.ndarray, top: np.ndarray, cell: float, max_slope: float = 0.35,
+              min_height: float = 0.015, reach: float = 0.02, rise: float = 0.003) -> np.ndarray:
+    """The cells of a grown wall that belong to an object, not to the slope: an object leaning on a tray's slope with
+    its top level with the slope where they touch is reached by the growth, but a slope falls (about 1 m per m on
+    pybullet_data's tray) where an object's top is nearly level.
+
+    Level cells: ``top`` (m) falls less than ``max_slope`` m per m (Sobel, 3 x 3 cells of ``cell`` m) and lies
+    ``min_height`` m or more above the support (the slope's rounded foot stays wall), opened with a 3 x 3 square (a
+    ridge along the slope, one or two cells wide, stays wall); then the grown cells within ``reach`` m of them and at
+    most ``rise`` m above their highest neighbour there (the object's sides falling to the floor, not the slope above
+    it). (G0, G1) bool.
+    """
+    t = top.astype(np.float32)
+    gx = cv2.Sobel(t, cv2.CV_32F, 1, 0, ksize=3) / (8 * cell)
+    gy = cv2.Sobel(t, cv2.CV_32F, 0, 1, ksize=3) / (8 * cell)
+    level = grown & (np.hypot(gx, gy) < max_slope) & (t >= min_height)
+    level = cv2.morphologyEx(level.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+    if not level.any():
+        return level
+    r = max(int(round(reach / cell)), 1)
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    near = cv2.dilate(level.astype(np.uint8), disk).astype(bool)
+    ceiling = cv2.dilate(np.where(level, t, np.float32(0)), disk)
+    return level | (near & grown & (t <= ceiling + rise))
 
 
 def _refit_floor(depth: np.ndarray, K: np.ndarray, inside: np.ndarray, plane: Plane, rng: np.random.Generator,
@@ -553,14 +582,16 @@ def _classify(d: np.ndarray, K: np.ndarray, rng: np.random.Generator, cfg: Scene
         high = above & (heights > cfg.max_object_height)
     classes[high] = SceneClass.ROBOT
     rest = above & ~high
-    n, lab = _components(rest)
+    # containers are looked for in components joined across missing pixels: a PhoXi-like sensor drops most of a
+    # thin wall's top edge, which alone joins the wall seen from outside to the floor seen inside
+    n, lab = _components(rest | (cv2.dilate(rest.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & ~valid))
     containers, inside_all = 0, np.zeros(d.shape, dtype=bool)
     support_px = classes == SceneClass.SUPPORT
     walls = np.zeros(d.shape, dtype=bool)
     if n:
-        areas = np.bincount(lab.ravel(), minlength=n + 1)[1:]
+        areas = np.bincount(lab[rest], minlength=n + 1)[1:]
         for i in np.flatnonzero(areas >= 4 * seg.min_object_pixels):
-            found = _container_walls(d, K, plane, lab == i + 1, heights, support_px, cfg)
+            found = _container_walls(d, K, plane, (lab == i + 1) & rest, heights, support_px, cfg)
             if found is None:
                 continue
             wall, inside = found

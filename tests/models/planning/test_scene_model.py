@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 import trimesh
@@ -193,6 +194,40 @@ def test_a_tray_with_sloped_walls_is_a_container(rng):
     m = build_scene_model(d, K, rng)
     assert m.containers == 1 and len(m.areas) == 1 and not (m.labels[seg == WALL] > 0).any()
     assert (m.labels[seg == OBJECT] > 0).mean() > 0.9
+
+
+def test_a_bin_broken_apart_by_missing_pixels_is_still_a_container(rng):
+    """A PhoXi-like sensor drops pixels at depth edges, where a bin's walls meet each other and the floor: with a gap
+    of 2-3 missing pixels there, each wall and the floor are components of their own and none encloses the bin.
+    Containers are looked for across missing pixels (before: none was found, and the walls were taken for objects)."""
+    walls = [(m, WALL + 3 + k) for k, (m, _) in enumerate(bin_meshes()[1:])]  # ids 53-56, one per wall
+    d, K, seg = render([IN_BIN], bin_meshes()[:1] + walls, elevation=0.2)
+    d, k3 = d.copy(), np.ones((3, 3), np.uint8)
+    for part in [FLOOR, OBJECT] + [i for _, i in walls]:  # every wall pixel next to another part goes missing
+        near = cv2.dilate((seg == part).astype(np.uint8), k3).astype(bool)
+        d[near & (seg >= WALL + 3) & (seg != part)] = 0.0
+    m = build_scene_model(d, K, rng)
+    wall = seg >= WALL + 3
+    assert m.containers == 1
+    assert not (m.labels[wall | (seg == FLOOR)] > 0).any()
+    assert (m.labels[seg == OBJECT] > 0).mean() > 0.9
+
+
+@pytest.mark.parametrize("x0", [0.2, 0.205])
+def test_an_object_level_with_the_trays_slope_is_not_taken_for_slope(rng, x0):
+    """A 3.5 cm box at the foot of the tray's slope (which rises 1.54 m per m from x = 0.205 m), reaching into it:
+    its top meets the slope level, so the wall growth runs onto it; its level top sets it apart (before: no object)."""
+    from dataset_gen.objects import pybullet_data_path
+
+    tray = trimesh.load(pybullet_data_path() / "tray" / "tray_textured4.obj", force="mesh")
+    tray.apply_scale(0.5)
+    tray.apply_translation((0.0, -0.0127, -tray.bounds[0, 2]))
+    d, K, seg = render([box((0.065, 0.06, 0.035), (x0, 0.02, 0.0099 + 0.0175))], [(tray, WALL)], radius=1.1)
+    m = build_scene_model(d, K, rng)
+    assert m.containers == 1 and len(m.areas) == 1
+    blob = m.labels > 0
+    assert (blob[seg == OBJECT]).mean() > 0.9  # the box is found whole
+    assert (seg[blob] == WALL).mean() < 0.2  # with a strip of the slope beside it (2 cm reach): 17-18 % here
 
 
 # ------------------------------------------------------------------------------------------------ a robot arm
