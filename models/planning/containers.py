@@ -1,7 +1,7 @@
 """Bin and tray walls on the support plane's footprint grid: the container part of the scene model.
 
 :func:`models.planning.scene_model.build_scene_model` calls :func:`container_walls` on each large component above
-the support. Pure numpy / OpenCV; camera frame OpenCV, metres; the footprint grid has cells of ``cell`` m on the
+the support. Pure numpy / OpenCV; camera frame OpenCV, metres; the footprint grid has cells of ``cell_size`` m on the
 support plane (:func:`plane_basis` e1, e2).
 """
 
@@ -133,7 +133,7 @@ def _grow_walls(occ: np.ndarray, wall: np.ndarray, top: np.ndarray, step: float 
 def _terraces(grown: np.ndarray, top: np.ndarray, cell: float, max_slope: float = 0.35,
               min_height: float = 0.015, reach: float = 0.02, rise: float = 0.003) -> np.ndarray:
     """The cells of a grown wall that belong to an object, not to the slope: an object leaning on a tray's slope with
-    its top level with the slope where they touch is reached by the growth, but a slope falls (about 1 m per m on
+    its top level with the slope where they touch is reached by the growth, but a slope falls (about 1.5 m per m on
     pybullet_data's tray) where an object's top is nearly level.
 
     Level cells: ``top`` (m) falls less than ``max_slope`` m per m (Sobel, 3 x 3 cells of ``cell`` m) and lies

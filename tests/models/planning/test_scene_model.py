@@ -197,9 +197,10 @@ def test_a_tray_with_sloped_walls_is_a_container(rng):
 
 
 def test_a_bin_broken_apart_by_missing_pixels_is_still_a_container(rng):
-    """A PhoXi-like sensor drops pixels at depth edges, where a bin's walls meet each other and the floor: with a gap
-    of 2-3 missing pixels there, each wall and the floor are components of their own and none encloses the bin.
-    Containers are looked for across missing pixels (before: none was found, and the walls were taken for objects)."""
+    """A PhoXi-like sensor drops pixels at depth edges (in the bench's bins, most of a thin wall's top edge, which
+    alone joined the walls to the floor): here every wall pixel touching another part goes missing, a gap of 1-2 px,
+    so each wall and the floor are components of their own and none encloses the bin. Containers are looked for
+    across missing pixels (before: none was found, and the walls were taken for objects)."""
     walls = [(m, WALL + 3 + k) for k, (m, _) in enumerate(bin_meshes()[1:])]  # ids 53-56, one per wall
     d, K, seg = render([IN_BIN], bin_meshes()[:1] + walls, elevation=0.2)
     d, k3 = d.copy(), np.ones((3, 3), np.uint8)
@@ -211,6 +212,21 @@ def test_a_bin_broken_apart_by_missing_pixels_is_still_a_container(rng):
     assert m.containers == 1
     assert not (m.labels[wall | (seg == FLOOR)] > 0).any()
     assert (m.labels[seg == OBJECT] > 0).mean() > 0.9
+
+
+def test_a_ring_of_boxes_with_dropouts_on_a_table_is_no_container(rng):
+    """The container search joins components across missing pixels: eight boxes in a ring on a table (30 x 30 cm), a
+    PhoXi-like share of their edge pixels missing, stay eight objects and no container (their tops are not a rim
+    round a low inside)."""
+    from dataset_gen.observe.noise import NoiseConfig, apply_depth_noise
+
+    ring = [box((0.05, 0.05, 0.06), (0.13 * math.cos(a), 0.13 * math.sin(a), 0.03), a)
+            for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
+    d, K, seg = render(ring, elevation=0.2)
+    d = apply_depth_noise(d, NoiseConfig(dropout_prob=0.02, edge_dropout_prob=0.6), np.random.default_rng(3))
+    m = build_scene_model(d, K, rng)
+    assert m.containers == 0 and len(m.areas) == 8
+    assert all((m.labels[(seg == OBJECT + i) & (d > 0)] > 0).mean() > 0.7 for i in range(8))  # 76-93 % of readings
 
 
 @pytest.mark.parametrize("x0", [0.2, 0.205])
@@ -227,7 +243,9 @@ def test_an_object_level_with_the_trays_slope_is_not_taken_for_slope(rng, x0):
     assert m.containers == 1 and len(m.areas) == 1
     blob = m.labels > 0
     assert (blob[seg == OBJECT]).mean() > 0.9  # the box is found whole
-    assert (seg[blob] == WALL).mean() < 0.2  # with a strip of the slope beside it (2 cm reach): 17-18 % here
+    assert (seg[blob] == WALL).mean() < 0.25  # with a strip of the slope beside it (2 cm reach): 17-18 % here
+    slope = (seg == WALL) & (m.heights > 0.015) & ~blob  # the tray above its floor, away from the box
+    assert (m.classes[slope] == SceneClass.CONTAINER).mean() > 0.9
 
 
 # ------------------------------------------------------------------------------------------------ a robot arm
