@@ -92,6 +92,11 @@ class ImageSamplerConfig:
         finger_clearance: The open fingers must pass at least this far from every occupied sample, m (covers
             pixel quantisation and the simulator's convex pieces).
         obstacle_dilation: The jaw check sees the nearest surface within this many pixels (a min filter).
+        approach_offset: The palm is checked swept this far back along the camera axis from the grasp (the physics
+            check's ``pregrasp_offset``: the hand starts there), m; 0 checks the grasp pose only.
+        palm_spacing: Spacing of the palm footprint's samples in that check, m (below a wall's thickness).
+        sweep_levels: Depths at which the swept palm's column is sampled (from the palm face at the grasp up to the
+            palm's top at the pregrasp pose).
         roi_margin: Pixels around the object's bounding box searched for edges.
         denoise_px: Median filter (3 or 5 px; 0 or 1: off) applied to the jaw check's obstacle image, so that single
             noisy readings (sensor noise of a few mm) do not block the fingers.
@@ -115,9 +120,17 @@ class ImageSamplerConfig:
     open_margin: float = 0.01
     finger_clearance: float = 0.004
     obstacle_dilation: int = 1
+    approach_offset: float = 0.05
+    palm_spacing: float = 0.004
+    sweep_levels: int = 4
     roi_margin: int = 6
     denoise_px: int = 3
     table_tolerance: float = 0.004
+
+    def __post_init__(self) -> None:
+        if self.approach_offset < 0 or self.palm_spacing <= 0 or self.sweep_levels < 1:
+            raise ValueError(f"sampler: approach_offset >= 0, palm_spacing > 0 and sweep_levels >= 1 expected, got "
+                             f"{self.approach_offset}, {self.palm_spacing}, {self.sweep_levels}")
 
 
 @dataclass(frozen=True)
@@ -234,8 +247,8 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: G
     target's mask), on :func:`obstacle_image` (denoised; table pixels free when the plane is given). Along three
     lines (the centre line and the two finger edges, ``+-finger_width/2``) across the full open span plus a finger
     thickness, the occupied extent must lie inside the open jaws (else a finger lands on the object) and the centre
-    line must meet the surface. Over the palm's footprint no surface may come nearer than the palm face
-    (``depth + palm_z``).
+    line must meet the surface. No surface may lie in the palm's column from the grasp back to the pregrasp pose
+    (``approach_offset``; :func:`_palm_sweep_hits`).
 
     Args:
         depth: (H, W) depth image, m (0/NaN = no reading, treated as free).
@@ -287,23 +300,38 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: G
     clear = 2 * np.maximum(np.abs(lo), np.abs(hi)) + step  # opening that clears the whole finger footprint
     width = np.maximum(contact, clear + 2 * cfg.finger_clearance - cfg.open_margin)
     feasible &= width + cfg.open_margin <= gripper.max_opening + 1e-9
-    feasible &= ~_palm_hits(img, K, grasps, gripper, cfg)
+    feasible &= ~_palm_sweep_hits(img, K, grasps, gripper, cfg)
     width = np.where(feasible, width, np.nan)
     return np.minimum(width, gripper.max_opening), feasible
 
 
-def _palm_hits(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: GripperSpec,
-               cfg: ImageSamplerConfig) -> np.ndarray:
-    """(N,) bool: a surface inside the palm's footprint lies nearer than the palm face (+ ``finger_clearance``)."""
+def _palm_sweep_hits(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: GripperSpec,
+                     cfg: ImageSamplerConfig) -> np.ndarray:
+    """(N,) bool: the palm, swept from the grasp back ``approach_offset`` along the camera axis, meets a surface.
+
+    The palm's column (its footprint grown by ``finger_clearance``, from the palm face at the grasp up to the
+    palm's top at the pregrasp pose) is sampled every ``palm_spacing`` across and at ``sweep_levels`` depths; a
+    column point at depth ``zeta`` is blocked when its pixel sees a surface nearer than ``zeta + finger_clearance``
+    (the point is inside something, or hidden: not known to be free). Each point is projected from its own depth,
+    so that a wall beside the object cannot slip out of the footprint by perspective or by the camera's tilt.
+    """
     ext, _ = gripper.collision_boxes()
-    sx = np.linspace(-ext[2, 0] / 2, ext[2, 0] / 2, 13)
-    sy = np.linspace(-ext[2, 1] / 2, ext[2, 1] / 2, 5)
-    z = grasps.depth[:, None, None]
+    half_x, half_y = ext[2, 0] / 2 + cfg.finger_clearance, ext[2, 1] / 2 + cfg.finger_clearance
+    sx = np.linspace(-half_x, half_x, int(np.ceil(2 * half_x / cfg.palm_spacing)) + 1)
+    sy = np.linspace(-half_y, half_y, int(np.ceil(2 * half_y / cfg.palm_spacing)) + 1)
+    rx, ry = back_project(grasps.u, grasps.v, K)
+    cx, cy = (rx * grasps.depth)[:, None, None], (ry * grasps.depth)[:, None, None]  # grasp centre, camera frame
     ca, sa = np.cos(grasps.angle)[:, None, None], np.sin(grasps.angle)[:, None, None]
-    du, dv = _metric_to_pixels(sx[None, None, :] * ca - sy[None, :, None] * sa,
-                               sx[None, None, :] * sa + sy[None, :, None] * ca, z, K)
-    look = _sample_line(img, grasps.u[:, None, None] + du, grasps.v[:, None, None] + dv, np.inf)
-    return (look < z + gripper.palm_z + cfg.finger_clearance).any(axis=(1, 2))
+    px = cx + sx[None, None, :] * ca - sy[None, :, None] * sa  # (N, Y, X) the column's x, y in the camera frame, m
+    py = cy + sx[None, None, :] * sa + sy[None, :, None] * ca
+    face = grasps.depth + gripper.palm_z  # (N,) the palm face at the grasp, m
+    hit = np.zeros(len(grasps), dtype=bool)
+    for rise in np.linspace(0.0, gripper.palm_depth + cfg.approach_offset, max(cfg.sweep_levels, 1)):
+        zeta = np.maximum(face - rise, 1e-3)[:, None, None]
+        u = (K[0, 0] * px + K[0, 1] * py) / zeta + K[0, 2]
+        v = K[1, 1] * py / zeta + K[1, 2]
+        hit |= (_sample_line(img, u, v, np.inf) < zeta + cfg.finger_clearance).any(axis=(1, 2))
+    return hit
 
 
 def _pair_matrix(edges: EdgePixels, K: np.ndarray, gripper: GripperSpec, cfg: ImageSamplerConfig

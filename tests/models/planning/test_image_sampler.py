@@ -11,7 +11,7 @@ import trimesh
 from dataset_gen.camera import back_project, depth_to_points
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.render import CameraConfig, render_depth, sphere_view
-from dataset_gen.observe.views import PlanarGrasps
+from dataset_gen.observe.views import PlanarGrasps, planar_grasp_pose
 from models.planning.image_sampler import (
     ImageSamplerConfig,
     Plane,
@@ -147,6 +147,67 @@ def test_jaw_check_palm_collision(gripper, post_y, feasible):
                     angle=np.array([angle]), depth=np.array([0.6 - 0.012]), width=np.array([np.nan]))
     _, ok = jaw_check(depth, K, g, gripper)
     assert ok[0] == feasible
+
+
+def _bar_grasp_with(obstacle: trimesh.Trimesh, gripper: GripperSpec, elevation: float = 0.0,
+                    azimuth: float = 0.0, yaw: float = 0.0) -> tuple[bool, bool]:
+    """Jaw-check a grasp across a low 3 x 4 cm bar at the origin (turned by ``yaw`` about the vertical) with a box
+    ``obstacle`` beside it (camera 0.6 m away).
+
+    Returns:
+        (feasible, palm_meets_obstacle): the check's answer, and the known one, from the geometry alone: whether
+        the palm box (the physics hand's) meets the obstacle at the grasp or on the 5 cm approach to it (along the
+        camera axis, as the physics check executes a planar grasp).
+    """
+    cfg = CameraConfig(width=640, height=480, fx=525.0, fy=525.0)
+    bar = trimesh.creation.box(extents=(0.03, 0.04, 0.02))
+    bar.apply_transform(trimesh.transformations.rotation_matrix(yaw, (0, 0, 1)))
+    bar.apply_translation((0, 0, 0.01))
+    T_world_cam = sphere_view(0.6, elevation, azimuth, 0.0)
+    depth, _ = render_depth([(bar, 2), (obstacle, 3)], cfg.camera(T_world_cam))
+    K = cfg.K
+    c = T_world_cam[:3, :3].T @ (np.array([0, 0, 0.012]) - T_world_cam[:3, 3])  # grasp centre, camera frame
+    g = PlanarGrasps(u=np.array([K[0, 0] * c[0] / c[2] + K[0, 2]]), v=np.array([K[1, 1] * c[1] / c[2] + K[1, 2]]),
+                    angle=np.array([image_angle([math.cos(yaw), math.sin(yaw), 0], T_world_cam)]),
+                    depth=np.array([c[2]]), width=np.array([np.nan]))  # closing across the bar's 3 cm side
+    _, ok = jaw_check(depth, K, g, gripper)
+    T_world_grasp = T_world_cam @ planar_grasp_pose(g.u[0], g.v[0], g.angle[0], g.depth[0], K)
+    ext, cen = gripper.collision_boxes()
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, 21)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    palm = cen[2] + grid * ext[2]  # the palm box, gripper frame
+    swept = np.concatenate([palm - [0.0, 0.0, back] for back in np.linspace(0.0, 0.05, 26)])
+    pts = swept @ T_world_grasp[:3, :3].T + T_world_grasp[:3, 3]
+    lo, hi = obstacle.bounds
+    meets = bool(np.all((pts > lo) & (pts < hi), axis=1).any())
+    return bool(ok[0]), meets
+
+
+@pytest.mark.parametrize("y0, feasible", [(0.050, False), (0.062, True)])
+def test_palm_sweep_sees_a_wall_at_the_palms_corner(gripper, y0, feasible):
+    """A bin wall (1 cm thick, 8 cm tall) at 30 degrees to the closing axis, its face 5.0 cm from the grasp centre,
+    clips the palm's corner (which reaches 5.2 cm) by 2 mm, clear of the fingers' lines: the footprint projected at
+    the grasp depth (the check before 2026-12-24) passed it, as it did in the bin benchmark; 6.2 cm away it clears
+    the palm and its 4 mm clearance."""
+    wall = trimesh.creation.box(extents=(0.3, 0.01, 0.08))
+    wall.apply_translation((0.0, y0 + 0.005, 0.04))
+    ok, meets = _bar_grasp_with(wall, gripper, yaw=math.radians(30))
+    assert meets == (not feasible)
+    assert ok == feasible
+
+
+def test_palm_sweep_sees_a_thin_rod_between_the_old_samples(gripper):
+    """A 5 mm rod inside the palm's footprint, clear of the fingers' lines: the 13 x 5 samples before 2026-12-24
+    (1.5 cm apart across the palm) passed beside it; the check samples every 4 mm now."""
+    rod = trimesh.creation.box(extents=(0.005, 0.005, 0.08))
+    rod.apply_translation((0.0303, 0.0225, 0.04))
+    ok, meets = _bar_grasp_with(rod, gripper)
+    assert meets and not ok
+
+
+def test_sampler_config_rejects_a_bad_sweep():
+    for bad in ({"approach_offset": -0.01}, {"palm_spacing": 0.0}, {"sweep_levels": 0}):
+        with pytest.raises(ValueError, match="approach_offset >= 0"):
+            ImageSamplerConfig(**bad)
 
 
 def test_fingertip_cap_keeps_tips_above_the_table(gripper):
