@@ -19,3 +19,5 @@ aligned:
 physics_labels:
   max_grasps: 0        # every grasp
 scenes: {count: 0}     # no clutter scenes
+cloud:
+  clean_depth: false   # the clouds with the sensor's noise, as the models meet them in use (the training set's are clean)

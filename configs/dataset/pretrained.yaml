@@ -21,6 +21,10 @@ physics_labels:
                         # of the evaluator's labels on the other top-down grasps (docs/pretrained.md)
 noise_mix: [structured_light, industrial, giga_dex]  # one sensor's noise per image: Primesense-like, PhoXi-like,
                                                       # GIGA / Dex-Net 2.0's (docs/observations.md)
+cloud:
+  clean_depth: true     # the clouds (the VAE's and the evaluator's training input) from the noise-free render; the
+                        # GQ-CNN's images keep the sensor noise. VAEs trained on the noisy clouds planned worse: 69.7 /
+                        # 73.2 % pile / packed GSR against 74.1 / 76.4 (two seeds each; experiments 2026-12-24)
 scenes:                # stage 3: cluttered scenes of the labelled objects (docs/dataset.md, docs/scenes.md)
   count: 200
   objects_per_scene: 5

@@ -95,11 +95,16 @@ class CloudDatasetConfig:
         enabled: Write the cloud dataset.
         num_points: Points per cloud after farthest point sampling.
         table_clearance: Grasps whose gripper boxes come closer than this to the table are dropped, m.
+        clean_depth: Back-project the clouds from the noise-free render, while the images keep the sensor noise
+            (``noise`` / ``noise_mix``): the 6-DoF models then train on clean clouds (a VAE trained on the sensor
+            mixture's clouds planned worse in the clutter benchmark: docs/experiments/2026-12-24-vae-ablations.md).
+            False: the clouds come from the noisy depth, as the images do.
     """
 
     enabled: bool = True
     num_points: int = 1024
     table_clearance: float = 0.0
+    clean_depth: bool = False
 
     def __post_init__(self) -> None:
         if self.num_points < 1 or not np.isfinite(self.table_clearance):

@@ -189,7 +189,8 @@ LEGACY_DEFAULTS: dict[str, Any] = {"stratified": False, "max_outside": None, "ou
                                    "fine_resolutions": [1_000_000], "gaussian_prob": 1.0, "gaussian_grid": "bicubic",
                                    "triangulation": None, "skew": 0.0,  # these four: NoiseConfig, CameraConfig
                                    "working_force": 20.0,  # GripperSpec (the headline protocol's force)
-                                   "noise_mix": []}  # DatasetConfig: no sensor mixture
+                                   "noise_mix": [],  # DatasetConfig: no sensor mixture
+                                   "clean_depth": False}  # CloudDatasetConfig: clouds from the noisy depth
 """Config fields added after datasets were made with them absent, at the value that reproduces the old output
 (``RobustConfig.stratified``: plain Monte Carlo draws; ``DecompositionConfig.max_outside: null``: the legacy convex
 decomposition, whose ``outside_quantile`` and ``fine_resolutions`` then do nothing). A dataset whose manifest hash was

@@ -92,10 +92,17 @@ def render_view(cfg: DatasetConfig, mesh_world: Any, T_world_cam: np.ndarray,
         depth: (H, W) float32 depth along camera z, m, 0 = no reading (``cfg.noise`` or one of ``cfg.noise_mix``).
         seg: (H, W) int32 segmentation (``OBJECT_ID_START`` on the object).
     """
-    camera = cfg.camera.camera(T_world_cam)
-    depth, seg = render_depth([(mesh_world, OBJECT_ID_START)], camera)
-    depth = apply_depth_noise(depth, pick_noise(cfg.noise, cfg.noise_mix, rng), rng)
+    camera, depth, _, seg = render_view_pair(cfg, mesh_world, T_world_cam, rng)
     return camera, depth, seg
+
+
+def render_view_pair(cfg: DatasetConfig, mesh_world: Any, T_world_cam: np.ndarray,
+                     rng: np.random.Generator) -> tuple[Camera, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`render_view`, with the noise-free render too: ``(camera, depth, clean_depth, seg)`` (same draws)."""
+    camera = cfg.camera.camera(T_world_cam)
+    clean, seg = render_depth([(mesh_world, OBJECT_ID_START)], camera)
+    depth = apply_depth_noise(clean, pick_noise(cfg.noise, cfg.noise_mix, rng), rng)
+    return camera, depth, clean, seg
 
 
 def _label_columns(labels: dict[str, np.ndarray], sel: np.ndarray) -> dict[str, np.ndarray]:
@@ -268,7 +275,7 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
         views = sample_views(cfg.camera, cfg.camera.views_per_pose, rng, target=target)
         for view_index, T_world_cam in enumerate(views):
             t0 = time.perf_counter()
-            camera, depth, seg = render_view(cfg, mesh_world, T_world_cam, rng)
+            camera, depth, clean, seg = render_view_pair(cfg, mesh_world, T_world_cam, rng)
             timings["render"] += time.perf_counter() - t0
             num_views += 1
             T_cam_world = np.linalg.inv(T_world_cam)
@@ -285,8 +292,8 @@ def render_object(cfg: DatasetConfig, index: int, object_id: str, object_sha: st
                 timings["crop"] += time.perf_counter() - t0
             if cfg.cloud.enabled:
                 t0 = time.perf_counter()
-                found = cloud_rows(cfg, camera, depth, seg, T_cam_grasp, T_cam_obj, T_world_cam, lab, clear, ids,
-                                   rng)
+                found = cloud_rows(cfg, camera, clean if cfg.cloud.clean_depth else depth, seg, T_cam_grasp,
+                                   T_cam_obj, T_world_cam, lab, clear, ids, rng)
                 if found is not None:
                     view, grasps = found
                     row = sum(len(a) for a in cloud_views.get("points", []))

@@ -209,7 +209,8 @@ def render_scene(cfg: DatasetConfig, k: int, members: Sequence[tuple[int, str, s
                 if len(sel):
                     view_grasps.append({**cloud_grasps(T_cam_grasp, lab, sel),
                                         "grasp_object_index": np.full(len(sel), idx, np.int32)})
-            points = depth_to_points(view.depth, view.K, mask=view.mask | view.container_mask)
+            cloud_depth = view.clean_depth if cfg.cloud.clean_depth else view.depth
+            points = depth_to_points(cloud_depth, view.K, mask=view.mask | view.container_mask)
             if cfg.cloud.enabled and len(points) >= 16 and view_grasps:
                 fps = farthest_point_sampling(points, cfg.cloud.num_points, rng)
                 row = len(view_parts)

@@ -171,12 +171,14 @@ class SceneView:
             :data:`CONTAINER_ID` on a container wall.
         K: (3, 3) intrinsics.
         T_world_cam: (4, 4) camera pose (OpenCV camera frame).
+        clean_depth: (H, W) float32 the same render before the noise (``depth`` itself when no noise applies).
     """
 
     depth: np.ndarray
     segmentation: np.ndarray
     K: np.ndarray
     T_world_cam: np.ndarray
+    clean_depth: np.ndarray | None = None
 
     @property
     def mask(self) -> np.ndarray:
@@ -467,10 +469,10 @@ class ClutterScene:
                 raise PhysicsError(f"scene object uid {o.uid}: too large for a segment id below CONTAINER_ID")
             meshes.append((mesh, OBJECT_ID_START + o.uid))
         cam = camera.camera(T_world_cam)
-        depth, seg = render_depth(meshes, cam, table_half_extent=max(1.0, self.cfg.workspace_size))
-        if noise.enabled:
-            depth = apply_depth_noise(depth, noise, rng)
-        return SceneView(depth=depth, segmentation=seg, K=cam.K, T_world_cam=np.asarray(T_world_cam, dtype=float))
+        clean, seg = render_depth(meshes, cam, table_half_extent=max(1.0, self.cfg.workspace_size))
+        depth = apply_depth_noise(clean, noise, rng) if noise.enabled else clean
+        return SceneView(depth=depth, segmentation=seg, K=cam.K, T_world_cam=np.asarray(T_world_cam, dtype=float),
+                         clean_depth=clean)
 
 
 def _lifted(z: float) -> np.ndarray:

@@ -6,12 +6,14 @@ import stat
 
 import numpy as np
 import pytest
+import trimesh
 
 from dataset_gen.__main__ import main as cli_main
 from dataset_gen.config import ConfigError, from_dict
 from dataset_gen.job import pipeline as job_mod
-from dataset_gen.job.pipeline import DatasetConfig, JobError, run_job
+from dataset_gen.job.pipeline import DatasetConfig, JobError, dataset_hashes, run_job
 from dataset_gen.job.storage import StorageError, open_dataset
+from dataset_gen.observe.render import OBJECT_ID_START, render_depth
 
 SMALL = {
     "name": "test",
@@ -221,3 +223,40 @@ def test_rows_carry_their_grasps_labels(reference):
     checked = assert_rows_match_objects(out)
     counts = manifest.stats["counts"]
     assert checked == counts["image_records"] + counts["cloud_grasps"] > 0
+
+
+def _cloud_gap_to_clean_render(root) -> np.ndarray:
+    """(P,) |z - clean z| of every stored cloud point of the object views, m: each view's object re-rendered
+    noise-free from its stored pose and the point looked up at its own pixel."""
+    ds = open_dataset(root)
+    cfg = small_cfg()
+    meshes = {s.object_index: ds.read(s) for s in ds.shards("object")}
+    gaps = []
+    for rec in ds.shards("cloud"):
+        rows = ds.read(rec)
+        for pts, T_cam_obj, T_world_cam in zip(rows["points"], rows["T_cam_obj"], rows["T_world_cam"]):
+            mesh = trimesh.Trimesh(meshes[rec.object_index]["mesh/vertices"], meshes[rec.object_index]["mesh/faces"],
+                                   process=False)
+            mesh.apply_transform(T_world_cam @ T_cam_obj)
+            camera = cfg.camera.camera(T_world_cam)
+            clean, _ = render_depth([(mesh, OBJECT_ID_START)], camera)
+            u = np.rint(camera.K[0, 0] * pts[:, 0] / pts[:, 2] + camera.K[0, 2]).astype(int)
+            v = np.rint(camera.K[1, 1] * pts[:, 1] / pts[:, 2] + camera.K[1, 2]).astype(int)
+            gaps.append(np.abs(pts[:, 2] - clean[v, u]))
+    return np.concatenate(gaps)
+
+
+def test_clean_depth_clouds_keep_the_noisy_images(tmp_path):
+    """``cloud.clean_depth``: the clouds lie on the noise-free render, the image crops are those of the noisy depth
+    (byte for byte the same as without the option: the noise draws are the same)."""
+    noisy = small_cfg(noise="structured_light")
+    clean = small_cfg(noise="structured_light", cloud={"num_points": 128, "clean_depth": True})
+    assert dataset_hashes(noisy) != dataset_hashes(clean)
+    a, b = tmp_path / "noisy", tmp_path / "clean"
+    run_job(noisy, a, workers=1, progress=False)
+    run_job(clean, b, workers=1, progress=False)
+    bytes_a, bytes_b = _shard_bytes(a), _shard_bytes(b)
+    images = [k for k in bytes_a if "image" in k]
+    assert images and all(bytes_a[k] == bytes_b[k] for k in images)
+    assert _cloud_gap_to_clean_render(b).max() < 1e-6  # every point on the clean render
+    assert np.mean(_cloud_gap_to_clean_render(a) > 5e-4) > 0.2  # the sensor's noise: the test can tell

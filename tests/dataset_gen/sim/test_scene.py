@@ -8,7 +8,7 @@ import pytest
 
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, enumerate_objects, load_object
-from dataset_gen.observe.noise import NoiseConfig
+from dataset_gen.observe.noise import NOISE_PRESETS, NoiseConfig
 from dataset_gen.observe.render import OBJECT_ID_START
 from dataset_gen.observe.viewpoints import CameraConfig
 from dataset_gen.sim.config import FailureReason, PhysicsConfig, PhysicsError
@@ -78,6 +78,18 @@ def test_render_segments_every_object(objects):
     assert {OBJECT_ID_START + u for u in uids} <= ids
     assert view.mask.any() and (view.depth[view.mask] > 0).all()
     assert view.depth.shape == (480, 640)
+
+
+def test_render_keeps_the_noise_free_depth_beside_the_noisy_one(objects):
+    """``SceneView.clean_depth`` (the clouds of ``cloud.clean_depth``) is the render before the noise: the same
+    camera draw gives it with the noise off."""
+    with ClutterScene(PHYSICS, GripperSpec()) as scene:
+        scene.generate("pile", objects, np.random.default_rng(1))
+        noisy = scene.render(CameraConfig(), NOISE_PRESETS["structured_light"], np.random.default_rng(0))
+        clean = scene.render(CameraConfig(), NoiseConfig(), np.random.default_rng(0))
+    assert np.array_equal(noisy.T_world_cam, clean.T_world_cam)
+    assert np.array_equal(noisy.clean_depth, clean.depth) and np.array_equal(clean.clean_depth, clean.depth)
+    assert np.mean(np.abs(noisy.depth - clean.depth)[clean.mask] > 5e-4) > 0.2  # the noise is there
 
 
 def test_load_replays_a_saved_scene(objects):
