@@ -57,19 +57,19 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
             budgets.append(max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * share))))
         small = depth_to_points(d, K, np.isin(labels, [i + 1 for i in range(len(areas)) if i not in keep]))
         # obstacles: the object's own cloud, every 4th point of each neighbour's (~6 mm apart: the fingers are
-        # 12 x 20 mm), and the components too small to grasp
-        scenes = [np.concatenate([o, *[n[::4] for n in objects if n is not o], small.astype(np.float32),
-                                  structure]) for o in objects]
+        # 12 x 20 mm), and the components too small to grasp (the structure apart: it gets its own margin)
+        scenes = [np.concatenate([o, *[n[::4] for n in objects if n is not o], small.astype(np.float32)])
+                  for o in objects]
         cloud = np.concatenate([*objects, small.astype(np.float32)])
     else:
         cloud = points[farthest_point_sampling(points, planner.cloud_points, rng)].astype(np.float32)
-        objects, scenes, budgets = [cloud], [np.concatenate([cloud, structure])], [cfg.num_samples_6dof]
+        objects, scenes, budgets = [cloud], [cloud], [cfg.num_samples_6dof]
     seen = d if scene is None else scene.surface()
     n_decoded = 0
     for _ in range(1 + max(cfg.retries_6dof, 0)):  # fresh latents when every decoded grasp collided
         seeds = [int(rng.integers(2**31 - 1)) for _ in objects]
         try:
-            found = sample_6dof(planner, objects, scenes, budgets, seeds, ccfg, plane, seen, K)
+            found = sample_6dof(planner, objects, scenes, budgets, seeds, ccfg, plane, seen, K, structure)
         except ValueError as exc:  # the sampler's CloudError
             raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})"
                                 ) from None
@@ -79,7 +79,8 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
         if ok.any() and not hasattr(planner.cloud_sampler, "propose"):  # the collision-aware order checked them
             sel = np.flatnonzero(ok)
             ok[sel] = collision_free(T[sel], width[sel], planner.gripper, ccfg,
-                                     points=np.concatenate([cloud, structure]) if cfg.cloud_collision else None,
+                                     points=cloud if cfg.cloud_collision else None,
+                                     structure=structure if cfg.cloud_collision else None,
                                      plane_normal=None if plane is None else plane.normal,
                                      plane_offset=0.0 if plane is None else float(plane.offset),
                                      depth=seen if cfg.cloud_collision else None, K=K)
@@ -97,10 +98,11 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
     return PlanarGrasps(u=u, v=v, angle=angle, depth=depth, width=width, quality=score, pose=T, mode="6dof")
 
 def sample_6dof(planner: Any, objects: list[np.ndarray], scenes: list[np.ndarray], budgets: list[int],
-                seeds: list[int], ccfg: CollisionCheckConfig, plane: Plane | None, depth: np.ndarray, K: np.ndarray
-                ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+                seeds: list[int], ccfg: CollisionCheckConfig, plane: Plane | None, depth: np.ndarray, K: np.ndarray,
+                structure: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per object cloud: (T (N, 4, 4), width (N,), score (N,)) of the 6-DoF sampler, clear of its ``scenes``
-    cloud (and of the space behind the observed ``depth``).
+    cloud, of the ``structure`` points (walls, robot; ``CollisionCheckConfig.structure_margin``) and of the space
+    behind the observed ``depth``.
 
     With the collision-aware order, ``budgets[i]`` latents are decoded on object i, and the refinement budget
     (``refine_top_k_6dof``) goes to the best clear grasps of all objects together: objects with none of them
@@ -119,7 +121,8 @@ def sample_6dof(planner: Any, objects: list[np.ndarray], scenes: list[np.ndarray
     pcfgs = [PlanConfig(num_decode=n, refine_top_k=cfg.refine_top_k_6dof, refine_steps=cfg.refine_steps,
                         collision=ccfg) for n in budgets]
     sc_all = [Scene(points=sc if cfg.cloud_collision else np.zeros((0, 3)), **plane_kw,
-                    depth=depth if cfg.cloud_collision else None, K=K) for sc in scenes]
+                    depth=depth if cfg.cloud_collision else None, K=K,
+                    structure=structure if cfg.cloud_collision else None) for sc in scenes]
     sampler = planner.cloud_sampler
     if hasattr(sampler, "propose_many"):  # every object's networks in one batch
         props = sampler.propose_many(objects, pcfgs, seeds, sc_all, gripper=planner.gripper)

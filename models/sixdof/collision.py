@@ -33,6 +33,10 @@ class CollisionCheckConfig:
             tolerate that much penetration).
         max_inside: A grasp collides with the cloud when more than this many points lie inside its swept boxes.
         margin: The boxes grow by this much on every side for the cloud test, m.
+        structure_margin: ... and by this much more against the scene's structure points (bin and tray walls, the
+            robot: ``collision_free(structure=)``), m: a wall is thin and mostly seen edge-on, so a palm that only
+            grazes its unseen inner face holds none of its observed points (5 of 5 wall hits of the 6-DoF policy
+            in the bin benchmark before 2026-12-24 were such grazes; with 4 mm each holds 29-237 of them).
         shadow_margin: With a depth image (``collision_free(depth=, K=)``): a grasp collides when a point of its
             swept boxes lies more than this far behind the observed surface on its camera ray (inside an object, or
             in the space an object hides), m. None: no depth test.
@@ -45,6 +49,7 @@ class CollisionCheckConfig:
     table_clearance: float = 0.0
     max_inside: int = 0
     margin: float = 0.0
+    structure_margin: float = 0.004
     shadow_margin: float | None = 0.01
     shadow_grid: tuple[int, int, int] = (3, 3, 8)
 
@@ -53,9 +58,9 @@ class CollisionCheckConfig:
             raise ValueError(f"collision: shadow_margin >= 0 (or null) and shadow_grid >= 1 expected, got {self}")
         if self.opening not in ("max", "width"):
             raise ValueError(f"collision.opening: expected 'max' or 'width', got {self.opening!r}")
-        if self.open_margin < 0 or self.approach_offset < 0 or self.margin < 0 or self.max_inside < 0:
-            raise ValueError(f"collision: open_margin, approach_offset, margin and max_inside must be >= 0, "
-                             f"got {self}")
+        if min(self.open_margin, self.approach_offset, self.margin, self.structure_margin, self.max_inside) < 0:
+            raise ValueError(f"collision: open_margin, approach_offset, margin, structure_margin and max_inside must "
+                             f"be >= 0, got {self}")
 
 
 def executed_opening(width: np.ndarray, gripper: GripperSpec, cfg: CollisionCheckConfig) -> np.ndarray:
@@ -152,8 +157,8 @@ def in_shadow(points: np.ndarray, depth: np.ndarray, K: np.ndarray, margin: floa
 
 def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: CollisionCheckConfig, *,
                    points: np.ndarray | None = None, plane_normal: np.ndarray | None = None,
-                   plane_offset: float = 0.0, depth: np.ndarray | None = None, K: np.ndarray | None = None
-                   ) -> np.ndarray:
+                   plane_offset: float = 0.0, depth: np.ndarray | None = None, K: np.ndarray | None = None,
+                   structure: np.ndarray | None = None) -> np.ndarray:
     """Which grasps keep their swept gripper boxes clear of the cloud and above the table plane.
 
     Args:
@@ -168,6 +173,8 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
         depth: (H, W) depth image, m, and ``K`` (3, 3) its intrinsics, with ``T`` in that camera's frame: the
             shadow test of ``cfg.shadow_margin`` (None: none). Points below the table plane are left to the plane
             test (the table is what a camera sees behind them).
+        structure: (S, 3) observed points of the scene's structure (container walls, the robot), tested as
+            ``points`` are with the boxes grown by ``cfg.structure_margin`` more (None: none).
 
     Returns:
         (N,) bool, True = clear.
@@ -183,12 +190,15 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
         corners = centre[:, :, None, :] + half[:, :, None, :] * _SIGNS[None, None]  # (N, 3, 8, 3) gripper frame
         height = _rotate(corners.reshape(n, -1, 3), R, t) @ np.asarray(plane_normal, dtype=float) + float(plane_offset)
         ok &= height.min(axis=1) >= cfg.table_clearance
-    if points is not None and len(points):
-        pts = np.ascontiguousarray(points, dtype=np.float32)
+    for cloud, grow, name in ((points, cfg.margin, "points"), (structure, cfg.margin + cfg.structure_margin,
+                                                                  "structure")):
+        if cloud is None or not len(cloud):
+            continue
+        pts = np.ascontiguousarray(cloud, dtype=np.float32)
         if pts.ndim != 2 or pts.shape[1] != 3:
-            raise ValueError(f"collision_free: points must be (P, 3), got shape {pts.shape}")
-        lo = (centre - half - cfg.margin).astype(np.float32)
-        hi = (centre + half + cfg.margin).astype(np.float32)
+            raise ValueError(f"collision_free: {name} must be (P, 3), got shape {pts.shape}")
+        lo = (centre - half - grow).astype(np.float32)
+        hi = (centre + half + grow).astype(np.float32)
         ok &= _count_inside(pts, R, t, lo, hi) <= cfg.max_inside
     if depth is not None and K is not None and cfg.shadow_margin is not None:
         local = box_points(half, centre, cfg.shadow_grid)  # (N, G, 3) gripper frame

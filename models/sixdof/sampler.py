@@ -109,6 +109,8 @@ class Scene:
         depth: (H, W) depth image the points came from, m, with ``K`` (3, 3) its intrinsics: grasps whose boxes
             reach behind an observed surface are dropped too (``CollisionCheckConfig.shadow_margin``). None: no
             depth test.
+        structure: (S, 3) observed points of container walls and the robot, m, kept clear by
+            ``CollisionCheckConfig.structure_margin`` more than ``points`` (None: none).
     """
 
     points: np.ndarray | None = None
@@ -116,6 +118,7 @@ class Scene:
     plane_offset: float = 0.0
     depth: np.ndarray | None = None
     K: np.ndarray | None = None
+    structure: np.ndarray | None = None
 
     @classmethod
     def on_table(cls, points: np.ndarray, T_cam_obj: np.ndarray, T_table_obj: np.ndarray) -> Scene:
@@ -317,7 +320,7 @@ class GraspSampler6DoF:
                 Tc = _poses(Rc.reshape(-1, 3, 3), tc.reshape(-1, 3), mean_ev)
                 wid = w if len(Tc) == len(w) else np.full(len(Tc), np.nan)  # a top-k subset: opening "max" only
                 ok = collision_free(Tc, wid, grip, collision, points=obstacles, plane_normal=scene.plane_normal,
-                                    plane_offset=scene.plane_offset)
+                                    plane_offset=scene.plane_offset, structure=scene.structure)
                 return torch.from_numpy(ok).reshape(tc.shape[:-1])
 
         res = refine_grasps(self.evaluator, cloud, R, t, cfg, gen, feasible)
@@ -423,7 +426,8 @@ class GraspSampler6DoF:
 
         def clear(T: np.ndarray, wid: np.ndarray) -> np.ndarray:
             return collision_free(T, wid, gripper, collision, points=obstacles, plane_normal=scene.plane_normal,
-                                  plane_offset=scene.plane_offset, depth=scene.depth, K=scene.K)
+                                  plane_offset=scene.plane_offset, depth=scene.depth, K=scene.K,
+                                  structure=scene.structure)
         return clear
 
     def _logits(self, caches: list, R: list[torch.Tensor], t: list[torch.Tensor]) -> list[torch.Tensor]:

@@ -400,6 +400,20 @@ def test_6dof_grasps_are_checked_against_the_walls(bin_scene):
     assert masked.pose[0, 2, 3] == pytest.approx(sampler.rim[2] + 0.06)
 
 
+def test_6dof_walls_are_structure_with_their_own_margin(bin_scene):
+    """The scene model's walls reach the 6-DoF check as structure, grown by ``structure_margin`` (the object's own
+    points are not): a margin as wide as the bin rejects every grasp; with a mask there is no structure."""
+    d, K, seg = bin_scene
+    walls, obj = depth_to_points(d, K, seg == WALL), depth_to_points(d, K, seg == OBJECT)
+    sampler = _WallOrBox(walls[np.argmin(walls[:, 2])].astype(float), obj[np.argmin(obj[:, 2])].astype(float))
+    wide = CollisionCheckConfig(shadow_margin=None, structure_margin=0.5)
+    planner = GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128,
+                           config=PlannerConfig(top_k=1, collision_6dof=wide, retries_6dof=0))
+    with pytest.raises(PlanningError, match="6-DoF grasp samples collide"):
+        planner.plan(d, K)
+    assert len(planner.plan(d, K, seg == OBJECT)) == 1
+
+
 # ------------------------------------------------------------------------------------------------ precedence
 def test_a_mask_or_roi_plans_as_before(bin_scene, arm_scene):
     """With a mask or an ROI the scene model is not used: the grasps are the plain planner's, byte for byte."""

@@ -47,6 +47,25 @@ def test_cloud_collision_at_the_executed_opening():
     assert collision_free(T, w, G, CollisionCheckConfig(max_inside=1), points=behind)[0]
 
 
+def test_structure_points_are_kept_clear_by_their_own_margin():
+    """A wall's observed top edge 2 mm beside the palm's side (palm 6 cm wide: y = +-3 cm): as an object's points
+    they are clear of the boxes; as structure (a bin wall) the 4 mm structure margin rejects the grasp, and at 6 mm
+    it is clear again."""
+    T = np.eye(4)[None]
+    w = np.array([0.02])
+    _, cen = G.collision_boxes()
+    z = cen[2, 2]  # the palm's middle, gripper frame
+    edge = np.array([[x, 0.032, z] for x in np.linspace(-0.04, 0.04, 9)])
+    cfg = CollisionCheckConfig()
+    assert cfg.structure_margin == 0.004
+    assert collision_free(T, w, G, cfg, points=edge)[0]
+    assert not collision_free(T, w, G, cfg, structure=edge)[0]
+    assert collision_free(T, w, G, cfg, structure=edge + [0.0, 0.004, 0.0])[0]  # 6 mm away
+    assert collision_free(T, w, G, replace(cfg, structure_margin=0.0), structure=edge)[0]
+    with pytest.raises(ValueError, match="structure must be"):
+        collision_free(T, w, G, cfg, structure=edge[:, :2])
+
+
 def test_table_collision_known_heights():
     # approach straight down (gripper z = -world z) onto a table z = 0 seen in a frame where n = +z
     R = np.diag([1.0, -1.0, -1.0])
@@ -70,6 +89,8 @@ def test_bad_collision_config_is_a_clear_error():
         CollisionCheckConfig(opening="half")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="approach_offset"):
         CollisionCheckConfig(approach_offset=-0.01)
+    with pytest.raises(ValueError, match="structure_margin"):
+        CollisionCheckConfig(structure_margin=-0.001)
 
 
 @pytest.mark.parametrize("method", ["gradient", "metropolis"])
