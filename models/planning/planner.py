@@ -436,14 +436,22 @@ class GraspPlanner:
         if obstacles is None:
             obstacles = obstacle_image(d, K, self.config.sampler, plane)
         labels, areas = split_components(mask)
-        sampler = self.config.sampler
+        base = self.config.sampler
+        sampler = base
         if self.config.share_budget and len(areas) > 1:  # the pair search costs what one object's does
             f = 1.0 / np.sqrt(len(areas))
-            sampler = replace(sampler, max_edge_pixels=max(int(np.ceil(sampler.max_edge_pixels * f)), 32),
-                              num_pairs=max(int(np.ceil(sampler.num_pairs * f)), 8))
-        found = [sample_image_antipodal_grasps(d, K, labels == i + 1, self.gripper, rng, sampler, plane=plane,
-                                               obstacles=obstacles) for i in range(len(areas))]
-        cands = PlanarGrasps.concat(found) if found else PlanarGrasps.empty()
+            sampler = replace(base, max_edge_pixels=max(int(np.ceil(base.max_edge_pixels * f)), 32),
+                              num_pairs=max(int(np.ceil(base.num_pairs * f)), 8))
+        cands = PlanarGrasps.empty()
+        for attempt in range(1 + max(self.config.retries_planar, 0)):
+            if attempt:  # the first search found nothing feasible: a wider one (4x per object, per retry)
+                m = 4 ** attempt
+                sampler = replace(base, max_edge_pixels=base.max_edge_pixels * m, num_pairs=base.num_pairs * m)
+            found = [sample_image_antipodal_grasps(d, K, labels == i + 1, self.gripper, rng, sampler, plane=plane,
+                                                   obstacles=obstacles) for i in range(len(areas))]
+            cands = PlanarGrasps.concat(found) if found else PlanarGrasps.empty()
+            if len(cands):
+                break
         if len(cands) == 0:
             raise PlanningError(f"no graspable object: no antipodal grasp candidate fits the {self.gripper.name!r} "
                                 f"gripper ({self.gripper.max_opening} m opening) on the segmented object")

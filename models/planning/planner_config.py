@@ -66,6 +66,9 @@ class PlannerConfig:
         retries_6dof: When every decoded 6-DoF grasp collides, decode again with fresh latents this many times (the
             samples are random: on the real white_mug capture of ``../shared/data/real_tabletop`` 1 seed in 6 left
             none clear, with or without the scene model).
+        retries_planar: When no antipodal candidate survives the jaw check, sample again this many times, each
+            with 4x the edge pixels and pairs of every object and no budget sharing (only then: the cost is paid
+            where the first search came back empty; in the bin benchmark 4 of 11 such images had a feasible grasp).
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
             1e-5). About 2x faster on isolated large batches, but no faster inside the planner (bench_planner), so
             off by default.
@@ -100,3 +103,4 @@ class PlannerConfig:
     per_object_6dof: bool = True
     min_decode_6dof: int = 32
     retries_6dof: int = 1
+    retries_planar: int = 1

@@ -206,6 +206,29 @@ def test_random_policy(scene):
     assert g.to_dicts()[0]["quality"] is None
 
 
+def test_planar_search_widens_once_when_nothing_survives_the_jaw_check(scene, monkeypatch):
+    """An unlucky first draw (every pair infeasible, here forced) is followed by one search with 4x the edge pixels
+    and pairs; with ``retries_planar=0`` the planner gives up at once."""
+    import models.planning.planner as planner_mod
+
+    real, budgets = planner_mod.sample_image_antipodal_grasps, []
+
+    def first_empty(d, K, mask, gripper, rng, cfg, **kw):
+        budgets.append((cfg.max_edge_pixels, cfg.num_pairs))
+        g = real(d, K, mask, gripper, rng, cfg, **kw)
+        return g[:0] if len(budgets) == 1 else g
+
+    monkeypatch.setattr(planner_mod, "sample_image_antipodal_grasps", first_empty)
+    depth, K, _, _, _ = scene
+    base = ImageSamplerConfig()
+    assert len(GraspPlanner.random().plan(depth, K, top_k=1)) == 1
+    assert budgets == [(base.max_edge_pixels, base.num_pairs), (4 * base.max_edge_pixels, 4 * base.num_pairs)]
+    budgets.clear()
+    with pytest.raises(PlanningError, match="no antipodal grasp candidate"):
+        GraspPlanner.random(config=PlannerConfig(retries_planar=0)).plan(depth, K, top_k=1)
+    assert len(budgets) == 1
+
+
 def test_select_top_k_suppresses_duplicates():
     scores = np.array([0.9, 0.8, 0.7, np.nan, 0.6])
     centers = np.array([[0, 0], [1, 0], [20, 0], [0, 0], [0, 0]], float)
