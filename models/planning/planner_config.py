@@ -68,7 +68,8 @@ class PlannerConfig:
             none clear, with or without the scene model).
         retries_planar: When no antipodal candidate survives the jaw check, sample again this many times, each
             with 4x the edge pixels and pairs of every object and no budget sharing (only then: the cost is paid
-            where the first search came back empty; in the bin benchmark 4 of 11 such images had a feasible grasp).
+            where the first search came back empty: of 11 such images of the bin benchmark, 7 had a feasible grasp
+            under a 4x search, 4 of them also under another draw of the normal one).
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
             1e-5). About 2x faster on isolated large batches, but no faster inside the planner (bench_planner), so
             off by default.
