@@ -98,7 +98,9 @@ class CloudDatasetConfig:
         clean_depth: Back-project the clouds from the noise-free render, while the images keep the sensor noise
             (``noise`` / ``noise_mix``): the 6-DoF models then train on clean clouds (a VAE trained on the sensor
             mixture's clouds planned worse in the clutter benchmark: docs/experiments/2026-12-24-vae-ablations.md).
-            False: the clouds come from the noisy depth, as the images do.
+            The noise draws are the same, so the image shards are those of the noisy-cloud dataset, except after a
+            view whose noisy cloud has fewer than 16 points but whose clean one has more (its farthest point
+            sampling then draws once more). False: the clouds come from the noisy depth, as the images do.
     """
 
     enabled: bool = True

@@ -198,6 +198,15 @@ computed without some of them (it was made before they existed) still resumes, a
 config that sets them to these values."""
 
 
+def _holds(value: Any, key: str, legacy: Any) -> bool:
+    """Whether some mapping inside ``value`` holds ``key`` at its ``legacy`` value."""
+    if isinstance(value, dict):
+        return any((k == key and v == legacy) or _holds(v, key, legacy) for k, v in value.items())
+    if isinstance(value, list):
+        return any(_holds(v, key, legacy) for v in value)
+    return False
+
+
 def _without_legacy(value: Any, keys: Collection[str]) -> Any:
     if isinstance(value, dict):
         return {k: _without_legacy(v, keys) for k, v in value.items()
@@ -231,7 +240,8 @@ def _hashes(full: dict[str, Any], legacy: Collection[str]) -> tuple[str, str, st
 def accepted_hashes(cfg: DatasetConfig) -> list[tuple[str, str, str]]:
     """The :func:`dataset_hashes` a dataset of ``cfg`` may record: today's first, then each legacy form (the
     fields of :data:`LEGACY_DEFAULTS` came at different times, so every subset of them is tried), without repeats."""
-    full, names = to_dict(cfg), tuple(LEGACY_DEFAULTS)
+    full = to_dict(cfg)
+    names = tuple(k for k in LEGACY_DEFAULTS if _holds(full, k, LEGACY_DEFAULTS[k]))  # the others change nothing
     out = [_hashes(full, ())]
     for r in range(1, len(names) + 1):
         for keys in itertools.combinations(names, r):

@@ -34,6 +34,7 @@ __all__ = [
     "LabelledObject",
     "load_labelled_object",
     "render_view",
+    "render_view_pair",
     "image_rows",
     "cloud_rows",
     "cloud_view",

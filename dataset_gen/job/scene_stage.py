@@ -209,7 +209,12 @@ def render_scene(cfg: DatasetConfig, k: int, members: Sequence[tuple[int, str, s
                 if len(sel):
                     view_grasps.append({**cloud_grasps(T_cam_grasp, lab, sel),
                                         "grasp_object_index": np.full(len(sel), idx, np.int32)})
-            cloud_depth = view.clean_depth if cfg.cloud.clean_depth else view.depth
+            cloud_depth = view.depth
+            if cfg.cloud.clean_depth:
+                if view.clean_depth is None:
+                    raise JobError(f"scene {k}: cloud.clean_depth needs the noise-free render, and the scene's view "
+                                   f"has none")
+                cloud_depth = view.clean_depth
             points = depth_to_points(cloud_depth, view.K, mask=view.mask | view.container_mask)
             if cfg.cloud.enabled and len(points) >= 16 and view_grasps:
                 fps = farthest_point_sampling(points, cfg.cloud.num_points, rng)

@@ -171,7 +171,8 @@ class SceneView:
             :data:`CONTAINER_ID` on a container wall.
         K: (3, 3) intrinsics.
         T_world_cam: (4, 4) camera pose (OpenCV camera frame).
-        clean_depth: (H, W) float32 the same render before the noise (``depth`` itself when no noise applies).
+        clean_depth: (H, W) float32 the same render before the noise (``depth`` itself when no noise applies);
+            :meth:`ClutterScene.render` always sets it (None only in views built by hand).
     """
 
     depth: np.ndarray

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from dataset_gen.analytic.wrench import DEFAULT_FRICTION
-from dataset_gen.camera import back_project
+from dataset_gen.camera import back_project, project
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.views import PlanarGrasps
 from models.planning.table import (
@@ -95,8 +95,10 @@ class ImageSamplerConfig:
         approach_offset: The palm is checked swept this far back along the camera axis from the grasp (the physics
             check's ``pregrasp_offset``: the hand starts there), m; 0 checks the grasp pose only.
         palm_spacing: Spacing of the palm footprint's samples in that check, m (below a wall's thickness).
-        sweep_levels: Depths at which the swept palm's column is sampled (from the palm face at the grasp up to the
-            palm's top at the pregrasp pose).
+        sweep_levels: Depths at which the swept palm's column is sampled, evenly from the palm face at the grasp up
+            to the palm's top at the pregrasp pose (at least those two). Walls and objects reach down through the
+            lowest; a thin overhang lying wholly between two levels far off the optical axis can be missed by about
+            ``offset x level spacing / depth`` (6 mm at 15 cm off-axis with 4 levels over 9 cm).
         roi_margin: Pixels around the object's bounding box searched for edges.
         denoise_px: Median filter (3 or 5 px; 0 or 1: off) applied to the jaw check's obstacle image, so that single
             noisy readings (sensor noise of a few mm) do not block the fingers.
@@ -128,9 +130,10 @@ class ImageSamplerConfig:
     table_tolerance: float = 0.004
 
     def __post_init__(self) -> None:
-        if self.approach_offset < 0 or self.palm_spacing <= 0 or self.sweep_levels < 1:
-            raise ValueError(f"sampler: approach_offset >= 0, palm_spacing > 0 and sweep_levels >= 1 expected, got "
-                             f"{self.approach_offset}, {self.palm_spacing}, {self.sweep_levels}")
+        if self.approach_offset < 0 or self.palm_spacing <= 0 or self.sweep_levels < 2:
+            raise ValueError(f"sampler: approach_offset >= 0, palm_spacing > 0 and sweep_levels >= 2 (the palm face "
+                             f"and the palm's top at the pregrasp pose) expected, got {self.approach_offset}, "
+                             f"{self.palm_spacing}, {self.sweep_levels}")
 
 
 @dataclass(frozen=True)
@@ -326,10 +329,9 @@ def _palm_sweep_hits(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripp
     py = cy + sx[None, None, :] * sa + sy[None, :, None] * ca
     face = grasps.depth + gripper.palm_z  # (N,) the palm face at the grasp, m
     hit = np.zeros(len(grasps), dtype=bool)
-    for rise in np.linspace(0.0, gripper.palm_depth + cfg.approach_offset, max(cfg.sweep_levels, 1)):
-        zeta = np.maximum(face - rise, 1e-3)[:, None, None]
-        u = (K[0, 0] * px + K[0, 1] * py) / zeta + K[0, 2]
-        v = K[1, 1] * py / zeta + K[1, 2]
+    for rise in np.linspace(0.0, gripper.palm_depth + cfg.approach_offset, cfg.sweep_levels):
+        zeta = np.broadcast_to(np.maximum(face - rise, 1e-3)[:, None, None], px.shape)  # nearer the camera
+        u, v = project(np.stack([px, py, zeta], axis=-1), K)
         hit |= (_sample_line(img, u, v, np.inf) < zeta + cfg.finger_clearance).any(axis=(1, 2))
     return hit
 

@@ -443,7 +443,7 @@ class GraspPlanner:
             sampler = replace(base, max_edge_pixels=max(int(np.ceil(base.max_edge_pixels * f)), 32),
                               num_pairs=max(int(np.ceil(base.num_pairs * f)), 8))
         cands = PlanarGrasps.empty()
-        for attempt in range(1 + max(self.config.retries_planar, 0)):
+        for attempt in range(1 + self.config.retries_planar):
             if attempt:  # the first search found nothing feasible: a wider one (4x per object, per retry)
                 m = 4 ** attempt
                 sampler = replace(base, max_edge_pixels=base.max_edge_pixels * m, num_pairs=base.num_pairs * m)

@@ -66,8 +66,8 @@ class PlannerConfig:
         retries_6dof: When every decoded 6-DoF grasp collides, decode again with fresh latents this many times (the
             samples are random: on the real white_mug capture of ``../shared/data/real_tabletop`` 1 seed in 6 left
             none clear, with or without the scene model).
-        retries_planar: When no antipodal candidate survives the jaw check, sample again this many times, each
-            with 4x the edge pixels and pairs of every object and no budget sharing (only then: the cost is paid
+        retries_planar: When no antipodal candidate survives the jaw check, sample again this many times, the k-th
+            with 4^k x the edge pixels and pairs of every object and no budget sharing (only then: the cost is paid
             where the first search came back empty: of 11 such images of the bin benchmark, 7 had a feasible grasp
             under a 4x search, 4 of them also under another draw of the normal one).
         jit: Trace and freeze the GQ-CNN for inference (~1 s once at load; outputs match ``GQCNN.predict`` to
@@ -105,3 +105,8 @@ class PlannerConfig:
     min_decode_6dof: int = 32
     retries_6dof: int = 1
     retries_planar: int = 1
+
+    def __post_init__(self) -> None:
+        if self.retries_6dof < 0 or self.retries_planar < 0:
+            raise ValueError(f"planner: retries_6dof and retries_planar must be >= 0, got {self.retries_6dof}, "
+                             f"{self.retries_planar}")

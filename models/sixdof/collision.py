@@ -34,8 +34,9 @@ class CollisionCheckConfig:
         max_inside: A grasp collides with the cloud when more than this many points lie inside its swept boxes.
         margin: The boxes grow by this much on every side for the cloud test, m.
         structure_margin: ... and by this much more against the scene's structure points (bin and tray walls, the
-            robot: ``collision_free(structure=)``), m: a wall is thin and mostly seen edge-on, so a palm that only
-            grazes its unseen inner face holds none of its observed points (5 of 5 wall hits of the 6-DoF policy
+            robot, specks: whatever the scene model does not take for an object; ``collision_free(structure=)``), m:
+            a wall is thin and mostly seen edge-on, so a palm that only grazes its unseen inner face holds none of
+            its observed points (5 of 5 wall hits of the 6-DoF policy
             in the bin benchmark before 2026-12-24 were such grazes; with 4 mm each holds 29-237 of them).
         shadow_margin: With a depth image (``collision_free(depth=, K=)``): a grasp collides when a point of its
             swept boxes lies more than this far behind the observed surface on its camera ray (inside an object, or
@@ -173,8 +174,9 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
         depth: (H, W) depth image, m, and ``K`` (3, 3) its intrinsics, with ``T`` in that camera's frame: the
             shadow test of ``cfg.shadow_margin`` (None: none). Points below the table plane are left to the plane
             test (the table is what a camera sees behind them).
-        structure: (S, 3) observed points of the scene's structure (container walls, the robot), tested as
-            ``points`` are with the boxes grown by ``cfg.structure_margin`` more (None: none).
+        structure: (S, 3) observed points of the scene's structure (container walls, the robot, specks), tested as
+            ``points`` are with the boxes grown by ``cfg.structure_margin`` more; ``max_inside`` bounds both counts
+            together (None: none).
 
     Returns:
         (N,) bool, True = clear.
@@ -190,6 +192,7 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
         corners = centre[:, :, None, :] + half[:, :, None, :] * _SIGNS[None, None]  # (N, 3, 8, 3) gripper frame
         height = _rotate(corners.reshape(n, -1, 3), R, t) @ np.asarray(plane_normal, dtype=float) + float(plane_offset)
         ok &= height.min(axis=1) >= cfg.table_clearance
+    inside = np.zeros(n, dtype=np.int64)  # points in the boxes: the object's and the structure's together
     for cloud, grow, name in ((points, cfg.margin, "points"), (structure, cfg.margin + cfg.structure_margin,
                                                                   "structure")):
         if cloud is None or not len(cloud):
@@ -199,7 +202,8 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
             raise ValueError(f"collision_free: {name} must be (P, 3), got shape {pts.shape}")
         lo = (centre - half - grow).astype(np.float32)
         hi = (centre + half + grow).astype(np.float32)
-        ok &= _count_inside(pts, R, t, lo, hi) <= cfg.max_inside
+        inside += _count_inside(pts, R, t, lo, hi)
+    ok &= inside <= cfg.max_inside
     if depth is not None and K is not None and cfg.shadow_margin is not None:
         local = box_points(half, centre, cfg.shadow_grid)  # (N, G, 3) gripper frame
         cam = _rotate(local, R, t)

@@ -63,6 +63,7 @@ from dataset_gen.sim.physics import PhysicsConfig, PhysicsWorld
 from models.common import set_threads
 from models.config import DataRef
 from models.registry import make_task_parser, run_task_cli
+from models.sixdof.collision import CollisionCheckConfig
 from models.sixdof.refine import RefineConfig
 from models.sixdof.sampler import GraspSampler6DoF, PlanConfig, Scene
 
@@ -269,17 +270,27 @@ def _units(reader: DatasetReader, cfg: Config) -> list[tuple[ShardRecord, ShardR
     return units
 
 
+def _without_structure_margin(value: Any) -> Any:
+    """The config as folders mined before ``CollisionCheckConfig.structure_margin`` hashed it (a table-mode miner
+    has no structure points, so the field changes nothing it mines); the field left out at its default only."""
+    if isinstance(value, dict):
+        return {k: _without_structure_margin(v) for k, v in value.items()
+                if not (k == "structure_margin" and v == CollisionCheckConfig.structure_margin)}
+    return value
+
+
 def _load_index(out: Path, cfg: Config, checkpoints: dict[str, str]) -> dict:
     """The folder's index (a fresh one when there is none); refuses one of another config or other checkpoints."""
     path = out / INDEX
-    want = config_hash(to_dict(cfg) | {"workers": 0, "out": ""})
+    full = to_dict(cfg) | {"workers": 0, "out": ""}
+    want = config_hash(full)
     if not path.is_file():
         return {"format": FORMAT, "config_hash": want, "data": cfg.data.root, "checkpoints": checkpoints, "shards": {}}
     try:
         index = json.loads(path.read_text())
     except ValueError as exc:
         raise OnPolicyError(f"{path}: not JSON ({exc})") from None
-    if index.get("config_hash") != want:
+    if index.get("config_hash") not in (want, config_hash(_without_structure_margin(full))):
         raise OnPolicyError(f"{out}: holds on-policy grasps of another config (config_hash {index.get('config_hash')}"
                             f", this config {want}); use a new out folder")
     if index.get("checkpoints") != checkpoints:

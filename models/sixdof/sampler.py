@@ -109,7 +109,7 @@ class Scene:
         depth: (H, W) depth image the points came from, m, with ``K`` (3, 3) its intrinsics: grasps whose boxes
             reach behind an observed surface are dropped too (``CollisionCheckConfig.shadow_margin``). None: no
             depth test.
-        structure: (S, 3) observed points of container walls and the robot, m, kept clear by
+        structure: (S, 3) observed points of container walls, the robot and specks, m, kept clear by
             ``CollisionCheckConfig.structure_margin`` more than ``points`` (None: none).
     """
 

@@ -212,3 +212,23 @@ def test_scene_config_refuses_a_workspace_of_no_size():
 
     with pytest.raises(JobError, match="scenes.workspace_size"):
         SceneDatasetConfig(workspace_size=0.0)
+
+
+def test_scene_clouds_follow_clean_depth_and_the_images_do_not(tmp_path):
+    """``cloud.clean_depth`` reaches the scene stage: the scenes' image shards are the noisy dataset's byte for byte,
+    their cloud shards are not (they come from ``SceneView.clean_depth``, the render before the noise:
+    tests/dataset_gen/sim/test_scene.py)."""
+    noisy = small_cfg(noise="structured_light", scenes=SCENES)
+    clean = small_cfg(noise="structured_light", cloud={"num_points": 128, "clean_depth": True}, scenes=SCENES)
+    shards = {}
+    for name, cfg in (("noisy", noisy), ("clean", clean)):
+        run_job(cfg, tmp_path / name, workers=1, progress=False)
+        ds = open_dataset(tmp_path / name)
+        shards[name] = {s.path: (tmp_path / name / s.path).read_bytes()
+                        for kind in ("image", "cloud") for s in ds.shards(kind) if s.scene is not None}
+    assert shards["noisy"].keys() == shards["clean"].keys()
+    images = [p for p in shards["noisy"] if "image" in p]
+    clouds = [p for p in shards["noisy"] if "cloud" in p]
+    assert images and clouds
+    assert all(shards["noisy"][p] == shards["clean"][p] for p in images)
+    assert all(shards["noisy"][p] != shards["clean"][p] for p in clouds)

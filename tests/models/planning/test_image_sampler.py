@@ -205,7 +205,7 @@ def test_palm_sweep_sees_a_thin_rod_between_the_old_samples(gripper):
 
 
 def test_sampler_config_rejects_a_bad_sweep():
-    for bad in ({"approach_offset": -0.01}, {"palm_spacing": 0.0}, {"sweep_levels": 0}):
+    for bad in ({"approach_offset": -0.01}, {"palm_spacing": 0.0}, {"sweep_levels": 1}):
         with pytest.raises(ValueError, match="approach_offset >= 0"):
             ImageSamplerConfig(**bad)
 

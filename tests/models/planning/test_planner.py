@@ -227,6 +227,8 @@ def test_planar_search_widens_once_when_nothing_survives_the_jaw_check(scene, mo
     with pytest.raises(PlanningError, match="no antipodal grasp candidate"):
         GraspPlanner.random(config=PlannerConfig(retries_planar=0)).plan(depth, K, top_k=1)
     assert len(budgets) == 1
+    with pytest.raises(ValueError, match="retries_planar must be >= 0"):
+        PlannerConfig(retries_planar=-1)
 
 
 def test_select_top_k_suppresses_duplicates():

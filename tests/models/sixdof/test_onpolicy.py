@@ -320,3 +320,22 @@ def test_mining_physics_changes_the_dataset_protocol_key_by_key(tmp_path):
     assert onpolicy.mining_physics(tmp_path, {})["decomposition"]["max_outside"] is None
     with pytest.raises(ConfigError, match="nonsense"):
         onpolicy.mining_physics(tmp_path, {"nonsense": 1})
+
+
+def test_a_folder_mined_before_structure_margin_resumes(tmp_path):
+    """An index hashed before ``CollisionCheckConfig.structure_margin`` existed (the field absent) is this config's
+    at the field's default; at another margin it is another config's."""
+    from dataclasses import replace
+
+    from dataset_gen.config import config_hash, to_dict
+
+    cfg = onpolicy.Config()
+    full = to_dict(cfg) | {"workers": 0, "out": ""}
+    old = onpolicy._without_structure_margin(full)
+    assert "structure_margin" in json.dumps(full) and "structure_margin" not in json.dumps(old)
+    atomic_write_json(tmp_path / INDEX, {"format": FORMAT, "config_hash": config_hash(old), "data": cfg.data.root,
+                                         "checkpoints": {}, "shards": {}})
+    assert onpolicy._load_index(tmp_path, cfg, {})["config_hash"] == config_hash(old)
+    wider = replace(cfg, plan=replace(cfg.plan, collision=replace(cfg.plan.collision, structure_margin=0.01)))
+    with pytest.raises(OnPolicyError, match="another config"):
+        onpolicy._load_index(tmp_path, wider, {})
