@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from dataset_gen.analytic.wrench import DEFAULT_FRICTION
-from dataset_gen.camera import back_project, project
+from dataset_gen.camera import back_project
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.views import PlanarGrasps
 from models.planning.table import (
@@ -303,7 +303,8 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: G
     clear = 2 * np.maximum(np.abs(lo), np.abs(hi)) + step  # opening that clears the whole finger footprint
     width = np.maximum(contact, clear + 2 * cfg.finger_clearance - cfg.open_margin)
     feasible &= width + cfg.open_margin <= gripper.max_opening + 1e-9
-    feasible &= ~_palm_sweep_hits(img, K, grasps, gripper, cfg)
+    sel = np.flatnonzero(feasible)  # the sweep costs ~0.1 ms a grasp: only for those the lines let through
+    feasible[sel] = ~_palm_sweep_hits(img, K, grasps[sel], gripper, cfg)
     width = np.where(feasible, width, np.nan)
     return np.minimum(width, gripper.max_opening), feasible
 
@@ -315,24 +316,35 @@ def _palm_sweep_hits(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripp
     The palm's column (its footprint grown by ``finger_clearance``, from the palm face at the grasp up to the
     palm's top at the pregrasp pose) is sampled every ``palm_spacing`` across and at ``sweep_levels`` depths; a
     column point at depth ``zeta`` is blocked when its pixel sees a surface nearer than ``zeta + finger_clearance``
-    (the point is inside something, or hidden: not known to be free). Each point is projected from its own depth,
-    so that a wall beside the object cannot slip out of the footprint by perspective or by the camera's tilt.
+    (the point is inside something, or hidden: not known to be free). Each point is projected from its own depth
+    (``dataset_gen.camera.project``'s pinhole, skew included), so that a wall beside the object cannot slip out of
+    the footprint by perspective or by the camera's tilt. Levels run from the palm face up, each only for the grasps
+    still clear (float32; about 50 us for a grasp that reaches every level, on a shared 2-core VM).
     """
     ext, _ = gripper.collision_boxes()
     half_x, half_y = ext[2, 0] / 2 + cfg.finger_clearance, ext[2, 1] / 2 + cfg.finger_clearance
-    sx = np.linspace(-half_x, half_x, int(np.ceil(2 * half_x / cfg.palm_spacing)) + 1)
-    sy = np.linspace(-half_y, half_y, int(np.ceil(2 * half_y / cfg.palm_spacing)) + 1)
+    sx = np.linspace(-half_x, half_x, int(np.ceil(2 * half_x / cfg.palm_spacing)) + 1, dtype=np.float32)
+    sy = np.linspace(-half_y, half_y, int(np.ceil(2 * half_y / cfg.palm_spacing)) + 1, dtype=np.float32)
     rx, ry = back_project(grasps.u, grasps.v, K)
-    cx, cy = (rx * grasps.depth)[:, None, None], (ry * grasps.depth)[:, None, None]  # grasp centre, camera frame
-    ca, sa = np.cos(grasps.angle)[:, None, None], np.sin(grasps.angle)[:, None, None]
+    f = np.float32
+    cx, cy = f(rx * grasps.depth)[:, None, None], f(ry * grasps.depth)[:, None, None]  # grasp centre, camera frame
+    ca, sa = f(np.cos(grasps.angle))[:, None, None], f(np.sin(grasps.angle))[:, None, None]
     px = cx + sx[None, None, :] * ca - sy[None, :, None] * sa  # (N, Y, X) the column's x, y in the camera frame, m
     py = cy + sx[None, None, :] * sa + sy[None, :, None] * ca
+    ax, ay = f(K[0, 0]) * px + f(K[0, 1]) * py, f(K[1, 1]) * py  # (u - cx, v - cy) times depth
     face = grasps.depth + gripper.palm_z  # (N,) the palm face at the grasp, m
+    h, w = img.shape
     hit = np.zeros(len(grasps), dtype=bool)
     for rise in np.linspace(0.0, gripper.palm_depth + cfg.approach_offset, cfg.sweep_levels):
-        zeta = np.broadcast_to(np.maximum(face - rise, 1e-3)[:, None, None], px.shape)  # nearer the camera
-        u, v = project(np.stack([px, py, zeta], axis=-1), K)
-        hit |= (_sample_line(img, u, v, np.inf) < zeta + cfg.finger_clearance).any(axis=(1, 2))
+        live = np.flatnonzero(~hit)
+        if not len(live):
+            break
+        zeta = f(np.maximum(face[live] - rise, 1e-3))[:, None, None]  # nearer the camera as the palm rises
+        ui = np.rint(ax[live] / zeta + f(K[0, 2])).astype(np.int64)
+        vi = np.rint(ay[live] / zeta + f(K[1, 2])).astype(np.int64)
+        inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+        look = np.where(inside, img[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)], np.float32(np.inf))
+        hit[live] = (look < zeta + f(cfg.finger_clearance)).any(axis=(1, 2))
     return hit
 
 
