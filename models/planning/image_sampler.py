@@ -333,17 +333,13 @@ def _palm_sweep_hits(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripp
     py = cy + sx[None, None, :] * sa + sy[None, :, None] * ca
     ax, ay = f(K[0, 0]) * px + f(K[0, 1]) * py, f(K[1, 1]) * py  # (u - cx, v - cy) times depth
     face = grasps.depth + gripper.palm_z  # (N,) the palm face at the grasp, m
-    h, w = img.shape
     hit = np.zeros(len(grasps), dtype=bool)
     for rise in np.linspace(0.0, gripper.palm_depth + cfg.approach_offset, cfg.sweep_levels):
         live = np.flatnonzero(~hit)
         if not len(live):
             break
         zeta = f(np.maximum(face[live] - rise, 1e-3))[:, None, None]  # nearer the camera as the palm rises
-        ui = np.rint(ax[live] / zeta + f(K[0, 2])).astype(np.int64)
-        vi = np.rint(ay[live] / zeta + f(K[1, 2])).astype(np.int64)
-        inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-        look = np.where(inside, img[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)], np.float32(np.inf))
+        look = _sample_line(img, ax[live] / zeta + f(K[0, 2]), ay[live] / zeta + f(K[1, 2]), np.inf)
         hit[live] = (look < zeta + f(cfg.finger_clearance)).any(axis=(1, 2))
     return hit
 
