@@ -3,9 +3,12 @@
 Renders a 3 x 12 x 4 cm box on a table (640 x 480, fx = fy = 525, 0.6 m straight above) and times, in the same
 process, the palm test of :func:`models.planning.image_sampler.jaw_check` on ``--grasps`` grasps spread over the
 box (random centres and angles): the swept-column test (``_palm_sweep_hits``: 4 mm samples over the palm's footprint
-grown by 4 mm, 4 depths from the palm face to the pregrasp top) against the test it replaced (13 x 5 samples of the
-bare footprint projected at the grasp depth, kept here as the baseline), and the whole ``jaw_check``. Prints ms per
-call (the minimum of ``--repeats``), us per grasp and the ratio.
+grown by 4 mm, 4 depths from the palm face to the pregrasp top; compiled, and as array operations) against the test
+it replaced (13 x 5 samples of the bare footprint projected at the grasp depth, kept here as the baseline), and the
+whole ``jaw_check``; and the
+nearest-pixel lookup every jaw and palm test reads the image with (``_sample_line``: one flat gather of clipped
+indices) against the boolean-indexed lookup it replaced. Prints ms per call (the minimum of ``--repeats``), us per
+grasp and the ratio.
 """
 
 from __future__ import annotations
@@ -40,6 +43,16 @@ def footprint_13x5(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper
     inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
     look = np.where(inside, img[np.clip(vi, 0, h - 1), np.clip(ui, 0, w - 1)], np.inf)
     return (look < z + gripper.palm_z + cfg.finger_clearance).any(axis=(1, 2))
+
+
+def lookup_boolean_indexed(img: np.ndarray, u: np.ndarray, v: np.ndarray, fill: float) -> np.ndarray:
+    """``_sample_line`` before 2026-12-24 (the baseline): the pixels inside the image gathered by a boolean index."""
+    h, w = img.shape
+    ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
+    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    out = np.full(u.shape, fill, dtype=float)
+    out[inside] = img[vi[inside], ui[inside]]
+    return out
 
 
 def scene(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, PlanarGrasps]:
@@ -80,13 +93,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     img = cv2.erode(raw, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
     old = best_ms(lambda: footprint_13x5(img, K, grasps, gripper, cfg), args.repeats)
     new = best_ms(lambda: sampler._palm_sweep_hits(img, K, grasps, gripper, cfg), args.repeats)
+    arr = best_ms(lambda: sampler._palm_sweep_hits_numpy(img, K, grasps, gripper, cfg), args.repeats)
     whole = best_ms(lambda: sampler.jaw_check(depth, K, grasps, gripper, cfg, obstacles=raw), args.repeats)
     n = args.grasps
+    rng = np.random.default_rng(1)  # a jaw check's (N, 3 lines, 64 samples) lookup, some samples off the image
+    u, v = rng.uniform(-20, 660, (n, 3, 64)), rng.uniform(-20, 500, (n, 3, 64))
+    if not np.array_equal(sampler._sample_line(img, u, v, np.inf), lookup_boolean_indexed(img, u, v, np.inf)):
+        raise SystemExit("bench_palm_sweep: _sample_line differs from the boolean-indexed lookup")
+    look_old = best_ms(lambda: lookup_boolean_indexed(img, u, v, np.inf), args.repeats)
+    look_new = best_ms(lambda: sampler._sample_line(img, u, v, np.inf), args.repeats)
     print(f"palm test, {n} grasps, min of {args.repeats} calls, same process:")
     print(f"  13 x 5 at the grasp depth (baseline): {old:7.2f} ms  ({1000 * old / n:6.1f} us / grasp)")
-    print(f"  swept column (jaw_check's now):       {new:7.2f} ms  ({1000 * new / n:6.1f} us / grasp)  "
-          f"x{new / max(old, 1e-9):.1f}")
+    print(f"  swept column, array operations:       {arr:7.2f} ms  ({1000 * arr / n:6.1f} us / grasp)  "
+          f"x{arr / max(old, 1e-9):.1f}")
+    print(f"  swept column, compiled (jaw_check's): {new:7.2f} ms  ({1000 * new / n:6.1f} us / grasp)  "
+          f"x{new / max(old, 1e-9):.1f}; compiled / array operations x{new / max(arr, 1e-9):.2f}")
     print(f"  whole jaw_check (the sweep only for grasps its line checks pass): {whole:7.2f} ms")
+    print(f"nearest-pixel lookup, {n} x 3 x 64 samples: boolean-indexed (baseline) {look_old:6.2f} ms, "
+          f"flat gather (_sample_line) {look_new:6.2f} ms  x{look_new / max(look_old, 1e-9):.2f}")
     return 0
 
 

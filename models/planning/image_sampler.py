@@ -23,6 +23,7 @@ included).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -211,12 +212,14 @@ def object_edge_pixels(depth: np.ndarray, mask: np.ndarray, cfg: ImageSamplerCon
 def _sample_line(img: np.ndarray, u: np.ndarray, v: np.ndarray, fill: float) -> np.ndarray:
     """Nearest-pixel lookup of ``img`` at float coordinates (any shape); ``fill`` outside the image."""
     h, w = img.shape
-    ui = np.rint(u).astype(np.int64)
-    vi = np.rint(v).astype(np.int64)
+    ui = np.rint(u).astype(np.intp)
+    vi = np.rint(v).astype(np.intp)
     inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    out = np.full(u.shape, fill, dtype=float)
-    out[inside] = img[vi[inside], ui[inside]]
-    return out
+    np.clip(ui, 0, w - 1, out=ui)  # one flat gather of clipped indices, then the fill: no boolean indexing (2.5x)
+    np.clip(vi, 0, h - 1, out=vi)
+    vi *= w
+    vi += ui
+    return np.where(inside, img.ravel().take(vi), fill).astype(float, copy=False)
 
 
 def _metric_to_pixels(dx: np.ndarray, dy: np.ndarray, z: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -318,29 +321,85 @@ def _palm_sweep_hits(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripp
     column point at depth ``zeta`` is blocked when its pixel sees a surface nearer than ``zeta + finger_clearance``
     (the point is inside something, or hidden: not known to be free). Each point is projected from its own depth
     (``dataset_gen.camera.project``'s pinhole, skew included), so that a wall beside the object cannot slip out of
-    the footprint by perspective or by the camera's tilt. Levels run from the palm face up, each only for the grasps
-    still clear (float32; about 50 us for a grasp that reaches every level, on a shared 2-core VM).
+    the footprint by perspective or by the camera's tilt. Arithmetic in float32; the loop is compiled with numba
+    and stops at a grasp's first blocked point (about 5 us for a grasp that reaches every level, against about
+    40 us for :func:`_palm_sweep_hits_numpy`, the same test as array operations, which the tests compare it with).
     """
+    if len(grasps) == 0:
+        return np.zeros(0, dtype=bool)
+    a = _palm_sweep_args(img, K, grasps, gripper, cfg)
+    return _compiled_palm_sweep()(*a)
+
+
+def _palm_sweep_args(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: GripperSpec,
+                     cfg: ImageSamplerConfig) -> tuple:
+    """The arrays both palm sweeps read: image, grid, each grasp's centre, angle and palm face, levels, K."""
     ext, _ = gripper.collision_boxes()
     half_x, half_y = ext[2, 0] / 2 + cfg.finger_clearance, ext[2, 1] / 2 + cfg.finger_clearance
-    sx = np.linspace(-half_x, half_x, int(np.ceil(2 * half_x / cfg.palm_spacing)) + 1, dtype=np.float32)
-    sy = np.linspace(-half_y, half_y, int(np.ceil(2 * half_y / cfg.palm_spacing)) + 1, dtype=np.float32)
-    rx, ry = back_project(grasps.u, grasps.v, K)
     f = np.float32
-    cx, cy = f(rx * grasps.depth)[:, None, None], f(ry * grasps.depth)[:, None, None]  # grasp centre, camera frame
-    ca, sa = f(np.cos(grasps.angle))[:, None, None], f(np.sin(grasps.angle))[:, None, None]
-    px = cx + sx[None, None, :] * ca - sy[None, :, None] * sa  # (N, Y, X) the column's x, y in the camera frame, m
-    py = cy + sx[None, None, :] * sa + sy[None, :, None] * ca
-    ax, ay = f(K[0, 0]) * px + f(K[0, 1]) * py, f(K[1, 1]) * py  # (u - cx, v - cy) times depth
-    face = grasps.depth + gripper.palm_z  # (N,) the palm face at the grasp, m
-    hit = np.zeros(len(grasps), dtype=bool)
-    for rise in np.linspace(0.0, gripper.palm_depth + cfg.approach_offset, cfg.sweep_levels):
+    sx = np.linspace(-half_x, half_x, int(np.ceil(2 * half_x / cfg.palm_spacing)) + 1, dtype=f)
+    sy = np.linspace(-half_y, half_y, int(np.ceil(2 * half_y / cfg.palm_spacing)) + 1, dtype=f)
+    rx, ry = back_project(grasps.u, grasps.v, K)
+    cx, cy = f(rx * grasps.depth), f(ry * grasps.depth)  # (N,) grasp centre, camera frame, m
+    ca, sa = f(np.cos(grasps.angle)), f(np.sin(grasps.angle))
+    face = np.asarray(grasps.depth + gripper.palm_z, dtype=np.float64)  # (N,) the palm face at the grasp, m
+    rises = np.linspace(0.0, gripper.palm_depth + cfg.approach_offset, cfg.sweep_levels)
+    k = np.array([K[0, 0], K[0, 1], K[1, 1], K[0, 2], K[1, 2]], dtype=f)
+    return (np.ascontiguousarray(img, dtype=f), sx, sy, cx, cy, ca, sa, face, rises, k, f(cfg.finger_clearance))
+
+
+def _palm_sweep_hits_numpy(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: GripperSpec,
+                           cfg: ImageSamplerConfig) -> np.ndarray:
+    """:func:`_palm_sweep_hits` as array operations, level by level for the grasps still clear (the reference)."""
+    img, sx, sy, cx, cy, ca, sa, face, rises, k, clear = _palm_sweep_args(img, K, grasps, gripper, cfg)
+    c3 = [x[:, None, None] for x in (cx, cy, ca, sa)]
+    px = c3[0] + sx[None, None, :] * c3[2] - sy[None, :, None] * c3[3]  # (N, Y, X) column x, y, camera frame, m
+    py = c3[1] + sx[None, None, :] * c3[3] + sy[None, :, None] * c3[2]
+    ax, ay = k[0] * px + k[1] * py, k[2] * py  # (u - cx, v - cy) times depth
+    hit = np.zeros(len(cx), dtype=bool)
+    for rise in rises:
         live = np.flatnonzero(~hit)
         if not len(live):
             break
-        zeta = f(np.maximum(face[live] - rise, 1e-3))[:, None, None]  # nearer the camera as the palm rises
-        look = _sample_line(img, ax[live] / zeta + f(K[0, 2]), ay[live] / zeta + f(K[1, 2]), np.inf)
-        hit[live] = (look < zeta + f(cfg.finger_clearance)).any(axis=(1, 2))
+        zeta = np.float32(np.maximum(face[live] - rise, 1e-3))[:, None, None]  # nearer the camera as the palm rises
+        look = _sample_line(img, ax[live] / zeta + k[3], ay[live] / zeta + k[4], np.inf)
+        hit[live] = (look < zeta + clear).any(axis=(1, 2))
+    return hit
+
+
+@functools.cache
+def _compiled_palm_sweep():
+    import numba  # deferred: numba (heavy, JIT-compiled on first use, then loaded from its cache)
+
+    return numba.njit(cache=True, nogil=True)(_palm_sweep_loop)
+
+
+def _palm_sweep_loop(img, sx, sy, cx, cy, ca, sa, face, rises, k, clear):  # pragma: no cover (run compiled)
+    """The loop of :func:`_palm_sweep_hits`: float32 in the order of the array version, nearest pixel rounded
+    half to even (``np.rint``), a grasp's first blocked point ends its test."""
+    h, w = img.shape
+    n = cx.shape[0]
+    hit = np.zeros(n, dtype=np.bool_)
+    wmax, hmax = np.float32(w - 1), np.float32(h - 1)
+    for g in range(n):
+        blocked = False
+        for level in range(rises.shape[0]):
+            zeta = np.float32(max(face[g] - rises[level], 1e-3))
+            limit = zeta + clear
+            for j in range(sy.shape[0]):
+                for i in range(sx.shape[0]):
+                    px = cx[g] + sx[i] * ca[g] - sy[j] * sa[g]
+                    py = cy[g] + sx[i] * sa[g] + sy[j] * ca[g]
+                    u = np.rint((k[0] * px + k[1] * py) / zeta + k[3])
+                    v = np.rint((k[2] * py) / zeta + k[4])
+                    if u >= 0 and u <= wmax and v >= 0 and v <= hmax and img[int(v), int(u)] < limit:
+                        blocked = True
+                        break
+                if blocked:
+                    break
+            if blocked:
+                break
+        hit[g] = blocked
     return hit
 
 

@@ -204,6 +204,30 @@ def test_palm_sweep_sees_a_thin_rod_between_the_old_samples(gripper):
     assert meets and not ok
 
 
+def test_compiled_palm_sweep_matches_the_array_version(gripper):
+    """The compiled palm sweep (first blocked point ends a grasp's test) gives the array version's answer, grasp for
+    grasp, on blocks at random depths, grasps partly off the image and a skewed, asymmetric K (about 8% blocked)."""
+    from models.planning.image_sampler import _palm_sweep_hits, _palm_sweep_hits_numpy
+
+    rng = np.random.default_rng(5)
+    cfg, blocked, total = ImageSamplerConfig(), 0, 0
+    for _ in range(6):
+        img = np.full((240, 320), np.inf, np.float32)
+        for _ in range(rng.integers(1, 6)):
+            u0, v0 = rng.integers(0, 320), rng.integers(0, 240)
+            img[v0:v0 + rng.integers(2, 40), u0:u0 + rng.integers(2, 40)] = rng.uniform(0.4, 0.8)
+        n = 400
+        g = PlanarGrasps(u=rng.uniform(-20, 340, n), v=rng.uniform(-20, 260, n),
+                         angle=rng.uniform(-math.pi, math.pi, n), depth=rng.uniform(0.3, 0.9, n),
+                         width=np.full(n, np.nan))
+        K = np.array([[rng.uniform(200, 300), rng.uniform(-2, 2), 160.0], [0, rng.uniform(200, 300), 120.0], [0, 0, 1]])
+        fast = _palm_sweep_hits(img, K, g, gripper, cfg)
+        np.testing.assert_array_equal(fast, _palm_sweep_hits_numpy(img, K, g, gripper, cfg))
+        blocked, total = blocked + int(fast.sum()), total + n
+    assert 0.02 < blocked / total < 0.5  # both answers occur
+    assert _palm_sweep_hits(img, K, g[:0], gripper, cfg).shape == (0,)
+
+
 def test_sampler_config_rejects_a_bad_sweep():
     for bad in ({"approach_offset": -0.01}, {"palm_spacing": 0.0}, {"sweep_levels": 1}):
         with pytest.raises(ValueError, match="approach_offset >= 0"):
