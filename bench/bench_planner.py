@@ -12,8 +12,10 @@ prints p50 / p95 (ms), plus ratios against baselines run in the same process:
   the objects' networks and refinement batched (shipped) vs called object by object.
 
 Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
-Targets on 2 cores: planar <= 0.25 s p95 (single object and 5-object clutter), 6-DoF <= 0.5 s p95; the shipped
-6-DoF planner is also timed at the other thread count (2 threads, or 1 with ``--threads`` above 1).
+Targets on 2 cores, one torch thread (issue 30): planar <= 0.1 s p95 in 5-object clutter, 6-DoF <= 0.4 s p95; the
+shipped 6-DoF planner is also timed at the other thread count (2 threads, or 1 with ``--threads`` above 1). The
+planar clutter figure is printed beside the previous version's (the palm sweep as array operations, before
+2026-12-24), run in the same process.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from dataset_gen.observe.render import CameraConfig, render_depth, sample_views
 from dataset_gen.sim.config import PhysicsConfig
 from dataset_gen.sim.scene import ClutterScene
 from models.gqcnn.net import GQCNN, GQCNNConfig
+from models.planning import image_sampler
 from models.planning.planner import GraspPlanner, PlannerConfig, gqcnn_scorer
 from models.planning.types import PlanningError
 from models.sixdof.evaluator import EvaluatorModelConfig
@@ -159,7 +162,7 @@ def planar(args, data) -> None:
     torch.set_num_threads(other)
     report(f"shipped at {other} torch thread(s)", time_plans(planner, data, args.repeats), t)
     torch.set_num_threads(threads)
-    print(f"  target p95 <= 250 ms: {'met' if p95 <= 0.25 else 'NOT met'}")
+    print(f"  single object, p95 {1000 * p95:.0f} ms (the target is set in clutter, below)")
 
 
 def clutter(args, data) -> list:
@@ -176,10 +179,16 @@ def clutter(args, data) -> list:
     report("single object (the scenes above)", single)
     many = time_plans(planner, cl, args.repeats)
     p95 = report(f"{args.clutter_objects}-object clutter", many, single)
+    compiled = image_sampler._palm_sweep_hits
+    image_sampler._palm_sweep_hits = image_sampler._palm_sweep_hits_numpy  # the same answers (a test compares them)
+    try:
+        report("previous version: palm sweep as array operations", time_plans(planner, cl, args.repeats), many)
+    finally:
+        image_sampler._palm_sweep_hits = compiled
     print(f"  clutter / single p95 = {p95 / np.percentile(single, 95):.2f} (cpu: "
           f"{np.percentile(CPU[id(many)], 95) / np.percentile(CPU[id(single)], 95):.2f}); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")
-    print(f"  target p95 <= 250 ms in clutter: {'met' if p95 <= 0.25 else 'NOT met'}")
+    print(f"  target p95 <= 100 ms in clutter: {'met' if p95 <= 0.1 else 'NOT met'}")
     return cl
 
 
@@ -215,7 +224,7 @@ def six_dof(args, data, cl: list | None = None) -> None:
     old = GraspPlanner("6dof", cloud_sampler=OldOrder(), cloud_points=planner.cloud_points, gripper=planner.gripper,
                        config=cfg)
     report(f"old order: refine all {cfg.num_samples_6dof}, then filter", time_plans(old, data, args.repeats), t)
-    print(f"  target p95 <= 500 ms: {'met' if p95 <= 0.5 else 'NOT met'}")
+    print(f"  target p95 <= 400 ms: {'met' if p95 <= 0.4 else 'NOT met'}")
     other, threads = (2 if torch.get_num_threads() == 1 else 1), torch.get_num_threads()
     torch.set_num_threads(other)
     at_other = {"single object": report(f"shipped at {other} torch thread(s)", time_plans(planner, data, args.repeats),
@@ -224,8 +233,8 @@ def six_dof(args, data, cl: list | None = None) -> None:
         at_other["clutter"] = report(f"shipped at {other} torch thread(s), {args.clutter_objects}-object clutter",
                                      time_plans(planner, cl, args.repeats))
     torch.set_num_threads(threads)
-    print(f"  target p95 <= 500 ms at {other} thread(s): " + ", ".join(
-        f"{k} {'met' if v <= 0.5 else 'NOT met'}" for k, v in at_other.items()))
+    print(f"  target p95 <= 400 ms at {other} thread(s): " + ", ".join(
+        f"{k} {'met' if v <= 0.4 else 'NOT met'}" for k, v in at_other.items()))
     if cl:
         many = time_plans(planner, cl, args.repeats)
         p95c = report(f"{args.clutter_objects}-object clutter, each object's cloud sampled (shipped)", many)
@@ -239,7 +248,7 @@ def six_dof(args, data, cl: list | None = None) -> None:
         sep = GraspPlanner("6dof", cloud_sampler=PerObject(), cloud_points=planner.cloud_points,
                            gripper=planner.gripper, config=cfg)
         report("baseline: objects not batched", time_plans(sep, cl, args.repeats), many)
-        print(f"  target p95 <= 500 ms in clutter: {'met' if p95c <= 0.5 else 'NOT met'}")
+        print(f"  target p95 <= 400 ms in clutter: {'met' if p95c <= 0.4 else 'NOT met'}")
 
 
 def main(argv: list[str] | None = None) -> int:
