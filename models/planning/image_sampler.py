@@ -253,7 +253,8 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: G
     target's mask), on :func:`obstacle_image` (denoised; table pixels free when the plane is given). Along three
     lines (the centre line and the two finger edges, ``+-finger_width/2``) across the full open span plus a finger
     thickness, the occupied extent must lie inside the open jaws (else a finger lands on the object) and the centre
-    line must meet the surface. No surface may lie in the palm's column from the grasp back to the pregrasp pose
+    line must meet the surface on both sides of the grasp centre (to one sample: the centre lies between the contacts,
+    as an antipodal pair's midpoint does; CEM's samples may drift off it). No surface may lie in the palm's column from the grasp back to the pregrasp pose
     (``approach_offset``; :func:`_palm_sweep_hits`).
 
     Args:
@@ -303,6 +304,7 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: G
     c_lo = np.where(hit0, s_b[:, 0], np.inf).min(axis=1)
     c_hi = np.where(hit0, s_b[:, 0], -np.inf).max(axis=1)
     contact = 2 * np.maximum(np.abs(c_lo), np.abs(c_hi)) + step  # symmetric contact width on the centre line
+    feasible &= (c_lo <= step) & (c_hi >= -step)  # the centre lies between the contacts (to a sample), not beside them
     clear = 2 * np.maximum(np.abs(lo), np.abs(hi)) + step  # opening that clears the whole finger footprint
     width = np.maximum(contact, clear + 2 * cfg.finger_clearance - cfg.open_margin)
     feasible &= width + cfg.open_margin <= gripper.max_opening + 1e-9

@@ -130,6 +130,23 @@ def test_jaw_check_width_and_collisions(gripper):
     assert np.isnan(width[1]) and np.isnan(width[2])
 
 
+@pytest.mark.parametrize("shift, feasible", [(0.0, True), (0.008, True), (0.018, False), (-0.018, False)])
+def test_jaw_check_wants_the_centre_between_the_contacts(gripper, shift, feasible):
+    """Across a 2 cm wide box, the grasp centre slid along the closing axis: inside the box (0, 8 mm) it is a grasp;
+    1.8 cm off (beside the box, which still lies wholly between the open 8 cm jaws, 8-28 mm from the centre) it is
+    not: one finger would reach the box 3.6 cm before the other and shove it. The line checks alone passed it."""
+    depth, K, seg, _, _ = box_scene(size=(0.02, 0.12, 0.04))  # straight above
+    vv, uu = np.nonzero(seg == 2)
+    span_u = (uu.max() - uu.min() + 1) * 0.56 / K[0, 0]
+    short = 0.0 if span_u < 0.06 else math.pi / 2  # image direction of the 2 cm side
+    du = shift * K[0, 0] / 0.56  # px at the box top (0.56 m)
+    g = PlanarGrasps(u=np.array([uu.mean() + du * math.cos(short)]), v=np.array([vv.mean() + du * math.sin(short)]),
+                     angle=np.array([short]), depth=np.array([0.575]), width=np.array([np.nan]))
+    width, ok = jaw_check(depth, K, g, gripper)
+    assert ok[0] == feasible
+    assert np.isnan(width[0]) != feasible
+
+
 @pytest.mark.parametrize("post_y, feasible", [(0.025, False), (0.06, True)])
 def test_jaw_check_palm_collision(gripper, post_y, feasible):
     """A 10 cm post beside a low bar: between the fingers' and the palm's footprint it only blocks the palm."""

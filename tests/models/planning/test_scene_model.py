@@ -28,6 +28,7 @@ from models.planning.scene_model import (
     fit_support_plane,
     inpaint_holes,
 )
+from models.planning.segmentation import segment_objects
 from models.planning.table import SegmentationConfig
 from models.sixdof.collision import CollisionCheckConfig
 
@@ -176,11 +177,13 @@ def test_bin_grasps_are_never_on_the_rim(bin_scene, planners, mode):
     assert np.all(distance_to(obj, g) < 0.035) and np.all(distance_to(walls, g) > 0.05)
 
 
-def test_without_the_scene_model_the_rim_is_grasped(bin_scene):
-    """The failure issue 31 reports, on the same scene: the plain table segmentation takes the walls for objects."""
+def test_without_the_scene_model_the_bin_is_taken_for_an_object(bin_scene, rng):
+    """The failure issue 31 reports, on the same scene: the plain table segmentation takes the bin (its walls, floor
+    and the box inside) for one object. Until the jaw check asked for the grasp centre between the contacts
+    (2026-12-24), the planar planner's grasps landed on its rim here; the segmentation still holds the walls."""
     d, K, seg = bin_scene
-    g = GraspPlanner.pretrained("planar", config=PLAIN).plan(d, K, top_k=5)
-    assert np.any(centre_ids(g, seg) == WALL)
+    s = segment_objects(d, K, rng, cfg=PLAIN.segmentation, scene=PLAIN.scene)
+    assert len(s.areas) == 1 and (s.labels[seg == WALL] > 0).mean() > 0.9 and (s.labels[seg == OBJECT] > 0).all()
 
 
 def test_a_tray_with_sloped_walls_is_a_container(rng):
