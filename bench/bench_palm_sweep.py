@@ -5,10 +5,9 @@ process, the palm test of :func:`models.planning.image_sampler.jaw_check` on ``-
 box (random centres and angles): the swept-column test (``_palm_sweep_hits``: 4 mm samples over the palm's footprint
 grown by 4 mm, 4 depths from the palm face to the pregrasp top; compiled, and as array operations) against the test
 it replaced (13 x 5 samples of the bare footprint projected at the grasp depth, kept here as the baseline), and the
-whole ``jaw_check``; and the
-nearest-pixel lookup every jaw and palm test reads the image with (``_sample_line``: one flat gather of clipped
-indices) against the boolean-indexed lookup it replaced. Prints ms per call (the minimum of ``--repeats``), us per
-grasp and the ratio.
+whole ``jaw_check``; and the nearest-pixel lookup every jaw and palm test reads the image with (``_sample_line``:
+one gather of clipped indices) against the boolean-indexed lookup it replaced. Prints ms per call (the minimum of
+``--repeats``), us per grasp and the ratio.
 """
 
 from __future__ import annotations

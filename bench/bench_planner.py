@@ -14,8 +14,8 @@ prints p50 / p95 (ms), plus ratios against baselines run in the same process:
 Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
 Targets on 2 cores, one torch thread (issue 30): planar <= 0.1 s p95 in 5-object clutter, 6-DoF <= 0.4 s p95; the
 shipped 6-DoF planner is also timed at the other thread count (2 threads, or 1 with ``--threads`` above 1). The
-planar clutter figure is printed beside the previous version's (the palm sweep as array operations, before
-2026-12-24), run in the same process.
+planar clutter figure is printed beside the same planner with the palm sweep as array operations (as it ran before
+2026-12-24; the rest of the planner as now), in the same process.
 """
 
 from __future__ import annotations
@@ -182,7 +182,7 @@ def clutter(args, data) -> list:
     compiled = image_sampler._palm_sweep_hits
     image_sampler._palm_sweep_hits = image_sampler._palm_sweep_hits_numpy  # the same answers (a test compares them)
     try:
-        report("previous version: palm sweep as array operations", time_plans(planner, cl, args.repeats), many)
+        report("baseline: the palm sweep as array operations", time_plans(planner, cl, args.repeats), many)
     finally:
         image_sampler._palm_sweep_hits = compiled
     print(f"  clutter / single p95 = {p95 / np.percentile(single, 95):.2f} (cpu: "

@@ -212,14 +212,17 @@ def object_edge_pixels(depth: np.ndarray, mask: np.ndarray, cfg: ImageSamplerCon
 def _sample_line(img: np.ndarray, u: np.ndarray, v: np.ndarray, fill: float) -> np.ndarray:
     """Nearest-pixel lookup of ``img`` at float coordinates (any shape); ``fill`` outside the image."""
     h, w = img.shape
-    ui = np.rint(u).astype(np.intp)
-    vi = np.rint(v).astype(np.intp)
-    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    np.clip(ui, 0, w - 1, out=ui)  # one flat gather of clipped indices, then the fill: no boolean indexing (2.5x)
-    np.clip(vi, 0, h - 1, out=vi)
-    vi *= w
-    vi += ui
-    return np.where(inside, img.ravel().take(vi), fill).astype(float, copy=False)
+    ru, rv = np.rint(u), np.rint(v)
+    inside = (ru >= 0) & (ru <= w - 1) & (rv >= 0) & (rv <= h - 1)  # NaN and inf are outside
+    ui = np.where(inside, ru, 0).astype(np.intp)  # one gather, then the fill: no boolean indexing (about 2x)
+    vi = np.where(inside, rv, 0).astype(np.intp)
+    if img.flags.c_contiguous:  # a flat take (no copy of the image)
+        vi *= w
+        vi += ui
+        vals = img.reshape(-1).take(vi)
+    else:
+        vals = img[vi, ui]
+    return np.where(inside, vals.astype(float), fill)
 
 
 def _metric_to_pixels(dx: np.ndarray, dy: np.ndarray, z: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -253,9 +256,9 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: G
     target's mask), on :func:`obstacle_image` (denoised; table pixels free when the plane is given). Along three
     lines (the centre line and the two finger edges, ``+-finger_width/2``) across the full open span plus a finger
     thickness, the occupied extent must lie inside the open jaws (else a finger lands on the object) and the centre
-    line must meet the surface on both sides of the grasp centre (to one sample: the centre lies between the contacts,
-    as an antipodal pair's midpoint does; CEM's samples may drift off it). No surface may lie in the palm's column from the grasp back to the pregrasp pose
-    (``approach_offset``; :func:`_palm_sweep_hits`).
+    line must meet the surface on both sides of the grasp centre (to one sample: the centre lies between the
+    contacts, as an antipodal pair's midpoint does; CEM's samples may drift off it). No surface may lie in the palm's
+    column from the grasp back to the pregrasp pose (``approach_offset``; :func:`_palm_sweep_hits`).
 
     Args:
         depth: (H, W) depth image, m (0/NaN = no reading, treated as free).
@@ -308,7 +311,7 @@ def jaw_check(depth: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripper: G
     clear = 2 * np.maximum(np.abs(lo), np.abs(hi)) + step  # opening that clears the whole finger footprint
     width = np.maximum(contact, clear + 2 * cfg.finger_clearance - cfg.open_margin)
     feasible &= width + cfg.open_margin <= gripper.max_opening + 1e-9
-    sel = np.flatnonzero(feasible)  # the sweep costs ~0.1 ms a grasp: only for those the lines let through
+    sel = np.flatnonzero(feasible)  # the sweep costs ~12 us a grasp: only for those the lines let through
     feasible[sel] = ~_palm_sweep_hits(img, K, grasps[sel], gripper, cfg)
     width = np.where(feasible, width, np.nan)
     return np.minimum(width, gripper.max_opening), feasible
@@ -324,8 +327,9 @@ def _palm_sweep_hits(img: np.ndarray, K: np.ndarray, grasps: PlanarGrasps, gripp
     (the point is inside something, or hidden: not known to be free). Each point is projected from its own depth
     (``dataset_gen.camera.project``'s pinhole, skew included), so that a wall beside the object cannot slip out of
     the footprint by perspective or by the camera's tilt. Arithmetic in float32; the loop is compiled with numba
-    and stops at a grasp's first blocked point (about 5 us for a grasp that reaches every level, against about
-    40 us for :func:`_palm_sweep_hits_numpy`, the same test as array operations, which the tests compare it with).
+    and stops at a grasp's first blocked point (about 12 us for a grasp that reaches every level, against about
+    49 us for :func:`_palm_sweep_hits_numpy`, the same test as array operations, which the tests compare it with;
+    ``bench/bench_palm_sweep.py``). The first call compiles the loop (a few seconds) or loads it from numba's cache.
     """
     if len(grasps) == 0:
         return np.zeros(0, dtype=bool)

@@ -221,6 +221,41 @@ def test_palm_sweep_sees_a_thin_rod_between_the_old_samples(gripper):
     assert meets and not ok
 
 
+def test_sample_line_nearest_pixel_lookup():
+    """Nearest pixel rounded half to even, ``fill`` off the image and at non-finite coordinates, float64 out (an exact
+    fill), the same on a non-contiguous view; a bool mask reads as 0 / 1."""
+    from models.planning.image_sampler import _sample_line
+
+    img = np.arange(12, dtype=np.float32).reshape(3, 4)  # value = 4 v + u
+    u = np.array([0.0, 1.5, 2.5, 3.4, -0.6, 4.0, np.nan, np.inf, 1e30, 0.4])
+    v = np.array([0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, -0.5])
+    out = _sample_line(img, u, v, 0.1)
+    assert out.dtype == np.float64
+    np.testing.assert_array_equal(out, [0.0, 2.0, 6.0, 11.0, 0.1, 0.1, 0.1, 0.1, 0.1, 0.0])  # -0.5 rounds to -0: row 0
+    np.testing.assert_array_equal(_sample_line(np.asfortranarray(img), u, v, 0.1), out)
+    wide = np.zeros((3, 8), np.float32)
+    wide[:, ::2] = img
+    np.testing.assert_array_equal(_sample_line(wide[:, ::2], u, v, 0.1), out)  # a strided view
+    mask = img > 5
+    np.testing.assert_array_equal(_sample_line(mask, u[:4], v[:4], 0.0), [0.0, 0.0, 1.0, 1.0])
+
+
+def test_compiled_palm_sweep_rounds_half_to_even():
+    """One column point projecting exactly onto u = 160.5: the compiled loop reads pixel 160 (np.rint, as the array
+    version), not 161."""
+    from models.planning.image_sampler import _compiled_palm_sweep
+
+    f = np.float32
+    one, zero = np.ones(1, f), np.zeros(1, f)
+    k = np.array([500.0, 0.0, 500.0, 160.5, 120.0], f)  # fx, skew, fy, cx, cy
+    for blocked, hit in ((160, True), (161, False)):
+        img = np.full((240, 320), np.inf, f)
+        img[:, blocked] = 0.1
+        got = _compiled_palm_sweep()(img, zero, zero, zero, zero, one, zero, np.array([0.6]), np.array([0.0, 0.05]),
+                                     k, f(0.004))
+        assert got.tolist() == [hit]
+
+
 def test_compiled_palm_sweep_matches_the_array_version(gripper):
     """The compiled palm sweep (first blocked point ends a grasp's test) gives the array version's answer, grasp for
     grasp, on blocks at random depths, grasps partly off the image and a skewed, asymmetric K (about 8% blocked)."""
