@@ -45,6 +45,7 @@ __all__ = [
     "load_config",
     "apply_overrides",
     "config_hash",
+    "without_fields",
     "save_config",
     "require_fields",
     "make_parser",
@@ -413,6 +414,16 @@ def config_hash(cfg: Any) -> str:
     """SHA-256 of the canonical JSON form of a config (sorted keys), as hex."""
     blob = json.dumps(to_dict(cfg), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def without_fields(value: Any, fields: Mapping[str, Any]) -> Any:
+    """A config's dict form without the entries of ``fields`` at their given value, in every mapping it nests
+    (lists included): the form a config hashed to before those fields existed (a field at another value stays)."""
+    if isinstance(value, dict):
+        return {k: without_fields(v, fields) for k, v in value.items() if not (k in fields and v == fields[k])}
+    if isinstance(value, list):
+        return [without_fields(v, fields) for v in value]
+    return value
 
 
 def save_config(cfg: Any, path: str | Path) -> None:

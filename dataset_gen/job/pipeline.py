@@ -38,7 +38,7 @@ from tqdm import tqdm
 
 from dataset_gen import __version__
 from dataset_gen.analytic.labels import analytic_labels
-from dataset_gen.config import ConfigError, config_hash, save_config, to_dict
+from dataset_gen.config import ConfigError, config_hash, save_config, to_dict, without_fields
 from dataset_gen.environment import record_environment
 from dataset_gen.grasps import GraspBatch, concatenate
 from dataset_gen.job.config import (  # re-exported: the job's config
@@ -207,15 +207,6 @@ def _holds(value: Any, key: str, legacy: Any) -> bool:
     return False
 
 
-def _without_legacy(value: Any, keys: Collection[str]) -> Any:
-    if isinstance(value, dict):
-        return {k: _without_legacy(v, keys) for k, v in value.items()
-                if not (k in keys and v == LEGACY_DEFAULTS[k])}
-    if isinstance(value, list):
-        return [_without_legacy(v, keys) for v in value]
-    return value
-
-
 def dataset_hashes(cfg: DatasetConfig, legacy: bool | Collection[str] = False) -> tuple[str, str, str]:
     """``(config_hash, base_hash, scenes_hash)`` of a dataset config (module docstring).
 
@@ -231,7 +222,7 @@ def dataset_hashes(cfg: DatasetConfig, legacy: bool | Collection[str] = False) -
 def _hashes(full: dict[str, Any], legacy: Collection[str]) -> tuple[str, str, str]:
     """:func:`dataset_hashes` of a config's dict form, the ``legacy`` fields at their legacy value left out."""
     if legacy:
-        full = _without_legacy(full, legacy)
+        full = without_fields(full, {k: LEGACY_DEFAULTS[k] for k in legacy})
     base = config_hash({k: v for k, v in full.items() if k != "scenes"})
     scenes = config_hash({"base": base, **{k: v for k, v in full["scenes"].items() if k != "count"}})
     return (base if full["scenes"]["count"] == 0 else config_hash(full)), base, scenes

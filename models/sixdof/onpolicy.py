@@ -45,7 +45,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from dataset_gen.config import config_hash, from_dict, load_yaml, save_config, to_dict
+from dataset_gen.config import config_hash, from_dict, load_yaml, save_config, to_dict, without_fields
 from dataset_gen.job.executors import EXECUTORS
 from dataset_gen.job.storage import (
     DatasetReader,
@@ -270,15 +270,6 @@ def _units(reader: DatasetReader, cfg: Config) -> list[tuple[ShardRecord, ShardR
     return units
 
 
-def _without_structure_margin(value: Any) -> Any:
-    """The config as folders mined before ``CollisionCheckConfig.structure_margin`` hashed it (a table-mode miner
-    has no structure points, so the field changes nothing it mines); the field left out at its default only."""
-    if isinstance(value, dict):
-        return {k: _without_structure_margin(v) for k, v in value.items()
-                if not (k == "structure_margin" and v == CollisionCheckConfig.structure_margin)}
-    return value
-
-
 def _load_index(out: Path, cfg: Config, checkpoints: dict[str, str]) -> dict:
     """The folder's index (a fresh one when there is none); refuses one of another config or other checkpoints."""
     path = out / INDEX
@@ -290,7 +281,10 @@ def _load_index(out: Path, cfg: Config, checkpoints: dict[str, str]) -> dict:
         index = json.loads(path.read_text())
     except ValueError as exc:
         raise OnPolicyError(f"{path}: not JSON ({exc})") from None
-    if index.get("config_hash") not in (want, config_hash(_without_structure_margin(full))):
+    # folders mined before CollisionCheckConfig.structure_margin hashed the config without it (the miner has no
+    # structure points, so the field changes nothing it mines): accepted at its default only
+    legacy = config_hash(without_fields(full, {"structure_margin": CollisionCheckConfig.structure_margin}))
+    if index.get("config_hash") not in (want, legacy):
         raise OnPolicyError(f"{out}: holds on-policy grasps of another config (config_hash {index.get('config_hash')}"
                             f", this config {want}); use a new out folder")
     if index.get("checkpoints") != checkpoints:

@@ -10,6 +10,7 @@ from dataset_gen.config import (
     load_config,
     load_yaml,
     to_dict,
+    without_fields,
 )
 from dataset_gen.gripper import GripperSpec
 
@@ -81,3 +82,9 @@ def test_a_key_given_twice_is_an_error_not_a_silent_override(tmp_path):
     nested = tmp_path / "nested.yaml"  # the same key in different mappings is fine
     nested.write_text("a: {head: 1}\nb: {head: 2}\nc: [{head: 3}, {head: 4}]\n")
     assert load_yaml(nested) == {"a": {"head": 1}, "b": {"head": 2}, "c": [{"head": 3}, {"head": 4}]}
+
+
+def test_without_fields_drops_only_the_given_values_at_any_depth():
+    cfg = {"a": 1, "skew": 0.0, "cams": [{"skew": 0.0, "fx": 500.0}, {"skew": 0.1}], "sub": {"skew": 0.0, "b": [1]}}
+    assert without_fields(cfg, {"skew": 0.0}) == {"a": 1, "cams": [{"fx": 500.0}, {"skew": 0.1}], "sub": {"b": [1]}}
+    assert without_fields(cfg, {}) == cfg and "skew" in cfg  # the input is not changed

@@ -330,9 +330,9 @@ def test_a_folder_mined_before_structure_margin_resumes(tmp_path):
     from dataset_gen.config import config_hash, to_dict
 
     cfg = onpolicy.Config()
-    full = to_dict(cfg) | {"workers": 0, "out": ""}
-    old = onpolicy._without_structure_margin(full)
-    assert "structure_margin" in json.dumps(full) and "structure_margin" not in json.dumps(old)
+    old = to_dict(cfg) | {"workers": 0, "out": ""}
+    del old["plan"]["collision"]["structure_margin"]  # the config as it was before the field existed
+    assert "structure_margin" not in json.dumps(old)
     atomic_write_json(tmp_path / INDEX, {"format": FORMAT, "config_hash": config_hash(old), "data": cfg.data.root,
                                          "checkpoints": {}, "shards": {}})
     assert onpolicy._load_index(tmp_path, cfg, {})["config_hash"] == config_hash(old)
