@@ -21,10 +21,24 @@ from models.planning.image_sampler import Plane
 from models.planning.scene_model import SceneModel
 from models.planning.segmentation import split_components
 from models.planning.types import PlanningError
-from models.sixdof.collision import CollisionCheckConfig, collision_free
+from models.sixdof.collision import COLLISION_TESTS, CollisionCheckConfig, collision_tests
 from models.sixdof.sampler import PlanConfig, Scene
 
-__all__ = ["plan_6dof", "sample_6dof"]
+__all__ = ["plan_6dof", "sample_6dof", "blocked_message"]
+
+_BLOCKED = {"table": "reach below the table plane", "points": "go into observed points (objects)",
+            "structure": "go into the walls, the robot or other structure",
+            "shadow": "go into space the depth image hides (behind a surface, or a hole, which counts as occupied)",
+            "behind": "lie behind the camera", "unscored": "have no score (NaN from the sampler)"}
+"""What each collision test's count means in the planner's error (the tests of
+:data:`models.sixdof.collision.COLLISION_TESTS`, and ``behind``)."""
+
+
+def blocked_message(counts: dict[str, int]) -> str:
+    """"12 reach below the table plane, 400 go into ..." for the tests that blocked any grasp, in test order
+    (a grasp may fail several tests); "none is blocked by a collision test" when none did (every score NaN)."""
+    parts = [f"{counts[k]} {_BLOCKED[k]}" for k in (*COLLISION_TESTS, "behind", "unscored") if counts.get(k)]
+    return ", ".join(parts) if parts else "none is blocked by a collision test"
 
 
 def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, k: int,
@@ -66,6 +80,7 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
         objects, scenes, budgets = [cloud], [cloud], [cfg.num_samples_6dof]
     seen = d if scene is None else scene.surface()
     n_decoded = 0
+    why: dict[str, int] = {}  # collision test -> decoded grasps it blocked, over every try (for the error)
     for _ in range(1 + max(cfg.retries_6dof, 0)):  # fresh latents when every decoded grasp collided
         seeds = [int(rng.integers(2**31 - 1)) for _ in objects]
         try:
@@ -74,22 +89,33 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
             raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})"
                                 ) from None
         T, width, score = (np.concatenate([f[i] for f in found]) for i in range(3))
-        n_decoded += sum(budgets)
+        aware = hasattr(planner.cloud_sampler, "propose")  # the collision-aware order: ``found`` holds clear ones
+        n_decoded += sum(budgets) if aware else len(T)
         ok = np.isfinite(score) & (T[:, 2, 3] > 0)
-        if ok.any() and not hasattr(planner.cloud_sampler, "propose"):  # the collision-aware order checked them
+        why["unscored"] = why.get("unscored", 0) + int(np.sum(~np.isfinite(score)))
+        why["behind"] = why.get("behind", 0) + int(np.sum(np.isfinite(score) & (T[:, 2, 3] <= 0)))
+        if ok.any() and not aware:  # the collision-aware order checked them
             sel = np.flatnonzero(ok)
-            ok[sel] = collision_free(T[sel], width[sel], planner.gripper, ccfg,
-                                     points=cloud if cfg.cloud_collision else None,
-                                     structure=structure if cfg.cloud_collision else None,
-                                     plane_normal=None if plane is None else plane.normal,
-                                     plane_offset=0.0 if plane is None else float(plane.offset),
-                                     depth=seen if cfg.cloud_collision else None, K=K)
+            tests = collision_tests(T[sel], width[sel], planner.gripper, ccfg,
+                                    points=cloud if cfg.cloud_collision else None,
+                                    structure=structure if cfg.cloud_collision else None,
+                                    plane_normal=None if plane is None else plane.normal,
+                                    plane_offset=0.0 if plane is None else float(plane.offset),
+                                    depth=seen if cfg.cloud_collision else None, K=K)
+            ok[sel] = ~np.any(list(tests.values()), axis=0) if tests else True
+            counts = [{name: int(v.sum()) for name, v in tests.items()}]
+        else:  # the sampler's own counts (only where none of an object's grasps was clear)
+            counts = [f[3] for f in found]
+        for c in counts:
+            for name, n in c.items():
+                why[name] = why.get(name, 0) + n
         if ok.any():
             break
     if not ok.any():
-        raise PlanningError(f"no graspable object: all {n_decoded} 6-DoF grasp samples collide with the table "
-                            f"or the observed object on the approach (jaws {ccfg.opening} open), or are behind "
-                            f"the camera; try more samples (num_samples_6dof) or better-trained models")
+        raise PlanningError(f"no graspable object: none of {n_decoded} 6-DoF grasp samples is clear (jaws "
+                            f"{ccfg.opening} open, swept back {ccfg.approach_offset * 100:.0f} cm along the "
+                            f"approach): {blocked_message(why)} (a grasp can fail several tests); try more samples "
+                            f"(num_samples_6dof), a mask, or better-trained models")
     score = np.where(ok, score, np.nan)
     pick = select_top_k(score, k, centers=T[:, :3, 3], axes=T[:, :3, 0], min_dist=cfg.nms_m,
                         max_axis_angle=cfg.nms_angle)
@@ -115,7 +141,7 @@ def sample_6dof(planner: Any, objects: list[np.ndarray], scenes: list[np.ndarray
             T, width, score = planner.cloud_sampler.sample(obj, n, rng=seed, refine_steps=cfg.refine_steps)
             out.append((np.asarray(T, dtype=float).reshape(-1, 4, 4), np.asarray(width, dtype=float).reshape(-1),
                         np.asarray(score, dtype=float).reshape(-1)))
-        return out
+        return [(*o, {}) for o in out]
     plane_kw = {"plane_normal": None if plane is None else plane.normal,
                 "plane_offset": 0.0 if plane is None else float(plane.offset)}
     pcfgs = [PlanConfig(num_decode=n, refine_top_k=cfg.refine_top_k_6dof, refine_steps=cfg.refine_steps,
@@ -137,4 +163,4 @@ def sample_6dof(planner: Any, objects: list[np.ndarray], scenes: list[np.ndarray
         res = sampler.finish_many(props, shares)
     else:
         res = [sampler.finish(p, k) for p, k in zip(props, shares)]
-    return [(r.T_cam_grasp, r.width, r.score) for r in res]
+    return [(r.T_cam_grasp, r.width, r.score, p.blocked) for r, p in zip(res, props)]

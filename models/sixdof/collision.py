@@ -14,7 +14,11 @@ import numpy as np
 
 from dataset_gen.gripper import GripperSpec
 
-__all__ = ["CollisionCheckConfig", "executed_opening", "swept_boxes", "box_points", "in_shadow", "collision_free"]
+__all__ = ["CollisionCheckConfig", "executed_opening", "swept_boxes", "box_points", "in_shadow", "collision_free",
+           "collision_tests", "COLLISION_TESTS"]
+
+COLLISION_TESTS = ("table", "points", "structure", "shadow")
+"""The tests of :func:`collision_tests`, in the order :func:`collision_free` applies them."""
 
 _SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 
@@ -181,17 +185,32 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
     Returns:
         (N,) bool, True = clear.
     """
+    blocked = collision_tests(T, width, gripper, cfg, points=points, plane_normal=plane_normal,
+                              plane_offset=plane_offset, depth=depth, K=K, structure=structure)
+    return ~np.any(list(blocked.values()), axis=0) if blocked else np.ones(len(np.reshape(T, (-1, 4, 4))), bool)
+
+
+def collision_tests(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: CollisionCheckConfig, *,
+                    points: np.ndarray | None = None, plane_normal: np.ndarray | None = None,
+                    plane_offset: float = 0.0, depth: np.ndarray | None = None, K: np.ndarray | None = None,
+                    structure: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """:func:`collision_free`'s tests one by one: ``{test: (N,) bool, True = blocked by it}`` for each test that
+    runs (its arguments given), named as in :data:`COLLISION_TESTS`: ``table`` (a swept-box corner below the
+    plane), ``points`` / ``structure`` (the observed cloud's / structure's points inside the boxes; with both,
+    ``max_inside`` bounds their sum: ``points`` is then blocked by the cloud's own count, ``structure`` by the sum
+    where the cloud alone does not block), ``shadow`` (a box point in space the depth image hides). A grasp is clear
+    when no test blocks it. Arguments as :func:`collision_free`'s."""
     T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
     n = len(T)
-    ok = np.ones(n, dtype=bool)
+    out: dict[str, np.ndarray] = {}
     if n == 0:
-        return ok
+        return out
     half, centre = swept_boxes(executed_opening(width, gripper, cfg), gripper, cfg.approach_offset)
     R, t = T[:, :3, :3], T[:, :3, 3]
     if plane_normal is not None:
         corners = centre[:, :, None, :] + half[:, :, None, :] * _SIGNS[None, None]  # (N, 3, 8, 3) gripper frame
         height = _rotate(corners.reshape(n, -1, 3), R, t) @ np.asarray(plane_normal, dtype=float) + float(plane_offset)
-        ok &= height.min(axis=1) >= cfg.table_clearance
+        out["table"] = height.min(axis=1) < cfg.table_clearance
     inside = np.zeros(n, dtype=np.int64)  # points in the boxes: the object's and the structure's together
     for cloud, grow, name in ((points, cfg.margin, "points"), (structure, cfg.margin + cfg.structure_margin,
                                                                   "structure")):
@@ -202,13 +221,14 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
             raise ValueError(f"collision_free: {name} must be (P, 3), got shape {pts.shape}")
         lo = (centre - half - grow).astype(np.float32)
         hi = (centre + half + grow).astype(np.float32)
+        before = out.get("points", np.zeros(n, dtype=bool))
         inside += _count_inside(pts, R, t, lo, hi)
-    ok &= inside <= cfg.max_inside
+        out[name] = (inside > cfg.max_inside) & ~before if name == "structure" else inside > cfg.max_inside
     if depth is not None and K is not None and cfg.shadow_margin is not None:
         local = box_points(half, centre, cfg.shadow_grid)  # (N, G, 3) gripper frame
         cam = _rotate(local, R, t)
         hidden = in_shadow(cam, depth, np.asarray(K, dtype=float), cfg.shadow_margin)
         if plane_normal is not None:  # under the table: the plane test's business, not an occlusion
             hidden &= cam @ np.asarray(plane_normal, dtype=float) + float(plane_offset) > cfg.shadow_margin
-        ok &= ~hidden.any(axis=1)
-    return ok
+        out["shadow"] = hidden.any(axis=1)
+    return out

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from dataset_gen.gripper import GripperSpec
-from models.sixdof.collision import CollisionCheckConfig, collision_free
+from models.sixdof.collision import CollisionCheckConfig, collision_free, collision_tests
 from models.sixdof.evaluator import Evaluator, cache_cat, cache_rows, load_evaluator
 from models.sixdof.geometry import centre_cloud, resample_points
 from models.sixdof.refine import RefineConfig, refine_grasps
@@ -141,6 +141,8 @@ class Proposal:
         clear: The collision test, ``(T (M, 4, 4), width (M,)) -> (M,) bool``.
         generator: torch generator of the refinement; ``refine_steps``: its steps.
         num_decoded: Latents decoded.
+        blocked: When no decoded grasp is clear: how many each collision test blocked
+            (:func:`models.sixdof.collision.collision_tests`; a grasp may fail several); empty otherwise.
     """
 
     T: np.ndarray
@@ -154,6 +156,7 @@ class Proposal:
     generator: torch.Generator
     refine_steps: int
     num_decoded: int
+    blocked: dict[str, int] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -399,12 +402,15 @@ class GraspSampler6DoF:
             z_all[i, : counts[i]] = zi[0]
         R, t, width = self.vae.decode(self.vae.prepare_decoder(torch.cat(x_vae)), z_all)
         t = t + torch.from_numpy(np.stack([a - b for a, b in zip(mean_vae, mean_ev)]).astype(np.float32))[:, None]
-        tests, widths, poses, clear = [], [], [], []  # the collision test first: only clear grasps are scored
+        tests, widths, poses, clear, blocked = [], [], [], [], []  # the collision test first: only clear ones scored
         for i, c in enumerate(counts):
             tests.append(self._clear_test(pts[i], scenes[i] or Scene(), cfgs[i].collision, gripper))
             widths.append(np.clip(width[i, :c].double().numpy(), self.min_width, self.max_width))
             poses.append(_poses(R[i, :c], t[i, :c], mean_ev[i]))
             clear.append(torch.from_numpy(np.flatnonzero(tests[-1](poses[-1], widths[-1]))))
+            blocked.append({} if len(clear[-1]) else {  # none clear: say why (the planner's error does)
+                k: int(v.sum()) for k, v in collision_tests(poses[-1], widths[-1], gripper, cfgs[i].collision,
+                                                           **self._scene_args(pts[i], scenes[i] or Scene())).items()})
         encoded = self.evaluator.encode_cloud(torch.cat(x_ev))
         caches = [encoded] if n == 1 else [cache_rows(encoded, torch.tensor([i])) for i in range(n)]
         logits = self._logits(caches, [R[i, sel] for i, sel in enumerate(clear)],
@@ -416,18 +422,23 @@ class GraspSampler6DoF:
             out.append(Proposal(T=poses[i][sel], width=widths[i][sel], score=torch.sigmoid(lg).double().numpy(),
                                 R=R[i:i + 1, sel], t=t[i:i + 1, sel], cloud=caches[i], mean=mean_ev[i],
                                 clear=tests[i], generator=gens[i], refine_steps=int(cfgs[i].refine_steps),
-                                num_decoded=counts[i]))
+                                num_decoded=counts[i], blocked=blocked[i]))
         return out
 
     @staticmethod
-    def _clear_test(pts: np.ndarray, scene: Scene, collision: CollisionCheckConfig, gripper: GripperSpec
-                    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    def _scene_args(pts: np.ndarray, scene: Scene) -> dict[str, Any]:
+        """The keyword arguments of :func:`collision_free` for grasps on cloud ``pts`` in ``scene``."""
         obstacles = pts if scene.points is None else np.asarray(scene.points, dtype=float).reshape(-1, 3)
+        return {"points": obstacles, "plane_normal": scene.plane_normal, "plane_offset": scene.plane_offset,
+                "depth": scene.depth, "K": scene.K, "structure": scene.structure}
+
+    @classmethod
+    def _clear_test(cls, pts: np.ndarray, scene: Scene, collision: CollisionCheckConfig, gripper: GripperSpec
+                    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        args = cls._scene_args(pts, scene)
 
         def clear(T: np.ndarray, wid: np.ndarray) -> np.ndarray:
-            return collision_free(T, wid, gripper, collision, points=obstacles, plane_normal=scene.plane_normal,
-                                  plane_offset=scene.plane_offset, depth=scene.depth, K=scene.K,
-                                  structure=scene.structure)
+            return collision_free(T, wid, gripper, collision, **args)
         return clear
 
     def _logits(self, caches: list, R: list[torch.Tensor], t: list[torch.Tensor]) -> list[torch.Tensor]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import cv2
 import numpy as np
@@ -372,7 +373,7 @@ def test_6dof_decodes_again_when_every_grasp_is_rejected(arm_scene):
     sampler = _BehindFirst()
     g = GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128, config=cfg).plan(d, K, top_k=2)
     assert sampler.calls == 2 and np.all(g.pose[:, 2, 3] > 0)
-    with pytest.raises(PlanningError, match="all 200 6-DoF grasp samples"):
+    with pytest.raises(PlanningError, match=r"none of 200 6-DoF grasp samples is clear .*: 200 lie behind the camera"):
         GraspPlanner("6dof", cloud_sampler=_BehindFirst(), cloud_points=128,
                      config=dataclasses.replace(cfg, retries_6dof=0)).plan(d, K, top_k=2)
 
@@ -405,15 +406,18 @@ def test_6dof_grasps_are_checked_against_the_walls(bin_scene):
 
 def test_6dof_walls_are_structure_with_their_own_margin(bin_scene):
     """The scene model's walls reach the 6-DoF check as structure, grown by ``structure_margin`` (the object's own
-    points are not): a margin as wide as the bin rejects every grasp; with a mask there is no structure."""
+    points are not): a margin as wide as the bin rejects every grasp, and the error says the structure did; with a
+    mask there is no structure."""
     d, K, seg = bin_scene
     walls, obj = depth_to_points(d, K, seg == WALL), depth_to_points(d, K, seg == OBJECT)
     sampler = _WallOrBox(walls[np.argmin(walls[:, 2])].astype(float), obj[np.argmin(obj[:, 2])].astype(float))
     wide = CollisionCheckConfig(shadow_margin=None, structure_margin=0.5)
     planner = GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128,
                            config=PlannerConfig(top_k=1, collision_6dof=wide, retries_6dof=0))
-    with pytest.raises(PlanningError, match="6-DoF grasp samples collide"):
+    with pytest.raises(PlanningError, match=r"none of (\d+) 6-DoF grasp samples is clear") as err:
         planner.plan(d, K)
+    n = int(re.search(r"none of (\d+)", str(err.value)).group(1))
+    assert f"{n} go into the walls, the robot or other structure" in str(err.value)
     assert len(planner.plan(d, K, seg == OBJECT)) == 1
 
 
@@ -429,3 +433,12 @@ def test_a_mask_or_roi_plans_as_before(bin_scene, arm_scene):
     roi = (uu.min() - 10, vv.min() - 10, uu.max() + 10, vv.max() + 10)
     a, b = scene.plan(d, K, top_k=5, roi=roi), plain.plan(d, K, top_k=5, roi=roi)
     assert len(a) >= 1 and a.to_dicts() == b.to_dicts()
+
+
+def test_blocked_message_lists_the_tests_that_blocked_any_grasp_in_order():
+    from models.planning.plan6dof import blocked_message
+
+    assert blocked_message({"shadow": 3, "table": 2, "points": 0, "unscored": 1}) == (
+        "2 reach below the table plane, 3 go into space the depth image hides (behind a surface, or a hole, which "
+        "counts as occupied), 1 have no score (NaN from the sampler)")
+    assert blocked_message({}) == "none is blocked by a collision test"

@@ -169,3 +169,42 @@ def test_shadow_test_projects_with_the_skew_and_fy():
     assert in_shadow(pt, depth, K * np.array([[1, 0, 1], [1, 1, 1], [1, 1, 1]]), 0.01)[0]  # without skew: u = 160
     depth[197, 198] = 0.5  # that one pixel sees the wall: the point lies 2 cm behind it
     assert in_shadow(pt, depth, K, 0.01)[0]
+
+
+
+def test_collision_tests_name_what_blocks_each_grasp():
+    """Five top-down grasps 0.5 m ahead of the camera, 15 cm apart: a structure edge 2 mm beside grasp 0's palm
+    (only the structure margin catches it), a surface the camera sees 2 cm in front of grasp 1's centre (its fingers
+    reach behind it), an object point inside grasp 3's palm; 2 and 4 are clear. :func:`collision_tests` names each
+    one's test, :func:`collision_free` is their conjunction, and a grasp the object's points already block is not
+    counted against the structure again."""
+    from models.sixdof.collision import COLLISION_TESTS, collision_tests
+
+    K = np.array([[500.0, 0, 160], [0, 500.0, 120], [0, 0, 1]])
+    T = np.repeat(np.eye(4)[None], 5, axis=0)
+    T[:, 0, 3] = [-0.3, -0.15, 0.0, 0.15, 0.3]
+    T[:, 2, 3] = 0.5
+    w = np.full(5, 0.04)
+    _, cen = G.collision_boxes()
+    palm = T[:, :3, 3] + [0.0, 0.0, cen[2, 2]]  # each grasp's palm middle
+    edge = palm[0] + np.array([[x, 0.032, 0.0] for x in np.linspace(-0.04, 0.04, 9)])
+    obj = palm[3][None]
+    depth = np.full((240, 320), 0.9, dtype=np.float32)  # a far background
+    u1 = int(round(500 * T[1, 0, 3] / 0.5 + 160))
+    depth[:, max(u1 - 40, 0):u1 + 41] = 0.48  # grasp 1 (its other finger is off the image)
+    cfg = CollisionCheckConfig()
+    got = collision_tests(T, w, G, cfg, points=obj, structure=edge, depth=depth, K=K)
+    assert list(got) == ["points", "structure", "shadow"]  # the tests that ran, in COLLISION_TESTS order
+    assert got["points"].tolist() == [False, False, False, True, False]
+    assert got["structure"].tolist() == [True, False, False, False, False]
+    assert got["shadow"].tolist() == [False, True, False, False, False]
+    ok = collision_free(T, w, G, cfg, points=obj, structure=edge, depth=depth, K=K)
+    assert ok.tolist() == [False, False, True, False, True]
+    # a table plane 3 mm above every fingertip (free side towards the camera): the plane test alone, "table"
+    table = collision_tests(T, w, G, cfg, plane_normal=np.array([0.0, 0.0, -1.0]), plane_offset=0.5 + G.tip_z - 0.003)
+    assert list(table) == ["table"] and table["table"].all()
+    assert COLLISION_TESTS == ("table", "points", "structure", "shadow")
+    both = collision_tests(T, w, G, cfg, points=np.vstack([obj, palm[0][None]]), structure=edge)
+    assert both["points"].tolist() == [True, False, False, True, False]
+    assert not both["structure"].any()
+    assert collision_tests(T[:0], w[:0], G, cfg, points=obj) == {}

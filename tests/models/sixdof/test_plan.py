@@ -135,3 +135,17 @@ def test_scene_on_table_puts_the_plane_under_the_resting_object():
     assert np.allclose(on_table @ sc.plane_normal + sc.plane_offset, 0, atol=1e-12)
     assert np.isclose(T_cam_obj[:3, 3] @ sc.plane_normal + sc.plane_offset, 0.05)  # the object is above it
     assert np.isclose(np.linalg.norm(sc.plane_normal), 1.0) and sc.points.shape == (5, 3)
+
+
+def test_a_proposal_with_no_clear_grasp_counts_what_blocked_them(trained):
+    """The collision-aware order keeps only clear grasps; when none is, the proposal says which tests blocked the
+    decoded ones (the planner's error reads them). A table plane 1 m towards the camera blocks all of them."""
+    sampler, root = trained
+    pts, normal, offset = _scene(root, 0, 2)
+    cfg = PlanConfig(num_decode=50, refine_top_k=5, refine_steps=0)
+    fine = sampler.propose(pts, cfg, rng=0, scene=Scene(points=pts, plane_normal=normal, plane_offset=offset),
+                           gripper=GripperSpec())
+    assert len(fine.T) > 0 and fine.blocked == {}
+    high = sampler.propose(pts, cfg, rng=0, scene=Scene(points=pts, plane_normal=normal, plane_offset=offset - 1.0),
+                           gripper=GripperSpec())
+    assert len(high.T) == 0 and high.blocked["table"] == 50 and set(high.blocked) == {"table", "points"}
