@@ -4,7 +4,7 @@ Renders ``--scenes`` bin scenes (1-4 held-out objects, random_urdfs 850-999, in 
 of 1 cm walls 8-14 cm high, 32-40 x 26-30 cm inside), ``--scenes`` tray scenes (1-4 objects on the floor of
 pybullet_data's tray, seen from 1.0-1.15 m) and ``--scenes`` table scenes (1-3 objects, an arm-like bar entering from
 the image border in half of them) with ``dataset_gen.observe.render`` (640 x 480, fx = fy = 525, 0.75 to 0.95 m,
-within 15 degrees of vertical; depth noise ``--noise``), then plans on each with the shipped pretrained
+within 15 degrees of vertical, or ``--tilt``; depth noise ``--noise``), then plans on each with the shipped pretrained
 policies (planar GQ-CNN, 6-DoF VAE + evaluator) with the mask of all objects and without a mask, and prints how
 often the top grasp's centre lies on an object (its pixel is an object's, or its pose centre lies within 15 mm of
 an object's points), on a wall / the arm, or no plan came back. It also times, in the same process, the planar
@@ -17,13 +17,14 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 import trimesh
 
 from dataset_gen.camera import depth_to_points
+from dataset_gen.config import ConfigError, load_config
 from dataset_gen.objects import ObjectSetConfig, ObjectSourceConfig, load_object_set, pybullet_data_path
 from dataset_gen.observe.noise import NoiseConfig, apply_depth_noise
 from dataset_gen.observe.render import CameraConfig, render_depth, sphere_view
@@ -93,7 +94,8 @@ def _spread(objs: list, rng: np.random.Generator, half: tuple[float, float], bas
     return out
 
 
-def make_scene(kind: str, objects: list, rng: np.random.Generator, noise: NoiseConfig) -> Scene:
+def make_scene(kind: str, objects: list, rng: np.random.Generator, noise: NoiseConfig,
+               tilt_deg: tuple[float, float] = (0.0, 15.0)) -> Scene:
     """A bin or table scene of randomly drawn held-out objects (see the module docstring)."""
     structure: list[trimesh.Trimesh] = []
     arm = False
@@ -123,7 +125,8 @@ def make_scene(kind: str, objects: list, rng: np.random.Generator, noise: NoiseC
             arm = True
     cam = CameraConfig()
     radius = rng.uniform(1.0, 1.15) if kind == "tray" else rng.uniform(0.75, 0.95)
-    T = sphere_view(radius, rng.uniform(0, math.radians(15)), rng.uniform(0, 2 * math.pi), 0.0, target=(0.0, 0.0, 0.0))
+    tilt = rng.uniform(*np.radians(tilt_deg))  # the camera's angle from vertical (default within 15 degrees)
+    T = sphere_view(radius, tilt, rng.uniform(0, 2 * math.pi), 0.0, target=(0.0, 0.0, 0.0))
     depth, seg = render_depth([(m, 2 + i) for i, m in enumerate(meshes)] + [(m, STRUCTURE) for m in structure],
                               cam.camera(T))
     depth = apply_depth_noise(depth, noise, rng)
@@ -156,6 +159,10 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--kinds", default=",".join(KINDS), help="scene kinds to plan on (all are rendered: same scenes)")
     p.add_argument("--inputs", default=",".join(INPUTS),
                    help=f"rows per kind, of {', '.join(INPUTS)} (no-mask-off: no mask, scene model off)")
+    p.add_argument("--tilt", default="0,15", help="LO,HI: the camera's angle from vertical, degrees (drawn "
+                   "uniformly; the training views are within 10 degrees, real tabletop captures are often oblique)")
+    p.add_argument("--planner", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="PlannerConfig overrides for every planner (e.g. max_view_tilt_6dof=null)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timing-reps", type=int, default=3, help="timed plans per table scene and variant")
     return p
@@ -167,18 +174,29 @@ def main(argv: list[str] | None = None) -> int:
     for flag, value, allowed in (("--kinds", args.kinds, KINDS), ("--inputs", args.inputs, INPUTS)):
         if not set(value.split(",")) <= set(allowed):
             parser.error(f"{flag}: expected a comma-separated subset of {', '.join(allowed)}, got {value!r}")
+    try:
+        tilt = tuple(float(x) for x in args.tilt.split(","))
+        if len(tilt) != 2 or not 0 <= tilt[0] <= tilt[1] < 80:
+            raise ValueError
+    except ValueError:
+        parser.error(f"--tilt: expected LO,HI degrees with 0 <= LO <= HI < 80, got {args.tilt!r}")
     torch.set_num_threads(1)
     rng = np.random.default_rng(args.seed)
     ids = tuple(range(args.first_object, args.first_object + args.num_objects))
     objects = load_object_set(ObjectSetConfig(sources=(ObjectSourceConfig(kind="random_urdfs", ids=ids),)))
-    scenes = [make_scene(kind, objects, rng, NOISE[args.noise]) for kind in KINDS for _ in range(args.scenes)]
+    scenes = [make_scene(kind, objects, rng, NOISE[args.noise], tilt) for kind in KINDS for _ in range(args.scenes)]
     print(f"{len(scenes)} scenes ({args.scenes} each of {', '.join(KINDS)}; {sum(s.arm for s in scenes)} tables with "
-          f"an arm), objects random_urdfs {ids[0]}-{ids[-1]}, noise {args.noise}")
+          f"an arm), objects random_urdfs {ids[0]}-{ids[-1]}, noise {args.noise}, camera {tilt[0]:g}-{tilt[1]:g} "
+          f"degrees from vertical{', planner ' + ' '.join(args.planner) if args.planner else ''}")
     print("| policy | scenes | input | on an object | on a wall / the arm | on the table | no plan |")
     print("|---|---|---|---|---|---|---|")
-    off = PlannerConfig(scene=SceneModelConfig(enabled=False))
+    try:
+        base = load_config(PlannerConfig, None, args.planner)
+    except ConfigError as exc:
+        parser.error(f"--planner: {exc}")
+    off = replace(base, scene=SceneModelConfig(enabled=False))
     for mode in args.policies.split(","):
-        planner, plain = GraspPlanner.pretrained(mode), GraspPlanner.pretrained(mode, config=off)
+        planner, plain = GraspPlanner.pretrained(mode, config=base), GraspPlanner.pretrained(mode, config=off)
         rows = {"mask": ("mask", planner, True), "no-mask": ("no mask", planner, False),
                 "no-mask-off": ("no mask, scene model off", plain, False)}
         for kind in args.kinds.split(","):

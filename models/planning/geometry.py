@@ -12,8 +12,40 @@ from dataset_gen.camera import project
 from dataset_gen.gripper import GripperSpec
 from models.planning.image_sampler import Plane, wrap_angle
 
-__all__ = ["select_top_k", "project_poses", "boxes_clear_of_plane", "boxes_clear_of_points"]
+__all__ = ["select_top_k", "project_poses", "boxes_clear_of_plane", "boxes_clear_of_points", "view_rotation"]
 
+
+
+def view_rotation(normal: np.ndarray, min_tilt: float = 0.0) -> np.ndarray | None:
+    """The smallest rotation that shows an oblique view of a support plane as a top-down one.
+
+    The 6-DoF networks were trained on views within 10 degrees of vertical, where the support's normal (towards
+    the camera) is about the camera's -z. Rotating an oblique view's cloud by this rotation (about its centroid)
+    shows it to them upright; the grasps they return are rotated back.
+
+    Args:
+        normal: (3,) support plane normal in the camera frame, towards the camera (any length > 0).
+        min_tilt: Views whose tilt (the angle between ``normal`` and -z) is at most this are left as they are, rad.
+
+    Returns:
+        (3, 3) rotation ``V`` (camera frame -> the networks' frame: ``x_net = V x_cam``) with ``V n`` along -z,
+        about the axis ``n x -z`` (so the image's own roll is kept); None when the tilt is at most ``min_tilt``.
+    """
+    n = np.asarray(normal, dtype=float).reshape(3)
+    length = float(np.linalg.norm(n))
+    if not np.isfinite(length) or length == 0.0 or not min_tilt >= 0.0:
+        raise ValueError(f"view_rotation: a finite non-zero normal and min_tilt >= 0 expected, got {normal}, "
+                         f"{min_tilt}")
+    n = n / length
+    down = np.array([0.0, 0.0, -1.0])
+    tilt = float(np.arccos(np.clip(n @ down, -1.0, 1.0)))
+    if tilt <= min_tilt:
+        return None
+    axis = np.cross(n, down)
+    s = float(np.linalg.norm(axis))
+    axis = axis / s if s > 1e-12 else np.array([1.0, 0.0, 0.0])  # facing away (tilt pi): any axis in the image
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(tilt) * k + (1.0 - np.cos(tilt)) * (k @ k)
 
 
 def select_top_k(scores: np.ndarray, k: int, *, centers: np.ndarray, axes: np.ndarray, min_dist: float,

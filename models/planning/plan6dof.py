@@ -16,7 +16,7 @@ import numpy as np
 
 from dataset_gen.camera import depth_to_points
 from dataset_gen.observe.views import PlanarGrasps, farthest_point_sampling
-from models.planning.geometry import project_poses, select_top_k
+from models.planning.geometry import project_poses, select_top_k, view_rotation
 from models.planning.image_sampler import Plane
 from models.planning.scene_model import SceneModel
 from models.planning.segmentation import split_components
@@ -79,12 +79,14 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
         cloud = points[farthest_point_sampling(points, planner.cloud_points, rng)].astype(np.float32)
         objects, scenes, budgets = [cloud], [cloud], [cfg.num_samples_6dof]
     seen = d if scene is None else scene.surface()
+    view = (view_rotation(plane.normal, cfg.upright_view_6dof)
+            if plane is not None and cfg.upright_view_6dof is not None else None)  # oblique views shown upright
     n_decoded = 0
     why: dict[str, int] = {}  # collision test -> decoded grasps it blocked, over every try (for the error)
     for _ in range(1 + max(cfg.retries_6dof, 0)):  # fresh latents when every decoded grasp collided
         seeds = [int(rng.integers(2**31 - 1)) for _ in objects]
         try:
-            found = sample_6dof(planner, objects, scenes, budgets, seeds, ccfg, plane, seen, K, structure)
+            found = sample_6dof(planner, objects, scenes, budgets, seeds, ccfg, plane, seen, K, structure, view)
         except ValueError as exc:  # the sampler's CloudError
             raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})"
                                 ) from None
@@ -125,14 +127,17 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
 
 def sample_6dof(planner: Any, objects: list[np.ndarray], scenes: list[np.ndarray], budgets: list[int],
                 seeds: list[int], ccfg: CollisionCheckConfig, plane: Plane | None, depth: np.ndarray, K: np.ndarray,
-                structure: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per object cloud: (T (N, 4, 4), width (N,), score (N,)) of the 6-DoF sampler, clear of its ``scenes``
+                structure: np.ndarray | None = None, view: np.ndarray | None = None
+                ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, int]]]:
+    """Per object cloud: (T (N, 4, 4), width (N,), score (N,), blocked) of the 6-DoF sampler, clear of its ``scenes``
     cloud, of the ``structure`` points (walls, robot; ``CollisionCheckConfig.structure_margin``) and of the space
-    behind the observed ``depth``.
+    behind the observed ``depth``; ``blocked``: what each collision test blocked where none was clear
+    (``Proposal.blocked``; empty with a plain sampler, whose grasps the caller tests).
 
     With the collision-aware order, ``budgets[i]`` latents are decoded on object i, and the refinement budget
     (``refine_top_k_6dof``) goes to the best clear grasps of all objects together: objects with none of them
-    are not refined at all.
+    are not refined at all. ``view`` (3, 3): the rotation the networks see every cloud under (the collision-aware
+    order only; :func:`models.planning.geometry.view_rotation`).
     """
     cfg = planner.config
     if not hasattr(planner.cloud_sampler, "propose"):  # a plain sampler: sample (and refine) everything, then filter
@@ -151,9 +156,10 @@ def sample_6dof(planner: Any, objects: list[np.ndarray], scenes: list[np.ndarray
                     structure=structure if cfg.cloud_collision else None) for sc in scenes]
     sampler = planner.cloud_sampler
     if hasattr(sampler, "propose_many"):  # every object's networks in one batch
-        props = sampler.propose_many(objects, pcfgs, seeds, sc_all, gripper=planner.gripper)
+        props = sampler.propose_many(objects, pcfgs, seeds, sc_all, gripper=planner.gripper,
+                                     views=[view] * len(objects))
     else:
-        props = [sampler.propose(o, c, s, scene=sc, gripper=planner.gripper)
+        props = [sampler.propose(o, c, s, scene=sc, gripper=planner.gripper, view=view)
                  for o, c, s, sc in zip(objects, pcfgs, seeds, sc_all)]
     scores = np.concatenate([p.score for p in props])
     owner = np.concatenate([np.full(len(p.score), i) for i, p in enumerate(props)])

@@ -66,6 +66,13 @@ class PlannerConfig:
         retries_6dof: When every decoded 6-DoF grasp collides, decode again with fresh latents this many times (the
             samples are random: on the real white_mug capture of ``../shared/data/real_tabletop`` 1 seed in 6 left
             none clear, with or without the scene model).
+        upright_view_6dof: The 6-DoF networks see a cloud whose support plane is tilted more than this from the
+            camera's axis (rad) rotated upright (:func:`models.planning.geometry.view_rotation`), and their grasps
+            rotated back: they were trained on views within 10 degrees of vertical. Synthetic tables seen 30-65
+            degrees from vertical (tuning objects random_urdfs 700-719, 100 scenes, no mask): the 6-DoF policy
+            planned on an object in 89 of 100 scenes without it, 100 with it (rotated to 10 / 15 / 29 degrees
+            instead of upright: 98 / 96 / 87). Views within it (the clutter benchmark's, within 10 degrees) are not
+            rotated. None: never rotate.
         retries_planar: When no antipodal candidate survives the jaw check, sample again this many times, the k-th
             with 4^k x the edge pixels and pairs of every object and no budget sharing (only then: the cost is paid
             where the first search came back empty: of 11 such images of the bin benchmark, 7 had a feasible grasp
@@ -104,9 +111,13 @@ class PlannerConfig:
     per_object_6dof: bool = True
     min_decode_6dof: int = 32
     retries_6dof: int = 1
+    upright_view_6dof: float | None = 0.2618  # 15 degrees
     retries_planar: int = 1
 
     def __post_init__(self) -> None:
+        if self.upright_view_6dof is not None and not 0.0 <= self.upright_view_6dof < 1.5:
+            raise ValueError(f"planner: upright_view_6dof must be null or in [0, 1.5) rad, got "
+                             f"{self.upright_view_6dof}")
         if self.retries_6dof < 0 or self.retries_planar < 0:
             raise ValueError(f"planner: retries_6dof and retries_planar must be >= 0, got {self.retries_6dof}, "
                              f"{self.retries_planar}")

@@ -141,6 +141,8 @@ class Proposal:
         clear: The collision test, ``(T (M, 4, 4), width (M,)) -> (M,) bool``.
         generator: torch generator of the refinement; ``refine_steps``: its steps.
         num_decoded: Latents decoded.
+        view: (3, 3) rotation of the cloud the networks saw (camera frame -> their frame, about ``mean``:
+            :func:`models.planning.geometry.view_rotation`), or None (the camera frame's axes).
         blocked: When no decoded grasp is clear: how many each collision test blocked
             (:func:`models.sixdof.collision.collision_tests`; a grasp may fail several); empty otherwise.
     """
@@ -157,6 +159,7 @@ class Proposal:
     refine_steps: int
     num_decoded: int
     blocked: dict[str, int] = dataclasses.field(default_factory=dict)
+    view: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -353,19 +356,22 @@ class GraspSampler6DoF:
 
     @torch.no_grad()
     def propose(self, points: np.ndarray, cfg: PlanConfig | None = None, rng: np.random.Generator | int | None = None,
-                *, scene: Scene | None = None, gripper: GripperSpec | None = None) -> Proposal:
-        """The first half of :meth:`plan`: decode ``cfg.num_decode`` latents, find the clear ones, score those.
+                *, scene: Scene | None = None, gripper: GripperSpec | None = None,
+                view: np.ndarray | None = None) -> Proposal:
+        """The first half of :meth:`plan`: decode ``cfg.num_decode`` latents, find the clear ones, score those
+        (``view``: as :meth:`propose_many`'s ``views``).
 
         :meth:`finish` refines the best clear ones. A caller planning on several objects proposes on each
         (:meth:`propose_many`), then spends one refinement budget on the best grasps of all of them
         (:meth:`finish_many`; ``models.planning.planner``).
         """
-        return self.propose_many([points], [cfg or PlanConfig()], [rng], [scene], gripper=gripper)[0]
+        return self.propose_many([points], [cfg or PlanConfig()], [rng], [scene], gripper=gripper, views=[view])[0]
 
     @torch.no_grad()
     def propose_many(self, clouds: Sequence[np.ndarray], cfgs: Sequence[PlanConfig],
                      rngs: Sequence[np.random.Generator | int | None], scenes: Sequence[Scene | None], *,
-                     gripper: GripperSpec | None = None) -> list[Proposal]:
+                     gripper: GripperSpec | None = None,
+                     views: Sequence[np.ndarray | None] | None = None) -> list[Proposal]:
         """:meth:`propose` on several clouds with one call of each network.
 
         The clouds' VAE and evaluator encodings run as one batch and their decoded grasps are scored as one flat
@@ -377,6 +383,9 @@ class GraspSampler6DoF:
             cfgs: Each cloud's counts and collision test; ``rngs``: its numpy Generator or seed; ``scenes``: what its
                 grasps must clear (None: its own cloud, no table).
             gripper: Gripper whose boxes are checked (default: the evaluator's).
+            views: Per cloud, a (3, 3) rotation the networks see it under (camera frame -> their frame, about the
+                cloud's centroid; :func:`models.planning.geometry.view_rotation`) or None; the grasps come back
+                in the camera frame, and the collision tests run there.
         """
         n = len(clouds)
         if n == 0 or not len(cfgs) == len(rngs) == len(scenes) == n:
@@ -384,29 +393,34 @@ class GraspSampler6DoF:
                              f"{len(cfgs)} cfgs, {len(rngs)} rngs, {len(scenes)} scenes")
         gripper = gripper or self.evaluator.cfg.gripper
         pts = [check_cloud(p, self.min_points) for p in clouds]
+        views = list(views) if views is not None else [None] * n
+        if len(views) != n:
+            raise ValueError(f"propose_many: one view per cloud expected, got {len(views)} for {n} clouds")
         gens, x_vae, mean_vae, z = [], [], [], []
         counts = [int(c.num_decode) for c in cfgs]
         rngs = [as_rng(r) for r in rngs]
-        for p, r, c in zip(pts, rngs, counts):  # per cloud, in the order of a single proposal
+        for p, r, c, v in zip(pts, rngs, counts, views):  # per cloud, in the order of a single proposal
             gens.append(torch.Generator().manual_seed(int(r.integers(2**62))))
             x, m = self._centred(p, self.vae_points, r)
-            x_vae.append(x)
+            x_vae.append(_rotated(x, v))
             mean_vae.append(m)
             z.append(self.vae.sample_prior(1, c, gens[-1]))
         if self.evaluator_points == self.vae_points:
             x_ev, mean_ev = x_vae, mean_vae
         else:
             x_ev, mean_ev = map(list, zip(*[self._centred(p, self.evaluator_points, r) for p, r in zip(pts, rngs)]))
+            x_ev = [_rotated(x, v) for x, v in zip(x_ev, views)]
         z_all = torch.zeros((n, max(counts), z[0].shape[-1]), dtype=z[0].dtype)
         for i, zi in enumerate(z):
             z_all[i, : counts[i]] = zi[0]
         R, t, width = self.vae.decode(self.vae.prepare_decoder(torch.cat(x_vae)), z_all)
-        t = t + torch.from_numpy(np.stack([a - b for a, b in zip(mean_vae, mean_ev)]).astype(np.float32))[:, None]
+        shift = [a - b if v is None else v @ (a - b) for a, b, v in zip(mean_vae, mean_ev, views)]  # network frame
+        t = t + torch.from_numpy(np.stack(shift).astype(np.float32))[:, None]
         tests, widths, poses, clear, blocked = [], [], [], [], []  # the collision test first: only clear ones scored
         for i, c in enumerate(counts):
             tests.append(self._clear_test(pts[i], scenes[i] or Scene(), cfgs[i].collision, gripper))
             widths.append(np.clip(width[i, :c].double().numpy(), self.min_width, self.max_width))
-            poses.append(_poses(R[i, :c], t[i, :c], mean_ev[i]))
+            poses.append(_poses(R[i, :c], t[i, :c], mean_ev[i], views[i]))
             clear.append(torch.from_numpy(np.flatnonzero(tests[-1](poses[-1], widths[-1]))))
             blocked.append({} if len(clear[-1]) else {  # none clear: say why (the planner's error does)
                 k: int(v.sum()) for k, v in collision_tests(poses[-1], widths[-1], gripper, cfgs[i].collision,
@@ -422,7 +436,7 @@ class GraspSampler6DoF:
             out.append(Proposal(T=poses[i][sel], width=widths[i][sel], score=torch.sigmoid(lg).double().numpy(),
                                 R=R[i:i + 1, sel], t=t[i:i + 1, sel], cloud=caches[i], mean=mean_ev[i],
                                 clear=tests[i], generator=gens[i], refine_steps=int(cfgs[i].refine_steps),
-                                num_decoded=counts[i], blocked=blocked[i]))
+                                num_decoded=counts[i], blocked=blocked[i], view=views[i]))
         return out
 
     @staticmethod
@@ -480,7 +494,7 @@ class GraspSampler6DoF:
             n_clear_ref = k
             if i in refined:
                 R, t, logit = refined[i]
-                T_ref = _poses(R, t, prop.mean)
+                T_ref = _poses(R, t, prop.mean, prop.view)
                 ok_ref = prop.clear(T_ref, w[:k])
                 n_clear_ref = int(ok_ref.sum())
                 T_out[:k] = np.where(ok_ref[:, None, None], T_ref, T_out[:k])
@@ -508,7 +522,7 @@ class GraspSampler6DoF:
 
         def feasible(Rc: torch.Tensor, tc: torch.Tensor) -> torch.Tensor:
             Rf, tf = Rc.reshape(-1, 3, 3), tc.reshape(-1, 3)
-            ok = np.concatenate([p.clear(_poses(Rf[a:b], tf[a:b], p.mean), p.width[: b - a])
+            ok = np.concatenate([p.clear(_poses(Rf[a:b], tf[a:b], p.mean, p.view), p.width[: b - a])
                                  for p, a, b in zip(props, bounds[:-1], bounds[1:])])
             return torch.from_numpy(ok).reshape(tc.shape[:-1])
 
@@ -536,9 +550,18 @@ def _flat_cache(caches: list, counts: list[int]) -> object:
     return cache_cat([cache_rows(c, torch.zeros(k, dtype=torch.long)) for c, k in zip(caches, counts)])
 
 
-def _poses(R: torch.Tensor, t: torch.Tensor, mean: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) float64 camera-frame poses from centred-frame rotations (re-orthonormalised) and centres."""
+def _poses(R: torch.Tensor, t: torch.Tensor, mean: np.ndarray, view: np.ndarray | None = None) -> np.ndarray:
+    """(N, 4, 4) float64 camera-frame poses from centred-frame rotations (re-orthonormalised) and centres; with a
+    ``view`` (3, 3) the centred frame is the camera's rotated by it (``x_net = view x_cam``), and is rotated back."""
     T = np.tile(np.eye(4), (len(t), 1, 1))
-    T[:, :3, :3] = rot6d_to_matrix(matrix_to_rot6d(R.double())).numpy()
-    T[:, :3, 3] = t.double().numpy() + mean
+    rot, centre = rot6d_to_matrix(matrix_to_rot6d(R.double())).numpy(), t.double().numpy()
+    if view is not None:
+        rot, centre = np.asarray(view).T @ rot, centre @ np.asarray(view)
+    T[:, :3, :3] = rot
+    T[:, :3, 3] = centre + mean
     return T
+
+
+def _rotated(x: torch.Tensor, view: np.ndarray | None) -> torch.Tensor:
+    """A centred cloud (1, P, 3) as the networks see it under ``view`` (``x_net = view x_cam``; None: as is)."""
+    return x if view is None else x @ torch.from_numpy(np.asarray(view, dtype=np.float32).T)

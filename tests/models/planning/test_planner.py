@@ -506,3 +506,27 @@ def test_6dof_in_clutter_samples_each_segmented_object_and_shares_the_budget():
                  config=PlannerConfig(per_object_6dof=False)).plan(depth, K, top_k=4)
     assert len(whole.calls) == 1 and np.ptp(whole.calls[0][0][:, :2], axis=0).max() > 0.15
     assert whole.calls[0][1] == 200
+
+
+def test_view_rotation_shows_an_oblique_support_upright():
+    """Known answers: a normal 40 degrees from the camera's -z comes out along -z, by the smallest rotation (about
+    n x -z: a vector on that axis does not move), and the rotation is proper; within ``min_tilt`` there is none."""
+    from models.planning.geometry import view_rotation
+
+    for az in (0.0, 1.0, 2.5, -2.0):
+        tilt = np.radians(40.0)
+        n = np.array([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), -np.cos(tilt)]) * 3.0  # any length
+        V = view_rotation(n, np.radians(15.0))
+        assert np.allclose(V @ V.T, np.eye(3)) and np.isclose(np.linalg.det(V), 1.0)
+        assert np.allclose(V @ n / 3.0, [0.0, 0.0, -1.0])
+        axis = np.cross(n, [0.0, 0.0, -1.0])
+        assert np.allclose(V @ axis, axis)
+        assert np.allclose(view_rotation(n), V)  # min_tilt 0: every tilted view
+    assert view_rotation(np.array([0.0, 0.05, -1.0]), np.radians(15.0)) is None  # 2.9 degrees: as it is
+    assert view_rotation(np.array([0.0, 0.0, -1.0])) is None
+    assert np.allclose(view_rotation(np.array([0.0, 0.0, 1.0])) @ [0.0, 0.0, 1.0], [0.0, 0.0, -1.0])
+    for bad in ((np.zeros(3), 0.1), (np.array([0.0, np.nan, -1.0]), 0.1), (np.array([0.0, 0.0, -1.0]), -0.1)):
+        with pytest.raises(ValueError, match="view_rotation"):
+            view_rotation(*bad)
+    with pytest.raises(ValueError, match="upright_view_6dof"):
+        PlannerConfig(upright_view_6dof=2.0)

@@ -149,3 +149,29 @@ def test_a_proposal_with_no_clear_grasp_counts_what_blocked_them(trained):
     high = sampler.propose(pts, cfg, rng=0, scene=Scene(points=pts, plane_normal=normal, plane_offset=offset - 1.0),
                            gripper=GripperSpec())
     assert len(high.T) == 0 and high.blocked["table"] == 50 and set(high.blocked) == {"table", "points"}
+
+
+def test_a_view_rotation_is_the_rotated_cloud_planned_and_rotated_back(trained):
+    """``views``: the networks see the cloud rotated by V, and the grasps come back in the camera frame. With
+    nothing to collide with, that is exactly planning on the cloud rotated by V (about the camera origin) and
+    rotating the grasps back by V^T: the same latents, scores and refinements."""
+    from scipy.spatial.transform import Rotation
+
+    sampler, root = trained
+    pts, _, _ = _scene(root, 0, 2)
+    V = Rotation.from_euler("xyz", [30.0, -20.0, 50.0], degrees=True).as_matrix()
+    free = Scene(points=np.zeros((0, 3)))
+    cfg = PlanConfig(num_decode=40, refine_top_k=5, refine_steps=5)
+    a = sampler.propose_many([pts], [cfg], [0], [free], gripper=GripperSpec(), views=[V])[0]
+    b = sampler.propose_many([pts @ V.T], [cfg], [0], [free], gripper=GripperSpec())[0]
+    back = np.eye(4)
+    back[:3, :3] = V.T
+    assert len(a.T) == len(b.T) == 40 and np.allclose(a.score, b.score, atol=1e-6)
+    assert np.allclose(a.T, back @ b.T, atol=1e-5)
+    ra, rb = sampler.finish(a, 5), sampler.finish(b, 5)
+    assert ra.num_refined == 5 and np.allclose(ra.score, rb.score, atol=1e-5)
+    assert np.allclose(ra.T_cam_grasp, back @ rb.T_cam_grasp, atol=1e-4)
+    plain = sampler.propose_many([pts], [cfg], [0], [free], gripper=GripperSpec())[0]
+    assert not np.allclose(plain.T, a.T, atol=1e-3)  # the view changes what the networks propose
+    with pytest.raises(ValueError, match="one view per cloud"):
+        sampler.propose_many([pts], [cfg], [0], [free], views=[V, V])
