@@ -162,7 +162,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--tilt", default="0,15", help="LO,HI: the camera's angle from vertical, degrees (drawn "
                    "uniformly; the training views are within 10 degrees, real tabletop captures are often oblique)")
     p.add_argument("--planner", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="PlannerConfig overrides for every planner (e.g. max_view_tilt_6dof=null)")
+                   help="PlannerConfig overrides for the planners whose outcomes are counted (e.g. "
+                        "upright_view_6dof=null; the 'scene model off' row keeps them but turns the scene model off; "
+                        "the timing section uses the defaults)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timing-reps", type=int, default=3, help="timed plans per table scene and variant")
     return p

@@ -106,7 +106,7 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
                                     depth=seen if cfg.cloud_collision else None, K=K)
             ok[sel] = ~np.any(list(tests.values()), axis=0) if tests else True
             counts = [{name: int(v.sum()) for name, v in tests.items()}]
-        else:  # the sampler's own counts (only where none of an object's grasps was clear)
+        else:  # the collision-aware sampler's counts (where none of an object's grasps was clear; {} otherwise)
             counts = [f[3] for f in found]
         for c in counts:
             for name, n in c.items():

@@ -208,3 +208,10 @@ def test_collision_tests_name_what_blocks_each_grasp():
     assert both["points"].tolist() == [True, False, False, True, False]
     assert not both["structure"].any()
     assert collision_tests(T[:0], w[:0], G, cfg, points=obj) == {}
+    # max_inside bounds the two clouds' counts together: one point of each in grasp 3's palm is two
+    one = replace(cfg, max_inside=1)
+    near = (palm[3] + [0.01, 0.0, 0.0])[None]
+    assert collision_free(T, w, G, one, points=obj)[3] and collision_free(T, w, G, one, structure=near)[3]
+    summed = collision_tests(T, w, G, one, points=obj, structure=near)
+    assert not summed["points"][3] and summed["structure"][3]
+    assert not collision_free(T, w, G, one, points=obj, structure=near)[3]

@@ -152,26 +152,90 @@ def test_a_proposal_with_no_clear_grasp_counts_what_blocked_them(trained):
 
 
 def test_a_view_rotation_is_the_rotated_cloud_planned_and_rotated_back(trained):
-    """``views``: the networks see the cloud rotated by V, and the grasps come back in the camera frame. With
-    nothing to collide with, that is exactly planning on the cloud rotated by V (about the camera origin) and
-    rotating the grasps back by V^T: the same latents, scores and refinements."""
+    """``views``: the networks see the cloud rotated by V, the grasps come back in the camera frame and the
+    collision tests run there. That is exactly planning on the cloud rotated by V (about the camera origin), with
+    the scene rotated with it (the table plane (n, o) becomes (V n, o)), and rotating the grasps back by V^T: the
+    same latents, clear sets, scores and refinements. Also with fewer evaluator than VAE points (the two centroids
+    then differ, and their offset is rotated too)."""
     from scipy.spatial.transform import Rotation
 
-    sampler, root = trained
-    pts, _, _ = _scene(root, 0, 2)
+    base, root = trained
+    pts, normal, offset = _scene(root, 0, 2)
     V = Rotation.from_euler("xyz", [30.0, -20.0, 50.0], degrees=True).as_matrix()
-    free = Scene(points=np.zeros((0, 3)))
-    cfg = PlanConfig(num_decode=40, refine_top_k=5, refine_steps=5)
-    a = sampler.propose_many([pts], [cfg], [0], [free], gripper=GripperSpec(), views=[V])[0]
-    b = sampler.propose_many([pts @ V.T], [cfg], [0], [free], gripper=GripperSpec())[0]
     back = np.eye(4)
     back[:3, :3] = V.T
-    assert len(a.T) == len(b.T) == 40 and np.allclose(a.score, b.score, atol=1e-6)
-    assert np.allclose(a.T, back @ b.T, atol=1e-5)
-    ra, rb = sampler.finish(a, 5), sampler.finish(b, 5)
-    assert ra.num_refined == 5 and np.allclose(ra.score, rb.score, atol=1e-5)
-    assert np.allclose(ra.T_cam_grasp, back @ rb.T_cam_grasp, atol=1e-4)
-    plain = sampler.propose_many([pts], [cfg], [0], [free], gripper=GripperSpec())[0]
-    assert not np.allclose(plain.T, a.T, atol=1e-3)  # the view changes what the networks propose
+    cfg = PlanConfig(num_decode=60, refine_top_k=5, refine_steps=5)
+    fewer = GraspSampler6DoF(base.vae, base.evaluator, vae_points=base.vae_points,
+                             evaluator_points=base.vae_points // 2, min_points=base.min_points, refine=base.refine,
+                             min_width=base.min_width, max_width=base.max_width)
+    for sampler in (base, fewer):
+        here = Scene(points=pts, plane_normal=normal, plane_offset=offset)
+        there = Scene(points=pts @ V.T, plane_normal=V @ normal, plane_offset=offset)
+        a = sampler.propose_many([pts], [cfg], [0], [here], gripper=GripperSpec(), views=[V])[0]
+        b = sampler.propose_many([pts @ V.T], [cfg], [0], [there], gripper=GripperSpec())[0]
+        assert 5 <= len(a.T) < 60 and len(a.T) == len(b.T)  # the table blocks some: the clear sets are compared
+        assert np.allclose(a.score, b.score, atol=1e-5)
+        assert np.allclose(a.T, back @ b.T, atol=1e-5)
+        ra, rb = sampler.finish(a, 5), sampler.finish(b, 5)
+        assert ra.num_refined == 5 and ra.num_clear_refined == rb.num_clear_refined
+        assert np.allclose(ra.score, rb.score, atol=1e-5)
+        assert np.allclose(ra.T_cam_grasp, back @ rb.T_cam_grasp, atol=1e-4)
+        plain = sampler.propose_many([pts], [cfg], [0], [here], gripper=GripperSpec())[0]
+        assert len(plain.T) != len(a.T) or not np.allclose(plain.T, a.T, atol=1e-3)  # the view changes proposals
     with pytest.raises(ValueError, match="one view per cloud"):
-        sampler.propose_many([pts], [cfg], [0], [free], views=[V, V])
+        base.propose_many([pts], [cfg], [0], [here], views=[V, V])
+
+
+class _Spy:
+    """The trained sampler, recording the views each ``propose_many`` call hands it."""
+
+    def __init__(self, sampler):
+        self.sampler, self.views = sampler, []
+
+    def __getattr__(self, name):
+        return getattr(self.sampler, name)
+
+    def propose_many(self, *args, views=None, **kw):
+        self.views.append(views)
+        return self.sampler.propose_many(*args, views=views, **kw)
+
+
+def test_the_planner_shows_an_oblique_table_upright_and_an_upright_one_as_it_is(trained):
+    """A box on a table seen 40 degrees off vertical: the planner hands the networks the rotation that takes the
+    table's normal (towards the camera) to the camera's -z; seen 5 degrees off vertical, or with
+    ``upright_view_6dof: null``, none. When every grasp is blocked, the error counts the test that blocked them."""
+    import math
+
+    import trimesh
+
+    from dataset_gen.observe.render import CameraConfig, render_depth, sphere_view
+    from models.planning.planner import GraspPlanner, PlannerConfig, PlanningError
+
+    sampler, _ = trained
+    box = trimesh.creation.box(extents=(0.04, 0.06, 0.10), transform=trimesh.transformations.translation_matrix(
+        (0.0, 0.0, 0.05)))
+    table = trimesh.creation.box(extents=(1.5, 1.5, 0.01), transform=trimesh.transformations.translation_matrix(
+        (0.0, 0.0, -0.005)))
+    cam = CameraConfig(width=320, height=240, fx=262.5, fy=262.5)
+    for elevation, setting, rotated in ((40.0, 0.2618, True), (5.0, 0.2618, False), (40.0, None, False)):
+        T_world_cam = sphere_view(0.8, math.radians(elevation), 0.3, 0.0, target=(0.0, 0.0, 0.05))
+        depth, _ = render_depth([(box, 2), (table, 50)], cam.camera(T_world_cam))
+        spy = _Spy(sampler)
+        planner = GraspPlanner("6dof", cloud_sampler=spy, cloud_points=sampler.vae_points,
+                               config=PlannerConfig(upright_view_6dof=setting))
+        try:  # the tiny models may find no clear grasp here; the views are handed over first
+            planner.plan(depth, cam.K, top_k=1, rng=np.random.default_rng(0))
+        except PlanningError:
+            pass
+        views = spy.views[0]
+        if not rotated:
+            assert all(v is None for v in views)
+            continue
+        up_cam = np.linalg.inv(T_world_cam)[:3, :3] @ [0.0, 0.0, 1.0]  # the table's normal, camera frame
+        assert views and all(v is not None and np.degrees(np.arccos(min(1.0, -(v @ up_cam)[2]))) < 2.0
+                                 for v in views), views
+    blocked = GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=sampler.vae_points,
+                           config=PlannerConfig(table_clearance=1.0, num_samples_6dof=50))
+    with pytest.raises(PlanningError, match=r"none of 100 6-DoF grasp samples is clear .*: 100 reach below the "
+                                            r"table plane"):
+        blocked.plan(depth, cam.K, top_k=1, rng=np.random.default_rng(0))
