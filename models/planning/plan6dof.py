@@ -21,7 +21,7 @@ from models.planning.image_sampler import Plane
 from models.planning.scene_model import SceneModel
 from models.planning.segmentation import split_components
 from models.planning.types import PlanningError
-from models.sixdof.collision import COLLISION_TESTS, CollisionCheckConfig, collision_tests
+from models.sixdof.collision import COLLISION_TESTS, CollisionCheckConfig, clear_of, collision_tests
 from models.sixdof.sampler import PlanConfig, Scene
 
 __all__ = ["plan_6dof", "sample_6dof", "blocked_message"]
@@ -104,7 +104,7 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
                                     plane_normal=None if plane is None else plane.normal,
                                     plane_offset=0.0 if plane is None else float(plane.offset),
                                     depth=seen if cfg.cloud_collision else None, K=K)
-            ok[sel] = ~np.any(list(tests.values()), axis=0) if tests else True
+            ok[sel] = clear_of(tests, len(sel))
             counts = [{name: int(v.sum()) for name, v in tests.items()}]
         else:  # the collision-aware sampler's counts (where none of an object's grasps was clear; {} otherwise)
             counts = [f[3] for f in found]

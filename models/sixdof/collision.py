@@ -15,7 +15,7 @@ import numpy as np
 from dataset_gen.gripper import GripperSpec
 
 __all__ = ["CollisionCheckConfig", "executed_opening", "swept_boxes", "box_points", "in_shadow", "collision_free",
-           "collision_tests", "COLLISION_TESTS"]
+           "collision_tests", "clear_of", "COLLISION_TESTS"]
 
 COLLISION_TESTS = ("table", "points", "structure", "shadow")
 """The tests of :func:`collision_tests`, in the order :func:`collision_free` applies them."""
@@ -187,7 +187,12 @@ def collision_free(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: 
     """
     blocked = collision_tests(T, width, gripper, cfg, points=points, plane_normal=plane_normal,
                               plane_offset=plane_offset, depth=depth, K=K, structure=structure)
-    return ~np.any(list(blocked.values()), axis=0) if blocked else np.ones(len(np.reshape(T, (-1, 4, 4))), bool)
+    return clear_of(blocked, len(np.reshape(T, (-1, 4, 4))))
+
+
+def clear_of(blocked: dict[str, np.ndarray], n: int) -> np.ndarray:
+    """(n,) bool: the grasps no test of :func:`collision_tests`'s result ``blocked`` blocks (all, when none ran)."""
+    return ~np.any(list(blocked.values()), axis=0) if blocked else np.ones(n, dtype=bool)
 
 
 def collision_tests(T: np.ndarray, width: np.ndarray, gripper: GripperSpec, cfg: CollisionCheckConfig, *,

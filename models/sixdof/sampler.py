@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from dataset_gen.gripper import GripperSpec
-from models.sixdof.collision import CollisionCheckConfig, collision_free, collision_tests
+from models.sixdof.collision import CollisionCheckConfig, clear_of, collision_free, collision_tests
 from models.sixdof.evaluator import Evaluator, cache_cat, cache_rows, load_evaluator
 from models.sixdof.geometry import centre_cloud, resample_points
 from models.sixdof.refine import RefineConfig, refine_grasps
@@ -421,10 +421,10 @@ class GraspSampler6DoF:
             tests.append(self._clear_test(pts[i], scenes[i] or Scene(), cfgs[i].collision, gripper))
             widths.append(np.clip(width[i, :c].double().numpy(), self.min_width, self.max_width))
             poses.append(_poses(R[i, :c], t[i, :c], mean_ev[i], views[i]))
-            clear.append(torch.from_numpy(np.flatnonzero(tests[-1](poses[-1], widths[-1]))))
-            blocked.append({} if len(clear[-1]) else {  # none clear: say why (the planner's error does)
-                k: int(v.sum()) for k, v in collision_tests(poses[-1], widths[-1], gripper, cfgs[i].collision,
-                                                           **self._scene_args(pts[i], scenes[i] or Scene())).items()})
+            verdicts = collision_tests(poses[-1], widths[-1], gripper, cfgs[i].collision,
+                                       **self._scene_args(pts[i], scenes[i] or Scene()))
+            clear.append(torch.from_numpy(np.flatnonzero(clear_of(verdicts, c))))
+            blocked.append({} if len(clear[-1]) else {k: int(v.sum()) for k, v in verdicts.items()})  # none: why
         encoded = self.evaluator.encode_cloud(torch.cat(x_ev))
         caches = [encoded] if n == 1 else [cache_rows(encoded, torch.tensor([i])) for i in range(n)]
         logits = self._logits(caches, [R[i, sel] for i, sel in enumerate(clear)],
