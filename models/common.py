@@ -29,6 +29,7 @@ __all__ = [
     "build_trainer",
     "resume_path",
     "set_threads",
+    "keep_freed_memory",
     "warm_start",
     "time_limit_callbacks",
     "prepare_run",
@@ -115,6 +116,31 @@ def set_threads(n: int) -> None:
     """Use ``n`` CPU threads for torch (and BLAS via the environment for child processes)."""
     torch.set_num_threads(max(1, int(n)))
     os.environ.setdefault("OMP_NUM_THREADS", str(n))
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+_KEEP_BYTES = 1 << 30
+
+
+def keep_freed_memory(keep_bytes: int = _KEEP_BYTES) -> bool:
+    """Let glibc keep up to ``keep_bytes`` of freed memory in the heap instead of returning it to the system.
+
+    A training step allocates and frees the same large tensors (a grasp-frame evaluator's pooled layer is 33 MB
+    per batch); by default glibc maps each one anew (above its 32 MB ``mmap`` threshold, or trims it off the
+    heap) and the step pays the page faults again each time: on the 2-core VM a 33 MB zero-fill takes 38 ms
+    freshly mapped and 5 ms reused. The cost is a resident size that stays at the step's peak. Returns False (and
+    changes nothing) where the C library is not glibc.
+    """
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    value = int(min(keep_bytes, 2**31 - 1))
+    return bool(mallopt(_M_MMAP_THRESHOLD, value)) and bool(mallopt(_M_TRIM_THRESHOLD, value))
 
 
 def time_limit_callbacks(max_minutes: float) -> list:

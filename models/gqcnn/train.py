@@ -28,6 +28,7 @@ from models.common import (
     TrainerConfig,
     build_trainer,
     check_task_config,
+    keep_freed_memory,
     prepare_run,
     resume_path,
     seed_everything,
@@ -138,6 +139,7 @@ def train(cfg: Config) -> str:
     """
     out = prepare_run(cfg, cfg.out)
     set_threads(cfg.trainer.threads)
+    keep_freed_memory()  # the steps reuse their large tensors instead of page-faulting them in anew
     seed_everything(cfg.seed)
     t0 = time.perf_counter()
     dm = ImageDataModule(cfg.data, batch_size=cfg.trainer.batch_size, seed=cfg.seed,

@@ -165,7 +165,7 @@ class GraspEvaluator(nn.Module):
             xyz, feats = level.xyz, self._with_indicator(level.features, level.xyz.shape[:2], 0.0)
         last = self.levels[-1](xyz, feats)
         last_feats = self._with_indicator(last.features, last.xyz.shape[:2], 0.0)
-        obj_global = self.glob(last.xyz / self.cfg.length_scale, self.glob.first_features(last_feats)).amax(dim=1)
+        obj_global = self.glob(last.xyz / self.cfg.length_scale, self.glob.first_features(last_feats), pool_dim=1)
         sa = self.levels[-1]
         table = sa.mlp.first_features(feats) + F.linear(xyz / self.cfg.gripper_radius, sa.mlp.xyz.weight)
         return EvaluatorCloud(xyz=xyz, table=table, obj_global=obj_global)
@@ -196,7 +196,7 @@ class GraspEvaluator(nn.Module):
         h = table.index_select(0, rows).reshape(B, S, K, n, H) - (proj - sa.mlp.xyz.bias).unsqueeze(3)
         g = sa.mlp.rest(h).amax(dim=3)  # (B, S, K, C)
         g = self._with_indicator(g, (B, S, K), 1.0)
-        pooled = self.glob(gp / cfg.length_scale, self.glob.first_features(g)).amax(dim=2)  # (B, S, G)
+        pooled = self.glob(gp / cfg.length_scale, self.glob.first_features(g), pool_dim=2)  # (B, S, G)
         obj = cloud.obj_global.unsqueeze(1).expand_as(pooled)
         pooled = torch.maximum(pooled, obj) if cfg.merge == "max" else torch.cat([pooled, obj], dim=-1)
         return self.head(pooled).squeeze(-1)

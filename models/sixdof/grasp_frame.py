@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from dataset_gen.gripper import GripperSpec
-from models.sixdof.pointnet import farthest_point_sampling, gather_points, square_distance
+from models.sixdof.pointnet import farthest_point_sampling, gather_points, mlp_max_pool, square_distance
 from models.sixdof.vae import mlp
 
 __all__ = ["GraspFrameConfig", "GraspFrameCloud", "GraspFrameEvaluator", "grasp_box", "local_normals"]
@@ -108,18 +108,6 @@ def _outer(n: torch.Tensor) -> torch.Tensor:
     """Sign-free normal features (..., 6): nx^2, ny^2, nz^2, nx ny, nx nz, ny nz."""
     x, y, z = n.unbind(-1)
     return torch.stack([x * x, y * y, z * z, x * y, x * z, y * z], dim=-1)
-
-
-def _mlp_max(mlp: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """``mlp(x).amax(dim=2)`` for a shared MLP ending in ReLU, with that ReLU applied after the max pool.
-
-    ReLU is monotone, so ``max_i relu(y_i) = relu(max_i y_i)`` exactly (and the gradient reaches the same element);
-    it then runs on (B, S, C) instead of (B, S, K, C): the largest tensor of a plan, 128 points x 256 channels per
-    grasp and jaw flip.
-    """
-    if isinstance(mlp[-1], nn.ReLU):
-        return torch.relu(mlp[:-1](x).amax(dim=2))
-    return mlp(x).amax(dim=2)
 
 
 _FLIP = torch.tensor([-1.0, -1.0, 1.0])  # the jaw flip (180 degrees about the approach z)
@@ -201,9 +189,9 @@ class GraspFrameEvaluator(nn.Module):
     def _score(self, uk: torch.Tensor, nf: torch.Tensor | None, inside: torch.Tensor, glob: torch.Tensor,
                coarse: torch.Tensor | None) -> torch.Tensor:
         parts = [uk, inside.unsqueeze(-1).to(uk.dtype)] + ([nf] if nf is not None else [])
-        pooled = [_mlp_max(self.point_mlp, torch.cat(parts, dim=-1))]  # (B, S, C)
+        pooled = [mlp_max_pool(self.point_mlp, torch.cat(parts, dim=-1))]  # (B, S, C)
         if coarse is not None:
-            pooled.append(_mlp_max(self.coarse_mlp, coarse))
+            pooled.append(mlp_max_pool(self.coarse_mlp, coarse))
         frac = inside.to(uk.dtype).mean(dim=-1, keepdim=True)
         x = torch.cat([*pooled, glob, frac], dim=-1)
         out = self.head(x) if self.skip is None else self.head(x) + self.skip(x)

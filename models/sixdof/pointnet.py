@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from dataset_gen.observe.views import fps_kernel
@@ -34,6 +35,8 @@ __all__ = [
     "ball_query",
     "ball_query_from_distances",
     "gather_points",
+    "max_pool",
+    "mlp_max_pool",
     "SplitMLP",
     "SetAbstraction",
     "PointNet2Backbone",
@@ -83,6 +86,40 @@ class PointLevel:
 
     xyz: torch.Tensor
     features: torch.Tensor
+
+
+def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """``x.amax(dim)``, with a backward three times cheaper (one scatter instead of amax's tie bookkeeping).
+
+    The values are amax's exactly, and so is the gradient wherever the maximum is unique; at an exact tie the whole
+    gradient goes to one of the tied elements instead of being shared among them (a tie of every channel, a
+    repeated point, gives the weights the same gradient either way).
+    """
+    return x.max(dim=dim).values
+
+
+def mlp_max_pool(mlp: nn.Module, x: torch.Tensor, dim: int = 2) -> torch.Tensor:
+    """``max_pool(mlp(x), dim)`` for a shared MLP, with its last layer's bias and ReLU applied after the pool.
+
+    ReLU is monotone, so ``max_i relu(y_i) = relu(max_i y_i)`` exactly (and the gradient reaches the same element),
+    and ``max_i (y_i + b) = max_i y_i + b`` (float rounding is monotone too, so the values are the same bits): both
+    then run on the pooled tensor instead of the per-point one, the largest tensor of a forward pass.
+    """
+    if not isinstance(mlp, nn.Sequential):
+        return max_pool(mlp(x), dim)
+    layers = list(mlp)
+    relu = bool(layers) and isinstance(layers[-1], nn.ReLU)
+    if relu:
+        layers = layers[:-1]
+    if not layers or not isinstance(layers[-1], nn.Linear):
+        y = max_pool(nn.Sequential(*layers)(x) if layers else x, dim)
+    else:
+        last = layers[-1]
+        h = nn.Sequential(*layers[:-1])(x) if len(layers) > 1 else x
+        y = max_pool(F.linear(h, last.weight), dim)
+        if last.bias is not None:
+            y = y + last.bias
+    return torch.relu(y) if relu else y
 
 
 def square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -233,12 +270,13 @@ class SplitMLP(nn.Module):
             return None
         return self.feat(f)
 
-    def forward(self, xyz: torch.Tensor, pre: torch.Tensor | None) -> torch.Tensor:
-        """Apply the MLP to coordinates ``xyz`` (..., 3) plus a precomputed feature term ``pre`` (..., H)."""
+    def forward(self, xyz: torch.Tensor, pre: torch.Tensor | None, pool_dim: int | None = None) -> torch.Tensor:
+        """Apply the MLP to coordinates ``xyz`` (..., 3) plus a precomputed feature term ``pre`` (..., H); with
+        ``pool_dim``, max pool over that dimension (:func:`mlp_max_pool`)."""
         h = self.xyz(xyz)
         if pre is not None:
             h = h + pre
-        return self.rest(h)
+        return self.rest(h) if pool_dim is None else mlp_max_pool(self.rest, h, pool_dim)
 
 
 class SetAbstraction(nn.Module):
@@ -255,7 +293,7 @@ class SetAbstraction(nn.Module):
         """Pooled features of the groups ``idx`` (B, M, k) around ``centers`` (B, M, 3): (B, M, C)."""
         rel = (gather_points(xyz, idx) - centers.unsqueeze(2)) / self.radius
         g_pre = gather_points(pre, idx) if pre is not None else None
-        return self.mlp(rel, g_pre).amax(dim=2)
+        return self.mlp(rel, g_pre, pool_dim=2)
 
     def forward(self, xyz: torch.Tensor, features: torch.Tensor | None) -> PointLevel:
         """Abstract ``xyz`` (B, N, 3) with ``features`` (B, N, C) or None into ``npoint`` centroids."""

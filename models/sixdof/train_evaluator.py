@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from dataset_gen.gripper import GripperSpec
-from models.common import TrainerConfig, check_task_config, prepare_run, seed_everything, set_threads
+from models.common import TrainerConfig, check_task_config, keep_freed_memory, prepare_run, seed_everything, set_threads
 from models.metrics import roc_auc
 from models.sixdof.data import KIND_HARD_NEGATIVE, CloudDataConfig, CloudDataModule
 from models.sixdof.evaluator import EvaluatorModelConfig, build_evaluator
@@ -102,6 +102,7 @@ class EvaluatorModule(CloudTaskModule):
 def train(cfg: Config) -> str:
     """Train the evaluator and return the path of the best checkpoint."""
     set_threads(cfg.trainer.threads)
+    keep_freed_memory()  # the steps reuse their large tensors instead of page-faulting them in anew
     seed_everything(cfg.seed)
     out = prepare_run(cfg, cfg.out)
     model_cfg = dataclasses.replace(cfg.model, gripper=cfg.gripper)

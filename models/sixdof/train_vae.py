@@ -27,6 +27,7 @@ from models.common import (
     TrainerConfig,
     build_trainer,
     check_task_config,
+    keep_freed_memory,
     prepare_run,
     resume_path,
     seed_everything,
@@ -148,6 +149,7 @@ def run_training(module, datamodule: CloudDataModule, trainer_cfg: TrainerConfig
 def train(cfg: Config) -> str:
     """Train the VAE and return the path of the best checkpoint."""
     set_threads(cfg.trainer.threads)
+    keep_freed_memory()  # the steps reuse their large tensors instead of page-faulting them in anew
     seed_everything(cfg.seed)
     out = prepare_run(cfg, cfg.out)
     model_cfg = dataclasses.replace(cfg.model, max_width=cfg.gripper.max_opening)

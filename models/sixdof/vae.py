@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from models.checkpoint import load_module
-from models.sixdof.pointnet import PointLevel, PointNet2Backbone, PointNetConfig
+from models.sixdof.pointnet import PointLevel, PointNet2Backbone, PointNetConfig, mlp_max_pool
 
 __all__ = [
     "VAEModelConfig",
@@ -142,7 +142,7 @@ class ConditionedGlobalSA(nn.Module):
     def pool(self, pre: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         """Pooled features (B, S, H_out) for conditions ``cond`` (B, S, D) on prepared points ``pre`` (B, M, H)."""
         h = torch.relu(pre.unsqueeze(1) + self.cond(cond).unsqueeze(2))  # (B, S, M, H)
-        return self.rest(h).amax(dim=2)
+        return mlp_max_pool(self.rest, h, 2)
 
 
 class _Branch(nn.Module):

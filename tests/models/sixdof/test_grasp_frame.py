@@ -152,17 +152,47 @@ def test_the_head_alone_ties_where_every_hidden_unit_is_off_and_the_read_out_ran
 
 
 def test_relu_after_the_max_pool_gives_the_same_values_and_gradients():
-    """The point MLP's last ReLU runs after the max pool (monotone: max relu = relu max), bit for bit."""
-    from models.sixdof.grasp_frame import _mlp_max
+    """The point MLP's last bias and ReLU run after the max pool (max (y + b) = max y + b, max relu = relu max),
+    and the pool's cheaper backward (one scatter) gives amax's gradient to the input, bit for bit, when maxima are
+    unique."""
+    from models.sixdof.pointnet import SplitMLP, max_pool, mlp_max_pool
     from models.sixdof.vae import mlp
 
     torch.manual_seed(0)
     net = mlp([11, 16, 32], last_relu=True)
     x = torch.randn(2, 5, 40, 11, requires_grad=True)
-    a, b = _mlp_max(net, x), net(x).amax(dim=2)
+    a, b = mlp_max_pool(net, x), net(x).amax(dim=2)
     assert torch.equal(a, b) and (a == 0).any() and (a > 0).any()  # some channels all negative, some not
     ga, = torch.autograd.grad(a.sum(), [x])
     gb, = torch.autograd.grad(b.sum(), [x])
     assert torch.equal(ga, gb)
+    for p in net.parameters():  # the weights' gradients too (the last bias's summed in another order)
+        wa, = torch.autograd.grad(mlp_max_pool(net, x).square().sum(), [p])
+        wb, = torch.autograd.grad(net(x).amax(dim=2).square().sum(), [p])
+        assert torch.allclose(wa, wb, rtol=1e-6, atol=1e-6)
     plain = mlp([11, 16, 32])  # no last ReLU: a plain max pool
-    assert torch.equal(_mlp_max(plain, x), plain(x).amax(dim=2))
+    assert torch.equal(mlp_max_pool(plain, x), plain(x).amax(dim=2))
+    split = SplitMLP(4, [16, 32])
+    xyz, pre = torch.randn(2, 7, 9, 3), torch.randn(2, 7, 9, 16)
+    for dim in (1, 2):
+        assert torch.equal(split(xyz, pre, pool_dim=dim), split(xyz, pre).amax(dim=dim))
+
+
+def test_max_pool_on_a_repeated_point_gives_the_weights_amaxs_gradient():
+    """A repeated point ties in every channel: amax shares its gradient among the copies, max_pool gives it to one
+    of them; the input gradients differ, the sum over the copies and so the weights' gradient do not."""
+    from models.sixdof.pointnet import max_pool
+    from models.sixdof.vae import mlp
+
+    torch.manual_seed(1)
+    net = mlp([3, 8, 16])
+    pts = torch.randn(1, 6, 3)
+    pts = torch.cat([pts, pts[:, :2]], dim=1).requires_grad_(True)  # points 0 and 1 repeated as 6 and 7
+    ga = torch.autograd.grad(max_pool(net(pts), 1).sum(), [pts])[0]
+    gb = torch.autograd.grad(net(pts).amax(dim=1).sum(), [pts])[0]
+    assert torch.allclose(ga[:, :2] + ga[:, 6:], gb[:, :2] + gb[:, 6:], atol=1e-6)
+    assert torch.equal(ga[:, 2:6], gb[:, 2:6])
+    for p in net.parameters():
+        wa, = torch.autograd.grad(max_pool(net(pts), 1).sum(), [p])
+        wb, = torch.autograd.grad(net(pts).amax(dim=1).sum(), [p])
+        assert torch.allclose(wa, wb, atol=1e-6)
