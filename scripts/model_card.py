@@ -97,9 +97,22 @@ def run_section(runs: Path) -> list[str]:
             f"{' (the run resumed across commits)' if len(commits) > 1 else ''}; "
             f"last step ended {max(ends) if ends else '?'}.",
             f"- Machine: {machine_line(read_json(runs / 'environment.json'))} (`environment.json` beside the runs).",
+            cache_line((rec or {}).get("cache")),
             "- Wall time per step: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in steps.items())
             + f"; **{total / 60:.1f} min in all** ({verdict})"
             + (f"; {failed} failed call(s) included" if failed else "") + "."]
+
+
+def cache_line(cache: Any) -> str:
+    """Where the run's convex decompositions were cached and how many were there when it started (``cache`` of
+    ``RUNS/recipe.json``; 0 means the run computed every one in its own time, as on a fresh machine)."""
+    if not isinstance(cache, dict) or not isinstance(cache.get("decompositions_at_start"), int):
+        return ("- Convex decompositions: not recorded (a run before the recipe recorded its cache: it may have read "
+                "decompositions made by earlier work, outside its wall time).")
+    held = cache["decompositions_at_start"]
+    return (f"- Convex decompositions: cached in `{cache.get('dir', '?')}`, which held {held} when the run started"
+            + (" (every one was computed in the run's time, as on a fresh machine)." if held == 0 else
+               " (those were read, not computed: a fresh machine spends about 5 s of one core on each)."))
 
 
 def _noise_words(raw: Any) -> str:

@@ -463,6 +463,7 @@ class RecipePaths:
     out: Path
     onpolicy_table: Path
     heldout: Path
+    root: Path | None = None  # --root / $GRASPQ_RECIPE_ROOT when given
 
 
 def recipe_paths(args: argparse.Namespace) -> RecipePaths:
@@ -473,6 +474,7 @@ def recipe_paths(args: argparse.Namespace) -> RecipePaths:
     given = args.root or os.environ.get(ROOT_ENV)
     root = Path(given).expanduser() if given else Path(".")
     out_default = root / "pretrained" if given else pretrained_dir()
+    root_given = root if given else None
 
     def pick(flag: str | None, default: Path) -> Path:
         return Path(flag).expanduser() if flag else default
@@ -480,7 +482,7 @@ def recipe_paths(args: argparse.Namespace) -> RecipePaths:
     return RecipePaths(data=pick(args.data, root / "data/pretrained"), runs=pick(args.runs, root / "runs/pretrained"),
                        out=pick(args.out, out_default),
                        onpolicy_table=pick(args.onpolicy_table, root / "data/onpolicy_table"),
-                       heldout=pick(args.heldout, root / "data/heldout"))
+                       heldout=pick(args.heldout, root / "data/heldout"), root=root_given)
 
 
 @contextlib.contextmanager
@@ -501,6 +503,36 @@ def timed_step(runs: Path, step: str) -> Iterator[None]:
         record_environment(runs)
 
 
+CACHE_ENV = "GRASPQ_CACHE_DIR"  # dataset_gen.sim.decompose.default_cache_dir: the convex decompositions' disk cache
+
+
+@contextlib.contextmanager
+def root_cache(root: Path | None, runs: Path) -> Iterator[Path]:
+    """With a root and no ``$GRASPQ_CACHE_DIR``, keep the convex decompositions in ``ROOT/cache`` while the recipe
+    runs (the steps' subprocesses inherit it; the variable is restored afterwards), so that a run from an empty root
+    computes them in its own time, as a fresh machine does, instead of reading a cache filled by earlier work.
+    A run's first call records the cache folder and how many decompositions it held in ``RUNS/recipe.json``
+    (``cache``; the card prints them). Yields the cache folder."""
+    from dataset_gen.sim.decompose import default_cache_dir
+
+    before = os.environ.get(CACHE_ENV)
+    if root is not None and not before:
+        os.environ[CACHE_ENV] = str(root / "cache")
+    try:
+        folder = default_cache_dir()
+        rec = read_json(runs / RECIPE_RECORD) or {}
+        if "cache" not in rec and not rec.get("steps"):
+            held = len(list(folder.glob("*.obj"))) if folder.is_dir() else 0
+            runs.mkdir(parents=True, exist_ok=True)
+            _write_json(runs / RECIPE_RECORD, {**rec, "cache": {"dir": str(folder), "decompositions_at_start": held}})
+        yield folder
+    finally:
+        if before is None:
+            os.environ.pop(CACHE_ENV, None)
+        else:
+            os.environ[CACHE_ENV] = before
+
+
 def train_step(kinds: Sequence[str], data: Path, runs: Path, sequential: bool) -> None:
     """Train ``kinds``: one after the other, or side by side (one thread each, each logging to its run's train.log)."""
     if sequential or len(kinds) < 2:
@@ -514,6 +546,35 @@ def train_step(kinds: Sequence[str], data: Path, runs: Path, sequential: bool) -
             fut.result()  # the first failure raises its StepError (the others finish first)
 
 
+def run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], only: tuple[str, ...]) -> None:
+    """The asked steps in the recipe's order, each timed into ``RUNS/recipe.json``."""
+    if "dataset" in steps:
+        print("\n=== pretrained: dataset ===", flush=True)
+        with timed_step(p.runs, "dataset"):
+            step_dataset(p.data, args.workers)
+    kinds = [s for s in steps if s in KINDS]
+    if kinds and not (p.data / "manifest.json").is_file():
+        raise StepError(f"{kinds[0]}: no dataset in {_rel(p.data)} (run the dataset step, or pass --data)")
+    if kinds:
+        with timed_step(p.runs, "train"):
+            train_step(kinds, p.data, p.runs, args.sequential)
+    if "onpolicy" in steps:
+        print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
+        with timed_step(p.runs, "onpolicy"):
+            step_onpolicy(p.data, [p.onpolicy_table], p.runs, args.workers)
+    if "export" in steps:
+        print("\n=== pretrained: export ===", flush=True)
+        with timed_step(p.runs, "export"):
+            step_export(p.data, p.runs, p.out)
+    if "evaluate" in steps:
+        print("\n=== pretrained: evaluate ===", flush=True)
+        with timed_step(p.runs, "evaluate"):
+            step_evaluate(p.heldout, p.runs, p.out, args.workers, only)
+    if "card" in steps:
+        print("\n=== pretrained: card ===", flush=True)
+        print(f"card: wrote {_rel(write_card(p.out, p.runs, p.data, p.heldout))}", flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the asked steps; returns 0, or 2 with one line on stderr when a step cannot run or fails."""
     args = make_parser().parse_args(argv)
@@ -521,31 +582,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         steps = _steps(args.steps, args.skip_dataset)
         only = _evaluations(args.evaluations)
-        if "dataset" in steps:
-            print("\n=== pretrained: dataset ===", flush=True)
-            with timed_step(p.runs, "dataset"):
-                step_dataset(p.data, args.workers)
-        kinds = [s for s in steps if s in KINDS]
-        if kinds and not (p.data / "manifest.json").is_file():
-            raise StepError(f"{kinds[0]}: no dataset in {_rel(p.data)} (run the dataset step, or pass --data)")
-        if kinds:
-            with timed_step(p.runs, "train"):
-                train_step(kinds, p.data, p.runs, args.sequential)
-        if "onpolicy" in steps:
-            print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
-            with timed_step(p.runs, "onpolicy"):
-                step_onpolicy(p.data, [p.onpolicy_table], p.runs, args.workers)
-        if "export" in steps:
-            print("\n=== pretrained: export ===", flush=True)
-            with timed_step(p.runs, "export"):
-                step_export(p.data, p.runs, p.out)
-        if "evaluate" in steps:
-            print("\n=== pretrained: evaluate ===", flush=True)
-            with timed_step(p.runs, "evaluate"):
-                step_evaluate(p.heldout, p.runs, p.out, args.workers, only)
-        if "card" in steps:
-            print("\n=== pretrained: card ===", flush=True)
-            print(f"card: wrote {_rel(write_card(p.out, p.runs, p.data, p.heldout))}", flush=True)
+        with root_cache(p.root, p.runs):
+            run_steps(args, p, steps, only)
     except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
         print(f"scripts.pretrained: error: {exc}", file=sys.stderr)
         return 2

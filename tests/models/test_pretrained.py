@@ -569,7 +569,7 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
     paths = sp.recipe_paths(sp.make_parser().parse_args(["--root", str(r)]))
     assert paths == sp.RecipePaths(data=r / "data/pretrained", runs=r / "runs/pretrained", out=r / "pretrained",
                                    onpolicy_table=r / "data/onpolicy_table",
-                                   heldout=r / "data/heldout")  # the exported models too: never the shipped ones
+                                   heldout=r / "data/heldout", root=r)  # the exported models too: never the shipped ones
     monkeypatch.setenv(sp.ROOT_ENV, str(tmp_path / "env"))
     paths = sp.recipe_paths(sp.make_parser().parse_args(["--data", str(tmp_path / "d")]))
     assert paths.data == tmp_path / "d" and paths.runs == tmp_path / "env/runs/pretrained"
@@ -582,6 +582,41 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
     # the default recipe runs every step, its one on-policy round included
     assert sp._steps(sp.make_parser().parse_args([]).steps, False) == [
         "dataset", "gqcnn", "vae", "evaluator", "onpolicy", "export", "evaluate", "card"]
+
+
+def test_a_recipe_with_a_root_keeps_its_decompositions_under_it(tmp_path, monkeypatch):
+    """From an empty root the recipe computes the convex decompositions in its own time (ROOT/cache), records how
+    many the cache held at its first call, and leaves the caller's environment as it was."""
+    import os
+
+    import scripts.pretrained as sp
+    from dataset_gen.sim.decompose import default_cache_dir
+
+    monkeypatch.delenv(sp.CACHE_ENV, raising=False)
+    root, runs = tmp_path / "r", tmp_path / "r/runs/pretrained"
+    with sp.root_cache(root, runs) as folder:
+        assert folder == root / "cache/vhacd" == default_cache_dir()  # what the steps' subprocesses inherit
+    assert sp.CACHE_ENV not in os.environ
+    assert json.loads((runs / "recipe.json").read_text())["cache"] == {"dir": str(root / "cache/vhacd"),
+                                                                     "decompositions_at_start": 0}
+    folder.mkdir(parents=True)
+    (folder / "a.obj").write_text("o piece_0\n")
+    with sp.root_cache(root, runs):  # a resumed run keeps its first record
+        pass
+    assert json.loads((runs / "recipe.json").read_text())["cache"]["decompositions_at_start"] == 0
+    other = tmp_path / "mine"
+    monkeypatch.setenv(sp.CACHE_ENV, str(other))  # a cache the user names wins, and is recorded as it was found
+    runs2 = tmp_path / "r2/runs"
+    with sp.root_cache(tmp_path / "r2", runs2) as folder2:
+        assert folder2 == other / "vhacd"
+    assert os.environ[sp.CACHE_ENV] == str(other)
+    (runs2 / "recipe.json").write_text(json.dumps({"steps": [{"step": "dataset"}]}))
+    runs3 = tmp_path / "r3/runs"
+    runs3.mkdir(parents=True)
+    (runs3 / "recipe.json").write_text(json.dumps({"steps": [{"step": "dataset", "wall_s": 1.0}]}))
+    with sp.root_cache(tmp_path / "r3", runs3):  # a run begun before the record: nothing guessed
+        pass
+    assert "cache" not in json.loads((runs3 / "recipe.json").read_text())
 
 
 def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):
@@ -599,17 +634,22 @@ def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):
     lines = run_section(runs)
     assert lines[0] == "- Commit: `aaaaaaaaaaaa`; last step ended 2026-12-24T02:00:00Z."
     assert lines[1].startswith("- Machine: AMD EPYC, 2 cores")
-    assert lines[2] == ("- Wall time per step: dataset 30.0 min, train 25.0 min, onpolicy 10.0 min, evaluate 50.0 min; "
+    assert lines[2].startswith("- Convex decompositions: not recorded")
+    assert lines[3] == ("- Wall time per step: dataset 30.0 min, train 25.0 min, onpolicy 10.0 min, evaluate 50.0 min; "
                         "**115.0 min in all** (incomplete: export not recorded as finished, so the budget is not "
                         "judged).")
     steps.append({"step": "export", "wall_s": 6.0, "commit": "a" * 40, "ok": True})
     (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
-    assert "115.1 min in all** (budget 120 min: met)." in run_section(runs)[2]
+    assert "115.1 min in all** (budget 120 min: met)." in run_section(runs)[3]
+    (runs / "recipe.json").write_text(json.dumps({"steps": steps, "cache": {"dir": "/r/cache/vhacd",
+                                                                            "decompositions_at_start": 0}}))
+    assert run_section(runs)[2] == ("- Convex decompositions: cached in `/r/cache/vhacd`, which held 0 when the run "
+                                    "started (every one was computed in the run's time, as on a fresh machine).")
     steps.append({"step": "evaluate", "wall_s": 1200.0, "commit": "b" * 40, "dirty": True, "ok": False})
     (runs / "recipe.json").write_text(json.dumps({"steps": steps}))
     lines = run_section(runs)
     assert "`bbbbbbbbbbbb` (tree dirty)" in lines[0] and "resumed across commits" in lines[0]
-    assert "135.1 min in all** (budget 120 min: not met); 1 failed call(s) included." in lines[2]
+    assert "135.1 min in all** (budget 120 min: not met); 1 failed call(s) included." in lines[3]
     (runs / "recipe.json").write_text(json.dumps({"steps": "nonsense"}))
     assert run_section(runs)[0].startswith("Not recorded")
     rep = {"protocol": {"name": "headline", "grip_force_n": 20.0, "execution_noise": False,
