@@ -22,6 +22,7 @@ second. Peak RSS is printed at the end.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import resource
 import statistics
@@ -40,7 +41,11 @@ if str(ROOT) not in sys.path:
 from dataset_gen.config import from_dict, load_yaml  # noqa: E402
 from models.common import keep_freed_memory  # noqa: E402
 from models.sixdof import pointnet  # noqa: E402
+from models.sixdof import train_evaluator as te  # noqa: E402
+from models.sixdof import train_vae as tv  # noqa: E402
+from models.sixdof.evaluator import build_evaluator  # noqa: E402
 from models.sixdof.losses import grasp_control_point_l1, kl_divergence  # noqa: E402
+from models.sixdof.vae import GraspVAE  # noqa: E402
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -68,9 +73,6 @@ def _quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
 
 def evaluator_step(seed: int = 0) -> Callable[[], None]:
     """One step of the pretrained evaluator's training (binary cross-entropy, Adam)."""
-    from models.sixdof import train_evaluator as te
-    from models.sixdof.evaluator import build_evaluator
-
     cfg = from_dict(te.Config, load_yaml(ROOT / "configs/train/evaluator_pretrained.yaml"), where="evaluator")
     torch.manual_seed(seed)
     model = build_evaluator(_with_gripper(cfg.model, cfg.gripper))
@@ -92,11 +94,6 @@ def evaluator_step(seed: int = 0) -> Callable[[], None]:
 
 def vae_step(seed: int = 0) -> Callable[[], None]:
     """One step of the pretrained VAE's training (control-point L1 + KL, Adam)."""
-    import dataclasses
-
-    from models.sixdof import train_vae as tv
-    from models.sixdof.vae import GraspVAE
-
     cfg = from_dict(tv.Config, load_yaml(ROOT / "configs/train/vae_pretrained.yaml"), where="vae")
     torch.manual_seed(seed)
     model = GraspVAE(dataclasses.replace(cfg.model, max_width=cfg.gripper.max_opening))
@@ -120,8 +117,6 @@ def vae_step(seed: int = 0) -> Callable[[], None]:
 
 
 def _with_gripper(model_cfg, gripper):
-    import dataclasses
-
     return dataclasses.replace(model_cfg, gripper=gripper)
 
 
@@ -139,7 +134,7 @@ def interleaved(step: Callable[[], None], pools: dict[str, Callable], n: int, bl
     3 warm-up steps with each."""
     out: dict[str, list[float]] = {name: [] for name in pools}
     try:
-        for name, pool in pools.items():
+        for pool in pools.values():
             pointnet.max_pool = pool  # every network pools through this module-level function
             for _ in range(3):
                 step()

@@ -6,6 +6,8 @@ Training side only (inference never imports it); the checkpoint format lives in 
 from __future__ import annotations
 
 import csv
+import ctypes
+import ctypes.util
 import dataclasses
 import json
 import logging
@@ -35,6 +37,8 @@ __all__ = [
     "prepare_run",
     "check_task_config",
 ]
+
+log = logging.getLogger(__name__)
 
 RESUMABLE_KEYS = ("out", "max_minutes", "trainer.max_epochs", "trainer.max_steps", "trainer.early_stopping_patience",
                   "trainer.progress_bar", "trainer.threads", "trainer.tensorboard", "trainer.log_every_n_steps",
@@ -128,19 +132,21 @@ def keep_freed_memory(keep_bytes: int = _KEEP_BYTES) -> bool:
     A training step allocates and frees the same large tensors (a grasp-frame evaluator's pooled layer is 33 MB
     per batch); by default glibc maps each one anew (above its 32 MB ``mmap`` threshold, or trims it off the
     heap) and the step pays the page faults again each time: on the 2-core VM a 33 MB zero-fill takes 38 ms
-    freshly mapped and 5 ms reused. The cost is a resident size that stays at the step's peak. Returns False (and
-    changes nothing) where the C library is not glibc.
+    freshly mapped and 5 ms reused. The cost is a resident size that stays at the step's peak. Returns whether
+    glibc took both settings: False (with a warning) where it refuses one (older glibc caps the mmap threshold at
+    32 MB), False and nothing changed where the C library is not glibc.
     """
-    import ctypes
-    import ctypes.util
-
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         mallopt = libc.mallopt
     except (OSError, AttributeError):
         return False
     value = int(min(keep_bytes, 2**31 - 1))
-    return bool(mallopt(_M_MMAP_THRESHOLD, value)) and bool(mallopt(_M_TRIM_THRESHOLD, value))
+    ok = [bool(mallopt(param, value)) for param in (_M_MMAP_THRESHOLD, _M_TRIM_THRESHOLD)]  # both, whatever the first
+    if not all(ok):
+        log.warning("keep_freed_memory: glibc refused mallopt (mmap threshold %s, trim threshold %s) for %d bytes; "
+                    "training runs as before, only slower", *("ok" if o else "refused" for o in ok), value)
+    return all(ok)
 
 
 def time_limit_callbacks(max_minutes: float) -> list:

@@ -112,7 +112,7 @@ def cache_line(cache: Any) -> str:
     held = cache["decompositions_at_start"]
     return (f"- Convex decompositions: cached in `{cache.get('dir', '?')}`, which held {held} when the run started"
             + (" (every one was computed in the run's time, as on a fresh machine)." if held == 0 else
-               " (those were read, not computed: a fresh machine spends about 5 s of one core on each)."))
+               f" (up to {held} were read, not computed: a fresh machine spends about 5 s of one core on each)."))
 
 
 def _noise_words(raw: Any) -> str:

@@ -61,6 +61,7 @@ from dataset_gen import __version__
 from dataset_gen.config import from_dict, load_yaml
 from dataset_gen.environment import record_environment
 from dataset_gen.job.pipeline import DatasetConfig, accepted_hashes
+from dataset_gen.sim.decompose import default_cache_dir
 from eval import git_state
 from models.checkpoint import read_checkpoint
 from models.pretrained import MAX_BYTES, export_checkpoint, pretrained_dir, sha256_file
@@ -507,21 +508,19 @@ CACHE_ENV = "GRASPQ_CACHE_DIR"  # dataset_gen.sim.decompose.default_cache_dir: t
 
 
 @contextlib.contextmanager
-def root_cache(root: Path | None, runs: Path) -> Iterator[Path]:
+def root_cache(root: Path | None, runs: Path, record: bool = True) -> Iterator[Path]:
     """With a root and no ``$GRASPQ_CACHE_DIR``, keep the convex decompositions in ``ROOT/cache`` while the recipe
     runs (the steps' subprocesses inherit it; the variable is restored afterwards), so that a run from an empty root
     computes them in its own time, as a fresh machine does, instead of reading a cache filled by earlier work.
-    A run's first call records the cache folder and how many decompositions it held in ``RUNS/recipe.json``
-    (``cache``; the card prints them). Yields the cache folder."""
-    from dataset_gen.sim.decompose import default_cache_dir
-
+    A run's first call, when it ``record``s (it runs the dataset step), writes the cache folder and how many
+    decompositions it held to ``RUNS/recipe.json`` (``cache``; the card prints them). Yields the cache folder."""
     before = os.environ.get(CACHE_ENV)
     if root is not None and not before:
         os.environ[CACHE_ENV] = str(root / "cache")
     try:
         folder = default_cache_dir()
         rec = read_json(runs / RECIPE_RECORD) or {}
-        if "cache" not in rec and not rec.get("steps"):
+        if record and "cache" not in rec and not rec.get("steps"):
             held = len(list(folder.glob("*.obj"))) if folder.is_dir() else 0
             runs.mkdir(parents=True, exist_ok=True)
             _write_json(runs / RECIPE_RECORD, {**rec, "cache": {"dir": str(folder), "decompositions_at_start": held}})
@@ -582,7 +581,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         steps = _steps(args.steps, args.skip_dataset)
         only = _evaluations(args.evaluations)
-        with root_cache(p.root, p.runs):
+        with root_cache(p.root, p.runs, record="dataset" in steps):
             run_steps(args, p, steps, only)
     except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
         print(f"scripts.pretrained: error: {exc}", file=sys.stderr)

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from dataset_gen.observe.views import fps_kernel
@@ -99,27 +98,18 @@ def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
 
 
 def mlp_max_pool(mlp: nn.Module, x: torch.Tensor, dim: int = 2) -> torch.Tensor:
-    """``max_pool(mlp(x), dim)`` for a shared MLP, with its last layer's bias and ReLU applied after the pool.
+    """``max_pool(mlp(x), dim)`` for a shared MLP, with its last ReLU (if it ends in one) applied after the pool.
 
-    ReLU is monotone, so ``max_i relu(y_i) = relu(max_i y_i)`` exactly (and the gradient reaches the same element),
-    and ``max_i (y_i + b) = max_i y_i + b`` (float rounding is monotone too, so the values are the same bits): both
-    then run on the pooled tensor instead of the per-point one, the largest tensor of a forward pass.
+    ReLU is monotone, so ``max_i relu(y_i) = relu(max_i y_i)`` exactly (and the gradient reaches the same element);
+    it then runs on the pooled tensor instead of the per-point one, the largest tensor of a forward pass. ``dim``
+    pools over points, never over the channels (the last dimension).
     """
-    if not isinstance(mlp, nn.Sequential):
-        return max_pool(mlp(x), dim)
-    layers = list(mlp)
-    relu = bool(layers) and isinstance(layers[-1], nn.ReLU)
-    if relu:
-        layers = layers[:-1]
-    if not layers or not isinstance(layers[-1], nn.Linear):
-        y = max_pool(nn.Sequential(*layers)(x) if layers else x, dim)
-    else:
-        last = layers[-1]
-        h = nn.Sequential(*layers[:-1])(x) if len(layers) > 1 else x
-        y = max_pool(F.linear(h, last.weight), dim)
-        if last.bias is not None:
-            y = y + last.bias
-    return torch.relu(y) if relu else y
+    if dim in (-1, x.dim() - 1):
+        raise ValueError(f"mlp_max_pool: dim {dim} is the channel dimension of a ({', '.join(map(str, x.shape))}) "
+                         "input; pool over the points")
+    if isinstance(mlp, nn.Sequential) and len(mlp) > 0 and isinstance(mlp[-1], nn.ReLU):
+        return torch.relu(max_pool(mlp[:-1](x), dim))
+    return max_pool(mlp(x), dim)
 
 
 def square_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

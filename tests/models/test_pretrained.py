@@ -569,7 +569,7 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
     paths = sp.recipe_paths(sp.make_parser().parse_args(["--root", str(r)]))
     assert paths == sp.RecipePaths(data=r / "data/pretrained", runs=r / "runs/pretrained", out=r / "pretrained",
                                    onpolicy_table=r / "data/onpolicy_table",
-                                   heldout=r / "data/heldout", root=r)  # the exported models too: never the shipped ones
+                                   heldout=r / "data/heldout", root=r)  # the exported models too: not the shipped
     monkeypatch.setenv(sp.ROOT_ENV, str(tmp_path / "env"))
     paths = sp.recipe_paths(sp.make_parser().parse_args(["--data", str(tmp_path / "d")]))
     assert paths.data == tmp_path / "d" and paths.runs == tmp_path / "env/runs/pretrained"
@@ -605,18 +605,24 @@ def test_a_recipe_with_a_root_keeps_its_decompositions_under_it(tmp_path, monkey
         pass
     assert json.loads((runs / "recipe.json").read_text())["cache"]["decompositions_at_start"] == 0
     other = tmp_path / "mine"
-    monkeypatch.setenv(sp.CACHE_ENV, str(other))  # a cache the user names wins, and is recorded as it was found
-    runs2 = tmp_path / "r2/runs"
-    with sp.root_cache(tmp_path / "r2", runs2) as folder2:
+    monkeypatch.setenv(sp.CACHE_ENV, str(other))  # a cache the user names wins
+    with sp.root_cache(tmp_path / "r2", tmp_path / "r2/runs") as folder2:
         assert folder2 == other / "vhacd"
     assert os.environ[sp.CACHE_ENV] == str(other)
-    (runs2 / "recipe.json").write_text(json.dumps({"steps": [{"step": "dataset"}]}))
+    monkeypatch.delenv(sp.CACHE_ENV)
+    with pytest.raises(RuntimeError), sp.root_cache(tmp_path / "r4", tmp_path / "r4/runs"):  # a failing step
+        assert os.environ[sp.CACHE_ENV] == str(tmp_path / "r4/cache")
+        raise RuntimeError("step failed")
+    assert sp.CACHE_ENV not in os.environ  # restored all the same
     runs3 = tmp_path / "r3/runs"
     runs3.mkdir(parents=True)
     (runs3 / "recipe.json").write_text(json.dumps({"steps": [{"step": "dataset", "wall_s": 1.0}]}))
     with sp.root_cache(tmp_path / "r3", runs3):  # a run begun before the record: nothing guessed
         pass
     assert "cache" not in json.loads((runs3 / "recipe.json").read_text())
+    with sp.root_cache(tmp_path / "r5", tmp_path / "r5/runs", record=False):  # a first call without the dataset
+        pass
+    assert not (tmp_path / "r5/runs/recipe.json").exists()
 
 
 def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):

@@ -152,30 +152,36 @@ def test_the_head_alone_ties_where_every_hidden_unit_is_off_and_the_read_out_ran
 
 
 def test_relu_after_the_max_pool_gives_the_same_values_and_gradients():
-    """The point MLP's last bias and ReLU run after the max pool (max (y + b) = max y + b, max relu = relu max),
-    and the pool's cheaper backward (one scatter) gives amax's gradient to the input, bit for bit, when maxima are
-    unique."""
-    from models.sixdof.pointnet import SplitMLP, max_pool, mlp_max_pool
+    """The MLPs' last ReLU runs after the max pool (monotone: max relu = relu max), and the pool's cheaper backward
+    (one scatter) gives amax's gradients, bit for bit, when maxima are unique: at the shipped widths and wider."""
+    import pytest
+
+    from models.sixdof.pointnet import SplitMLP, mlp_max_pool
     from models.sixdof.vae import mlp
 
     torch.manual_seed(0)
-    net = mlp([11, 16, 32], last_relu=True)
-    x = torch.randn(2, 5, 40, 11, requires_grad=True)
-    a, b = mlp_max_pool(net, x), net(x).amax(dim=2)
-    assert torch.equal(a, b) and (a == 0).any() and (a > 0).any()  # some channels all negative, some not
-    ga, = torch.autograd.grad(a.sum(), [x])
-    gb, = torch.autograd.grad(b.sum(), [x])
-    assert torch.equal(ga, gb)
-    for p in net.parameters():  # the weights' gradients too (the last bias's summed in another order)
-        wa, = torch.autograd.grad(mlp_max_pool(net, x).square().sum(), [p])
-        wb, = torch.autograd.grad(net(x).amax(dim=2).square().sum(), [p])
-        assert torch.allclose(wa, wb, rtol=1e-6, atol=1e-6)
+    for widths in ([11, 16, 32], [11, 64, 128, 256], [8, 320, 64]):
+        net = mlp(widths, last_relu=True)
+        x = torch.randn(2, 5, 40, widths[0], requires_grad=True)
+        a, b = mlp_max_pool(net, x), net(x).amax(dim=2)
+        assert torch.equal(a, b) and (a > 0).any()
+        ga, = torch.autograd.grad(a.square().sum(), [x])
+        gb, = torch.autograd.grad(b.square().sum(), [x])
+        assert torch.equal(ga, gb)
+        for p in net.parameters():  # the weights' gradients too
+            wa, = torch.autograd.grad(mlp_max_pool(net, x).square().sum(), [p])
+            wb, = torch.autograd.grad(net(x).amax(dim=2).square().sum(), [p])
+            assert torch.equal(wa, wb)
     plain = mlp([11, 16, 32])  # no last ReLU: a plain max pool
-    assert torch.equal(mlp_max_pool(plain, x), plain(x).amax(dim=2))
+    y = torch.randn(2, 5, 40, 11)
+    assert (mlp_max_pool(mlp([11, 16, 32], last_relu=True), y) == 0).any()  # some channels all negative
+    assert torch.equal(mlp_max_pool(plain, y), plain(y).amax(dim=2))
     split = SplitMLP(4, [16, 32])
     xyz, pre = torch.randn(2, 7, 9, 3), torch.randn(2, 7, 9, 16)
     for dim in (1, 2):
         assert torch.equal(split(xyz, pre, pool_dim=dim), split(xyz, pre).amax(dim=dim))
+    with pytest.raises(ValueError, match="channel dimension"):
+        mlp_max_pool(plain, y, dim=-1)
 
 
 def test_max_pool_on_a_repeated_point_gives_the_weights_amaxs_gradient():
