@@ -37,6 +37,7 @@ from models.sixdof.pointnet import (
     SetAbstraction,
     SplitMLP,
     ball_query_from_distances,
+    mlp_max_pool,
     square_distance,
 )
 from models.sixdof.vae import mlp
@@ -194,7 +195,7 @@ class GraspEvaluator(nn.Module):
         grip_rows = (idx - M) + B * M + (torch.arange(B * S) * K).reshape(B, S, 1, 1)
         rows = torch.where(idx < M, obj_rows, grip_rows).reshape(-1)
         h = table.index_select(0, rows).reshape(B, S, K, n, H) - (proj - sa.mlp.xyz.bias).unsqueeze(3)
-        g = sa.mlp.rest(h).amax(dim=3)  # (B, S, K, C)
+        g = mlp_max_pool(sa.mlp.rest, h, 3)  # (B, S, K, C)
         g = self._with_indicator(g, (B, S, K), 1.0)
         pooled = self.glob(gp / cfg.length_scale, self.glob.first_features(g), pool_dim=2)  # (B, S, G)
         obj = cloud.obj_global.unsqueeze(1).expand_as(pooled)
