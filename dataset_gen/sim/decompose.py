@@ -46,6 +46,7 @@ __all__ = [
     "default_cache_dir",
     "read_pieces_obj",
     "write_pieces_obj",
+    "points_inside",
     "snap_outside_vertices",
     "outside_distance",
     "as_recorded",
@@ -198,7 +199,7 @@ def mesh_key(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> str:
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     settings = {"convex_threshold": cfg.convex_threshold, "snap": cfg.snap_to_surface, **cfg.vhacd_params(),
-                "format": 1}
+                "format": 2}  # 2: snapping and the fidelity test by points_inside (1: trimesh's randomised contains)
     if cfg.max_outside is not None:  # (absent for the legacy settings: their cache files keep their names)
         settings.update(max_outside=cfg.max_outside, quantile=cfg.outside_quantile, fine=list(cfg.fine_resolutions))
     h.update(json.dumps(settings, sort_keys=True).encode())
@@ -278,6 +279,47 @@ def _solid_piece(verts: np.ndarray) -> bool:
     return bool(np.linalg.matrix_rank(centred, tol=1e-7) == 3)
 
 
+RAY_DIRECTIONS = np.array([[0.4395064455, 0.617598629942, 0.652231566745],  # trimesh's default direction
+                           [-0.7071067811865476, 0.4082482904638631, 0.5773502691896258],
+                           [0.2672612419124244, -0.5345224838248488, 0.8017837257372732]])
+"""The fixed ray directions of :func:`points_inside`, tried in turn for the points the previous one left undecided."""
+
+
+def points_inside(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """Which points lie inside a closed mesh: the parity test of ``trimesh``'s ``mesh.contains``, made deterministic.
+
+    A ray is cast both ways along a direction; a point is inside when both rays cross the surface an odd number of
+    times, outside when both cross it an even number of times or one crosses nothing. A point whose two rays
+    disagree (a ray grazing an edge, a stray face) is tested again along the next of :data:`RAY_DIRECTIONS`;
+    one still undecided after the last counts as outside. ``mesh.contains`` retries those points along a direction
+    drawn from trimesh's shared, unseeded generator, so its answer (and every decomposition snapped with it)
+    could differ from one call to the next.
+
+    Args:
+        mesh: Triangle mesh, m.
+        points: (n, 3) points, same frame.
+
+    Returns:
+        (n,) bool.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    inside = np.zeros(len(points), dtype=bool)
+    todo = np.flatnonzero(trimesh.bounds.contains(mesh.bounds, points))
+    for direction in RAY_DIRECTIONS:
+        if not todo.size:
+            break
+        n = len(todo)
+        _, ray, _ = mesh.ray.intersects_location(np.vstack((points[todo], points[todo])),
+                                                 np.vstack((np.tile(direction, (n, 1)), np.tile(-direction, (n, 1)))),
+                                                 multiple_hits=True)
+        hits = np.bincount(ray, minlength=2 * n).reshape(2, n)
+        odd = hits % 2 == 1
+        agree = odd[0] == odd[1]
+        inside[todo] = agree & odd[0]
+        todo = todo[~agree & (hits > 0).all(axis=0)]
+    return inside
+
+
 def snap_outside_vertices(vertices: np.ndarray, mesh: trimesh.Trimesh) -> np.ndarray:
     """Move the vertices that lie outside ``mesh`` onto its surface (closest point); keep the others.
 
@@ -293,7 +335,7 @@ def snap_outside_vertices(vertices: np.ndarray, mesh: trimesh.Trimesh) -> np.nda
         (k, 3) vertices.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
-    outside = ~mesh.contains(vertices)
+    outside = ~points_inside(mesh, vertices)
     if not outside.any():
         return vertices
     closest, _, _ = trimesh.proximity.closest_point(mesh, vertices[outside])
@@ -320,7 +362,8 @@ def outside_distance(pieces: tuple[np.ndarray, ...], mesh: trimesh.Trimesh, quan
     """
     hulls = trimesh.util.concatenate([trimesh.convex.convex_hull(p) for p in pieces])
     pts = trimesh.sample.sample_surface(hulls, count, seed=0)[0]
-    out = np.maximum(-trimesh.proximity.signed_distance(mesh, pts), 0.0)  # signed_distance: positive inside
+    _, dist, _ = trimesh.proximity.closest_point(mesh, pts)
+    out = np.where((dist > trimesh.tol.merge) & ~points_inside(mesh, pts), dist, 0.0)  # as signed_distance, no RNG
     return float(np.quantile(out, quantile))
 
 

@@ -111,3 +111,32 @@ def test_a_recorded_decomposition_without_the_fidelity_key_reads_as_legacy():
 
     assert as_recorded({"resolution": 100000}) == {"resolution": 100000, "max_outside": None}
     assert as_recorded({"max_outside": 0.003})["max_outside"] == 0.003
+
+
+def _box_and_stray_face() -> tuple[trimesh.Trimesh, np.ndarray]:
+    """A unit box plus one stray triangle on the forward ray of trimesh's default direction from the box's centre:
+    that ray crosses the surface twice, the backward one once, so the centre's parity test is undecided."""
+    centre = np.zeros(3)
+    q = centre + 2.0 * decompose.RAY_DIRECTIONS[0]
+    stray = trimesh.Trimesh([q + [0.1, 0, -0.1], q + [-0.1, 0.1, 0], q + [0, -0.1, 0.1]], [[0, 1, 2]])
+    return trimesh.util.concatenate([trimesh.creation.box((1, 1, 1)), stray]), centre
+
+
+def test_points_inside_decides_undecided_points_without_drawing_random_numbers():
+    mesh, centre = _box_and_stray_face()
+    shared = trimesh.util.random_generator()
+    before = str(shared.bit_generator.state)
+    mesh.contains([centre])
+    assert str(shared.bit_generator.state) != before  # trimesh retries such a point along a random direction
+    before = str(shared.bit_generator.state)
+    points = np.array([centre, [0.3, -0.2, 0.1], [0.6, 0.0, 0.0], [0.0, 0.0, -0.55], [5.0, 5.0, 5.0]])
+    assert decompose.points_inside(mesh, points).tolist() == [True, True, False, False, False]
+    assert str(shared.bit_generator.state) == before  # the next fixed direction decided it
+
+
+def test_points_inside_matches_contains_on_a_closed_mesh(channel):
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(channel.bounds[0] - 0.01, channel.bounds[1] + 0.01, size=(2000, 3))
+    np.testing.assert_array_equal(decompose.points_inside(channel, pts), channel.contains(pts))
+    assert decompose.points_inside(channel, np.zeros((0, 3))).shape == (0,)
+    np.testing.assert_allclose(np.linalg.norm(decompose.RAY_DIRECTIONS, axis=1), 1.0, atol=1e-9)
