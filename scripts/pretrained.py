@@ -120,13 +120,15 @@ EVALUATIONS = (  # the model card's figures (pretrained/README.md), in the order
     Evaluation("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=40"), _CLUTTER_CKPTS, False, 0),
     Evaluation("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=40"), _CLUTTER_CKPTS, False, 0),
     Evaluation("gqcnn", "configs/eval/gqcnn_pretrained.yaml", (), (("checkpoint", "gqcnn"),), True, 1),
-    Evaluation("sampler", "configs/eval/sampler_pretrained.yaml", (), _SIXDOF_CKPTS, True, 0),
+    Evaluation("sampler", "configs/eval/sampler_pretrained.yaml", (), _SIXDOF_CKPTS, True, 1),
     Evaluation("policy", "configs/eval/policy_pretrained.yaml", (), (("gqcnn_checkpoint", "gqcnn"), *_SIXDOF_CKPTS),
-               True, 1),
+               True, 0),
 )
 LANES = tuple(tuple(e.name for e in EVALUATIONS if e.lane == k) for k in (0, 1))
 """The evaluate step's two lanes, run side by side (one process each): the clutter runs need no held-out dataset,
-so they start at once while the held-out dataset job runs in the second lane's place."""
+so they start at once while the held-out dataset job runs in the second lane's place. The longest evaluation (the
+sampler's, 21 min in the fifth recipe run) follows the held-out job, the single-object loop the clutter runs: lanes
+of about 32 and 41 min from that run's figures, against 29 and 44 min when the sampler followed the clutter runs."""
 DATASET_CONFIG = "configs/dataset/pretrained.yaml"
 TRAIN_CALLS = "pretrained_train_calls.json"  # every train.py call of a run (a resumed run has several)
 MANIFEST = "manifest.json"
