@@ -8,8 +8,9 @@ prints p50 / p95 (ms), plus ratios against baselines run in the same process:
 * clutter: the shipped planar planner on 5-object packed scenes (dataset_gen.sim.scene, random_urdfs from 100: the
   tuning range) vs the single-object scenes above, in the same process (ratio of p95);
 * 6-DoF: the shipped planner (VAE + evaluator + refinement) vs no refinement and vs the old order (refine all, then
-  filter); in clutter (unless --skip-clutter), sampling each segmented object's cloud vs one cloud of the scene, and
-  the objects' networks and refinement batched (shipped) vs called object by object.
+  filter), and vs the networks' max pools as ``Tensor.max`` in planning too (before ``pointnet.max_pool`` took amax
+  without gradients); in clutter (unless --skip-clutter), sampling each segmented object's cloud vs one cloud of the
+  scene, the objects' networks and refinement batched (shipped) vs called object by object, and the max pools.
 
 Without checkpoints, randomly initialised models of the default architectures are used (same cost per call).
 Targets on 2 cores, one torch thread (issue 30): planar <= 0.1 s p95 in 5-object clutter, 6-DoF <= 0.4 s p95; the
@@ -21,12 +22,14 @@ planar clutter figure is printed beside the same planner with the palm sweep as 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import resource
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +45,7 @@ from models.gqcnn.net import GQCNN, GQCNNConfig
 from models.planning import image_sampler
 from models.planning.planner import GraspPlanner, PlannerConfig, gqcnn_scorer
 from models.planning.types import PlanningError
+from models.sixdof import pointnet
 from models.sixdof.evaluator import EvaluatorModelConfig
 from models.sixdof.train_evaluator import Config as ECfg
 from models.sixdof.train_evaluator import EvaluatorModule
@@ -192,6 +196,18 @@ def clutter(args, data) -> list:
     return cl
 
 
+@contextlib.contextmanager
+def max_pools_everywhere() -> Iterator[None]:
+    """The networks' max pools as ``Tensor.max`` without gradients too (commits 164eb7e-2367029; since then
+    ``pointnet.max_pool`` is ``amax`` when no gradient flows back, several times faster)."""
+    shipped = pointnet.max_pool
+    pointnet.max_pool = lambda x, dim: x.max(dim=dim).values
+    try:
+        yield
+    finally:
+        pointnet.max_pool = shipped
+
+
 def six_dof(args, data, cl: list | None = None) -> None:
     if args.vae and args.evaluator:
         planner = GraspPlanner.from_checkpoint(args.vae, args.evaluator)
@@ -224,6 +240,8 @@ def six_dof(args, data, cl: list | None = None) -> None:
     old = GraspPlanner("6dof", cloud_sampler=OldOrder(), cloud_points=planner.cloud_points, gripper=planner.gripper,
                        config=cfg)
     report(f"old order: refine all {cfg.num_samples_6dof}, then filter", time_plans(old, data, args.repeats), t)
+    with max_pools_everywhere():
+        report("baseline: Tensor.max pools in planning too", time_plans(planner, data, args.repeats), t)
     print(f"  target p95 <= 400 ms: {'met' if p95 <= 0.4 else 'NOT met'}")
     other, threads = (2 if torch.get_num_threads() == 1 else 1), torch.get_num_threads()
     torch.set_num_threads(other)
@@ -248,6 +266,8 @@ def six_dof(args, data, cl: list | None = None) -> None:
         sep = GraspPlanner("6dof", cloud_sampler=PerObject(), cloud_points=planner.cloud_points,
                            gripper=planner.gripper, config=cfg)
         report("baseline: objects not batched", time_plans(sep, cl, args.repeats), many)
+        with max_pools_everywhere():
+            report("baseline: Tensor.max pools in planning too", time_plans(planner, cl, args.repeats), many)
         print(f"  target p95 <= 400 ms in clutter: {'met' if p95c <= 0.4 else 'NOT met'}")
 
 

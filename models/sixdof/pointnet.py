@@ -90,11 +90,16 @@ class PointLevel:
 def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
     """``x.amax(dim)``, with a backward three times cheaper (one scatter instead of amax's tie bookkeeping).
 
-    The values are amax's exactly, and so is the gradient wherever the maximum is unique; at an exact tie the whole
-    gradient goes to one of the tied elements instead of being shared among them (a tie of every channel, a
-    repeated point, gives the weights the same gradient either way).
+    When a gradient will flow back (grad mode on and ``x`` requires it) the pool is ``x.max(dim)``: its values are
+    amax's exactly, and so is the gradient wherever the maximum is unique; at an exact tie the whole gradient goes to
+    one of the tied elements instead of being shared among them (a tie of every channel, a repeated point, gives the
+    weights the same gradient either way). Otherwise (planning, evaluation, ``torch.no_grad``) it is ``x.amax(dim)``:
+    ``max`` also finds the indices, which makes its forward pass 7-10x slower than amax's on CPU
+    (``bench/bench_planner.py``).
     """
-    return x.max(dim=dim).values
+    if torch.is_grad_enabled() and x.requires_grad:
+        return x.max(dim=dim).values
+    return x.amax(dim=dim)
 
 
 def mlp_max_pool(mlp: nn.Module, x: torch.Tensor, dim: int = 2) -> torch.Tensor:

@@ -202,3 +202,25 @@ def test_max_pool_on_a_repeated_point_gives_the_weights_amaxs_gradient():
         wa, = torch.autograd.grad(max_pool(net(pts), 1).sum(), [p])
         wb, = torch.autograd.grad(net(pts).amax(dim=1).sum(), [p])
         assert torch.allclose(wa, wb, atol=1e-6)
+
+
+def test_max_pool_without_a_gradient_is_amax_and_with_one_is_max(monkeypatch):
+    """Planning runs the pools without gradients: there max_pool is amax (max's forward also finds the indices,
+    several times slower); with a gradient to compute it is max. The values are the same bits either way."""
+    from models.sixdof import pointnet
+
+    calls = []
+    real_amax, real_max = torch.Tensor.amax, torch.Tensor.max
+    monkeypatch.setattr(torch.Tensor, "amax", lambda self, *a, **k: calls.append("amax") or real_amax(self, *a, **k))
+    monkeypatch.setattr(torch.Tensor, "max", lambda self, *a, **k: calls.append("max") or real_max(self, *a, **k))
+    torch.manual_seed(2)
+    x = torch.randn(3, 50, 8)
+    with torch.no_grad():
+        a = pointnet.max_pool(x.clone().requires_grad_(True), 1)  # grad mode off: amax
+    b = pointnet.max_pool(x, 1)  # no input needs a gradient: amax
+    c = pointnet.max_pool(x.clone().requires_grad_(True), 1)
+    with torch.inference_mode():
+        d = pointnet.max_pool(x, 1)
+    assert calls == ["amax", "amax", "max", "amax"]
+    assert torch.equal(a, b) and torch.equal(b, c.detach()) and torch.equal(c.detach(), d)
+    assert c.requires_grad and not a.requires_grad
