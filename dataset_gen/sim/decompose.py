@@ -363,7 +363,9 @@ def outside_distance(pieces: tuple[np.ndarray, ...], mesh: trimesh.Trimesh, quan
     hulls = trimesh.util.concatenate([trimesh.convex.convex_hull(p) for p in pieces])
     pts = trimesh.sample.sample_surface(hulls, count, seed=0)[0]
     _, dist, _ = trimesh.proximity.closest_point(mesh, pts)
-    out = np.where((dist > trimesh.tol.merge) & ~points_inside(mesh, pts), dist, 0.0)  # as signed_distance, no RNG
+    out = np.zeros(len(pts))
+    off = dist > trimesh.tol.merge  # as trimesh's signed_distance: points on the surface are not ray-tested
+    out[off] = np.where(points_inside(mesh, pts[off]), 0.0, dist[off])
     return float(np.quantile(out, quantile))
 
 
