@@ -27,9 +27,9 @@ Steps, in this order, each resumable and skipped when its output is already ther
               That run's best checkpoint is the evaluator exported.
 ``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
               finished), in two lanes side by side: the clutter benchmark (packed and pile, 40 rounds, headline
-              protocol, random_urdfs 850-999) then the sampler; and the held-out dataset
+              protocol, random_urdfs 850-999) then ``configs/eval/policy_pretrained.yaml``; and the held-out dataset
               (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on) into HELDOUT, then
-              ``configs/eval/{gqcnn,policy}_pretrained.yaml`` on it.
+              ``configs/eval/{gqcnn,sampler}_pretrained.yaml``. The policy and sampler evaluations read HELDOUT.
 ``card``      ``OUT/README.md``, the model card, written from those files by :mod:`scripts.model_card`.
 ``export``    each kind's last run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
               :func:`models.pretrained.export_checkpoint` (weights + graspq metadata, <= 5 MB, verified), then

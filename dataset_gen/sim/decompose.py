@@ -47,6 +47,7 @@ __all__ = [
     "read_pieces_obj",
     "write_pieces_obj",
     "points_inside",
+    "signed_distance",
     "snap_outside_vertices",
     "outside_distance",
     "as_recorded",
@@ -199,8 +200,8 @@ def mesh_key(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> str:
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     settings = {"convex_threshold": cfg.convex_threshold, "snap": cfg.snap_to_surface, **cfg.vhacd_params(),
-                "format": 2}  # 2: snapping and the fidelity test by points_inside (1: trimesh's randomised contains)
-    if cfg.max_outside is not None:  # (absent for the legacy settings: their cache files keep their names)
+                "format": 3}  # 3: snapping and fidelity by points_inside (2: its first directions; 1: mesh.contains)
+    if cfg.max_outside is not None:  # (absent for the legacy settings: they have no fidelity test)
         settings.update(max_outside=cfg.max_outside, quantile=cfg.outside_quantile, fine=list(cfg.fine_resolutions))
     h.update(json.dumps(settings, sort_keys=True).encode())
     return h.hexdigest()
@@ -280,8 +281,9 @@ def _solid_piece(verts: np.ndarray) -> bool:
 
 
 RAY_DIRECTIONS = np.array([[0.4395064455, 0.617598629942, 0.652231566745],  # trimesh's default direction
-                           [-0.7071067811865476, 0.4082482904638631, 0.5773502691896258],
-                           [0.2672612419124244, -0.5345224838248488, 0.8017837257372732]])
+                           [0.63115459, 0.74522459, 0.21513762],  # two more, random-looking (drawn once, seed
+                           [-0.38451234, -0.63949848, -0.66572664]])  # 20261224): no lattice or axis alignment
+RAY_DIRECTIONS /= np.linalg.norm(RAY_DIRECTIONS, axis=1, keepdims=True)
 """The fixed ray directions of :func:`points_inside`, tried in turn for the points the previous one left undecided."""
 
 
@@ -301,8 +303,13 @@ def points_inside(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
 
     Returns:
         (n,) bool.
+
+    Raises:
+        ValueError: ``points`` is not an (n, 3) array.
     """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points_inside: expected (n, 3) points, got shape {points.shape}")
     inside = np.zeros(len(points), dtype=bool)
     todo = np.flatnonzero(trimesh.bounds.contains(mesh.bounds, points))
     for direction in RAY_DIRECTIONS:
@@ -362,11 +369,39 @@ def outside_distance(pieces: tuple[np.ndarray, ...], mesh: trimesh.Trimesh, quan
     """
     hulls = trimesh.util.concatenate([trimesh.convex.convex_hull(p) for p in pieces])
     pts = trimesh.sample.sample_surface(hulls, count, seed=0)[0]
-    _, dist, _ = trimesh.proximity.closest_point(mesh, pts)
-    out = np.zeros(len(pts))
-    off = dist > trimesh.tol.merge  # as trimesh's signed_distance: points on the surface are not ray-tested
-    out[off] = np.where(points_inside(mesh, pts[off]), 0.0, dist[off])
+    out = np.maximum(-signed_distance(mesh, pts), 0.0)  # positive inside
     return float(np.quantile(out, quantile))
+
+
+def signed_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """``trimesh.proximity.signed_distance`` with :func:`points_inside` for the sign: the same values, no random draw.
+
+    Distance to the closest surface point, positive inside (and within ``trimesh.tol.merge`` of the surface),
+    negative outside. The sign comes from the closest face's normal where the point projects into that face, else
+    from the ray parity test (trimesh's order, so the ray tests stay few).
+
+    Args:
+        mesh: Watertight triangle mesh, m.
+        points: (n, 3) points, same frame.
+
+    Returns:
+        (n,) m.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    closest, distance, face = trimesh.proximity.closest_point(mesh, points)
+    off = np.flatnonzero(distance > trimesh.tol.merge)
+    if not off.size:
+        return distance
+    normals = mesh.face_normals[face[off]]
+    rel = points[off] - closest[off]
+    projection = points[off] - normals * np.einsum("ij,ij->i", rel, normals)[:, None]
+    bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face[off]], projection)
+    on_face = ~((bary < -trimesh.tol.merge) | (bary > 1 + trimesh.tol.merge)).any(axis=1)
+    sign = np.sign(np.einsum("ij,ij->i", normals[on_face], points[off[on_face]] - projection[on_face]))
+    distance[off[on_face]] *= -sign
+    inside = points_inside(mesh, points[off[~on_face]])
+    distance[off[~on_face]] *= np.where(inside, 1.0, -1.0)
+    return distance
 
 
 def _run_vhacd(mesh: trimesh.Trimesh, cfg: DecompositionConfig, where: str, resolution: int | None = None

@@ -745,7 +745,7 @@ def test_make_pretrained_evaluate_lanes_overlap_and_a_failure_stops_the_held_out
 
     monkeypatch.setattr(sp, "run_command", failing)
     monkeypatch.setattr(sp.subprocess, "Popen", LongJob)
-    assert sp.main(argv + ["--evaluations", "clutter_packed,gqcnn,sampler"]) == 2  # lanes: packed, sampler | gqcnn
+    assert sp.main(argv + ["--evaluations", "clutter_packed,gqcnn,sampler"]) == 2  # lanes: packed | gqcnn, sampler
     err = capsys.readouterr().err
     assert "evaluate: clutter_packed failed with exit code 3 (see " in err and "clutter_packed/eval.log)" in err
     ran = [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in calls]

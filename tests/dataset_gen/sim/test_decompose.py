@@ -122,21 +122,32 @@ def _box_and_stray_face() -> tuple[trimesh.Trimesh, np.ndarray]:
     return trimesh.util.concatenate([trimesh.creation.box((1, 1, 1)), stray]), centre
 
 
+def _rng_states() -> tuple[str, str]:
+    """numpy's global state and trimesh's shared generator's (trimesh >= 4.5; older ones draw from numpy's)."""
+    shared = getattr(trimesh.util, "random_generator", None)
+    return str(np.random.get_state()[1][:4]), str(shared().bit_generator.state) if shared else ""
+
+
 def test_points_inside_decides_undecided_points_without_drawing_random_numbers():
     mesh, centre = _box_and_stray_face()
-    shared = trimesh.util.random_generator()
-    before = str(shared.bit_generator.state)
+    before = _rng_states()
     mesh.contains([centre])
-    assert str(shared.bit_generator.state) != before  # trimesh retries such a point along a random direction
-    before = str(shared.bit_generator.state)
+    assert _rng_states() != before  # trimesh retries such a point along a random direction
+    before = _rng_states()
     points = np.array([centre, [0.3, -0.2, 0.1], [0.6, 0.0, 0.0], [0.0, 0.0, -0.55], [5.0, 5.0, 5.0]])
     assert decompose.points_inside(mesh, points).tolist() == [True, True, False, False, False]
-    assert str(shared.bit_generator.state) == before  # the next fixed direction decided it
+    assert _rng_states() == before  # the next fixed direction decided it
+    with pytest.raises(ValueError, match=r"expected \(n, 3\) points, got shape \(3,\)"):
+        decompose.points_inside(mesh, centre)
 
 
-def test_points_inside_matches_contains_on_a_closed_mesh(channel):
+def test_points_inside_and_signed_distance_match_trimesh_on_a_closed_mesh(channel):
+    """On a closed mesh every point is decided by the first direction (trimesh's default): the same answers as
+    ``mesh.contains`` and the same distances as ``trimesh.proximity.signed_distance``."""
     rng = np.random.default_rng(3)
     pts = rng.uniform(channel.bounds[0] - 0.01, channel.bounds[1] + 0.01, size=(2000, 3))
     np.testing.assert_array_equal(decompose.points_inside(channel, pts), channel.contains(pts))
     assert decompose.points_inside(channel, np.zeros((0, 3))).shape == (0,)
+    np.testing.assert_array_equal(decompose.signed_distance(channel, pts),
+                                  trimesh.proximity.signed_distance(channel, pts))
     np.testing.assert_allclose(np.linalg.norm(decompose.RAY_DIRECTIONS, axis=1), 1.0, atol=1e-9)

@@ -221,6 +221,8 @@ def test_max_pool_without_a_gradient_is_amax_and_with_one_is_max(monkeypatch):
     c = pointnet.max_pool(x.clone().requires_grad_(True), 1)
     with torch.inference_mode():
         d = pointnet.max_pool(x, 1)
-    assert calls == ["amax", "amax", "max", "amax"]
+    net = torch.nn.Linear(8, 8)  # training: the input needs no gradient, the weights do, so the MLP's output does
+    e = pointnet.mlp_max_pool(net, x, 1)
+    assert calls == ["amax", "amax", "max", "amax", "max"] and e.requires_grad
     assert torch.equal(a, b) and torch.equal(b, c.detach()) and torch.equal(c.detach(), d)
     assert c.requires_grad and not a.requires_grad
