@@ -94,7 +94,7 @@ def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
     amax's exactly, and so is the gradient wherever the maximum is unique; at an exact tie the whole gradient goes to
     one of the tied elements instead of being shared among them (a tie of every channel, a repeated point, gives the
     weights the same gradient either way). Otherwise (planning, evaluation, ``torch.no_grad``) it is ``x.amax(dim)``:
-    ``max`` also finds the indices, which makes its forward pass 7-10x slower than amax's on CPU
+    ``max`` also finds the indices, which makes its forward pass 7-11x slower than amax's on CPU
     (``bench/bench_planner.py``).
     """
     if torch.is_grad_enabled() and x.requires_grad:

@@ -123,7 +123,7 @@ def _box_and_stray_face() -> tuple[trimesh.Trimesh, np.ndarray]:
 
 
 def _rng_states() -> tuple[str, str]:
-    """numpy's global state and trimesh's shared generator's (trimesh >= 4.5; older ones draw from numpy's)."""
+    """numpy's global state and, where this trimesh has one, its shared generator's (either could feed a retry)."""
     shared = getattr(trimesh.util, "random_generator", None)
     return str(np.random.get_state()[1][:4]), str(shared().bit_generator.state) if shared else ""
 
