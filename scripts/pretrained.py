@@ -26,10 +26,13 @@ Steps, in this order, each resumable and skipped when its output is already ther
               ``trainer.init_from`` = its best checkpoint and ``data.extra_grasps=[<mined>]``, the execution label).
               That run's best checkpoint is the evaluator exported.
 ``evaluate``  after ``export``: ``eval.py`` on the exported models into ``RUNS/eval/<name>`` (each skipped once it
-              finished), in two lanes side by side: the clutter benchmark (packed and pile, 40 rounds, headline
-              protocol, random_urdfs 850-999) then ``configs/eval/policy_pretrained.yaml``; and the held-out dataset
-              (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on) into HELDOUT, then
-              ``configs/eval/{gqcnn,sampler}_pretrained.yaml``. The policy and sampler evaluations read HELDOUT.
+              finished), two at a time, longest first, each as soon as its inputs are there (:data:`EVALUATIONS`):
+              the sampler, the clutter benchmark (packed and pile, 40 rounds, headline protocol, random_urdfs
+              850-999), the single-object loop and the GQ-CNN ranking. All but the clutter runs read the held-out
+              dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on, into
+              HELDOUT). Its job needs no model, so it starts with the recipe's first step at idle priority
+              (:func:`idle_priority`: it runs on cores the earlier steps leave idle) and the evaluate step waits for
+              what is left of it.
 ``card``      ``OUT/README.md``, the model card, written from those files by :mod:`scripts.model_card`.
 ``export``    each kind's last run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
               :func:`models.pretrained.export_checkpoint` (weights + graspq metadata, <= 5 MB, verified), then
@@ -98,7 +101,6 @@ class Evaluation:
         extra: Overrides of that config.
         checkpoints: ``(override key, kind)``: the exported ``<kind>.ckpt`` each key is set to.
         reads_heldout: It reads the held-out dataset (``data.root=HELDOUT``), so it waits for that job.
-        lane: The lane it runs in (:func:`step_evaluate`).
     """
 
     name: str
@@ -106,7 +108,6 @@ class Evaluation:
     extra: tuple[str, ...]
     checkpoints: tuple[tuple[str, str], ...]
     reads_heldout: bool
-    lane: int
 
     def overrides(self, out: Path, heldout: Path) -> list[str]:
         """The checkpoint (and held-out dataset) overrides, with the exported models in ``out``."""
@@ -116,19 +117,17 @@ class Evaluation:
 
 _CLUTTER_CKPTS = tuple((f"checkpoints.{k}", k) for k in ("gqcnn", "vae", "evaluator"))
 _SIXDOF_CKPTS = (("vae_checkpoint", "vae"), ("evaluator_checkpoint", "evaluator"))
-EVALUATIONS = (  # the model card's figures (pretrained/README.md), in the order one lane runs them
-    Evaluation("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=40"), _CLUTTER_CKPTS, False, 0),
-    Evaluation("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=40"), _CLUTTER_CKPTS, False, 0),
-    Evaluation("gqcnn", "configs/eval/gqcnn_pretrained.yaml", (), (("checkpoint", "gqcnn"),), True, 1),
-    Evaluation("sampler", "configs/eval/sampler_pretrained.yaml", (), _SIXDOF_CKPTS, True, 1),
+EVALUATIONS = (  # the model card's figures (pretrained/README.md), longest first: the order free lanes take them in
+    Evaluation("sampler", "configs/eval/sampler_pretrained.yaml", (), _SIXDOF_CKPTS, True),  # 17.5 min (sixth run)
+    Evaluation("clutter_packed", "configs/eval/clutter.yaml", ("scene=packed", "rounds=40"), _CLUTTER_CKPTS, False),
+    Evaluation("clutter_pile", "configs/eval/clutter.yaml", ("scene=pile", "rounds=40"), _CLUTTER_CKPTS, False),
     Evaluation("policy", "configs/eval/policy_pretrained.yaml", (), (("gqcnn_checkpoint", "gqcnn"), *_SIXDOF_CKPTS),
-               True, 0),
+               True),
+    Evaluation("gqcnn", "configs/eval/gqcnn_pretrained.yaml", (), (("checkpoint", "gqcnn"),), True),
 )
-LANES = tuple(tuple(e.name for e in EVALUATIONS if e.lane == k) for k in (0, 1))
-"""The evaluate step's two lanes, run side by side (one process each): the clutter runs need no held-out dataset,
-so they start at once while the held-out dataset job runs in the second lane's place. The longest evaluation (the
-sampler's, 21 min in the fifth recipe run) follows the held-out job, the single-object loop the clutter runs: lanes
-of about 32 and 41 min from that run's figures, against 29 and 44 min when the sampler followed the clutter runs."""
+"""In the sixth recipe run: sampler 17.5 min, clutter packed 16.3, pile 7.8, the single-object loop 7.8, the GQ-CNN
+ranking under one. :func:`step_evaluate`'s lanes each take the first one whose inputs are there (longest
+processing time first: about 25 min for the five on two cores, against 37.5 in the sixth run's fixed lanes)."""
 DATASET_CONFIG = "configs/dataset/pretrained.yaml"
 TRAIN_CALLS = "pretrained_train_calls.json"  # every train.py call of a run (a resumed run has several)
 MANIFEST = "manifest.json"
@@ -352,19 +351,36 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
     return manifest
 
 
+def idle_priority() -> None:
+    """Lower the calling process to the lowest CPU priority (``preexec_fn`` of a child): Linux's ``SCHED_IDLE``,
+    which runs only on a core nothing else wants, else ``nice 19``. Children inherit it."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux
+        os.nice(19)
+
+
 class HeldoutJob:
     """The held-out dataset job, started in the background: its first reader waits for it (thread-safe), and
-    :meth:`stop` ends it when the step fails, so no second writer ever meets it in the same folder."""
+    :meth:`stop` ends it when the step fails, so no second writer ever meets it in the same folder.
 
-    def __init__(self, heldout: Path, runs: Path, workers: int) -> None:
-        self.heldout, self.log = heldout, runs / "eval" / "heldout_dataset.log"
+    ``idle``: at :func:`idle_priority`, so that it runs ahead of the evaluate step on the cores the earlier steps
+    leave idle (the last trainers, the on-policy fine-tuning's one thread) without taking time from them."""
+
+    def __init__(self, heldout: Path, runs: Path, workers: int, idle: bool = False) -> None:
+        self.heldout, self.log, self.idle = heldout, runs / "eval" / "heldout_dataset.log", idle
         self._lock = threading.Lock()
         cmd = [sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out", _rel(heldout),
                "--workers", str(max(1, workers)), "--resume"]
         self.log.parent.mkdir(parents=True, exist_ok=True)
-        print(f"+ {shlex.join(cmd)} > {_rel(self.log)} &", flush=True)
+        print(f"+ {shlex.join(cmd)} > {_rel(self.log)} &" + (" (idle priority)" if idle else ""), flush=True)
         with open(self.log, "a") as f:  # the child keeps its own descriptor
-            self._proc: subprocess.Popen | None = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+            self._proc: subprocess.Popen | None = subprocess.Popen(
+                cmd, stdout=f, stderr=subprocess.STDOUT, **({"preexec_fn": idle_priority} if idle else {}))
+
+    def running(self) -> bool:
+        """Whether the job has not been waited for or stopped yet (it may have exited on its own)."""
+        return self._proc is not None
 
     def wait(self) -> None:
         """Wait for the job (once; later calls return at once); a failure is a StepError naming its log."""
@@ -390,35 +406,53 @@ class HeldoutJob:
                 proc.wait()
 
 
-def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequence[str] | None = None) -> None:
+def heldout_needed(heldout: Path, runs: Path, only: Sequence[str] | None = None) -> bool:
+    """Whether an evaluation still to run reads the held-out dataset and that dataset is not finished."""
+    todo = [e for e in EVALUATIONS if (only is None or e.name in only)
+            and not (runs / "eval" / e.name / EVAL_MARKER).is_file()]
+    return any(e.reads_heldout for e in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG)
+
+
+def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequence[str] | None = None,
+                  job: HeldoutJob | None = None) -> None:
     """Every evaluation of :data:`EVALUATIONS` (or those named in ``only``) into ``runs/eval/<name>``.
 
-    With ``workers`` >= 2 the evaluations run in the two :data:`LANES` side by side (one process each, each lane in
-    its order, each evaluation logging to ``RUNS/eval/<name>/eval.log``), else one after the other in
-    :data:`EVALUATIONS`' order. The held-out dataset job (when an evaluation still to run reads it and it is not
-    finished) starts first in the background with ``workers - 1`` workers (at least one: with one worker it runs
-    beside the evaluations that do not read it); those that read it wait for it. When an evaluation fails the job is
-    stopped and the step raises once the other lane's running evaluation has ended.
+    With ``workers`` >= 2 two lanes run side by side (one process each, each evaluation logging to
+    ``RUNS/eval/<name>/eval.log``), else one. A free lane takes the first evaluation not yet taken, in
+    :data:`EVALUATIONS`' order, whose inputs are there; when every one left reads the unfinished held-out dataset
+    it waits for that job. The job (``job``, already running at idle priority from the earlier steps, or started
+    here with ``workers - 1`` workers, at least one) takes the place of the last lane until it ends. When an
+    evaluation fails the job is stopped, no lane starts another, and the step raises once the running ones ended.
     """
     chosen = [e for e in EVALUATIONS if only is None or e.name in only]
-    todo = [e for e in chosen if not (runs / "eval" / e.name / EVAL_MARKER).is_file()]
-    lanes = [[e for e in chosen if e.lane == k] for k in (0, 1)] if workers >= 2 else [chosen]
-    lanes = [lane for lane in lanes if lane]
-    log_each = len(lanes) > 1
-    job = (HeldoutJob(heldout, runs, workers - 1)
-           if any(e.reads_heldout for e in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG) else None)
+    if job is None and heldout_needed(heldout, runs, only):
+        job = HeldoutJob(heldout, runs, workers - 1)
+    pending = []
+    for e in chosen:
+        if (runs / "eval" / e.name / EVAL_MARKER).is_file():
+            print(f"evaluate: {_rel(runs / 'eval' / e.name)} is done: skipped", flush=True)
+        else:
+            pending.append(e)
+    n_lanes = max(1, min(2 if workers >= 2 else 1, len(pending)))
+    log_each = n_lanes > 1
     errors: list[BaseException] = []  # the first failure (a lane's, or the held-out job's)
     lock = threading.Lock()
 
+    def take() -> Evaluation | None:
+        """The next evaluation to run (waiting for the held-out job when only its readers are left), or None."""
+        while True:
+            with lock:
+                if errors or not pending:
+                    return None
+                heldout_ready = job is None or not job.running()
+                ready = [e for e in pending if heldout_ready or not e.reads_heldout]
+                if ready:
+                    pending.remove(ready[0])
+                    return ready[0]
+            job.wait()  # every evaluation left reads the held-out dataset (job is not None here)
+
     def evaluate(e: Evaluation) -> None:
         dest = runs / "eval" / e.name
-        if (dest / EVAL_MARKER).is_file():
-            print(f"evaluate: {_rel(dest)} is done: skipped", flush=True)
-            return
-        if e.reads_heldout and job is not None:
-            job.wait()
-        if errors:  # the other lane failed while this one waited
-            return
         paths = e.overrides(out, heldout)
         log = dest / "eval.log" if log_each else None
         t0 = time.time()
@@ -430,24 +464,26 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
         _write_json(dest / EVAL_MARKER, {"config": e.config, "overrides": [*e.extra, *paths],
                                          "wall_s": round(time.time() - t0, 1)})
 
-    def run_lane(lane: Sequence[Evaluation]) -> None:
-        for e in lane:
-            if errors:  # the other lane failed: start nothing more
-                return
-            try:
+    def fail(exc: BaseException) -> None:
+        with lock:
+            if not errors:
+                errors.append(exc)
+        if job is not None:
+            job.stop()  # a lane waiting for it then finds the step failed
+
+    def run_lane(k: int) -> None:
+        try:
+            if job is not None and k == n_lanes - 1 and n_lanes > 1:
+                job.wait()  # the job's workers take this lane's place while it runs
+            while (e := take()) is not None:
                 evaluate(e)
-            except BaseException as exc:  # noqa: BLE001 - re-raised by the step below, first failure first
-                with lock:
-                    if not errors:
-                        errors.append(exc)
-                if job is not None:
-                    job.stop()  # a lane waiting for it then finds the step failed
-                return
+        except BaseException as exc:  # noqa: BLE001 - re-raised by the step below, first failure first
+            fail(exc)
 
     try:
-        with ThreadPoolExecutor(max(1, len(lanes))) as pool:
-            for lane in lanes:
-                pool.submit(run_lane, lane)
+        with ThreadPoolExecutor(n_lanes) as pool:
+            for k in range(n_lanes):
+                pool.submit(run_lane, k)
         if errors:
             raise errors[0]
         if job is not None:
@@ -548,7 +584,24 @@ def train_step(kinds: Sequence[str], data: Path, runs: Path, sequential: bool) -
 
 
 def run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], only: tuple[str, ...]) -> None:
-    """The asked steps in the recipe's order, each timed into ``RUNS/recipe.json``."""
+    """The asked steps in the recipe's order, each timed into ``RUNS/recipe.json``.
+
+    When the evaluate step will need the held-out dataset and steps run before it, that dataset's job starts first,
+    at idle priority with ``--workers`` workers (:class:`HeldoutJob`), and is handed to the evaluate step; it is
+    stopped (resumable) if a step fails first."""
+    early = [s for s in steps if s in ("dataset", *KINDS, "onpolicy")]
+    job = (HeldoutJob(p.heldout, p.runs, args.workers, idle=True)
+           if "evaluate" in steps and early and args.workers >= 2 and heldout_needed(p.heldout, p.runs, only)
+           else None)
+    try:
+        _run_steps(args, p, steps, only, job)
+    finally:
+        if job is not None:
+            job.stop()
+
+
+def _run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], only: tuple[str, ...],
+               job: HeldoutJob | None) -> None:
     if "dataset" in steps:
         print("\n=== pretrained: dataset ===", flush=True)
         with timed_step(p.runs, "dataset"):
@@ -570,7 +623,7 @@ def run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], on
     if "evaluate" in steps:
         print("\n=== pretrained: evaluate ===", flush=True)
         with timed_step(p.runs, "evaluate"):
-            step_evaluate(p.heldout, p.runs, p.out, args.workers, only)
+            step_evaluate(p.heldout, p.runs, p.out, args.workers, only, job)
     if "card" in steps:
         print("\n=== pretrained: card ===", flush=True)
         print(f"card: wrote {_rel(write_card(p.out, p.runs, p.data, p.heldout))}", flush=True)

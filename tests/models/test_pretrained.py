@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 import sys
@@ -384,25 +385,25 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
     def name(cmd):
         return Path(next(a for a in cmd if a.startswith("out="))[4:]).name
 
-    # one worker: one lane, in EVALUATIONS' order, the held-out job waited for before its first reader
+    # one worker: one lane; what does not read the held-out dataset first, then the rest in EVALUATIONS' order
     assert sp.main(argv + ["--workers", "1"]) == 0, capsys.readouterr().err
     assert "heldout.yaml" in calls[0][calls[0].index("--config") + 1]  # started first, in the background
     assert calls[0][calls[0].index("--workers") + 1] == "1"
     evals = [c for c in calls[1:] if c != ["waited"]]
     names = [name(c) for c in evals]
-    assert names == [e.name for e in sp.EVALUATIONS]
-    assert calls.index(["waited"]) == 1 + names.index("gqcnn")  # waited for before its first reader
+    assert [e.name for e in sp.EVALUATIONS if e.reads_heldout] == ["sampler", "policy", "gqcnn"]  # longest first
+    assert names == ["clutter_packed", "clutter_pile", "sampler", "policy", "gqcnn"]
+    assert calls.index(["waited"]) == 1 + names.index("sampler")  # waited for before its first reader
     rec = json.loads((runs / sp.RECIPE_RECORD).read_text())["steps"]
     assert [(r["step"], r["commit"], r["ok"]) for r in rec] == [("evaluate", "c0ffee", True)] and rec[0]["wall_s"] >= 0
     assert (runs / "environment.json").is_file()
-    # two workers (the default): the two lanes side by side, each in its order, every evaluation once
+    # two workers (the default): two lanes side by side, every evaluation once, the readers after the job
     shutil.rmtree(runs / "eval")
     calls.clear()
     assert sp.main(argv) == 0, capsys.readouterr().err
     names = [name(c) for c in calls[1:] if c != ["waited"]]
     assert sorted(names) == sorted(e.name for e in sp.EVALUATIONS)
-    for lane in sp.LANES:
-        assert [n for n in names if n in lane] == list(lane)
+    assert names.index("clutter_pile") > names.index("clutter_packed")  # the order, where nothing waits
     readers = [i for i, c in enumerate(calls) if c != ["waited"] and i and name(c) in ("gqcnn", "sampler", "policy")]
     assert calls.count(["waited"]) == 1 and calls.index(["waited"]) < min(readers)
     assert all(any(a.startswith(("checkpoint=", "vae_checkpoint=", "gqcnn_checkpoint=", "checkpoints."))
@@ -417,7 +418,7 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
     evals = [c for c in calls if len(c) > 1 and "eval.py" in c[1]]
     assert [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in evals] == ["sampler"]
     assert sp.main(argv + ["--evaluations", "sampler,nope"]) == 2
-    assert "--evaluations: expected a comma-separated subset of clutter_packed," in capsys.readouterr().err
+    assert "--evaluations: expected a comma-separated subset of sampler,clutter_packed," in capsys.readouterr().err
 
 
 def test_demo_plans_with_the_pretrained_models_or_says_they_are_absent(files, sources, tmp_path, monkeypatch,  # noqa: F811
@@ -587,7 +588,6 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
 def test_a_recipe_with_a_root_keeps_its_decompositions_under_it(tmp_path, monkeypatch):
     """From an empty root the recipe computes the convex decompositions in its own time (ROOT/cache), records how
     many the cache held at its first call, and leaves the caller's environment as it was."""
-    import os
 
     import scripts.pretrained as sp
     from dataset_gen.sim.decompose import default_cache_dir
@@ -714,7 +714,7 @@ def test_make_pretrained_evaluate_lanes_overlap_and_a_failure_stops_the_held_out
 
     def overlapping(cmd, log=None):  # the first evaluation of each lane meets the other's: they run side by side
         logs.append(log)
-        if any(a.endswith(("clutter_packed", "gqcnn")) for a in cmd):
+        if any(a.endswith(("clutter_packed", "sampler")) for a in cmd):
             barrier.wait()
         return 0
 
@@ -745,10 +745,83 @@ def test_make_pretrained_evaluate_lanes_overlap_and_a_failure_stops_the_held_out
 
     monkeypatch.setattr(sp, "run_command", failing)
     monkeypatch.setattr(sp.subprocess, "Popen", LongJob)
-    assert sp.main(argv + ["--evaluations", "clutter_packed,gqcnn,sampler"]) == 2  # lanes: packed | gqcnn, sampler
+    assert sp.main(argv + ["--evaluations", "clutter_packed,gqcnn,sampler"]) == 2  # packed | (the job), readers
     err = capsys.readouterr().err
     assert "evaluate: clutter_packed failed with exit code 3 (see " in err and "clutter_packed/eval.log)" in err
     ran = [Path(next(a for a in c if a.startswith("out="))[4:]).name for c in calls]
     assert len(FakeJob.started) == 1 and FakeJob.terminated and ran == ["clutter_packed"]  # gqcnn waited, never ran
     rec = json.loads((runs / sp.RECIPE_RECORD).read_text())["steps"]
     assert [(r["step"], r["ok"]) for r in rec] == [("evaluate", True), ("evaluate", False)]
+
+
+def test_the_held_out_job_starts_with_the_first_step_at_idle_priority_and_is_stopped_when_a_step_fails(
+        tmp_path, monkeypatch, capsys):
+    import scripts.pretrained as sp
+
+    events = []
+
+    class FakeJob:  # the held-out dataset job: records how it was started, runs until waited for or stopped
+        def __init__(self, cmd, **kw):
+            events.append(("started", cmd, kw.get("preexec_fn")))
+            self.returncode = None
+
+        def poll(self):
+            return self.returncode
+
+        def wait(self, timeout=None):
+            events.append(("waited",))
+            self.returncode = 0 if self.returncode is None else self.returncode
+            return self.returncode
+
+        def terminate(self):
+            events.append(("terminated",))
+            self.returncode = -15
+
+    rc = {"dataset": 0}
+
+    def fake_run(cmd, log=None):
+        step = "dataset" if "dataset_gen" in cmd else "eval"
+        events.append((step, cmd))
+        return rc.get(step, 0)
+
+    monkeypatch.setattr(sp.subprocess, "Popen", FakeJob)
+    monkeypatch.setattr(sp, "run_command", fake_run)
+    monkeypatch.setattr(sp, "dataset_finished", lambda data, config=None: False)
+    monkeypatch.setattr(sp, "git_state", lambda root=None: {"commit": None, "dirty": None})
+    runs = tmp_path / "runs"
+    argv = ["--runs", str(runs), "--out", str(tmp_path / "out"), "--heldout", str(tmp_path / "heldout"),
+            "--data", str(tmp_path / "data"), "--steps", "dataset,evaluate"]
+    assert sp.main(argv) == 0, capsys.readouterr().err
+    kinds = [e[0] for e in events]
+    assert kinds[:2] == ["started", "dataset"]  # before the first step, with every worker, at idle priority
+    started = events[0]
+    assert "heldout.yaml" in started[1][started[1].index("--config") + 1]
+    assert started[1][started[1].index("--workers") + 1] == "2" and started[2] is sp.idle_priority
+    assert kinds.count("started") == 1  # the evaluate step waits for that job, it starts no second one
+    first_reader = min(i for i, e in enumerate(events) if e[0] == "eval"
+                       and any(a.endswith(("sampler", "policy", "gqcnn")) for a in e[1]))
+    assert kinds.index("waited") < first_reader
+    # a failing earlier step: the job is stopped (what it wrote resumes), the step says so
+    events.clear()
+    shutil.rmtree(runs)
+    rc["dataset"] = 4
+    assert sp.main(argv) == 2
+    assert "dataset: python -m dataset_gen failed with exit code 4" in capsys.readouterr().err
+    assert [e[0] for e in events] == ["started", "dataset", "terminated", "waited"]
+    # one worker, or nothing before the evaluate step: no idle job (the evaluate step starts its own)
+    events.clear()
+    rc["dataset"] = 0
+    assert sp.main(argv + ["--workers", "1"]) == 0
+    assert [e[0] for e in events][:2] == ["dataset", "started"]
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_idle_priority_puts_a_child_on_sched_idle():
+    import subprocess
+
+    from scripts.pretrained import idle_priority
+
+    code = "import os; print(os.sched_getscheduler(0) == os.SCHED_IDLE)"
+    out = subprocess.run([sys.executable, "-c", code], preexec_fn=idle_priority, capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "True"
