@@ -65,6 +65,7 @@ from dataset_gen.objects import (
 )
 from dataset_gen.sample.aligned import table_aligned_grasps
 from dataset_gen.sample.antipodal import sample_antipodal_grasps
+from dataset_gen.sim.decompose import DECOMPOSITION_FORMAT
 from dataset_gen.sim.physics import PhysicsWorld, physics_labels
 from dataset_gen.sim.protocol import Protocol
 
@@ -183,6 +184,7 @@ class JobState:
     rendered: dict[int, dict] = field(default_factory=dict)
     skipped: dict[int, str] = field(default_factory=dict)
     scenes: dict[int, dict] = field(default_factory=dict)
+    decomposition_format: int | None = DECOMPOSITION_FORMAT  # None: begun before datasets recorded it
 
 
 LEGACY_DEFAULTS: dict[str, Any] = {"stratified": False, "max_outside": None, "outside_quantile": 0.99,
@@ -275,6 +277,15 @@ def _load_state(out: Path, cfg: DatasetConfig, resume: bool) -> JobState:
                        f"{accepted[0][0][:12]}); use a new --out")
     scenes_hash, current_scenes_hash = match[0][2], accepted[0][2]
     state = JobState()
+    fmt = job.get("decomposition_format")
+    if fmt is not None and fmt != DECOMPOSITION_FORMAT:
+        raise JobError(f"cannot resume {out}: its physics labels were simulated on convex decompositions of format "
+                       f"{fmt}, and this code makes format {DECOMPOSITION_FORMAT} (docs/physics.md); finish it with "
+                       f"the code that began it, or use a new --out")
+    if fmt is None and job.get("labelled"):
+        log.warning("%s was begun before datasets recorded their convex decompositions' format: the objects labelled "
+                    "from now on use format %d, those before may not", out, DECOMPOSITION_FORMAT)
+        state.decomposition_format = None
     for rec in job.get("labelled", []):
         p = out / rec["shard"]["path"]
         if p.is_file() and sha256_file(p) == rec["shard"]["sha256"]:
@@ -351,7 +362,7 @@ def _write_manifest(out: Path, cfg: DatasetConfig, specs: list[ObjectSpec], spli
     }
     stats: dict[str, Any] = {
         "counts": counts,
-        "job": {"base_config_hash": base_hash,
+        "job": {"base_config_hash": base_hash, "decomposition_format": state.decomposition_format,
                 "labelled": [state.labelled[i] for i in sorted(state.labelled)],
                 "rendered": [state.rendered[i] for i in sorted(state.rendered)],
                 "skipped": {str(k): v for k, v in sorted(state.skipped.items())},

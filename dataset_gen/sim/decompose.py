@@ -194,13 +194,19 @@ def as_recorded(raw: dict) -> dict:
     return raw if "max_outside" in raw else {**raw, "max_outside": None}
 
 
+DECOMPOSITION_FORMAT = 3
+"""The version of what :func:`convex_pieces` computes from a mesh and its settings, part of every cache key: 3,
+snapping and fidelity by :func:`points_inside` (2: its first directions; 1: trimesh's ``mesh.contains``). The dataset
+job records it and refuses to resume a dataset begun at another (its physics labels would mix two shapes)."""
+
+
 def mesh_key(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> str:
     """Hex SHA-256 of the mesh's vertices (float64) and faces (int64) and the decomposition settings."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     settings = {"convex_threshold": cfg.convex_threshold, "snap": cfg.snap_to_surface, **cfg.vhacd_params(),
-                "format": 3}  # 3: snapping and fidelity by points_inside (2: its first directions; 1: mesh.contains)
+                "format": DECOMPOSITION_FORMAT}
     if cfg.max_outside is not None:  # (absent for the legacy settings: they have no fidelity test)
         settings.update(max_outside=cfg.max_outside, quantile=cfg.outside_quantile, fine=list(cfg.fine_resolutions))
     h.update(json.dumps(settings, sort_keys=True).encode())

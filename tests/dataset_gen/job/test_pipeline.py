@@ -1,7 +1,9 @@
 """The dataset job end to end on a very small real object set (real meshes, pybullet, rendering)."""
 
 import json
+import logging
 import os
+import shutil
 import stat
 
 import numpy as np
@@ -14,6 +16,7 @@ from dataset_gen.job import pipeline as job_mod
 from dataset_gen.job.pipeline import DatasetConfig, JobError, dataset_hashes, run_job
 from dataset_gen.job.storage import StorageError, open_dataset
 from dataset_gen.observe.render import OBJECT_ID_START, render_depth
+from dataset_gen.sim.decompose import DECOMPOSITION_FORMAT
 
 SMALL = {
     "name": "test",
@@ -120,6 +123,28 @@ def test_interrupted_job_resumes_to_identical_output(reference, tmp_path, monkey
     assert _shard_bytes(tmp_path) == _shard_bytes(ref_out)
     with pytest.raises(JobError, match="another config"):
         run_job(small_cfg(seed=8), tmp_path, workers=1, resume=True, progress=False)
+
+
+def test_a_dataset_begun_at_another_decomposition_format_does_not_resume(reference, tmp_path, caplog):
+    """Its physics labels would mix two shapes of the same objects: the job says why and what to do instead. One
+    begun before datasets recorded the format resumes, with a warning, and stays marked unknown."""
+    ref_out, manifest = reference
+    assert manifest.stats["job"]["decomposition_format"] == DECOMPOSITION_FORMAT
+    out = tmp_path / "ds"
+    shutil.copytree(ref_out, out)
+    m = json.loads((out / "manifest.json").read_text())
+    m["stats"]["job"]["decomposition_format"] = DECOMPOSITION_FORMAT - 1
+    (out / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(JobError, match=rf"cannot resume .*convex decompositions of format {DECOMPOSITION_FORMAT - 1}, "
+                                       rf"and this code makes format {DECOMPOSITION_FORMAT} .*use a new --out"):
+        run_job(small_cfg(), out, workers=1, resume=True, progress=False)
+    del m["stats"]["job"]["decomposition_format"]
+    (out / "manifest.json").write_text(json.dumps(m))
+    before = _shard_bytes(out)
+    with caplog.at_level(logging.WARNING, logger="dataset_gen.job.pipeline"):
+        again = run_job(small_cfg(), out, workers=1, resume=True, progress=False)
+    assert "before datasets recorded their convex decompositions' format" in caplog.text
+    assert again.stats["job"]["decomposition_format"] is None and _shard_bytes(out) == before
 
 
 def test_unknown_keys_listed():
