@@ -1,7 +1,9 @@
 """Planner speed on 640 x 480 images: ``python bench/bench_planner.py [--gqcnn CKPT] [--vae CKPT --evaluator CKPT]``.
 
 Renders scenes of real objects on the table (dataset_gen.observe.render), then times ``GraspPlanner.plan`` per image and
-prints p50 / p95 (ms), plus ratios against baselines run in the same process:
+prints p50 / p95 (ms), plus ratios against baselines run in the same process, interleaved with the shipped planner
+call by call (:func:`time_interleaved`: each scene planned by every variant in turn, so that the VM's drifting
+speed falls on all alike):
 
 * planar: the shipped planner (antipodal sampling + batched GQ-CNN + CEM) vs the same without CEM, vs scoring each
   candidate with its own GQ-CNN call (per-candidate scoring), vs a traced GQ-CNN, and at the other thread count;
@@ -29,7 +31,7 @@ import resource
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -95,30 +97,65 @@ QUALITY: dict[int, list[float]] = {}
 CPU: dict[int, np.ndarray] = {}  # process CPU seconds per call: what an unshared core would take (1 torch thread)
 
 
+def _one_call(planner: GraspPlanner, depth: np.ndarray, K: np.ndarray) -> tuple[float, float, float]:
+    """(wall s, process CPU s, best quality or NaN) of one ``plan`` call; a PlanningError (no grasp) counts."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        g = planner.plan(depth, K, top_k=5)
+        q = float(g.quality[0]) if len(g) else np.nan
+    except PlanningError:
+        q = np.nan
+    return time.perf_counter() - t0, time.process_time() - c0, q
+
+
+def _keep(rows: list[tuple[float, float, float]]) -> np.ndarray:
+    out = np.array([r[0] for r in rows])
+    QUALITY[id(out)] = [r[2] for r in rows]
+    CPU[id(out)] = np.array([r[1] for r in rows])
+    return out
+
+
 def time_plans(planner: GraspPlanner, data: list, repeats: int) -> np.ndarray:
     """Seconds per ``plan`` call (one warm-up call first); a PlanningError (no grasp) counts as a call.
 
     The best grasp's quality of each call is kept in ``QUALITY[id(result)]`` for :func:`report`.
     """
+    return time_interleaved({"": planner}, data, repeats)[""]
+
+
+Variant = GraspPlanner | tuple[GraspPlanner, Callable[[], contextlib.AbstractContextManager]]
+
+
+def time_interleaved(variants: dict[str, Variant], data: list, repeats: int) -> dict[str, np.ndarray]:
+    """:func:`time_plans` of several planners at once, interleaved: every scene of every repeat is planned by each
+    variant in turn (the order reversed on every other scene), so that the VM's drifting speed falls on all alike.
+
+    A variant is a planner, or ``(planner, context)`` with ``context()`` a context manager entered around each of
+    its calls (a module function swapped for a baseline's, another thread count). One warm-up call each.
+    """
+    named = {k: v if isinstance(v, tuple) else (v, contextlib.nullcontext) for k, v in variants.items()}
+    for planner, context in named.values():
+        with context():
+            _one_call(planner, *data[0])
+    rows: dict[str, list] = {k: [] for k in named}
+    order = list(named)
+    for i, (depth, K) in enumerate(d for _ in range(repeats) for d in data):
+        for k in (order if i % 2 == 0 else order[::-1]):
+            planner, context = named[k]
+            with context():
+                rows[k].append(_one_call(planner, depth, K))
+    return {k: _keep(v) for k, v in rows.items()}
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """``n`` torch threads inside, the previous count after."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
     try:
-        planner.plan(*data[0], top_k=5)
-    except PlanningError:
-        pass
-    times, quality, cpu = [], [], []
-    for _ in range(repeats):
-        for depth, K in data:
-            t0, c0 = time.perf_counter(), time.process_time()
-            try:
-                g = planner.plan(depth, K, top_k=5)
-                quality.append(float(g.quality[0]) if len(g) else np.nan)
-            except PlanningError:
-                quality.append(np.nan)
-            times.append(time.perf_counter() - t0)
-            cpu.append(time.process_time() - c0)
-    out = np.array(times)
-    QUALITY[id(out)] = quality
-    CPU[id(out)] = np.array(cpu)
-    return out
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def report(name: str, t: np.ndarray, shipped: np.ndarray | None = None) -> float:
@@ -151,21 +188,20 @@ def planar(args, data) -> None:
     print(f"planar planner ({src}; {planner.config.sampler.num_pairs} pairs x "
           f"{planner.config.sampler.depth_samples_per_pair} depths, CEM {planner.config.cem.num_iters} x "
           f"{planner.config.cem.num_samples}):")
-    t = time_plans(planner, data, args.repeats)
-    p95 = report("shipped (GQ-CNN + CEM)", t)
     nocem = GraspPlanner("planar", scorer=planner.scorer, crop=planner.crop,
                          config=dataclasses.replace(planner.config, use_cem=False))
-    report("baseline: no CEM", time_plans(nocem, data, args.repeats), t)
     traced = GraspPlanner("planar", scorer=gqcnn_scorer(model, jit=True), crop=planner.crop, config=planner.config)
-    report("variant: traced GQ-CNN (jit=True)", time_plans(traced, data, args.repeats), t)
+    other = 2 if torch.get_num_threads() == 1 else 1
+    ts = time_interleaved({"shipped": planner, "nocem": nocem, "traced": traced,
+                           "other": (planner, lambda: torch_threads(other))}, data, args.repeats)
+    t = ts["shipped"]
+    p95 = report("shipped (GQ-CNN + CEM)", t)
+    report("baseline: no CEM", ts["nocem"], t)
+    report("variant: traced GQ-CNN (jit=True)", ts["traced"], t)
     naive = GraspPlanner("planar", scorer=per_candidate(gqcnn_scorer(model, jit=False)), crop=planner.crop,
                          config=planner.config)
-    report("baseline: per-candidate scoring (3 scenes)", time_plans(naive, data[:3], 1), t)
-    other = 2 if torch.get_num_threads() == 1 else 1
-    threads = torch.get_num_threads()
-    torch.set_num_threads(other)
-    report(f"shipped at {other} torch thread(s)", time_plans(planner, data, args.repeats), t)
-    torch.set_num_threads(threads)
+    report("baseline: per-candidate scoring (3 scenes, after)", time_plans(naive, data[:3], 1), t)
+    report(f"shipped at {other} torch thread(s)", ts["other"], t)
     print(f"  single object, p95 {1000 * p95:.0f} ms (the target is set in clutter, below)")
 
 
@@ -181,19 +217,26 @@ def clutter(args, data) -> list:
           f"(built in {time.perf_counter() - t0:.0f} s); shipped planar planner:")
     single = time_plans(planner, data, args.repeats)
     report("single object (the scenes above)", single)
-    many = time_plans(planner, cl, args.repeats)
+    ts = time_interleaved({"shipped": planner, "numpy": (planner, numpy_palm_sweep)}, cl, args.repeats)
+    many = ts["shipped"]
     p95 = report(f"{args.clutter_objects}-object clutter", many, single)
-    compiled = image_sampler._palm_sweep_hits
-    image_sampler._palm_sweep_hits = image_sampler._palm_sweep_hits_numpy  # the same answers (a test compares them)
-    try:
-        report("baseline: the palm sweep as array operations", time_plans(planner, cl, args.repeats), many)
-    finally:
-        image_sampler._palm_sweep_hits = compiled
+    report("baseline: the palm sweep as array operations", ts["numpy"], many)
     print(f"  clutter / single p95 = {p95 / np.percentile(single, 95):.2f} (cpu: "
           f"{np.percentile(CPU[id(many)], 95) / np.percentile(CPU[id(single)], 95):.2f}); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")
     print(f"  target p95 <= 100 ms in clutter: {'met' if p95 <= 0.1 else 'NOT met'}")
     return cl
+
+
+@contextlib.contextmanager
+def numpy_palm_sweep() -> Iterator[None]:
+    """The planar sampler's palm sweep as array operations (as before 2026-12-24; the same answers, tested)."""
+    compiled = image_sampler._palm_sweep_hits
+    image_sampler._palm_sweep_hits = image_sampler._palm_sweep_hits_numpy
+    try:
+        yield
+    finally:
+        image_sampler._palm_sweep_hits = compiled
 
 
 @contextlib.contextmanager
@@ -226,11 +269,8 @@ def six_dof(args, data, cl: list | None = None) -> None:
     cfg = planner.config
     print(f"6-DoF planner ({src}; {planner.cloud_points} points, {cfg.num_samples_6dof} samples decoded, "
           f"collisions dropped, the clear top {cfg.refine_top_k_6dof} refined {cfg.refine_steps} steps):")
-    t = time_plans(planner, data, args.repeats)
-    p95 = report("shipped (VAE + evaluator + refinement)", t)
     base = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
                         gripper=planner.gripper, config=dataclasses.replace(cfg, refine_steps=0))
-    report("baseline: no refinement", time_plans(base, data, args.repeats), t)
     sampler = planner.cloud_sampler
 
     class OldOrder:  # only ``sample``: the planner refines all samples, then drops the colliding ones
@@ -239,36 +279,37 @@ def six_dof(args, data, cl: list | None = None) -> None:
 
     old = GraspPlanner("6dof", cloud_sampler=OldOrder(), cloud_points=planner.cloud_points, gripper=planner.gripper,
                        config=cfg)
-    report(f"old order: refine all {cfg.num_samples_6dof}, then filter", time_plans(old, data, args.repeats), t)
-    with max_pools_everywhere():
-        report("baseline: Tensor.max pools in planning too", time_plans(planner, data, args.repeats), t)
+    other = 2 if torch.get_num_threads() == 1 else 1
+    ts = time_interleaved({"shipped": planner, "base": base, "old": old, "max": (planner, max_pools_everywhere),
+                           "other": (planner, lambda: torch_threads(other))}, data, args.repeats)
+    t = ts["shipped"]
+    p95 = report("shipped (VAE + evaluator + refinement)", t)
+    report("baseline: no refinement", ts["base"], t)
+    report(f"old order: refine all {cfg.num_samples_6dof}, then filter", ts["old"], t)
+    report("baseline: Tensor.max pools in planning too", ts["max"], t)
     print(f"  target p95 <= 400 ms: {'met' if p95 <= 0.4 else 'NOT met'}")
-    other, threads = (2 if torch.get_num_threads() == 1 else 1), torch.get_num_threads()
-    torch.set_num_threads(other)
-    at_other = {"single object": report(f"shipped at {other} torch thread(s)", time_plans(planner, data, args.repeats),
-                                        t)}
+    at_other = {"single object": report(f"shipped at {other} torch thread(s)", ts["other"], t)}
     if cl:
-        at_other["clutter"] = report(f"shipped at {other} torch thread(s), {args.clutter_objects}-object clutter",
-                                     time_plans(planner, cl, args.repeats))
-    torch.set_num_threads(threads)
-    print(f"  target p95 <= 400 ms at {other} thread(s): " + ", ".join(
-        f"{k} {'met' if v <= 0.4 else 'NOT met'}" for k, v in at_other.items()))
-    if cl:
-        many = time_plans(planner, cl, args.repeats)
-        p95c = report(f"{args.clutter_objects}-object clutter, each object's cloud sampled (shipped)", many)
         one = GraspPlanner("6dof", cloud_sampler=planner.cloud_sampler, cloud_points=planner.cloud_points,
                            gripper=planner.gripper, config=dataclasses.replace(cfg, per_object_6dof=False))
-        report("baseline: one cloud of the whole scene", time_plans(one, cl, args.repeats), many)
 
         class PerObject:  # only ``propose`` / ``finish``: each object's networks and refinement called on their own
             propose, finish = sampler.propose, sampler.finish
 
         sep = GraspPlanner("6dof", cloud_sampler=PerObject(), cloud_points=planner.cloud_points,
                            gripper=planner.gripper, config=cfg)
-        report("baseline: objects not batched", time_plans(sep, cl, args.repeats), many)
-        with max_pools_everywhere():
-            report("baseline: Tensor.max pools in planning too", time_plans(planner, cl, args.repeats), many)
+        ts = time_interleaved({"shipped": planner, "one": one, "sep": sep, "max": (planner, max_pools_everywhere),
+                               "other": (planner, lambda: torch_threads(other))}, cl, args.repeats)
+        many = ts["shipped"]
+        p95c = report(f"{args.clutter_objects}-object clutter, each object's cloud sampled (shipped)", many)
+        report("baseline: one cloud of the whole scene", ts["one"], many)
+        report("baseline: objects not batched", ts["sep"], many)
+        report("baseline: Tensor.max pools in planning too", ts["max"], many)
+        at_other["clutter"] = report(f"shipped at {other} torch thread(s), {args.clutter_objects}-object clutter",
+                                     ts["other"], many)
         print(f"  target p95 <= 400 ms in clutter: {'met' if p95c <= 0.4 else 'NOT met'}")
+    print(f"  target p95 <= 400 ms at {other} thread(s): " + ", ".join(
+        f"{k} {'met' if v <= 0.4 else 'NOT met'}" for k, v in at_other.items()))
 
 
 def main(argv: list[str] | None = None) -> int:
