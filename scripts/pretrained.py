@@ -30,9 +30,10 @@ Steps, in this order, each resumable and skipped when its output is already ther
               the sampler, the clutter benchmark (packed and pile, 40 rounds, headline protocol, random_urdfs
               850-999), the single-object loop and the GQ-CNN ranking. All but the clutter runs read the held-out
               dataset (``configs/dataset/heldout.yaml``: random_urdfs 850-924, never trained or tuned on, into
-              HELDOUT). Its job needs no model, so it starts with the recipe's first step at idle priority
-              (:func:`idle_priority`: it runs on cores the earlier steps leave idle) and the evaluate step waits for
-              what is left of it.
+              HELDOUT). Its job needs no model: with ``--workers`` >= 2 and a step before the evaluate step, it
+              starts with the first step at idle priority (:func:`idle_priority`: it runs on the cores the earlier
+              steps leave idle); if it still runs when the evaluate step begins, it is restarted there at normal
+              priority (``--resume``), else the evaluate step starts it.
 ``card``      ``OUT/README.md``, the model card, written from those files by :mod:`scripts.model_card`.
 ``export``    each kind's last run's ``checkpoints/best.ckpt`` -> ``OUT/<kind>.ckpt`` through
               :func:`models.pretrained.export_checkpoint` (weights + graspq metadata, <= 5 MB, verified), then
@@ -50,6 +51,7 @@ import contextlib
 import json
 import os
 import shlex
+import signal
 import subprocess
 import sys
 import threading
@@ -162,7 +164,8 @@ def make_parser() -> argparse.ArgumentParser:
     names = ",".join(e.name for e in EVALUATIONS)
     p.add_argument("--evaluations", default=names,
                    help=f"the evaluate step runs only these (comma-separated subset of {names}; default: all). Two "
-                        "calls with disjoint subsets can run side by side")
+                        "calls with disjoint subsets can run side by side once the held-out dataset is finished "
+                        "(before, each would start its own job on it)")
     return p
 
 
@@ -352,58 +355,85 @@ def step_export(data: Path, runs: Path, out: Path) -> dict[str, Any]:
 
 
 def idle_priority() -> None:
-    """Lower the calling process to the lowest CPU priority (``preexec_fn`` of a child): Linux's ``SCHED_IDLE``,
-    which runs only on a core nothing else wants, else ``nice 19``. Children inherit it."""
+    """Lower the calling process to the lowest CPU priority (``preexec_fn`` of a child, started before any thread):
+    Linux's ``SCHED_IDLE``, which runs only on a core nothing else wants, else ``nice 19``. Children inherit it, and
+    an unprivileged process cannot raise it back."""
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except (AttributeError, OSError):  # not Linux
-        os.nice(19)
+        with contextlib.suppress(OSError):
+            os.nice(19)
 
 
 class HeldoutJob:
-    """The held-out dataset job, started in the background: its first reader waits for it (thread-safe), and
-    :meth:`stop` ends it when the step fails, so no second writer ever meets it in the same folder.
+    """The held-out dataset job, started in the background: its readers wait for it (thread-safe), and :meth:`stop`
+    ends it when the step fails, so no second writer ever meets it in the same folder.
 
     ``idle``: at :func:`idle_priority`, so that it runs ahead of the evaluate step on the cores the earlier steps
-    leave idle (the last trainers, the on-policy fine-tuning's one thread) without taking time from them."""
+    leave idle (the last trainers, the on-policy fine-tuning's one thread). Its held-out data counts as there only
+    once the job was waited for and succeeded (:meth:`ready`); a failed or stopped job raises in every :meth:`wait`."""
 
     def __init__(self, heldout: Path, runs: Path, workers: int, idle: bool = False) -> None:
         self.heldout, self.log, self.idle = heldout, runs / "eval" / "heldout_dataset.log", idle
         self._lock = threading.Lock()
+        self._done, self._error = False, None  # type: bool, StepError | None
         cmd = [sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out", _rel(heldout),
                "--workers", str(max(1, workers)), "--resume"]
         self.log.parent.mkdir(parents=True, exist_ok=True)
         print(f"+ {shlex.join(cmd)} > {_rel(self.log)} &" + (" (idle priority)" if idle else ""), flush=True)
         with open(self.log, "a") as f:  # the child keeps its own descriptor
             self._proc: subprocess.Popen | None = subprocess.Popen(
-                cmd, stdout=f, stderr=subprocess.STDOUT, **({"preexec_fn": idle_priority} if idle else {}))
+                cmd, stdout=f, stderr=subprocess.STDOUT, preexec_fn=idle_priority if idle else None)
 
-    def running(self) -> bool:
-        """Whether the job has not been waited for or stopped yet (it may have exited on its own)."""
-        return self._proc is not None
+    def alive(self) -> bool:
+        """Whether the job's process is still running (not exited, not stopped)."""
+        proc = self._proc
+        return proc is not None and proc.poll() is None
+
+    def ready(self) -> bool:
+        """Whether the job was waited for and succeeded: its held-out dataset is there."""
+        return self._done and self._error is None
+
+    def check(self) -> None:
+        """Raise the job's StepError now if it already exited with a failure (between two steps)."""
+        proc = self._proc
+        if proc is not None and proc.poll() not in (None, 0):
+            self.wait()
 
     def wait(self) -> None:
-        """Wait for the job (once; later calls return at once); a failure is a StepError naming its log."""
+        """Wait for the job (the first call; later ones return at once); a failure or a stop is a StepError naming
+        its log, raised to every caller."""
         with self._lock:
-            if self._proc is None:
-                return
-            print(f"evaluate: waiting for the held-out dataset job ({_rel(self.heldout)})", flush=True)
-            rc = self._proc.wait()
-            self._proc = None
-            if rc:
-                raise StepError(f"evaluate: the held-out dataset job failed with exit code {rc} (see "
-                                f"{_rel(self.log)}; rerun to resume)")
+            proc = self._proc
+            if proc is not None and not self._done:
+                print(f"evaluate: waiting for the held-out dataset job ({_rel(self.heldout)})", flush=True)
+                rc = proc.wait()
+                self._proc, self._done = None, True
+                if rc and self._error is None:
+                    self._error = StepError(f"evaluate: the held-out dataset job failed with exit code {rc} (see "
+                                            f"{_rel(self.log)}; rerun to resume)")
+            if self._error is not None:
+                raise self._error
 
     def stop(self) -> None:
-        """End the job if it still runs (the step failed elsewhere); what it wrote stays resumable."""
+        """End the job if it still runs (the step failed elsewhere, or the job is restarted); what it wrote stays
+        resumable, and its readers do not run."""
         proc, self._proc = self._proc, None
-        if proc is not None and proc.poll() is None:
+        if proc is None or self._done:
+            return
+        if proc.poll() is None:
+            self._error = self._error or StepError(f"evaluate: the held-out dataset job was stopped (see "
+                                                   f"{_rel(self.log)}; rerun to resume)")
             proc.terminate()
             try:
                 proc.wait(timeout=60)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+        elif proc.returncode and self._error is None:
+            self._error = StepError(f"evaluate: the held-out dataset job failed with exit code {proc.returncode} "
+                                    f"(see {_rel(self.log)}; rerun to resume)")
+        self._done = True
 
 
 def heldout_needed(heldout: Path, runs: Path, only: Sequence[str] | None = None) -> bool:
@@ -420,12 +450,21 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
     With ``workers`` >= 2 two lanes run side by side (one process each, each evaluation logging to
     ``RUNS/eval/<name>/eval.log``), else one. A free lane takes the first evaluation not yet taken, in
     :data:`EVALUATIONS`' order, whose inputs are there; when every one left reads the unfinished held-out dataset
-    it waits for that job. The job (``job``, already running at idle priority from the earlier steps, or started
-    here with ``workers - 1`` workers, at least one) takes the place of the last lane until it ends. When an
-    evaluation fails the job is stopped, no lane starts another, and the step raises once the running ones ended.
+    it waits for that job. The job (``job``, from the earlier steps: used if it finished, restarted here at normal
+    priority if it still runs at idle priority; else started here) runs with ``workers - 1`` workers, at least one,
+    in the place of the second lane until it ends (with one lane, beside it). Its readers run only once it
+    succeeded. When an evaluation or the job fails, or the step is interrupted, the job is stopped, no lane starts
+    another evaluation, and the step raises once the running ones ended.
     """
     chosen = [e for e in EVALUATIONS if only is None or e.name in only]
-    if job is None and heldout_needed(heldout, runs, only):
+    if job is not None and job.idle and job.alive():  # still at idle priority: any other load could starve it
+        print("evaluate: restarting the held-out dataset job at normal priority (--resume keeps what it wrote)",
+              flush=True)
+        job.stop()
+        job = None
+    if job is not None and not job.alive():
+        job.wait()  # it finished before this step (its failure is this step's)
+    if (job is None or not job.ready()) and heldout_needed(heldout, runs, only):
         job = HeldoutJob(heldout, runs, workers - 1)
     pending = []
     for e in chosen:
@@ -444,12 +483,13 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
             with lock:
                 if errors or not pending:
                     return None
-                heldout_ready = job is None or not job.running()
+                heldout_ready = job is None or job.ready()
                 ready = [e for e in pending if heldout_ready or not e.reads_heldout]
                 if ready:
                     pending.remove(ready[0])
                     return ready[0]
-            job.wait()  # every evaluation left reads the held-out dataset (job is not None here)
+            assert job is not None  # every evaluation left reads the held-out dataset
+            job.wait()  # raises when the job failed or was stopped: no reader runs then
 
     def evaluate(e: Evaluation) -> None:
         dest = runs / "eval" / e.name
@@ -481,9 +521,13 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
             fail(exc)
 
     try:
-        with ThreadPoolExecutor(n_lanes) as pool:
-            for k in range(n_lanes):
-                pool.submit(run_lane, k)
+        try:
+            with ThreadPoolExecutor(n_lanes) as pool:
+                for k in range(n_lanes):
+                    pool.submit(run_lane, k)
+        except BaseException as exc:  # Ctrl-C or SIGTERM in this thread: no lane starts another evaluation
+            fail(exc)
+            raise
         if errors:
             raise errors[0]
         if job is not None:
@@ -586,9 +630,10 @@ def train_step(kinds: Sequence[str], data: Path, runs: Path, sequential: bool) -
 def run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], only: tuple[str, ...]) -> None:
     """The asked steps in the recipe's order, each timed into ``RUNS/recipe.json``.
 
-    When the evaluate step will need the held-out dataset and steps run before it, that dataset's job starts first,
-    at idle priority with ``--workers`` workers (:class:`HeldoutJob`), and is handed to the evaluate step; it is
-    stopped (resumable) if a step fails first."""
+    When the evaluate step will need the held-out dataset, steps run before it and ``--workers`` >= 2, that
+    dataset's job starts first, at idle priority with ``--workers`` workers (:class:`HeldoutJob`); it is checked after
+    each step (a failure ends the run there), handed to the evaluate step, and stopped (resumable) if a step fails or
+    the run is interrupted first."""
     early = [s for s in steps if s in ("dataset", *KINDS, "onpolicy")]
     job = (HeldoutJob(p.heldout, p.runs, args.workers, idle=True)
            if "evaluate" in steps and early and args.workers >= 2 and heldout_needed(p.heldout, p.runs, only)
@@ -606,16 +651,22 @@ def _run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], o
         print("\n=== pretrained: dataset ===", flush=True)
         with timed_step(p.runs, "dataset"):
             step_dataset(p.data, args.workers)
+        if job is not None:
+            job.check()  # a held-out job that failed early says so now, not at the evaluate step
     kinds = [s for s in steps if s in KINDS]
     if kinds and not (p.data / "manifest.json").is_file():
         raise StepError(f"{kinds[0]}: no dataset in {_rel(p.data)} (run the dataset step, or pass --data)")
     if kinds:
         with timed_step(p.runs, "train"):
             train_step(kinds, p.data, p.runs, args.sequential)
+        if job is not None:
+            job.check()  # a held-out job that failed early says so now, not at the evaluate step
     if "onpolicy" in steps:
         print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
         with timed_step(p.runs, "onpolicy"):
             step_onpolicy(p.data, [p.onpolicy_table], p.runs, args.workers)
+        if job is not None:
+            job.check()  # a held-out job that failed early says so now, not at the evaluate step
     if "export" in steps:
         print("\n=== pretrained: export ===", flush=True)
         with timed_step(p.runs, "export"):
@@ -629,18 +680,40 @@ def _run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], o
         print(f"card: wrote {_rel(write_card(p.out, p.runs, p.data, p.heldout))}", flush=True)
 
 
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Inside, ``kill PID`` raises KeyboardInterrupt as Ctrl-C does, so that every ``finally`` runs (the background
+    held-out job is stopped, not left writing); the previous handler after. Main thread only (else a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the asked steps; returns 0, or 2 with one line on stderr when a step cannot run or fails."""
+    """Run the asked steps; returns 0, 2 with one line on stderr when a step cannot run or fails, 130 when
+    interrupted (Ctrl-C or SIGTERM: what the steps wrote resumes)."""
     args = make_parser().parse_args(argv)
     p = recipe_paths(args)
     try:
         steps = _steps(args.steps, args.skip_dataset)
         only = _evaluations(args.evaluations)
-        with root_cache(p.root, p.runs, record="dataset" in steps):
+        with sigterm_as_interrupt(), root_cache(p.root, p.runs, record="dataset" in steps):
             run_steps(args, p, steps, only)
     except (StepError, ValueError) as exc:  # ValueError: CheckpointError, ConfigError from the steps' readers
         print(f"scripts.pretrained: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("scripts.pretrained: interrupted; the same command resumes", file=sys.stderr)
+        return 130
     print(f"\npretrained: done ({', '.join(steps)}); models in {_rel(p.out)}/", flush=True)
     return 0
 

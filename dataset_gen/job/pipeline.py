@@ -278,9 +278,9 @@ def _load_state(out: Path, cfg: DatasetConfig, resume: bool) -> JobState:
     scenes_hash, current_scenes_hash = match[0][2], accepted[0][2]
     state = JobState()
     fmt = job.get("decomposition_format")
-    if fmt is not None and fmt != DECOMPOSITION_FORMAT:
+    if fmt is not None and fmt != DECOMPOSITION_FORMAT and job.get("labelled"):  # (nothing simulated yet: no mix)
         raise JobError(f"cannot resume {out}: its physics labels were simulated on convex decompositions of format "
-                       f"{fmt}, and this code makes format {DECOMPOSITION_FORMAT} (docs/physics.md); finish it with "
+                       f"{fmt}, and this code makes format {DECOMPOSITION_FORMAT} (docs/dataset.md); finish it with "
                        f"the code that began it, or use a new --out")
     if fmt is None and job.get("labelled"):
         log.warning("%s was begun before datasets recorded their convex decompositions' format: the objects labelled "

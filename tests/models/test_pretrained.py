@@ -8,6 +8,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import sys
 from pathlib import Path
 
@@ -752,6 +753,17 @@ def test_make_pretrained_evaluate_lanes_overlap_and_a_failure_stops_the_held_out
     assert len(FakeJob.started) == 1 and FakeJob.terminated and ran == ["clutter_packed"]  # gqcnn waited, never ran
     rec = json.loads((runs / sp.RECIPE_RECORD).read_text())["steps"]
     assert [(r["step"], r["ok"]) for r in rec] == [("evaluate", True), ("evaluate", False)]
+    # the job fails while both lanes wait for it: no reader runs, in either lane, and the step says why
+
+    class FailingJob(FakeJob):
+        def wait(self, timeout=None):
+            self.returncode = 3
+            return 3
+
+    calls.clear()
+    monkeypatch.setattr(sp.subprocess, "Popen", FailingJob)
+    assert sp.main(argv + ["--evaluations", "gqcnn,sampler"]) == 2
+    assert "the held-out dataset job failed with exit code 3" in capsys.readouterr().err and calls == []
 
 
 def test_the_held_out_job_starts_with_the_first_step_at_idle_priority_and_is_stopped_when_a_step_fails(
@@ -791,16 +803,51 @@ def test_the_held_out_job_starts_with_the_first_step_at_idle_priority_and_is_sto
     runs = tmp_path / "runs"
     argv = ["--runs", str(runs), "--out", str(tmp_path / "out"), "--heldout", str(tmp_path / "heldout"),
             "--data", str(tmp_path / "data"), "--steps", "dataset,evaluate"]
+    def first_reader():
+        return min(i for i, e in enumerate(events) if e[0] == "eval"
+                   and any(a.endswith(("sampler", "policy", "gqcnn")) for a in e[1]))
+
     assert sp.main(argv) == 0, capsys.readouterr().err
     kinds = [e[0] for e in events]
     assert kinds[:2] == ["started", "dataset"]  # before the first step, with every worker, at idle priority
     started = events[0]
     assert "heldout.yaml" in started[1][started[1].index("--config") + 1]
     assert started[1][started[1].index("--workers") + 1] == "2" and started[2] is sp.idle_priority
-    assert kinds.count("started") == 1  # the evaluate step waits for that job, it starts no second one
-    first_reader = min(i for i, e in enumerate(events) if e[0] == "eval"
-                       and any(a.endswith(("sampler", "policy", "gqcnn")) for a in e[1]))
-    assert kinds.index("waited") < first_reader
+    # still running when the evaluate step begins: restarted at normal priority (--resume keeps its shards), with
+    # one worker beside the lane that runs the clutter benchmark, and waited for before the first reader
+    assert kinds[2:5] == ["terminated", "waited", "started"]
+    again = events[4]
+    assert again[2] is None and again[1][again[1].index("--workers") + 1] == "1" and "--resume" in again[1]
+    assert kinds.count("started") == 2 and kinds.index("waited", 4) < first_reader()
+    # a job that finished in the idle time is used as it is: no restart, no second job
+    events.clear()
+    shutil.rmtree(runs)
+
+    class DoneJob(FakeJob):
+        def poll(self):
+            return 0
+
+    monkeypatch.setattr(sp.subprocess, "Popen", DoneJob)
+    assert sp.main(argv) == 0, capsys.readouterr().err
+    kinds = [e[0] for e in events]
+    assert kinds.count("started") == 1 and "terminated" not in kinds and kinds.index("waited") < first_reader()
+    # one that failed early: the step after which it is noticed fails, naming its log
+    events.clear()
+    shutil.rmtree(runs)
+
+    class FailedJob(FakeJob):
+        def poll(self):
+            return 1
+
+        def wait(self, timeout=None):
+            events.append(("waited",))
+            return 1
+
+    monkeypatch.setattr(sp.subprocess, "Popen", FailedJob)
+    assert sp.main(argv) == 2
+    assert "the held-out dataset job failed with exit code 1 (see " in capsys.readouterr().err
+    assert [e[0] for e in events] == ["started", "dataset", "waited"]  # no evaluation ran
+    monkeypatch.setattr(sp.subprocess, "Popen", FakeJob)
     # a failing earlier step: the job is stopped (what it wrote resumes), the step says so
     events.clear()
     shutil.rmtree(runs)
@@ -808,6 +855,23 @@ def test_the_held_out_job_starts_with_the_first_step_at_idle_priority_and_is_sto
     assert sp.main(argv) == 2
     assert "dataset: python -m dataset_gen failed with exit code 4" in capsys.readouterr().err
     assert [e[0] for e in events] == ["started", "dataset", "terminated", "waited"]
+    # a SIGTERM to the recipe (as from `kill PID`) is an interruption: the job is stopped, the exit code 130
+    events.clear()
+    shutil.rmtree(runs)
+    rc["dataset"] = 0
+
+    def killed(cmd, log=None):
+        events.append(("dataset", cmd))
+        os.kill(os.getpid(), signal.SIGTERM)
+        return 0
+
+    monkeypatch.setattr(sp, "run_command", killed)
+    before = signal.getsignal(signal.SIGTERM)
+    assert sp.main(argv) == 130
+    assert "interrupted; the same command resumes" in capsys.readouterr().err
+    assert [e[0] for e in events] == ["started", "dataset", "terminated", "waited"]
+    assert signal.getsignal(signal.SIGTERM) is before  # the caller's handler is back
+    monkeypatch.setattr(sp, "run_command", fake_run)
     # one worker, or nothing before the evaluate step: no idle job (the evaluate step starts its own)
     events.clear()
     rc["dataset"] = 0
