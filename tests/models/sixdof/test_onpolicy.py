@@ -339,3 +339,28 @@ def test_a_folder_mined_before_structure_margin_resumes(tmp_path):
     wider = replace(cfg, plan=replace(cfg.plan, collision=replace(cfg.plan.collision, structure_margin=0.01)))
     with pytest.raises(OnPolicyError, match="another config"):
         onpolicy._load_index(tmp_path, wider, {})
+
+
+def test_a_folder_mined_at_another_decomposition_format_is_refused(tmp_path, caplog):
+    """Its shards' physics ran on other convex shapes of the same objects: resuming would mix them. An empty
+    folder takes today's format; one from before the field resumes with a warning."""
+    import logging
+
+    from dataset_gen.config import config_hash, to_dict
+    from dataset_gen.sim.decompose import DECOMPOSITION_FORMAT
+
+    cfg = onpolicy.Config()
+    base = {"format": FORMAT, "config_hash": config_hash(to_dict(cfg) | {"workers": 0, "out": ""}),
+            "data": cfg.data.root, "checkpoints": {}}
+    assert onpolicy._load_index(tmp_path, cfg, {})["decomposition_format"] == DECOMPOSITION_FORMAT  # a new folder
+    mined = {"shards": {"a.npz": {"count": 1}}}
+    atomic_write_json(tmp_path / INDEX, base | mined | {"decomposition_format": DECOMPOSITION_FORMAT - 1})
+    with pytest.raises(OnPolicyError, match=rf"convex decompositions of format {DECOMPOSITION_FORMAT - 1}, and this "
+                                            rf"code makes format {DECOMPOSITION_FORMAT}"):
+        onpolicy._load_index(tmp_path, cfg, {})
+    atomic_write_json(tmp_path / INDEX, base | {"decomposition_format": DECOMPOSITION_FORMAT - 1, "shards": {}})
+    assert onpolicy._load_index(tmp_path, cfg, {})["decomposition_format"] == DECOMPOSITION_FORMAT  # nothing mined
+    atomic_write_json(tmp_path / INDEX, base | mined)
+    with caplog.at_level(logging.WARNING, logger="models.sixdof.onpolicy"):
+        index = onpolicy._load_index(tmp_path, cfg, {})
+    assert "before on-policy folders recorded" in caplog.text and "decomposition_format" not in index
