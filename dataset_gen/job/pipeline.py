@@ -65,7 +65,7 @@ from dataset_gen.objects import (
 )
 from dataset_gen.sample.aligned import table_aligned_grasps
 from dataset_gen.sample.antipodal import sample_antipodal_grasps
-from dataset_gen.sim.decompose import DECOMPOSITION_FORMAT
+from dataset_gen.sim.decompose import DECOMPOSITION_FORMAT, DecompositionError, resumed_format
 from dataset_gen.sim.physics import PhysicsWorld, physics_labels
 from dataset_gen.sim.protocol import Protocol
 
@@ -277,15 +277,12 @@ def _load_state(out: Path, cfg: DatasetConfig, resume: bool) -> JobState:
                        f"{accepted[0][0][:12]}); use a new --out")
     scenes_hash, current_scenes_hash = match[0][2], accepted[0][2]
     state = JobState()
-    fmt = job.get("decomposition_format")
-    if fmt is not None and fmt != DECOMPOSITION_FORMAT and job.get("labelled"):  # (nothing simulated yet: no mix)
-        raise JobError(f"cannot resume {out}: its physics labels were simulated on convex decompositions of format "
-                       f"{fmt}, and this code makes format {DECOMPOSITION_FORMAT} (docs/dataset.md); finish it with "
-                       f"the code that began it, or use a new --out")
-    if fmt is None and job.get("labelled"):
-        log.warning("%s was begun before datasets recorded their convex decompositions' format: the objects labelled "
-                    "from now on use format %d, those before may not", out, DECOMPOSITION_FORMAT)
-        state.decomposition_format = None
+    try:
+        state.decomposition_format = resumed_format(job.get("decomposition_format"), bool(job.get("labelled")),
+                                                    str(out), "datasets")
+    except DecompositionError as exc:
+        raise JobError(f"cannot resume {out}: {exc}; finish it with the code that began it, or use a new --out"
+                       ) from None
     for rec in job.get("labelled", []):
         p = out / rec["shard"]["path"]
         if p.is_file() and sha256_file(p) == rec["shard"]["sha256"]:

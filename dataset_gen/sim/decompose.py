@@ -200,6 +200,23 @@ snapping and fidelity by :func:`points_inside` (2: its first directions; 1: trim
 job records it and refuses to resume a dataset begun at another (its physics labels would mix two shapes)."""
 
 
+def resumed_format(recorded: int | None, simulated: bool, where: str, kind: str) -> int | None:
+    """The :data:`DECOMPOSITION_FORMAT` a resumed output (a dataset, an on-policy folder) keeps on record.
+
+    Today's when nothing in it was simulated yet (``simulated`` false); else ``recorded``, which must be today's: a
+    DecompositionError says why not (the caller adds what to do). ``None`` recorded (made before outputs recorded
+    it) is kept, with a warning naming ``where``; ``kind`` says what such outputs are ("datasets")."""
+    if not simulated:
+        return DECOMPOSITION_FORMAT
+    if recorded is None:
+        log.warning("%s was begun before %s recorded their convex decompositions' format: what is simulated from now "
+                    "on uses format %d, what was before may not", where, kind, DECOMPOSITION_FORMAT)
+    elif recorded != DECOMPOSITION_FORMAT:
+        raise DecompositionError(f"its physics was simulated on convex decompositions of format {recorded}, and this "
+                                 f"code makes format {DECOMPOSITION_FORMAT} (docs/dataset.md)")
+    return recorded
+
+
 def mesh_key(mesh: trimesh.Trimesh, cfg: DecompositionConfig) -> str:
     """Hex SHA-256 of the mesh's vertices (float64) and faces (int64) and the decomposition settings."""
     h = hashlib.sha256()

@@ -57,7 +57,7 @@ from dataset_gen.job.storage import (
     write_shard,
 )
 from dataset_gen.objects import object_from_arrays
-from dataset_gen.sim.decompose import DECOMPOSITION_FORMAT, as_recorded
+from dataset_gen.sim.decompose import DECOMPOSITION_FORMAT, DecompositionError, as_recorded, resumed_format
 from dataset_gen.sim.labels import physics_labels
 from dataset_gen.sim.physics import PhysicsConfig, PhysicsWorld
 from models.common import set_threads
@@ -291,15 +291,13 @@ def _load_index(out: Path, cfg: Config, checkpoints: dict[str, str]) -> dict:
     if index.get("checkpoints") != checkpoints:
         raise OnPolicyError(f"{out}: was mined with other checkpoint files (sha256 {index.get('checkpoints')}, now "
                             f"{checkpoints}); use a new out folder")
-    fmt = index.get("decomposition_format")  # the physics of its shards: mixing two shapes of an object is refused
-    if not index.get("shards"):
-        index["decomposition_format"] = DECOMPOSITION_FORMAT
-    elif fmt is not None and fmt != DECOMPOSITION_FORMAT:
-        raise OnPolicyError(f"{out}: its grasps were simulated on convex decompositions of format {fmt}, and this code "
-                            f"makes format {DECOMPOSITION_FORMAT} (docs/dataset.md); use a new out folder")
-    elif fmt is None:
-        log.warning("%s was mined before on-policy folders recorded their convex decompositions' format: the shards "
-                    "mined from now on use format %d, those before may not", out, DECOMPOSITION_FORMAT)
+    try:  # the physics of its shards: mixing two shapes of an object is refused
+        fmt = resumed_format(index.get("decomposition_format"), bool(index.get("shards")), str(out),
+                             "on-policy folders")
+    except DecompositionError as exc:
+        raise OnPolicyError(f"{out}: {exc}; use a new out folder") from None
+    if fmt is not None:
+        index["decomposition_format"] = fmt
     return index
 
 
