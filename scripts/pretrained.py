@@ -376,7 +376,7 @@ class HeldoutJob:
     def __init__(self, heldout: Path, runs: Path, workers: int, idle: bool = False) -> None:
         self.heldout, self.log, self.idle = heldout, runs / "eval" / "heldout_dataset.log", idle
         self._lock = threading.Lock()
-        self._done, self._error = False, None  # type: bool, StepError | None
+        self._error: StepError | None = None  # kept once the job failed or was stopped
         cmd = [sys.executable, "-m", "dataset_gen", "--config", _rel(ROOT / HELDOUT_CONFIG), "--out", _rel(heldout),
                "--workers", str(max(1, workers)), "--resume"]
         self.log.parent.mkdir(parents=True, exist_ok=True)
@@ -391,8 +391,11 @@ class HeldoutJob:
         return proc is not None and proc.poll() is None
 
     def ready(self) -> bool:
-        """Whether the job was waited for and succeeded: its held-out dataset is there."""
-        return self._done and self._error is None
+        """Whether the job was waited for (or found ended) and succeeded: its held-out dataset is there."""
+        return self._proc is None and self._error is None
+
+    def _failed(self, what: str) -> StepError:
+        return StepError(f"evaluate: the held-out dataset job {what} (see {_rel(self.log)}; rerun to resume)")
 
     def check(self) -> None:
         """Raise the job's StepError now if it already exited with a failure (between two steps)."""
@@ -405,41 +408,42 @@ class HeldoutJob:
         its log, raised to every caller."""
         with self._lock:
             proc = self._proc
-            if proc is not None and not self._done:
+            if proc is not None:
                 print(f"evaluate: waiting for the held-out dataset job ({_rel(self.heldout)})", flush=True)
                 rc = proc.wait()
-                self._proc, self._done = None, True
-                if rc and self._error is None:
-                    self._error = StepError(f"evaluate: the held-out dataset job failed with exit code {rc} (see "
-                                            f"{_rel(self.log)}; rerun to resume)")
+                if rc and self._error is None:  # (the error before the process goes: ready() never sees a gap)
+                    self._error = self._failed(f"failed with exit code {rc}")
+                self._proc = None
             if self._error is not None:
                 raise self._error
 
     def stop(self) -> None:
         """End the job if it still runs (the step failed elsewhere, or the job is restarted); what it wrote stays
         resumable, and its readers do not run."""
-        proc, self._proc = self._proc, None
-        if proc is None or self._done:
+        proc = self._proc
+        if proc is None:
             return
-        if proc.poll() is None:
-            self._error = self._error or StepError(f"evaluate: the held-out dataset job was stopped (see "
-                                                   f"{_rel(self.log)}; rerun to resume)")
+        running = proc.poll() is None
+        if self._error is None and (running or proc.returncode):
+            self._error = self._failed("was stopped" if running else f"failed with exit code {proc.returncode}")
+        self._proc = None
+        if running:
             proc.terminate()
             try:
                 proc.wait(timeout=60)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-        elif proc.returncode and self._error is None:
-            self._error = StepError(f"evaluate: the held-out dataset job failed with exit code {proc.returncode} "
-                                    f"(see {_rel(self.log)}; rerun to resume)")
-        self._done = True
+
+
+def evaluated(runs: Path, e: Evaluation) -> bool:
+    """Whether ``e`` finished in an earlier call (its ``RUNS/eval/<name>/pretrained_eval.json`` is there)."""
+    return (runs / "eval" / e.name / EVAL_MARKER).is_file()
 
 
 def heldout_needed(heldout: Path, runs: Path, only: Sequence[str] | None = None) -> bool:
     """Whether an evaluation still to run reads the held-out dataset and that dataset is not finished."""
-    todo = [e for e in EVALUATIONS if (only is None or e.name in only)
-            and not (runs / "eval" / e.name / EVAL_MARKER).is_file()]
+    todo = [e for e in EVALUATIONS if (only is None or e.name in only) and not evaluated(runs, e)]
     return any(e.reads_heldout for e in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG)
 
 
@@ -468,7 +472,7 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
         job = HeldoutJob(heldout, runs, workers - 1)
     pending = []
     for e in chosen:
-        if (runs / "eval" / e.name / EVAL_MARKER).is_file():
+        if evaluated(runs, e):
             print(f"evaluate: {_rel(runs / 'eval' / e.name)} is done: skipped", flush=True)
         else:
             pending.append(e)
@@ -647,26 +651,24 @@ def run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], on
 
 def _run_steps(args: argparse.Namespace, p: RecipePaths, steps: Sequence[str], only: tuple[str, ...],
                job: HeldoutJob | None) -> None:
+    check_job = job.check if job is not None else lambda: None  # after each early step: a failed job says so now
     if "dataset" in steps:
         print("\n=== pretrained: dataset ===", flush=True)
         with timed_step(p.runs, "dataset"):
             step_dataset(p.data, args.workers)
-        if job is not None:
-            job.check()  # a held-out job that failed early says so now, not at the evaluate step
+        check_job()
     kinds = [s for s in steps if s in KINDS]
     if kinds and not (p.data / "manifest.json").is_file():
         raise StepError(f"{kinds[0]}: no dataset in {_rel(p.data)} (run the dataset step, or pass --data)")
     if kinds:
         with timed_step(p.runs, "train"):
             train_step(kinds, p.data, p.runs, args.sequential)
-        if job is not None:
-            job.check()  # a held-out job that failed early says so now, not at the evaluate step
+        check_job()
     if "onpolicy" in steps:
         print("\n=== pretrained: onpolicy (mine the planner's candidates, fine-tune the evaluator) ===", flush=True)
         with timed_step(p.runs, "onpolicy"):
             step_onpolicy(p.data, [p.onpolicy_table], p.runs, args.workers)
-        if job is not None:
-            job.check()  # a held-out job that failed early says so now, not at the evaluate step
+        check_job()
     if "export" in steps:
         print("\n=== pretrained: export ===", flush=True)
         with timed_step(p.runs, "export"):
