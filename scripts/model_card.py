@@ -167,9 +167,17 @@ def data_section(data: dict | None, heldout: dict | None) -> list[str]:
             f"{c.get('cloud_grasps')} cloud grasps, {c.get('scenes', 0)} clutter scenes "
             f"({c.get('scene_image_records', 0)} crops, {c.get('scene_neighbour_collisions', 0)} grasps hitting a "
             f"neighbour); physics success {_pct(succ)}, `gfo_margin >= 1` {_pct(gfo)}; "
-            f"{_num(sum(t.get('worker_s', {}).values()) / 3600, '.2f')} core-hours of work units (wall time about "
-            f"that over the number of workers)")
+            f"{_work_hours(t)}")
     return lines
+
+
+def _work_hours(t: dict) -> str:
+    """"2.29 h of work units' wall time (0.33 core-hours of CPU)": the CPU where every unit recorded it (the wall
+    time also counts a unit's waits for a core, as an idle-priority job's are)."""
+    wall = f"{_num(sum(t.get('worker_s', {}).values()) / 3600, '.2f')} h of work units' wall time"
+    if "worker_cpu_s" not in t or t.get("units_without_cpu_s"):
+        return f"{wall} (wall time about that over the number of workers; no CPU time recorded)"
+    return f"{wall} ({_num(t['worker_cpu_s'] / 3600, '.2f')} core-hours of CPU)"
 
 
 def gqcnn_section(rep: dict | None) -> list[str]:

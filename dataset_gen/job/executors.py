@@ -10,19 +10,33 @@ import logging
 import multiprocessing as mp
 import os
 import signal
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 
 from dataset_gen.job.layout import JobError
 
-__all__ = ["EXECUTORS", "JobError", "death_report"]
+__all__ = ["EXECUTORS", "JobError", "death_report", "timed_call"]
 
 
 def _init_worker() -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     logging.basicConfig(level=logging.WARNING)
+
+
+def timed_call(fn: Callable, *args) -> dict:
+    """``fn(*args)``, a unit's result dict, with the CPU seconds it took in this process (all threads) as ``cpu_s``.
+
+    A unit's ``timings`` are wall seconds: they grow when other processes share the cores (a job at idle priority
+    waiting for one); its CPU time does not.
+    """
+    c0 = time.process_time()
+    res = fn(*args)
+    if isinstance(res, dict):
+        res["cpu_s"] = time.process_time() - c0
+    return res
 
 
 def death_report(exits: Iterable[tuple[int, int | None]]) -> str:
@@ -54,18 +68,18 @@ def _describe_exit(code: int | None) -> str:
 
 
 def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterator[dict]:
-    """Run ``fn(*args)`` for every call, in process (1 worker) or in a spawned process pool.
+    """Run ``fn(*args)`` for every call (:func:`timed_call`), in process (1 worker) or in a spawned process pool.
 
     Results come back in completion order. When a worker process dies (kill -9, out of memory), the results
     that finished before are yielded first and then a :class:`JobError` names the dead process.
     """
     if workers <= 1:
         for args in calls:
-            yield fn(*args)
+            yield timed_call(fn, *args)
         return
     ctx = mp.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
-    futures = [pool.submit(fn, *args) for args in calls]
+    futures = [pool.submit(timed_call, fn, *args) for args in calls]
     yielded: set[int] = set()
     try:
         try:
@@ -97,7 +111,7 @@ def _local_map(fn: Callable, calls: list[tuple], workers: int) -> Iterator[dict]
 
 
 def _ray_map(fn: Callable, calls: list[tuple], workers: int) -> Iterator[dict]:
-    """Run ``fn(*args)`` for every call as Ray tasks (one CPU each), results in completion order.
+    """Run ``fn(*args)`` for every call (:func:`timed_call`) as Ray tasks (one CPU each), results in completion order.
 
     Tasks are not retried: a crashed worker (kill -9, a lost node) stops the job with a :class:`JobError` after
     the results that finished before it, like the local pool; ``--resume`` redoes the rest.
@@ -110,8 +124,8 @@ def _ray_map(fn: Callable, calls: list[tuple], workers: int) -> Iterator[dict]:
     if not ray.is_initialized():
         address = os.environ.get("RAY_ADDRESS")
         ray.init(address=address) if address else ray.init(num_cpus=max(1, workers), include_dashboard=False)
-    remote = ray.remote(num_cpus=1, max_retries=0)(fn)
-    pending = [remote.remote(*args) for args in calls]
+    remote = ray.remote(num_cpus=1, max_retries=0)(timed_call)
+    pending = [remote.remote(fn, *args) for args in calls]
     try:
         while pending:
             done, pending = ray.wait(pending, num_returns=1)

@@ -889,3 +889,13 @@ def test_idle_priority_puts_a_child_on_sched_idle():
     out = subprocess.run([sys.executable, "-c", code], preexec_fn=idle_priority, capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "True"
+
+
+def test_model_card_gives_the_work_units_cpu_time_beside_their_wall_time():
+    """A unit's wall seconds count its waits for a core (an idle-priority job's); the card gives the CPU where every
+    unit recorded it, and says so where some did not (a dataset made before ``cpu_s``)."""
+    from scripts.model_card import _work_hours
+    t = {"worker_s": {"label": 7200.0, "render": 1044.0}, "worker_cpu_s": 1188.0, "units_without_cpu_s": 0}
+    assert _work_hours(t) == "2.29 h of work units' wall time (0.33 core-hours of CPU)"
+    assert "no CPU time recorded" in _work_hours({**t, "units_without_cpu_s": 3})
+    assert "no CPU time recorded" in _work_hours({"worker_s": {"label": 3600.0}})

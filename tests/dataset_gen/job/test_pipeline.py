@@ -5,6 +5,7 @@ import logging
 import os
 import shutil
 import stat
+import time
 
 import numpy as np
 import pytest
@@ -91,15 +92,30 @@ def test_dataset_contents(reference):
     src = [s for s in ds.shards("object") if s.object_index == ds.shards("cloud")[0].object_index][0]
     T_obj_grasp = ds.read(src)["grasps/transforms"][cloud["grasp_index"][g]]
     assert np.allclose(T_cam_obj @ T_obj_grasp, cloud["grasp_pose"][g], atol=1e-5)
-    # Stats and the saved config.
+    # Stats, CPU time of every unit, and the saved config.
     assert "analytic/robust_epsilon" in manifest.stats["labels"]
+    assert manifest.timing["units_without_cpu_s"] == 0 and manifest.timing["worker_cpu_s"] > 0
+    assert all(r["cpu_s"] > 0 for r in manifest.stats["job"]["labelled"])
     assert (out / "config.yaml").is_file()
 
 
 def test_two_workers_byte_identical(reference, tmp_path):
     ref_out, _ = reference
-    run_job(small_cfg(), tmp_path, workers=2, progress=False)
+    m = run_job(small_cfg(), tmp_path, workers=2, progress=False)
     assert _shard_bytes(tmp_path) == _shard_bytes(ref_out)
+    assert m.timing["units_without_cpu_s"] == 0 and m.timing["worker_cpu_s"] > 0  # timed in the workers
+
+
+def _nap(seconds):
+    time.sleep(seconds)
+    return {"slept": seconds}
+
+
+def test_timed_call_counts_cpu_not_waiting():
+    from dataset_gen.job.executors import timed_call
+    res = timed_call(_nap, 0.3)
+    assert res["slept"] == 0.3 and 0 <= res["cpu_s"] < 0.1  # a unit waiting (for a core, here a sleep) costs no CPU
+    assert timed_call(len, [1, 2]) == 2  # results that are not dicts pass through
 
 
 def test_interrupted_job_resumes_to_identical_output(reference, tmp_path, monkeypatch):
