@@ -83,7 +83,9 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
             if plane is not None and cfg.upright_view_6dof is not None else None)  # oblique views shown upright
     n_decoded = 0
     why: dict[str, int] = {}  # collision test -> decoded grasps it blocked, over every try (for the error)
-    for _ in range(1 + max(cfg.retries_6dof, 0)):  # fresh latents when every decoded grasp collided
+    tries = [ccfg] * (1 + max(cfg.retries_6dof, 0))  # fresh latents when every decoded grasp collided
+    fallback = cfg.structure_fallback_6dof
+    for t, ccfg in enumerate(tries):  # (the list grows by the fallback's try)
         seeds = [int(rng.integers(2**31 - 1)) for _ in objects]
         try:
             found = sample_6dof(planner, objects, scenes, budgets, seeds, ccfg, plane, seen, K, structure, view)
@@ -113,6 +115,9 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
                 why[name] = why.get(name, 0) + n
         if ok.any():
             break
+        if (t == len(tries) - 1 and fallback is not None and fallback < ccfg.structure_margin
+                and why.get("structure", 0) > 0):  # the walls' margin left nothing: once more without most of it
+            tries.append(replace(ccfg, structure_margin=fallback))
     if not ok.any():
         raise PlanningError(f"no graspable object: none of {n_decoded} 6-DoF grasp samples is clear (jaws "
                             f"{ccfg.opening} open, swept back {ccfg.approach_offset * 100:.0f} cm along the "

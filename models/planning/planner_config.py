@@ -66,6 +66,10 @@ class PlannerConfig:
         retries_6dof: When every decoded 6-DoF grasp collides, decode again with fresh latents this many times (the
             samples are random: on the real white_mug capture of ``../shared/data/real_tabletop`` 1 seed in 6 left
             none clear, with or without the scene model).
+        structure_fallback_6dof: When no 6-DoF grasp is clear after the retries and the structure test blocked
+            some, decode once more with ``collision_6dof.structure_margin`` lowered to this, m (the walls' observed
+            points still block). The 4 mm margin ended the policy's wall grazes in the bin benchmark, but it leaves
+            no clear grasp on some objects lying against a tray's slope or a wall. None: no such try.
         upright_view_6dof: The 6-DoF networks see a cloud whose support plane is tilted more than this from the
             camera's axis (rad) rotated upright (:func:`models.planning.geometry.view_rotation`), and their grasps
             rotated back: they were trained on views within 10 degrees of vertical. Synthetic tables seen 30-65
@@ -111,6 +115,7 @@ class PlannerConfig:
     per_object_6dof: bool = True
     min_decode_6dof: int = 32
     retries_6dof: int = 1
+    structure_fallback_6dof: float | None = 0.0
     upright_view_6dof: float | None = 0.2618  # 15 degrees
     retries_planar: int = 1
 
@@ -118,6 +123,9 @@ class PlannerConfig:
         if self.upright_view_6dof is not None and not 0.0 <= self.upright_view_6dof < 1.5:
             raise ValueError(f"planner: upright_view_6dof must be null or in [0, 1.5) rad, got "
                              f"{self.upright_view_6dof}")
+        if self.structure_fallback_6dof is not None and self.structure_fallback_6dof < 0:
+            raise ValueError(f"planner: structure_fallback_6dof must be null or >= 0 m, got "
+                             f"{self.structure_fallback_6dof}")
         if self.retries_6dof < 0 or self.retries_planar < 0:
             raise ValueError(f"planner: retries_6dof and retries_planar must be >= 0, got {self.retries_6dof}, "
                              f"{self.retries_planar}")

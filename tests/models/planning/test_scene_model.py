@@ -404,6 +404,16 @@ def test_6dof_grasps_are_checked_against_the_walls(bin_scene):
     assert masked.pose[0, 2, 3] == pytest.approx(sampler.rim[2] + 0.06)
 
 
+class _Counting(_WallOrBox):
+    def __init__(self, rim, top):
+        super().__init__(rim, top)
+        self.calls = 0
+
+    def sample(self, points, num_samples=200, rng=None, refine_steps=None):
+        self.calls += 1
+        return super().sample(points, num_samples, rng, refine_steps)
+
+
 def test_6dof_walls_are_structure_with_their_own_margin(bin_scene):
     """The scene model's walls reach the 6-DoF check as structure, grown by ``structure_margin`` (the object's own
     points are not): a margin as wide as the bin rejects every grasp, and the error says the structure did; with a
@@ -413,12 +423,40 @@ def test_6dof_walls_are_structure_with_their_own_margin(bin_scene):
     sampler = _WallOrBox(walls[np.argmin(walls[:, 2])].astype(float), obj[np.argmin(obj[:, 2])].astype(float))
     wide = CollisionCheckConfig(shadow_margin=None, structure_margin=0.5)
     planner = GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128,
-                           config=PlannerConfig(top_k=1, collision_6dof=wide, retries_6dof=0))
+                           config=PlannerConfig(top_k=1, collision_6dof=wide, retries_6dof=0,
+                                                structure_fallback_6dof=None))
     with pytest.raises(PlanningError, match=r"none of (\d+) 6-DoF grasp samples is clear") as err:
         planner.plan(d, K)
     n = int(re.search(r"none of (\d+)", str(err.value)).group(1))
     assert f"{n} go into the walls, the robot or other structure" in str(err.value)
     assert len(planner.plan(d, K, seg == OBJECT)) == 1
+
+
+def test_6dof_structure_fallback_lowers_the_walls_margin_only_when_nothing_is_clear(bin_scene):
+    """When the structure margin leaves no clear grasp, one more try at ``structure_fallback_6dof`` plans the box's
+    top (the rim grasp still meets the wall's own points); where the first try finds a grasp, no fallback is tried;
+    a fallback no lower than the margin is not tried either."""
+    d, K, seg = bin_scene
+    walls, obj = depth_to_points(d, K, seg == WALL), depth_to_points(d, K, seg == OBJECT)
+    rim, top = walls[np.argmin(walls[:, 2])].astype(float), obj[np.argmin(obj[:, 2])].astype(float)
+    wide = CollisionCheckConfig(shadow_margin=None, structure_margin=0.5)
+    sampler = _Counting(rim, top)
+    g = GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128,
+                     config=PlannerConfig(top_k=1, collision_6dof=wide, retries_6dof=0)).plan(d, K)
+    assert sampler.calls == 2 and g.pose[0, 2, 3] == pytest.approx(top[2] + 0.02)
+    sampler = _Counting(rim, top)  # the default margin: the box's top is clear at once
+    g = GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128,
+                     config=PlannerConfig(top_k=1, collision_6dof=CollisionCheckConfig(shadow_margin=None),
+                                          retries_6dof=0)).plan(d, K)
+    assert sampler.calls == 1 and g.pose[0, 2, 3] == pytest.approx(top[2] + 0.02)
+    sampler = _Counting(rim, top)
+    with pytest.raises(PlanningError, match="go into the walls"):
+        GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128,
+                     config=PlannerConfig(top_k=1, collision_6dof=wide, retries_6dof=1,
+                                          structure_fallback_6dof=0.5)).plan(d, K)
+    assert sampler.calls == 2  # the retry, no fallback
+    with pytest.raises(ValueError, match="structure_fallback_6dof"):
+        PlannerConfig(structure_fallback_6dof=-0.001)
 
 
 # ------------------------------------------------------------------------------------------------ precedence
