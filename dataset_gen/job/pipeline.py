@@ -412,7 +412,7 @@ def run_job(cfg: DatasetConfig, out: str | Path, *, workers: int = 1, resume: bo
         timing = {"stage_wall_s": dict(stage_wall), "worker_s": _sum_timings(units),
                   "worker_cpu_s": sum(float(u.get("cpu_s", 0.0)) for u in units),
                   "units_without_cpu_s": sum("cpu_s" not in u for u in units),
-            "total_wall_s": time.perf_counter() - t_start, "workers": workers, "backend": backend}
+                  "total_wall_s": time.perf_counter() - t_start, "workers": workers, "backend": backend}
         return _write_manifest(out, cfg, specs, split, state, timing, final)
 
     checkpoint()  # a manifest from the start: a job killed before its first unit finishes can still --resume
