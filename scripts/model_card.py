@@ -172,12 +172,15 @@ def data_section(data: dict | None, heldout: dict | None) -> list[str]:
 
 
 def _work_hours(t: dict) -> str:
-    """"2.29 h of work units' wall time (0.33 core-hours of CPU)": the CPU where every unit recorded it (the wall
-    time also counts a unit's waits for a core, as an idle-priority job's are)."""
-    wall = f"{_num(sum(t.get('worker_s', {}).values()) / 3600, '.2f')} h of work units' wall time"
-    if "worker_cpu_s" not in t or t.get("units_without_cpu_s"):
-        return f"{wall} (wall time about that over the number of workers; no CPU time recorded)"
-    return f"{wall} ({_num(t['worker_cpu_s'] / 3600, '.2f')} core-hours of CPU)"
+    """The work units' wall hours and, where they recorded it (``timing.worker_cpu_s``, per stage), their CPU
+    core-hours: the wall time also counts a unit's waits for a core, as an idle-priority job's are."""
+    wall = f"work units: {_num(sum(t.get('worker_s', {}).values()) / 3600, '.2f')} h of wall time"
+    cpu = t.get("worker_cpu_s")
+    if not isinstance(cpu, dict):
+        return f"{wall} (no CPU time recorded)"
+    missing = int(t.get("units_without_cpu_s", 0))
+    note = f"; CPU not recorded for {missing} of {t.get('units', '?')} units" if missing else ""
+    return f"{wall}, {_num(sum(cpu.values()) / 3600, '.2f')} core-hours of CPU{note}"
 
 
 def gqcnn_section(rep: dict | None) -> list[str]:

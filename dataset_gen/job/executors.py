@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
+from typing import Any
 
 from dataset_gen.job.layout import JobError
 
@@ -26,8 +27,9 @@ def _init_worker() -> None:
     logging.basicConfig(level=logging.WARNING)
 
 
-def timed_call(fn: Callable, *args) -> dict:
-    """``fn(*args)``, a unit's result dict, with the CPU seconds it took in this process (all threads) as ``cpu_s``.
+def timed_call(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``; a result dict (a unit's) gets the CPU seconds the call took in this process (all its threads;
+    under Ray that includes the worker's own background threads, a small overcount) as ``cpu_s``, in place.
 
     A unit's ``timings`` are wall seconds: they grow when other processes share the cores (a job at idle priority
     waiting for one); its CPU time does not.

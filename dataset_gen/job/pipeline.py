@@ -408,10 +408,12 @@ def run_job(cfg: DatasetConfig, out: str | Path, *, workers: int = 1, resume: bo
     stage_wall: dict[str, float] = {}
 
     def checkpoint(final: bool = False) -> Manifest:
-        units = list(state.labelled.values()) + list(state.rendered.values()) + list(state.scenes.values())
+        stages = {"label": list(state.labelled.values()), "render": list(state.rendered.values()),
+                  "scenes": list(state.scenes.values())}
+        units = [u for v in stages.values() for u in v]
         timing = {"stage_wall_s": dict(stage_wall), "worker_s": _sum_timings(units),
-                  "worker_cpu_s": sum(float(u.get("cpu_s", 0.0)) for u in units),
-                  "units_without_cpu_s": sum("cpu_s" not in u for u in units),
+                  "worker_cpu_s": {k: sum(float(u.get("cpu_s", 0.0)) for u in v) for k, v in stages.items()},
+                  "units": len(units), "units_without_cpu_s": sum("cpu_s" not in u for u in units),
                   "total_wall_s": time.perf_counter() - t_start, "workers": workers, "backend": backend}
         return _write_manifest(out, cfg, specs, split, state, timing, final)
 
@@ -489,6 +491,9 @@ def summary_lines(manifest: Manifest) -> list[str]:
                  + f"; total {t.get('total_wall_s', 0):.1f} s with {t.get('workers')} worker(s)")
     if ws:
         lines.append("worker time (s): " + ", ".join(f"{k} {v:.1f}" for k, v in sorted(ws.items())))
+    if isinstance(t.get("worker_cpu_s"), dict):
+        lines.append("worker CPU per stage (s): " + ", ".join(f"{k} {v:.1f}" for k, v in t["worker_cpu_s"].items())
+                     + (f" ({t['units_without_cpu_s']} units not timed)" if t.get("units_without_cpu_s") else ""))
     rates = []
     if ws.get("analytic"):
         rates.append(f"grasps labelled/s {c.get('grasps', 0) / (ws['sample'] + ws['analytic']):.1f}")

@@ -9,6 +9,7 @@ and keep the top k. ``planner`` is the :class:`GraspPlanner` (its ``config``, ``
 
 from __future__ import annotations
 
+import logging
 from dataclasses import replace
 from typing import Any
 
@@ -24,7 +25,9 @@ from models.planning.types import PlanningError
 from models.sixdof.collision import COLLISION_TESTS, CollisionCheckConfig, clear_of, collision_tests
 from models.sixdof.sampler import PlanConfig, Scene
 
-__all__ = ["plan_6dof", "sample_6dof", "blocked_message"]
+log = logging.getLogger(__name__)
+
+__all__ = ["plan_6dof", "sample_6dof", "blocked_message", "structure_fallback"]
 
 _BLOCKED = {"table": "reach below the table plane", "points": "go into observed points (objects)",
             "structure": "go into the walls, the robot or other structure",
@@ -32,6 +35,16 @@ _BLOCKED = {"table": "reach below the table plane", "points": "go into observed 
             "behind": "lie behind the camera", "unscored": "have no score (NaN from the sampler)"}
 """What each collision test's count means in the planner's error (the tests of
 :data:`models.sixdof.collision.COLLISION_TESTS`, and ``behind``)."""
+
+
+def structure_fallback(ccfg: CollisionCheckConfig, fallback: float | None, blocked: dict[str, int]
+                       ) -> CollisionCheckConfig | None:
+    """The collision config of the 6-DoF planner's last try (``PlannerConfig.structure_fallback_6dof``): ``ccfg``
+    with its structure margin lowered to ``fallback``, m, when the structure test blocked any grasp so far
+    (``blocked``: test -> count) and ``fallback`` is lower than the margin; else None (no such try)."""
+    if fallback is None or fallback >= ccfg.structure_margin or blocked.get("structure", 0) <= 0:
+        return None
+    return replace(ccfg, structure_margin=fallback)
 
 
 def blocked_message(counts: dict[str, int]) -> str:
@@ -83,9 +96,14 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
             if plane is not None and cfg.upright_view_6dof is not None else None)  # oblique views shown upright
     n_decoded = 0
     why: dict[str, int] = {}  # collision test -> decoded grasps it blocked, over every try (for the error)
-    tries = [ccfg] * (1 + max(cfg.retries_6dof, 0))  # fresh latents when every decoded grasp collided
-    fallback = cfg.structure_fallback_6dof
-    for t, ccfg in enumerate(tries):  # (the list grows by the fallback's try)
+    tries = 1 + max(cfg.retries_6dof, 0)  # fresh latents when every decoded grasp collided
+    base, fell_back = ccfg, False
+    for t in range(tries + 1):
+        if t == tries:  # every try failed: once more with a lower structure margin, if that could help
+            lowered = structure_fallback(base, cfg.structure_fallback_6dof, why)
+            if lowered is None:
+                break
+            ccfg, fell_back = lowered, True
         seeds = [int(rng.integers(2**31 - 1)) for _ in objects]
         try:
             found = sample_6dof(planner, objects, scenes, budgets, seeds, ccfg, plane, seen, K, structure, view)
@@ -115,14 +133,15 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
                 why[name] = why.get(name, 0) + n
         if ok.any():
             break
-        if (t == len(tries) - 1 and fallback is not None and fallback < ccfg.structure_margin
-                and why.get("structure", 0) > 0):  # the walls' margin left nothing: once more without most of it
-            tries.append(replace(ccfg, structure_margin=fallback))
     if not ok.any():
+        last = (f"; the last try with the structure margin at {ccfg.structure_margin * 1000:g} mm instead of "
+                f"{base.structure_margin * 1000:g}" if fell_back else "")
         raise PlanningError(f"no graspable object: none of {n_decoded} 6-DoF grasp samples is clear (jaws "
                             f"{ccfg.opening} open, swept back {ccfg.approach_offset * 100:.0f} cm along the "
-                            f"approach): {blocked_message(why)} (a grasp can fail several tests); try more samples "
-                            f"(num_samples_6dof), a mask, or better-trained models")
+                            f"approach): {blocked_message(why)} (a grasp can fail several tests{last}); try more "
+                            f"samples (num_samples_6dof), a mask, or better-trained models")
+    if fell_back:
+        log.debug("6-DoF plan: a clear grasp only with the structure margin at %g m", ccfg.structure_margin)
     score = np.where(ok, score, np.nan)
     pick = select_top_k(score, k, centers=T[:, :3, 3], axes=T[:, :3, 0], min_dist=cfg.nms_m,
                         max_axis_angle=cfg.nms_angle)

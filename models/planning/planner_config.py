@@ -67,9 +67,10 @@ class PlannerConfig:
             samples are random: on the real white_mug capture of ``../shared/data/real_tabletop`` 1 seed in 6 left
             none clear, with or without the scene model).
         structure_fallback_6dof: When no 6-DoF grasp is clear after the retries and the structure test blocked
-            some, decode once more with ``collision_6dof.structure_margin`` lowered to this, m (the walls' observed
-            points still block). The 4 mm margin ended the policy's wall grazes in the bin benchmark, but it leaves
-            no clear grasp on some objects lying against a tray's slope or a wall. None: no such try.
+            any of them (with or without other tests), decode once more with ``collision_6dof.structure_margin``
+            lowered to this, m (the walls' observed points still block; equal to the margin: no such try). The 4 mm
+            margin ended the policy's wall grazes in the bin benchmark, but it leaves no clear grasp on some
+            objects lying against a tray's slope or a wall. None: no such try.
         upright_view_6dof: The 6-DoF networks see a cloud whose support plane is tilted more than this from the
             camera's axis (rad) rotated upright (:func:`models.planning.geometry.view_rotation`), and their grasps
             rotated back: they were trained on views within 10 degrees of vertical. Synthetic tables seen 30-65
@@ -123,9 +124,10 @@ class PlannerConfig:
         if self.upright_view_6dof is not None and not 0.0 <= self.upright_view_6dof < 1.5:
             raise ValueError(f"planner: upright_view_6dof must be null or in [0, 1.5) rad, got "
                              f"{self.upright_view_6dof}")
-        if self.structure_fallback_6dof is not None and self.structure_fallback_6dof < 0:
-            raise ValueError(f"planner: structure_fallback_6dof must be null or >= 0 m, got "
-                             f"{self.structure_fallback_6dof}")
+        fb = self.structure_fallback_6dof
+        if fb is not None and not 0 <= fb <= self.collision_6dof.structure_margin:
+            raise ValueError(f"planner: structure_fallback_6dof must be null or in [0, collision_6dof.structure_margin "
+                             f"= {self.collision_6dof.structure_margin}] m (it lowers that margin), got {fb}")
         if self.retries_6dof < 0 or self.retries_planar < 0:
             raise ValueError(f"planner: retries_6dof and retries_planar must be >= 0, got {self.retries_6dof}, "
                              f"{self.retries_planar}")

@@ -895,7 +895,8 @@ def test_model_card_gives_the_work_units_cpu_time_beside_their_wall_time():
     """A unit's wall seconds count its waits for a core (an idle-priority job's); the card gives the CPU where every
     unit recorded it, and says so where some did not (a dataset made before ``cpu_s``)."""
     from scripts.model_card import _work_hours
-    t = {"worker_s": {"label": 7200.0, "render": 1044.0}, "worker_cpu_s": 1188.0, "units_without_cpu_s": 0}
-    assert _work_hours(t) == "2.29 h of work units' wall time (0.33 core-hours of CPU)"
-    assert "no CPU time recorded" in _work_hours({**t, "units_without_cpu_s": 3})
-    assert "no CPU time recorded" in _work_hours({"worker_s": {"label": 3600.0}})
+    t = {"worker_s": {"label": 7200.0, "render": 1044.0}, "worker_cpu_s": {"label": 1000.0, "render": 188.0},
+         "units": 80, "units_without_cpu_s": 0}  # an example, not a measured run
+    assert _work_hours(t) == "work units: 2.29 h of wall time, 0.33 core-hours of CPU"
+    assert _work_hours({**t, "units_without_cpu_s": 3}).endswith("; CPU not recorded for 3 of 80 units")
+    assert _work_hours({"worker_s": {"label": 3600.0}}) == "work units: 1.00 h of wall time (no CPU time recorded)"

@@ -14,7 +14,7 @@ import trimesh
 from dataset_gen.__main__ import main as cli_main
 from dataset_gen.config import ConfigError, from_dict
 from dataset_gen.job import pipeline as job_mod
-from dataset_gen.job.pipeline import DatasetConfig, JobError, dataset_hashes, run_job
+from dataset_gen.job.pipeline import DatasetConfig, JobError, dataset_hashes, run_job, summary_lines
 from dataset_gen.job.storage import StorageError, open_dataset
 from dataset_gen.observe.render import OBJECT_ID_START, render_depth
 from dataset_gen.sim.decompose import DECOMPOSITION_FORMAT
@@ -94,7 +94,10 @@ def test_dataset_contents(reference):
     assert np.allclose(T_cam_obj @ T_obj_grasp, cloud["grasp_pose"][g], atol=1e-5)
     # Stats, CPU time of every unit, and the saved config.
     assert "analytic/robust_epsilon" in manifest.stats["labels"]
-    assert manifest.timing["units_without_cpu_s"] == 0 and manifest.timing["worker_cpu_s"] > 0
+    t = manifest.timing
+    assert t["units_without_cpu_s"] == 0 and t["units"] == 6 and t["worker_cpu_s"]["label"] > 0  # 3 label, 3 render
+    assert t["worker_cpu_s"]["render"] > 0 and t["worker_cpu_s"]["scenes"] == 0
+    assert any(line.startswith("worker CPU per stage (s): label ") for line in summary_lines(manifest))
     assert all(r["cpu_s"] > 0 for r in manifest.stats["job"]["labelled"])
     assert (out / "config.yaml").is_file()
 
@@ -103,7 +106,7 @@ def test_two_workers_byte_identical(reference, tmp_path):
     ref_out, _ = reference
     m = run_job(small_cfg(), tmp_path, workers=2, progress=False)
     assert _shard_bytes(tmp_path) == _shard_bytes(ref_out)
-    assert m.timing["units_without_cpu_s"] == 0 and m.timing["worker_cpu_s"] > 0  # timed in the workers
+    assert m.timing["units_without_cpu_s"] == 0 and m.timing["worker_cpu_s"]["label"] > 0  # timed in the workers
 
 
 def _nap(seconds):

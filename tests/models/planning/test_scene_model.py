@@ -450,13 +450,55 @@ def test_6dof_structure_fallback_lowers_the_walls_margin_only_when_nothing_is_cl
                                           retries_6dof=0)).plan(d, K)
     assert sampler.calls == 1 and g.pose[0, 2, 3] == pytest.approx(top[2] + 0.02)
     sampler = _Counting(rim, top)
-    with pytest.raises(PlanningError, match="go into the walls"):
+    g = GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128,
+                     config=PlannerConfig(top_k=1, collision_6dof=wide, retries_6dof=1)).plan(d, K)
+    assert sampler.calls == 3 and g.pose[0, 2, 3] == pytest.approx(top[2] + 0.02)  # the retry, then the fallback
+    sampler = _Counting(rim, top)
+    with pytest.raises(PlanningError, match="go into the walls") as err:
         GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128,
                      config=PlannerConfig(top_k=1, collision_6dof=wide, retries_6dof=1,
                                           structure_fallback_6dof=0.5)).plan(d, K)
-    assert sampler.calls == 2  # the retry, no fallback
-    with pytest.raises(ValueError, match="structure_fallback_6dof"):
-        PlannerConfig(structure_fallback_6dof=-0.001)
+    assert sampler.calls == 2 and "last try" not in str(err.value)  # a fallback equal to the margin: no try
+    for bad in (-0.001, 0.6):
+        with pytest.raises(ValueError, match="structure_fallback_6dof"):
+            PlannerConfig(collision_6dof=wide, structure_fallback_6dof=bad)
+
+
+def test_6dof_structure_fallback_only_when_the_structure_blocked_a_grasp(arm_scene):
+    """Grasps that fail other tests alone (here: all behind the camera) get the retries, not the fallback."""
+    d, K, seg = arm_scene
+
+    class _Behind(_BehindFirst):
+        def sample(self, points, num_samples=200, rng=None, refine_steps=None):
+            self.calls += 1
+            T = np.repeat(np.eye(4)[None], num_samples, axis=0)
+            T[:, 2, 3] = -1.0
+            return T, np.full(num_samples, 0.04), np.full(num_samples, 0.5)
+
+    sampler = _Behind()
+    with pytest.raises(PlanningError, match="lie behind the camera") as err:
+        GraspPlanner("6dof", cloud_sampler=sampler, cloud_points=128, config=PlannerConfig()).plan(d, K)
+    assert sampler.calls == 2 and "last try" not in str(err.value)
+
+
+def test_6dof_structure_fallback_on_the_shipped_collision_aware_planner(bin_scene):
+    """The shipped planner (VAE + evaluator, the collision-aware order): a structure margin as wide as the bin
+    leaves nothing clear (its error says the last try was at the fallback's margin when that fails too); the
+    fallback at 0 plans on the box."""
+    d, K, seg = bin_scene
+    wide = CollisionCheckConfig(structure_margin=0.3)
+    none = GraspPlanner.pretrained("6dof", config=PlannerConfig(top_k=1, collision_6dof=wide,
+                                                                 structure_fallback_6dof=None))
+    with pytest.raises(PlanningError, match="go into the walls") as err:
+        none.plan(d, K, rng=np.random.default_rng(0))
+    assert "last try" not in str(err.value)
+    fell = GraspPlanner.pretrained("6dof", config=PlannerConfig(top_k=1, collision_6dof=wide))
+    g = fell.plan(d, K, rng=np.random.default_rng(0))
+    assert centre_ids(g, seg)[0] == OBJECT or distance_to(depth_to_points(d, K, seg == OBJECT), g)[0] < 0.015
+    tight = GraspPlanner.pretrained("6dof", config=PlannerConfig(top_k=1, collision_6dof=wide,
+                                                                  structure_fallback_6dof=0.25))
+    with pytest.raises(PlanningError, match=r"last try with the structure margin at 250 mm instead of 300"):
+        tight.plan(d, K, rng=np.random.default_rng(0))
 
 
 # ------------------------------------------------------------------------------------------------ precedence
