@@ -35,7 +35,7 @@ import numpy as np
 from dataset_gen.analytic.gfo import gfo_labels
 from dataset_gen.config import ConfigError, load_config
 from dataset_gen.job.config import DatasetConfig
-from dataset_gen.job.pipeline import grasp_rest_poses
+from dataset_gen.job.pipeline import trial_gravity
 from dataset_gen.job.storage import StorageError, read_shard
 from dataset_gen.objects import ObjectLoadError, object_from_arrays
 from dataset_gen.sim.protocol import Protocol
@@ -136,7 +136,10 @@ def ceiling(root: str | Path, *, objects: int | None = None, seed: int = 1, draw
     crops = _crop_counts(root)
     y, p, group, top, weight = [], [], [], [], []
     for f in files:
-        index = int(f.stem.split("_")[1])
+        try:
+            index = int(f.stem.removeprefix("obj_"))
+        except ValueError:
+            raise CeilingError(f"{f}: not an object file name (expected obj_<index>.npz)") from None
         try:
             d = read_shard(f)
             obj = object_from_arrays(d, f.stem)
@@ -151,17 +154,16 @@ def ceiling(root: str | Path, *, objects: int | None = None, seed: int = 1, draw
         aligned = d["grasps/aligned_pose"][keep]
         masses = prior_masses(obj.mass, obj.density, prior, cfg.objects.min_mass, points)
         cap = base.cap * max(float(masses.max()) / obj.mass, 1.0)  # no prior mass clips a sample
-        gravity = -grasp_rest_poses(cfg, obj, aligned)[:, 2, :3]
+        gravity = trial_gravity(cfg, obj, aligned)  # the label's own loads
         probs = []
         for k in range(draws):
             g = gfo_labels(obj, d["grasps/transforms"][keep], cfg.gripper, dataclasses.replace(base, cap=cap),
                            np.random.default_rng([seed, index, k]), friction=protocol.effective_mu(obj),
                            torsion_radius=cfg.analytic.torsion_radius, gravity_dir=gravity)
-            probs.append(hold_probability(np.where(np.isnan(g.margin)[:, None], np.nan, g.samples), obj.mass,
-                                          masses, base.cap))
-        prob = np.mean(probs, axis=0)
+            # a grasp whose nominal pads miss has all-zero samples: it holds at no mass, the lowest score
+            probs.append(hold_probability(g.samples, obj.mass, masses, base.cap))
         y.append(stored[keep] >= 1.0)
-        p.append(np.nan_to_num(prob, nan=0.0))  # a grasp whose pads miss in the fresh draw: the lowest score
+        p.append(np.nan_to_num(np.mean(probs, axis=0), nan=0.0))  # a failed solve (NaN sample): the lowest too
         group.append(np.full(len(keep), index))
         top.append(aligned >= 0)
         weight.append(np.array([crops.get((index, int(i)), 0) for i in keep]))

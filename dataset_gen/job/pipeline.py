@@ -87,13 +87,18 @@ def grasp_rest_poses(cfg: DatasetConfig, obj: GraspableObject, aligned_pose: np.
         : len(aligned_pose)]
 
 
+def trial_gravity(cfg: DatasetConfig, obj: GraspableObject, aligned_pose: np.ndarray) -> np.ndarray:
+    """(N, 3) unit gravity of each grasp's physics trial in the object frame: world -z, ``- R_table_obj^T e_z`` of
+    :func:`grasp_rest_poses` (the direction the grasp-force labels load the object along)."""
+    return -grasp_rest_poses(cfg, obj, aligned_pose)[:, 2, :3]
+
+
 def job_analytic_labels(cfg: DatasetConfig, obj: GraspableObject, grasps: GraspBatch, aligned_pose: np.ndarray,
                         rng: np.random.Generator) -> dict[str, np.ndarray]:
     """The analytic labels of one object's grasps as the dataset stores them: the grasp-force labels ask the
     physics protocol's question (its grip force and loads, the object's own friction, and for each grasp the
     gravity of its physics trial, in the object frame)."""
-    T_table_obj = grasp_rest_poses(cfg, obj, aligned_pose)
-    gravity = -T_table_obj[:, 2, :3]  # world -z in the object frame: - R_table_obj^T e_z
+    gravity = trial_gravity(cfg, obj, aligned_pose)
     protocol = Protocol.of(cfg.physics, cfg.gripper)
     return analytic_labels(obj, grasps, cfg.gripper, cfg.analytic, rng, gravity=gravity, loads=protocol.loads,
                            friction=protocol.effective_mu(obj))

@@ -81,3 +81,9 @@ def test_bad_input(dataset, tmp_path, capsys):
     (fixed / "config.yaml").write_text(yaml.safe_dump(cfg))
     with pytest.raises(CeilingError, match="hides nothing"):
         ceiling(fixed)
+    odd = tmp_path / "odd"
+    (odd / "objects").mkdir(parents=True)
+    (odd / "config.yaml").write_text((dataset / "config.yaml").read_text())
+    (odd / "objects" / "obj_x.npz").write_bytes(b"")
+    with pytest.raises(CeilingError, match="not an object file name"):
+        ceiling(odd)
