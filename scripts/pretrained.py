@@ -19,7 +19,7 @@ Steps, in this order, each resumable and skipped when its output is already ther
               ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``). Every call's wall
               time is kept in ``pretrained_train_calls.json``; the finished run's ``wall_s`` is their sum.
 ``onpolicy``  after those, the evaluator's fine-tuning round (:data:`ONPOLICY_ROUNDS`): mine the planner's own
-              candidates on DATA's train and val views (every view) with the VAE and the first-stage evaluator
+              candidates on DATA's train and val views (every third view) with the VAE and the first-stage evaluator
               (``python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_table_pretrained.yaml``: table
               mode, faithful shapes; resumable) into ONPOLICY_TABLE, then fine-tune that evaluator on them
               (``configs/train/evaluator_exec_pretrained.yaml`` into ``RUNS/evaluator_exec`` with

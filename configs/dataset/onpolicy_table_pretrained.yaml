@@ -6,7 +6,7 @@
 base: onpolicy_pretrained.yaml
 out: data/onpolicy_table
 evaluator_checkpoint: runs/pretrained/evaluator/checkpoints/best.ckpt  # the first stage (make pretrained passes it)
-view_stride: 1                  # every view of each object (docs/pretrained.md: the eighth run; 3 before)
+view_stride: 3                  # every third view of each object: a third of the mining time (docs/pretrained.md)
 physics:                        # over the dataset's protocol (floating hand, legacy shapes)
   mode: table
   decomposition: {max_outside: 0.002}

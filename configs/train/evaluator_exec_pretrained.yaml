@@ -12,6 +12,6 @@ data:
   extra_label:                  # their label: both noisy executions (table mode, the benchmarks' noise) lift it
     rules:
       physics/execution_rate: {">=": 0.75}
-max_minutes: 14.0               # the <= 2 h recipe's one fine-tuning round (docs/pretrained.md; 12 before the eighth run)
+max_minutes: 12.0               # the <= 2 h recipe's one fine-tuning round (docs/pretrained.md)
 trainer:
   init_from: runs/pretrained/evaluator/checkpoints/best.ckpt  # the first stage (make pretrained passes it)

@@ -10,5 +10,5 @@ data:
 max_minutes: 22.0
 trainer:
   threads: 1
-  max_epochs: 60                # the 22-min cap or the early stop ends it (40 before the eighth run)
+  max_epochs: 40
   early_stopping_patience: 6
