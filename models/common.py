@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import shutil
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -288,6 +289,33 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
     return out
 
 
+
+def with_defaults(args: Any, cls: Any) -> Any:
+    """``args`` (a checkpoint's model arguments, plain dicts) with every field of the dataclass ``cls`` that they
+    lack, at any depth, read as that field's default: a key newer than the checkpoint (e.g. a gripper field) then
+    compares equal to a config that leaves it at its default. Values that are not dicts are returned as they are."""
+    cls = _dataclass_of(cls)
+    if cls is None or not isinstance(args, dict):
+        return args
+    hints = typing.get_type_hints(cls)
+    out = dict(args)
+    for f in dataclasses.fields(cls):
+        if f.name in out:
+            out[f.name] = with_defaults(out[f.name], hints.get(f.name))
+        elif f.default is not dataclasses.MISSING:
+            out[f.name] = to_dict(f.default)
+        elif f.default_factory is not dataclasses.MISSING:
+            out[f.name] = to_dict(f.default_factory())
+    return out
+
+
+def _dataclass_of(hint: Any) -> type | None:
+    """The dataclass a type hint names (``X``, ``X | None``, ``Optional[X]``), else None."""
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return hint
+    found = [a for a in typing.get_args(hint) if isinstance(a, type) and dataclasses.is_dataclass(a)]
+    return found[0] if len(found) == 1 else None
+
 def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path, *, kind: str,
                model_args: dict) -> str | None:
     """Load ``cfg.init_from``'s weights into ``module`` (a fresh fit; nothing when empty or when resuming).
@@ -314,12 +342,11 @@ def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path,
         ckpt = read_checkpoint(cfg.init_from, (kind,))
     except CheckpointError as exc:
         raise CheckpointError(f"trainer.init_from: {exc}") from None
-    theirs, ours = to_dict(ckpt["graspq"].get("model_args", {})), to_dict(model_args)
     mc = getattr(module, "model_cfg", None)  # a key newer than the checkpoint reads as its default there
-    defaults = {f.name: f.default for f in dataclasses.fields(mc) if f.default is not dataclasses.MISSING} \
-        if dataclasses.is_dataclass(mc) else {}
-    missing = object()
-    diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k, defaults.get(k, missing)) != ours.get(k))
+    theirs = with_defaults(to_dict(ckpt["graspq"].get("model_args", {})), type(mc) if dataclasses.is_dataclass(mc)
+                           else None)
+    ours = to_dict(model_args)
+    diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
     grown = getattr(module, "WARM_START_ADDITIONS", {})  # model argument -> prefix of the weights it adds
     switched_on = [k for k in diff if k in grown and ours.get(k) is True and not theirs.get(k, False)]
     added = tuple(grown[k] for k in switched_on)

@@ -111,6 +111,32 @@ def test_warm_start_refuses_another_kind_or_architecture(tmp_path):
                    kind="evaluator", model_args=to_dict(TINY))
 
 
+def test_warm_start_reads_a_nested_field_newer_than_the_checkpoint_as_its_default(tmp_path):
+    """The shipped evaluator predates ``GripperSpec.working_force``: its model arguments' gripper lacks the key, which
+    then reads as the field's default (20 N), at any depth; any other value is still a difference."""
+    import dataclasses
+
+    from dataset_gen.config import to_dict
+    from models.checkpoint import CheckpointError
+    from models.common import warm_start, with_defaults
+    from models.sixdof.evaluator import EvaluatorModelConfig
+    from tests.models.sixdof.test_grasp_frame import TINY
+
+    module = _evaluator_checkpoint(tmp_path / "ev.ckpt", TINY, seed=1)
+    raw = torch.load(tmp_path / "ev.ckpt", weights_only=True)
+    del raw["graspq"]["model_args"]["gripper"]["working_force"]  # as a checkpoint written before the field
+    del raw["graspq"]["model_args"]["merge"]  # and a top-level key (TINY leaves it at its default)
+    torch.save(raw, tmp_path / "old.ckpt")
+    old = with_defaults(raw["graspq"]["model_args"], EvaluatorModelConfig)
+    assert old["gripper"]["working_force"] == 20.0 and old["merge"] == EvaluatorModelConfig().merge
+    cfg = TrainerConfig(init_from=str(tmp_path / "old.ckpt"))
+    assert warm_start(module, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(TINY)) == cfg.init_from
+    pressed = dataclasses.replace(TINY, gripper=dataclasses.replace(TINY.gripper, working_force=5.0))
+    with pytest.raises(CheckpointError, match=r"differ in \[.*'gripper'"):
+        warm_start(module, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(pressed))
+    assert with_defaults([1, 2], EvaluatorModelConfig) == [1, 2] and with_defaults({"a": 1}, None) == {"a": 1}
+
+
 def test_warm_start_grows_a_zero_read_out_beside_the_evaluator_head(tmp_path):
     import dataclasses
 
