@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import shutil
+import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +29,7 @@ from models.checkpoint import CheckpointError, read_checkpoint, safe_load
 
 __all__ = [
     "TrainerConfig",
+    "with_defaults",
     "seed_everything",
     "build_trainer",
     "resume_path",
@@ -292,8 +294,9 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
 
 def with_defaults(args: Any, cls: Any) -> Any:
     """``args`` (a checkpoint's model arguments, plain dicts) with every field of the dataclass ``cls`` that they
-    lack, at any depth, read as that field's default: a key newer than the checkpoint (e.g. a gripper field) then
-    compares equal to a config that leaves it at its default. Values that are not dicts are returned as they are."""
+    lack, at any depth, read as that field's default (as inference's ``from_dict`` reads them): a key newer than
+    the checkpoint (e.g. ``GripperSpec.working_force``) then compares equal to a config that leaves it at its
+    default. Only dataclass fields (or ``X | None`` ones) are recursed into; other values are returned as they are."""
     cls = _dataclass_of(cls)
     if cls is None or not isinstance(args, dict):
         return args
@@ -310,11 +313,35 @@ def with_defaults(args: Any, cls: Any) -> Any:
 
 
 def _dataclass_of(hint: Any) -> type | None:
-    """The dataclass a type hint names (``X``, ``X | None``, ``Optional[X]``), else None."""
+    """The dataclass a type hint names (``X``, ``X | None``, ``Optional[X]``), else None (containers included)."""
     if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return hint
+    if typing.get_origin(hint) not in (typing.Union, types.UnionType):
+        return None
     found = [a for a in typing.get_args(hint) if isinstance(a, type) and dataclasses.is_dataclass(a)]
     return found[0] if len(found) == 1 else None
+
+
+def _model_config_class(module: Any) -> type | None:
+    """The dataclass of a module's model arguments: ``module.model_cfg`` (6-DoF) or ``module.model.cfg`` (GQ-CNN)."""
+    for cfg in (getattr(module, "model_cfg", None), getattr(getattr(module, "model", None), "cfg", None)):
+        if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
+            return type(cfg)
+    return None
+
+
+def _differences(theirs: Any, ours: Any, prefix: str = "") -> list[str]:
+    """Dotted paths where two plain model-argument mappings differ (``gripper.working_force``), sorted."""
+    if not (isinstance(theirs, dict) and isinstance(ours, dict)):
+        return [] if theirs == ours else [prefix.rstrip(".")]
+    out: list[str] = []
+    for k in sorted(set(theirs) | set(ours), key=str):
+        if k not in theirs or k not in ours:
+            out.append(f"{prefix}{k}")
+        else:
+            out += _differences(theirs[k], ours[k], f"{prefix}{k}.")
+    return out
+
 
 def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path, *, kind: str,
                model_args: dict) -> str | None:
@@ -342,9 +369,8 @@ def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path,
         ckpt = read_checkpoint(cfg.init_from, (kind,))
     except CheckpointError as exc:
         raise CheckpointError(f"trainer.init_from: {exc}") from None
-    mc = getattr(module, "model_cfg", None)  # a key newer than the checkpoint reads as its default there
-    theirs = with_defaults(to_dict(ckpt["graspq"].get("model_args", {})), type(mc) if dataclasses.is_dataclass(mc)
-                           else None)
+    # a key newer than the checkpoint reads as its default there, at any depth
+    theirs = with_defaults(to_dict(ckpt["graspq"].get("model_args", {})), _model_config_class(module))
     ours = to_dict(model_args)
     diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
     grown = getattr(module, "WARM_START_ADDITIONS", {})  # model argument -> prefix of the weights it adds
@@ -352,7 +378,8 @@ def warm_start(module: torch.nn.Module, cfg: TrainerConfig, out_dir: str | Path,
     added = tuple(grown[k] for k in switched_on)
     diff = [k for k in diff if k not in switched_on]
     if diff:
-        raise CheckpointError(f"trainer.init_from {cfg.init_from}: its model arguments differ in {diff}; "
+        paths = [p for k in diff for p in (_differences(theirs.get(k), ours.get(k), f"{k}.") or [k])]
+        raise CheckpointError(f"trainer.init_from {cfg.init_from}: its model arguments differ in {paths}; "
                               "fine-tuning needs the same architecture")
     try:
         result = module.load_state_dict(ckpt["state_dict"], strict=not added)

@@ -113,28 +113,36 @@ def test_warm_start_refuses_another_kind_or_architecture(tmp_path):
 
 def test_warm_start_reads_a_nested_field_newer_than_the_checkpoint_as_its_default(tmp_path):
     """The shipped evaluator predates ``GripperSpec.working_force``: its model arguments' gripper lacks the key, which
-    then reads as the field's default (20 N), at any depth; any other value is still a difference."""
+    then reads as the field's default (20 N), at any depth; any other value is still a difference, named by path."""
     import dataclasses
+    from types import SimpleNamespace
 
     from dataset_gen.config import to_dict
     from models.checkpoint import CheckpointError
-    from models.common import warm_start, with_defaults
+    from models.common import _model_config_class, warm_start, with_defaults
+    from models.gqcnn.net import GQCNNConfig
     from models.sixdof.evaluator import EvaluatorModelConfig
     from tests.models.sixdof.test_grasp_frame import TINY
 
-    module = _evaluator_checkpoint(tmp_path / "ev.ckpt", TINY, seed=1)
+    src = _evaluator_checkpoint(tmp_path / "ev.ckpt", TINY, seed=1)
     raw = torch.load(tmp_path / "ev.ckpt", weights_only=True)
     del raw["graspq"]["model_args"]["gripper"]["working_force"]  # as a checkpoint written before the field
     del raw["graspq"]["model_args"]["merge"]  # and a top-level key (TINY leaves it at its default)
     torch.save(raw, tmp_path / "old.ckpt")
     old = with_defaults(raw["graspq"]["model_args"], EvaluatorModelConfig)
     assert old["gripper"]["working_force"] == 20.0 and old["merge"] == EvaluatorModelConfig().merge
+    assert old == to_dict(TINY)  # exactly what inference's from_dict rebuilds
+    fresh = _evaluator_checkpoint(tmp_path / "other.ckpt", TINY, seed=2)
     cfg = TrainerConfig(init_from=str(tmp_path / "old.ckpt"))
-    assert warm_start(module, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(TINY)) == cfg.init_from
+    assert warm_start(fresh, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(TINY)) == cfg.init_from
+    assert all(torch.equal(v, fresh.state_dict()[k]) for k, v in src.state_dict().items())  # the weights loaded
     pressed = dataclasses.replace(TINY, gripper=dataclasses.replace(TINY.gripper, working_force=5.0))
-    with pytest.raises(CheckpointError, match=r"differ in \[.*'gripper'"):
-        warm_start(module, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(pressed))
+    with pytest.raises(CheckpointError, match=r"differ in \['gripper.working_force'\]"):
+        warm_start(fresh, cfg, tmp_path / "run", kind="evaluator", model_args=to_dict(pressed))
     assert with_defaults([1, 2], EvaluatorModelConfig) == [1, 2] and with_defaults({"a": 1}, None) == {"a": 1}
+    assert with_defaults({"x": {"a": 1}}, dict[str, EvaluatorModelConfig]) == {"x": {"a": 1}}  # containers: as is
+    assert _model_config_class(SimpleNamespace(model=SimpleNamespace(cfg=GQCNNConfig()))) is GQCNNConfig  # GQ-CNN
+    assert _model_config_class(fresh) is EvaluatorModelConfig and _model_config_class(object()) is None
 
 
 def test_warm_start_grows_a_zero_read_out_beside_the_evaluator_head(tmp_path):
