@@ -291,7 +291,6 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
     return out
 
 
-
 def with_defaults(args: Any, cls: Any) -> Any:
     """``args`` (a checkpoint's model arguments, plain dicts) with every field of the dataclass ``cls`` that they
     lack, at any depth, read as that field's default (as inference's ``from_dict`` reads them): a key newer than
