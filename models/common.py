@@ -14,8 +14,6 @@ import logging
 import math
 import os
 import shutil
-import types
-import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dataset_gen.config import from_dict, load_yaml, require_fields, save_config, to_dict
+from dataset_gen.config import ConfigError, from_dict, load_yaml, require_fields, save_config, to_dict
 from dataset_gen.environment import record_environment
 from models.checkpoint import CheckpointError, read_checkpoint, safe_load
 
@@ -292,33 +290,17 @@ def prepare_run(cfg: Any, out: str | Path) -> Path:
 
 
 def with_defaults(args: Any, cls: Any) -> Any:
-    """``args`` (a checkpoint's model arguments, plain dicts) with every field of the dataclass ``cls`` that they
-    lack, at any depth, read as that field's default (as inference's ``from_dict`` reads them): a key newer than
-    the checkpoint (e.g. ``GripperSpec.working_force``) then compares equal to a config that leaves it at its
-    default. Only dataclass fields (or ``X | None`` ones) are recursed into; other values are returned as they are."""
-    cls = _dataclass_of(cls)
-    if cls is None or not isinstance(args, dict):
+    """``args`` (a checkpoint's model arguments, plain dicts) read as inference reads them,
+    ``to_dict(from_dict(cls, args))``: every field of the dataclass ``cls`` they lack, at any depth, at its default,
+    so that a key newer than the checkpoint (e.g. ``GripperSpec.working_force``) compares equal to a config that
+    leaves it at its default. ``args`` as they are when ``cls`` is not a dataclass, they are not a mapping, or they do
+    not parse (the comparison then names the difference)."""
+    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls) and isinstance(args, dict)):
         return args
-    hints = typing.get_type_hints(cls)
-    out = dict(args)
-    for f in dataclasses.fields(cls):
-        if f.name in out:
-            out[f.name] = with_defaults(out[f.name], hints.get(f.name))
-        elif f.default is not dataclasses.MISSING:
-            out[f.name] = to_dict(f.default)
-        elif f.default_factory is not dataclasses.MISSING:
-            out[f.name] = to_dict(f.default_factory())
-    return out
-
-
-def _dataclass_of(hint: Any) -> type | None:
-    """The dataclass a type hint names (``X``, ``X | None``, ``Optional[X]``), else None (containers included)."""
-    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
-        return hint
-    if typing.get_origin(hint) not in (typing.Union, types.UnionType):
-        return None
-    found = [a for a in typing.get_args(hint) if isinstance(a, type) and dataclasses.is_dataclass(a)]
-    return found[0] if len(found) == 1 else None
+    try:
+        return to_dict(from_dict(cls, args, where="checkpoint model_args"))
+    except (ConfigError, TypeError, ValueError):
+        return args
 
 
 def _model_config_class(module: Any) -> type | None:
