@@ -67,7 +67,7 @@ def _table_head(*cells: str) -> list[str]:
 RECIPE_LIMIT_S = 2 * 3600.0  # the recipe's budget on one 2-core machine (issue 30)
 
 
-RECIPE_STEPS = ("dataset", "train", "onpolicy", "export", "evaluate")  # a complete run records these (card untimed)
+RECIPE_STEPS = ("dataset", "train", "export", "evaluate")  # a complete run records these (card untimed; onpolicy optional)
 
 
 def run_section(runs: Path) -> list[str]:

@@ -18,7 +18,7 @@ Steps, in this order, each resumable and skipped when its output is already ther
               (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
               ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``). Every call's wall
               time is kept in ``pretrained_train_calls.json``; the finished run's ``wall_s`` is their sum.
-``onpolicy``  after those, the evaluator's fine-tuning round (:data:`ONPOLICY_ROUNDS`): mine the planner's own
+``onpolicy``  (not a default step: ``--steps`` names it) after those, the evaluator's fine-tuning round (:data:`ONPOLICY_ROUNDS`): mine the planner's own
               candidates on DATA's train and val views (every third view) with the VAE and the first-stage evaluator
               (``python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_table_pretrained.yaml``: table
               mode, faithful shapes; resumable) into ONPOLICY_TABLE, then fine-tune that evaluator on them
@@ -86,7 +86,7 @@ from scripts.recipe_runs import (  # re-exported: the recipe's run layout
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = ("dataset", *KINDS, "onpolicy", "export", "evaluate", "card")
-DEFAULT_STEPS = STEPS  # the <= 2 h recipe (docs/pretrained.md)
+DEFAULT_STEPS = tuple(s for s in STEPS if s != "onpolicy")  # the <= 2 h recipe: no on-policy round (docs/pretrained.md)
 ROOT_ENV = "GRASPQ_RECIPE_ROOT"  # where the products go when --root is not given (default: the working directory)
 RECIPE_RECORD = "recipe.json"  # RUNS/recipe.json: each step call's wall time, success, commit and end time
 HELDOUT_CONFIG = "configs/dataset/heldout.yaml"

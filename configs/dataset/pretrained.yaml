@@ -1,6 +1,6 @@
-# Pretrained dataset: 240 pybullet_data random_urdfs objects (000-239; 850-999 are the held-out range) + 200 clutter
+# Pretrained dataset: 300 pybullet_data random_urdfs objects (000-299; 850-999 are the held-out range) + 200 clutter
 # scenes of them (pile, packed, and in a bin and a tray whose walls stay), each image with one real sensor's noise.
-# About 35 min on 2 cores (--workers 2): the first step of the <= 2 h recipe (make pretrained, docs/pretrained.md).
+# About 50 min on 2 cores (--workers 2): the first step of the <= 2 h recipe (make pretrained, docs/pretrained.md).
 # Every key is documented in dataset_gen/job/pipeline.py (DatasetConfig) and the modules it names.
 base: default.yaml
 name: pretrained
@@ -8,7 +8,7 @@ objects:
   name: pretrained
   sources:
     - kind: random_urdfs
-      range: [0, 240]   # train/val/test split inside; 850-999 never enter training or tuning
+      range: [0, 300]   # train/val/test split inside; 850-999 never enter training or tuning
 analytic:
   gfo:
     noise:
@@ -16,9 +16,9 @@ analytic:
                         # the former 40 plain samples on 94.7 % of the grasps (two 40-sample draws: 95.8 %), for 0.4x
                         # the analytic time (docs/pretrained.md)
 physics_labels:
-  max_grasps: 80        # the pybullet check on each object's first 80 valid grasps: the 6-DoF sampler's (they come
-                        # first), topped up with top-down ones where it found fewer; half the physics time, at the cost
-                        # of the evaluator's labels on the other top-down grasps (docs/pretrained.md)
+  max_grasps: 0         # the pybullet check on every valid grasp (the evaluator's label), as in the shipped models'
+                        # dataset (41,544 labelled grasps); at most 80 per object (19,120) gave a weaker evaluator at
+                        # 22 and at 45 min of training (docs/experiments/2026-12-25-evaluator-rounds-and-length.md)
 noise_mix: [structured_light, industrial, giga_dex]  # one sensor's noise per image: Primesense-like, PhoXi-like,
                                                       # GIGA / Dex-Net 2.0's (docs/observations.md)
 cloud:

@@ -1,4 +1,4 @@
-# The pretrained gqcnn (pretrained/gqcnn.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-239 + clutter scenes).
+# The pretrained gqcnn (pretrained/gqcnn.ckpt) on configs/dataset/pretrained.yaml (random_urdfs 000-299 + clutter scenes).
 # make pretrained (scripts/pretrained.py) trains it; the three models train side by side, one thread each, each
 # stopped at max_minutes (GQ-CNN 8, VAE 22, evaluator 22: the <= 2 h recipe, docs/pretrained.md) or when validation
 # stops improving; the best checkpoint on the validation objects is kept. Model card: pretrained/README.md.

@@ -581,9 +581,9 @@ def test_make_pretrained_root_puts_every_product_under_it(tmp_path, monkeypatch)
     monkeypatch.delenv(sp.ROOT_ENV)
     paths = sp.recipe_paths(sp.make_parser().parse_args([]))
     assert paths.heldout == Path("data/heldout") and paths.out == tmp_path / "shipped"  # no root: pretrained/
-    # the default recipe runs every step, its one on-policy round included
+    # the default recipe runs every step but the on-policy round (docs/pretrained.md: it did not help)
     assert sp._steps(sp.make_parser().parse_args([]).steps, False) == [
-        "dataset", "gqcnn", "vae", "evaluator", "onpolicy", "export", "evaluate", "card"]
+        "dataset", "gqcnn", "vae", "evaluator", "export", "evaluate", "card"]
 
 
 def test_a_recipe_with_a_root_keeps_its_decompositions_under_it(tmp_path, monkeypatch):
