@@ -530,3 +530,46 @@ def test_view_rotation_shows_an_oblique_support_upright():
             view_rotation(*bad)
     with pytest.raises(ValueError, match="upright_view_6dof"):
         PlannerConfig(upright_view_6dof=2.0)
+
+
+# ------------------------------------------------------------------------------------------------ centring
+
+
+def _offsets_across(g, T_world_cam, T_world_box, max_angle_deg=20.0):
+    """|x| of each grasp centre in the box frame, for the grasps whose closing axis is within ``max_angle_deg`` of
+    the box's x (they span its 3 cm side: their middle is x = 0)."""
+    T_box_cam = np.linalg.inv(T_world_box) @ T_world_cam
+    c = g.pose[:, :3, 3] @ T_box_cam[:3, :3].T + T_box_cam[:3, 3]
+    a = g.pose[:, :3, 0] @ T_box_cam[:3, :3].T
+    across = np.abs(a[:, 0]) > math.cos(math.radians(max_angle_deg))
+    return np.abs(c[across, 0])
+
+
+def test_6dof_grasps_are_centred_between_the_fingers_when_asked():
+    depth, K, seg, T_world_cam, T_world_box = box_scene(size=(0.03, 0.12, 0.04))  # seen from straight above
+    centred = dataclasses.replace(PlannerConfig(), centring_6dof=dataclasses.replace(
+        PlannerConfig().centring_6dof, max_shift=0.015))
+    off = [_offsets_across(GraspPlanner("6dof", cloud_sampler=_StandInCloudSampler(), cloud_points=256, config=c)
+                           .plan(depth, K, top_k=20), T_world_cam, T_world_box) for c in (PlannerConfig(), centred)]
+    assert len(off[0]) >= 3 and len(off[1]) >= 3
+    assert off[0].max() > 0.004  # the stand-in's grasps lie anywhere on the top face
+    assert off[1].max() < 0.0025  # centred: within a pixel (2.3 mm at 0.6 m) of the box's middle
+
+
+def test_planar_grasps_are_centred_and_keep_a_jaw_checked_width():
+    depth, K, seg, T_world_cam, T_world_box = box_scene(size=(0.03, 0.12, 0.04))
+    mask = (seg == 2).astype(np.uint8)
+    cfg = dataclasses.replace(PlannerConfig(), centring_planar=dataclasses.replace(
+        PlannerConfig().centring_planar, max_shift=0.015))
+    planner = GraspPlanner("planar", scorer=centre_scorer, config=cfg)
+    g = planner.plan(depth, K, top_k=5)
+    assert np.all(_offsets_across(g, T_world_cam, T_world_box, 25.0) < 0.0025)
+    # grasps moved 6 mm off the middle along their axis come back, with the jaw check's width
+    base = planner.plan(depth, K, top_k=3)
+    shifted = base.replace(u=base.u + 0.006 * np.cos(base.angle) * K[0, 0] / base.depth,
+                           v=base.v + 0.006 * np.sin(base.angle) * K[1, 1] / base.depth, width=np.full(len(base), 0.07))
+    back = planner._centred_planar(depth, K, mask, None, shifted, planner._obstacles(depth, K, None, None))
+    np.testing.assert_allclose(back.u, base.u, atol=1.0)  # within a pixel
+    np.testing.assert_allclose(back.v, base.v, atol=1.0)
+    assert np.all((back.width > 0.025) & (back.width < 0.05))  # the 3 cm side's contact width, not the 7 cm given
+    np.testing.assert_array_equal(back.quality, shifted.quality)
