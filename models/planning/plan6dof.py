@@ -17,7 +17,6 @@ import numpy as np
 
 from dataset_gen.camera import depth_to_points
 from dataset_gen.observe.views import PlanarGrasps, farthest_point_sampling
-from models.planning.centring import centre_on_points
 from models.planning.geometry import project_poses, select_top_k, view_rotation
 from models.planning.image_sampler import Plane
 from models.planning.scene_model import SceneModel
@@ -76,11 +75,10 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
     labels, areas = split_components(mask) if cfg.per_object_6dof else (None, np.zeros(0))
     keep = [i for i in range(len(areas)) if areas[i] >= cfg.min_cloud_points]
     if len(keep) > 1:  # one object at a time
-        objects, budgets, full = [], [], []
+        objects, budgets = [], []
         total = float(sum(areas[i] for i in keep))
         for i in keep:
             pts = depth_to_points(d, K, labels == i + 1)
-            full.append(pts)
             objects.append(pts[farthest_point_sampling(pts, planner.cloud_points, rng)].astype(np.float32))
             share = areas[i] / total
             budgets.append(max(cfg.min_decode_6dof, int(np.ceil(cfg.num_samples_6dof * share))))
@@ -92,7 +90,7 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
         cloud = np.concatenate([*objects, small.astype(np.float32)])
     else:
         cloud = points[farthest_point_sampling(points, planner.cloud_points, rng)].astype(np.float32)
-        objects, scenes, budgets, full = [cloud], [cloud], [cfg.num_samples_6dof], [points]
+        objects, scenes, budgets = [cloud], [cloud], [cfg.num_samples_6dof]
     seen = d if scene is None else scene.surface()
     view = (view_rotation(plane.normal, cfg.upright_view_6dof)
             if plane is not None and cfg.upright_view_6dof is not None else None)  # oblique views shown upright
@@ -113,7 +111,6 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
             raise PlanningError(f"no graspable object: the 6-DoF sampler rejected the object cloud ({exc})"
                                 ) from None
         T, width, score = (np.concatenate([f[i] for f in found]) for i in range(3))
-        owner = np.concatenate([np.full(len(f[0]), j) for j, f in enumerate(found)]).astype(int)
         aware = hasattr(planner.cloud_sampler, "propose")  # the collision-aware order: ``found`` holds clear ones
         n_decoded += sum(budgets) if aware else len(T)
         ok = np.isfinite(score) & (T[:, 2, 3] > 0)
@@ -145,45 +142,12 @@ def plan_6dof(planner: Any, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plan
                             f"samples (num_samples_6dof), a mask, or better-trained models")
     if fell_back:
         log.debug("6-DoF plan: a clear grasp only with the structure margin at %g m", ccfg.structure_margin)
-    if cfg.centring_6dof.max_shift > 0:
-        T = _centred(planner, T, width, owner, ok, full, scenes, ccfg, plane, seen, K, structure)
     score = np.where(ok, score, np.nan)
     pick = select_top_k(score, k, centers=T[:, :3, 3], axes=T[:, :3, 0], min_dist=cfg.nms_m,
                         max_axis_angle=cfg.nms_angle)
     T, width, score = T[pick], width[pick], score[pick]
     u, v, angle, depth = project_poses(T, K)
     return PlanarGrasps(u=u, v=v, angle=angle, depth=depth, width=width, quality=score, pose=T, mode="6dof")
-
-def _centred(planner: Any, T: np.ndarray, width: np.ndarray, owner: np.ndarray, ok: np.ndarray,
-             full: list[np.ndarray], scenes: list[np.ndarray], ccfg: CollisionCheckConfig, plane: Plane | None,
-             seen: np.ndarray, K: np.ndarray, structure: np.ndarray) -> np.ndarray:
-    """``T`` with each clear grasp (``ok``) centred on its object's points (``full[owner]``,
-    :func:`models.planning.centring.centre_on_points`) where the moved grasp passes the same collision tests as
-    before (its object's ``scenes`` cloud, the structure, the table and the shadow)."""
-    cfg = planner.config
-    sel = np.flatnonzero(ok)
-    shift = centre_on_points(T[sel], owner[sel], full, planner.gripper, cfg.centring_6dof)
-    moved = sel[shift != 0]
-    if not len(moved):
-        return T
-    S = np.repeat(np.eye(4)[None], len(moved), axis=0)
-    S[:, 0, 3] = shift[shift != 0]
-    T_new = T[moved] @ S
-    clear = np.zeros(len(moved), dtype=bool)
-    for j in np.unique(owner[moved]):
-        m = owner[moved] == j
-        tests = collision_tests(T_new[m], width[moved[m]], planner.gripper, ccfg,
-                                points=scenes[j] if cfg.cloud_collision else None,
-                                structure=structure if cfg.cloud_collision else None,
-                                plane_normal=None if plane is None else plane.normal,
-                                plane_offset=0.0 if plane is None else float(plane.offset),
-                                depth=seen if cfg.cloud_collision else None, K=K)
-        clear[m] = clear_of(tests, int(m.sum()))
-    out = T.copy()
-    out[moved[clear]] = T_new[clear]
-    log.debug("6-DoF plan: %d of %d clear grasps centred between the fingers", int(clear.sum()), len(sel))
-    return out
-
 
 def sample_6dof(planner: Any, objects: list[np.ndarray], scenes: list[np.ndarray], budgets: list[int],
                 seeds: list[int], ccfg: CollisionCheckConfig, plane: Plane | None, depth: np.ndarray, K: np.ndarray,

@@ -39,7 +39,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from dataset_gen.camera import IntrinsicsError, check_intrinsics, depth_to_points
+from dataset_gen.camera import IntrinsicsError, check_intrinsics
 from dataset_gen.gripper import GripperSpec
 from dataset_gen.observe.views import (
     PlanarGrasps,
@@ -50,7 +50,6 @@ from dataset_gen.observe.views import (
 from models.checkpoint import CheckpointError, read_checkpoint
 from models.loading import load_model, model_from_checkpoint, settle_gripper
 from models.planning.cem import cem_maximize
-from models.planning.centring import centre_on_points
 from models.planning.geometry import boxes_clear_of_plane, boxes_clear_of_points, project_poses, select_top_k
 from models.planning.image_sampler import (
     Plane,
@@ -505,38 +504,9 @@ class GraspPlanner:
         axes = np.stack([np.cos(pool.angle), np.sin(pool.angle)], axis=1)
         idx = select_top_k(scores, k, centers=np.stack([pool.u, pool.v], 1), axes=axes, min_dist=self.config.nms_px,
                            max_axis_angle=self.config.nms_angle)
-        g = pool[idx].replace(quality=scores[idx])
-        if self.config.centring_planar.max_shift > 0 and len(g):
-            g = self._centred_planar(d, K, mask, plane, g, obstacles)
+        g = pool[idx]
         pose = planar_grasp_pose(g.u, g.v, g.angle, g.depth, K).reshape(-1, 4, 4)
-        return g.replace(pose=pose, mode="planar")
-
-    def _centred_planar(self, d: np.ndarray, K: np.ndarray, mask: np.ndarray, plane: Plane | None, g: PlanarGrasps,
-                        obstacles: np.ndarray) -> PlanarGrasps:
-        """``g`` with each grasp centred on the observed points of the object under its centre pixel
-        (:func:`models.planning.centring.centre_on_points`, ``centring_planar``) where the moved grasp still passes
-        the jaw check (its width from that check); the scores stay."""
-        labels, _ = split_components(mask)
-        h, w = mask.shape
-        lab = labels[np.clip(np.round(g.v).astype(int), 0, h - 1), np.clip(np.round(g.u).astype(int), 0, w - 1)]
-        ids = [int(i) for i in np.unique(lab[lab > 0])]
-        if not ids:
-            return g
-        clouds = [depth_to_points(d, K, labels == i) for i in ids]
-        owner = np.array([ids.index(int(i)) if i > 0 else -1 for i in lab])
-        on = np.flatnonzero(owner >= 0)
-        T = planar_grasp_pose(g.u[on], g.v[on], g.angle[on], g.depth[on], K).reshape(-1, 4, 4)
-        shift = centre_on_points(T, owner[on], clouds, self.gripper, self.config.centring_planar)
-        moved = on[shift != 0]
-        if not len(moved):
-            return g
-        c = T[shift != 0, :3, 3] + shift[shift != 0, None] * T[shift != 0, :3, 0]
-        uvw = c @ np.asarray(K, dtype=float).T
-        cand = g[moved].replace(u=uvw[:, 0] / uvw[:, 2], v=uvw[:, 1] / uvw[:, 2])
-        width, ok = jaw_check(d, K, cand, self.gripper, self.config.sampler, plane=plane, obstacles=obstacles)
-        u, v, wd = g.u.copy(), g.v.copy(), g.width.copy()
-        u[moved[ok]], v[moved[ok]], wd[moved[ok]] = cand.u[ok], cand.v[ok], width[ok]
-        return g.replace(u=u, v=v, width=wd)
+        return g.replace(quality=scores[idx], pose=pose, mode="planar")
 
     def _refine(self, d: np.ndarray, d_crop: np.ndarray, K: np.ndarray, plane: Plane | None, seeds: PlanarGrasps,
                 seed_scores: np.ndarray, rng: np.random.Generator, obstacles: np.ndarray | None = None

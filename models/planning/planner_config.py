@@ -7,7 +7,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from models.planning.cem import CEMConfig
-from models.planning.centring import CentringConfig
 from models.planning.image_sampler import ImageSamplerConfig, SegmentationConfig
 from models.planning.scene_model import SceneModelConfig
 from models.planning.segmentation import WorkspaceBox
@@ -79,11 +78,6 @@ class PlannerConfig:
             planned on an object in 89 of 100 scenes without it, 100 with it (rotated to 10 / 15 / 29 degrees
             instead of upright: 98 / 96 / 87). Views within it (the clutter benchmark's, within 10 degrees) are not
             rotated. None: never rotate.
-        centring_6dof: Move each clear 6-DoF grasp along its closing axis to the middle of its object's observed
-            points between the fingers (:mod:`models.planning.centring`; kept only where the moved grasp is still
-            clear). ``max_shift`` 0: off.
-        centring_planar: The same for the planar policy's top-k grasps, on the points of the segmented object under
-            each grasp's centre pixel (kept only where the moved grasp passes the jaw check, whose width it takes).
         retries_planar: When no antipodal candidate survives the jaw check, sample again this many times, the k-th
             with 4^k x the edge pixels and pairs of every object and no budget sharing (only then: the cost is paid
             where the first search came back empty: of 11 such images of the bin benchmark, 7 had a feasible grasp
@@ -125,8 +119,6 @@ class PlannerConfig:
     structure_fallback_6dof: float | None = 0.0
     upright_view_6dof: float | None = 0.2618  # 15 degrees
     retries_planar: int = 1
-    centring_6dof: CentringConfig = field(default_factory=CentringConfig)
-    centring_planar: CentringConfig = field(default_factory=CentringConfig)
 
     def __post_init__(self) -> None:
         if self.upright_view_6dof is not None and not 0.0 <= self.upright_view_6dof < 1.5:
