@@ -1,5 +1,5 @@
 # graspq: `make demo` sets up and runs the pipeline on the tiny defaults; `make test` sets up and runs the tests;
-# `make pretrained` runs the <= 2 h recipe (dataset -> models -> on-policy round -> evaluation -> card;
+# `make pretrained` runs the <= 2 h recipe (dataset -> models -> export -> evaluation -> card;
 # docs/pretrained.md; the shipped pretrained/ came from its longer predecessor).
 # Options: PRETRAINED_ARGS="--root DIR --workers 8" (see .venv/bin/python -m scripts.pretrained --help).
 PYTHON ?= python3.11

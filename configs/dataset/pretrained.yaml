@@ -1,6 +1,6 @@
 # Pretrained dataset: 300 pybullet_data random_urdfs objects (000-299; 850-999 are the held-out range) + 200 clutter
 # scenes of them (pile, packed, and in a bin and a tray whose walls stay), each image with one real sensor's noise.
-# About 50 min on 2 cores (--workers 2): the first step of the <= 2 h recipe (make pretrained, docs/pretrained.md).
+# About 49 min on 2 cores (--workers 2): the first step of the <= 2 h recipe (make pretrained, docs/pretrained.md).
 # Every key is documented in dataset_gen/job/pipeline.py (DatasetConfig) and the modules it names.
 base: default.yaml
 name: pretrained
@@ -17,8 +17,8 @@ analytic:
                         # the analytic time (docs/pretrained.md)
 physics_labels:
   max_grasps: 0         # the pybullet check on every valid grasp (the evaluator's label), as in the shipped models'
-                        # dataset (41,544 labelled grasps); at most 80 per object (19,120) gave a weaker evaluator at
-                        # 22 and at 45 min of training (docs/experiments/2026-12-25-evaluator-rounds-and-length.md)
+                        # dataset: 41,544 labelled grasps. The ninth run's evaluator was no better than with at most 80
+                        # per object (19,120), but the recipe fits 2 h either way (docs/pretrained.md)
 noise_mix: [structured_light, industrial, giga_dex]  # one sensor's noise per image: Primesense-like, PhoXi-like,
                                                       # GIGA / Dex-Net 2.0's (docs/observations.md)
 cloud:
