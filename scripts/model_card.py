@@ -67,7 +67,8 @@ def _table_head(*cells: str) -> list[str]:
 RECIPE_LIMIT_S = 2 * 3600.0  # the recipe's budget on one 2-core machine (issue 30)
 
 
-RECIPE_STEPS = ("dataset", "train", "export", "evaluate")  # a complete run records these (card untimed; onpolicy optional)
+# A complete run records these (the card untimed; onpolicy, optional, counts in the time when it ran).
+RECIPE_STEPS = ("dataset", "train", "export", "evaluate")
 
 
 def run_section(runs: Path) -> list[str]:
@@ -379,11 +380,13 @@ def _mined_note(folder: str) -> str:
 
 def finetune_note(runs: Path) -> str:
     """How the fine-tuned kinds were trained, round by round, from their runs' saved configs and the on-policy
-    grasps' index ("" when none was)."""
+    grasps' index ("" when none was): only the finished rounds the export took (:func:`kind_runs`), so a round that
+    was stopped or is still running is not described as the exported model's."""
     parts = []
-    for kind, names in FINETUNE.items():
-        for name in names:
-            cfg = _run_config(runs / name)
+    for kind in FINETUNE:
+        for run in kind_runs(runs, kind)[1:]:
+            name = run.name
+            cfg = _run_config(run)
             if not cfg:
                 break
             t, d = cfg.get("trainer") or {}, cfg.get("data") or {}

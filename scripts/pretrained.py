@@ -1,5 +1,5 @@
-"""The pretrained recipe (`make pretrained`): dataset -> train GQ-CNN, VAE, evaluator -> on-policy round -> export ->
-evaluate -> card.
+"""The pretrained recipe (`make pretrained`): dataset -> train GQ-CNN, VAE, evaluator -> export -> evaluate -> card
+(an on-policy round after the training only when ``--steps`` names ``onpolicy``).
 
     python -m scripts.pretrained [--root DIR] [--workers N] [--skip-dataset] [--steps dataset,gqcnn,...]
                                                                                   (what ``make pretrained`` runs)
@@ -18,7 +18,8 @@ Steps, in this order, each resumable and skipped when its output is already ther
               (train.py resumes from ``last.ckpt``; skipped once this script recorded the run as finished in
               ``RUNS/<kind>/pretrained_train.json``, or a GQ-CNN run wrote its ``metrics.json``). Every call's wall
               time is kept in ``pretrained_train_calls.json``; the finished run's ``wall_s`` is their sum.
-``onpolicy``  (not a default step: ``--steps`` names it) after those, the evaluator's fine-tuning round (:data:`ONPOLICY_ROUNDS`): mine the planner's own
+``onpolicy``  not a default step (``--steps dataset,gqcnn,vae,evaluator,onpolicy,export,evaluate,card`` runs it):
+              after the training, the evaluator's fine-tuning round (:data:`ONPOLICY_ROUNDS`): mine the planner's own
               candidates on DATA's train and val views (every third view) with the VAE and the first-stage evaluator
               (``python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_table_pretrained.yaml``: table
               mode, faithful shapes; resumable) into ONPOLICY_TABLE, then fine-tune that evaluator on them
@@ -160,7 +161,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="train the three models one after the other (default: side by side, one thread each, each "
                         "logging to RUNS/<kind>/train.log)")
     p.add_argument("--steps", default=",".join(DEFAULT_STEPS),
-                   help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all)")
+                   help=f"comma-separated subset of {','.join(STEPS)} (run in that order; default: all but onpolicy)")
     names = ",".join(e.name for e in EVALUATIONS)
     p.add_argument("--evaluations", default=names,
                    help=f"the evaluate step runs only these (comma-separated subset of {names}; default: all). Two "
@@ -370,8 +371,9 @@ class HeldoutJob:
     ends it when the step fails, so no second writer ever meets it in the same folder.
 
     ``idle``: at :func:`idle_priority`, so that it runs ahead of the evaluate step on the cores the earlier steps
-    leave idle (the last trainers, the on-policy fine-tuning's one thread). Its held-out data counts as there only
-    once the job was waited for and succeeded (:meth:`ready`); a failed or stopped job raises in every :meth:`wait`."""
+    leave idle (the last trainers; the on-policy fine-tuning's one thread when that step runs). Its held-out data
+    counts as there only once the job was waited for and succeeded (:meth:`ready`); a failed or stopped job raises
+    in every :meth:`wait`."""
 
     def __init__(self, heldout: Path, runs: Path, workers: int, idle: bool = False) -> None:
         self.heldout, self.log, self.idle = heldout, runs / "eval" / "heldout_dataset.log", idle

@@ -1,5 +1,5 @@
 # On-policy grasps labelled as the closed-loop benchmarks execute them: the first-stage planner's own candidates on
-# every third of the pretrained dataset's train and val views (make pretrained's onpolicy step), in table mode
+# every third of the pretrained dataset's train and val views (make pretrained's optional onpolicy step), in table mode
 # (the object resting in the view's stable pose on the table) with faithful shapes, the dataset's noise model
 # otherwise (docs/sampler.md, "Table-mode labels", "The execution label").
 # python -m models.sixdof.onpolicy --config configs/dataset/onpolicy_table_pretrained.yaml

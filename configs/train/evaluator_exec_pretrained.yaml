@@ -1,4 +1,4 @@
-# Fine-tuning the first-stage evaluator (make pretrained's onpolicy step; v4 into v5 in the shipped models' recipe) on
+# Fine-tuning the first-stage evaluator (make pretrained's optional onpolicy step; v4 into v5 in the shipped models' recipe) on
 # the execution label of the planner's own candidates (docs/sampler.md,
 # "The execution label"): the table-mode on-policy grasps of configs/dataset/onpolicy_table_pretrained.yaml are
 # positives only where both noisy executions lifted the object (physics/execution_rate counts an approach
@@ -12,6 +12,6 @@ data:
   extra_label:                  # their label: both noisy executions (table mode, the benchmarks' noise) lift it
     rules:
       physics/execution_rate: {">=": 0.75}
-max_minutes: 12.0               # the <= 2 h recipe's one fine-tuning round (docs/pretrained.md)
+max_minutes: 12.0               # the <= 2 h recipe's optional fine-tuning round (docs/pretrained.md)
 trainer:
   init_from: runs/pretrained/evaluator/checkpoints/best.ckpt  # the first stage (make pretrained passes it)

@@ -508,6 +508,10 @@ def test_model_card_is_written_from_the_reports_and_says_what_is_missing(tmp_pat
     assert ("by `configs/train/evaluator_exec_pretrained.yaml` (lr 0.0003, hard-negative share 0.1, at most 25 "
             "min)") in flat
     assert "- Label of evaluator (grasp_frame): `physics/success_rate >= 0.5`." in text
+    # a fine-tuning round stopped before it finished: the export took the first stage, and so does the card
+    (runs / "evaluator_exec" / "pretrained_train.json").unlink()
+    text = write_card(out, runs, data, tmp_path / "no_heldout").read_text()
+    assert "was fine-tuned" not in text and "evaluator 60 min;" in text
 
 
 def test_model_card_says_when_the_labels_simulated_legacy_shapes():
@@ -657,6 +661,9 @@ def test_model_card_states_the_run_its_commit_machine_and_step_times(tmp_path):
     lines = run_section(runs)
     assert "`bbbbbbbbbbbb` (tree dirty)" in lines[0] and "resumed across commits" in lines[0]
     assert "135.1 min in all** (budget 120 min: not met); 1 failed call(s) included." in lines[3]
+    no_round = [c for c in steps[:-1] if c["step"] != "onpolicy"]  # the default recipe: no on-policy round
+    (runs / "recipe.json").write_text(json.dumps({"steps": no_round}))
+    assert "105.1 min in all** (budget 120 min: met)." in run_section(runs)[3]
     (runs / "recipe.json").write_text(json.dumps({"steps": "nonsense"}))
     assert run_section(runs)[0].startswith("Not recorded")
     rep = {"protocol": {"name": "headline", "grip_force_n": 20.0, "execution_noise": False,
