@@ -438,14 +438,26 @@ class HeldoutJob:
                 proc.wait()
 
 
-def evaluated(runs: Path, e: Evaluation) -> bool:
-    """Whether ``e`` finished in an earlier call (its ``RUNS/eval/<name>/pretrained_eval.json`` is there)."""
-    return (runs / "eval" / e.name / EVAL_MARKER).is_file()
+def exported_models(out: Path) -> dict[str, str]:
+    """sha256 of each exported model in ``out`` (``<kind>.ckpt``), by kind: what an evaluation's marker records."""
+    return {kind: sha256_file(out / f"{kind}.ckpt") for kind in KINDS if (out / f"{kind}.ckpt").is_file()}
 
 
-def heldout_needed(heldout: Path, runs: Path, only: Sequence[str] | None = None) -> bool:
+def evaluated(runs: Path, e: Evaluation, models: dict[str, str] | None = None) -> bool:
+    """Whether ``e`` finished in an earlier call (its ``RUNS/eval/<name>/pretrained_eval.json`` is there) and, with
+    ``models`` (:func:`exported_models`), on those same files: a model exported anew since (an ``onpolicy`` step
+    added to a finished root re-exports the evaluator) is evaluated again. A marker that records no models (written
+    before they were recorded) counts as done."""
+    marker = read_json(runs / "eval" / e.name / EVAL_MARKER)
+    if marker is None:
+        return (runs / "eval" / e.name / EVAL_MARKER).is_file()
+    return models is None or "models" not in marker or marker["models"] == models
+
+
+def heldout_needed(heldout: Path, runs: Path, only: Sequence[str] | None = None,
+                   models: dict[str, str] | None = None) -> bool:
     """Whether an evaluation still to run reads the held-out dataset and that dataset is not finished."""
-    todo = [e for e in EVALUATIONS if (only is None or e.name in only) and not evaluated(runs, e)]
+    todo = [e for e in EVALUATIONS if (only is None or e.name in only) and not evaluated(runs, e, models)]
     return any(e.reads_heldout for e in todo) and not dataset_finished(heldout, ROOT / HELDOUT_CONFIG)
 
 
@@ -470,11 +482,12 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
         job = None
     if job is not None and not job.alive():
         job.wait()  # it finished before this step (its failure is this step's)
-    if (job is None or not job.ready()) and heldout_needed(heldout, runs, only):
+    models = exported_models(out)
+    if (job is None or not job.ready()) and heldout_needed(heldout, runs, only, models):
         job = HeldoutJob(heldout, runs, workers - 1)
     pending = []
     for e in chosen:
-        if evaluated(runs, e):
+        if evaluated(runs, e, models):
             print(f"evaluate: {_rel(runs / 'eval' / e.name)} is done: skipped", flush=True)
         else:
             pending.append(e)
@@ -508,7 +521,7 @@ def step_evaluate(heldout: Path, runs: Path, out: Path, workers: int, only: Sequ
             raise StepError(f"evaluate: {e.name} failed with exit code {rc}" + (f" (see {_rel(log)})" if log else ""))
         dest.mkdir(parents=True, exist_ok=True)
         _write_json(dest / EVAL_MARKER, {"config": e.config, "overrides": [*e.extra, *paths],
-                                         "wall_s": round(time.time() - t0, 1)})
+                                         "wall_s": round(time.time() - t0, 1), "models": models})
 
     def fail(exc: BaseException) -> None:
         with lock:

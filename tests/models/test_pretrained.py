@@ -404,12 +404,22 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
     assert sp.main(argv) == 0, capsys.readouterr().err
     names = [name(c) for c in calls[1:] if c != ["waited"]]
     assert sorted(names) == sorted(e.name for e in sp.EVALUATIONS)
-    assert names.index("clutter_pile") > names.index("clutter_packed")  # the order, where nothing waits
+    # (the order of the two lanes' first calls is the threads' race: the one-lane run above checks the order)
     readers = [i for i, c in enumerate(calls) if c != ["waited"] and i and name(c) in ("gqcnn", "sampler", "policy")]
     assert calls.count(["waited"]) == 1 and calls.index(["waited"]) < min(readers)
     assert all(any(a.startswith(("checkpoint=", "vae_checkpoint=", "gqcnn_checkpoint=", "checkpoints."))
                    and str(out) in a for a in c) for c in evals)
     calls.clear()  # a second run skips what finished
+    assert sp.main(argv) == 0 and [c for c in calls if "eval.py" in c[1]] == []
+    # a model exported anew since (e.g. an onpolicy step added to a finished root): every evaluation runs again
+    out.mkdir(exist_ok=True)
+    (out / "evaluator.ckpt").write_bytes(b"a fine-tuned evaluator")
+    calls.clear()
+    assert sp.main(argv) == 0
+    assert sorted(name(c) for c in calls if len(c) > 1 and "eval.py" in c[1]) == sorted(e.name for e in sp.EVALUATIONS)
+    marker = json.loads((runs / "eval" / "sampler" / sp.EVAL_MARKER).read_text())
+    assert marker["models"] == {"evaluator": sp.sha256_file(out / "evaluator.ckpt")}
+    calls.clear()  # and once more: nothing changed, nothing runs
     assert sp.main(argv) == 0 and [c for c in calls if "eval.py" in c[1]] == []
     # --evaluations picks a subset (two disjoint calls can run side by side); a bad name is a clear error
     for name in ("sampler", "clutter_pile"):
