@@ -404,7 +404,7 @@ def test_make_pretrained_evaluate_step_runs_every_held_out_evaluation(tmp_path, 
     assert sp.main(argv) == 0, capsys.readouterr().err
     names = [name(c) for c in calls[1:] if c != ["waited"]]
     assert sorted(names) == sorted(e.name for e in sp.EVALUATIONS)
-    # (the order of the two lanes' first calls is the threads' race: the one-lane run above checks the order)
+    assert names.index("clutter_pile") > names.index("clutter_packed")  # the order, where nothing waits
     readers = [i for i, c in enumerate(calls) if c != ["waited"] and i and name(c) in ("gqcnn", "sampler", "policy")]
     assert calls.count(["waited"]) == 1 and calls.index(["waited"]) < min(readers)
     assert all(any(a.startswith(("checkpoint=", "vae_checkpoint=", "gqcnn_checkpoint=", "checkpoints."))
