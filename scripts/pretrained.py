@@ -448,9 +448,10 @@ def evaluated(runs: Path, e: Evaluation, models: dict[str, str] | None = None) -
     ``models`` (:func:`exported_models`), on those same files: a model exported anew since (an ``onpolicy`` step
     added to a finished root re-exports the evaluator) is evaluated again. A marker that records no models (written
     before they were recorded) counts as done."""
-    marker = read_json(runs / "eval" / e.name / EVAL_MARKER)
-    if marker is None:
-        return (runs / "eval" / e.name / EVAL_MARKER).is_file()
+    path = runs / "eval" / e.name / EVAL_MARKER
+    marker = read_json(path)
+    if marker is None:  # missing (not done), or unreadable: there, so done, as before markers recorded models
+        return path.is_file()
     return models is None or "models" not in marker or marker["models"] == models
 
 
