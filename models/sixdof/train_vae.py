@@ -139,7 +139,7 @@ def run_training(module, datamodule: CloudDataModule, trainer_cfg: TrainerConfig
         log.info("fine-tuning from the weights of %s", trainer_cfg.init_from)
     trainer.fit(module, train_dataloaders=datamodule.train_dataloader(), val_dataloaders=datamodule.val_dataloader(),
                 ckpt_path=resume, weights_only=True)  # resuming never runs code
-    best = ckpt.best_model_path or ckpt.last_model_path
+    best = ckpt.best_model_path
     if not best:
         best = str(out / "checkpoints" / "last.ckpt")
         trainer.save_checkpoint(best)
