@@ -29,13 +29,13 @@ class _Line(L.LightningModule):
         return torch.optim.SGD(self.parameters(), lr=0.1)
 
 
-def _fit(out, epochs: int) -> None:
+def _fit(out, epochs: int, module: type[L.LightningModule] = _Line, rows: int = 16) -> None:
     torch.manual_seed(0)
-    x = torch.linspace(0, 1, 16)[:, None]
+    x = torch.linspace(0, 1, rows)[:, None]
     data = DataLoader(TensorDataset(x, 2 * x), batch_size=4)
     cfg = TrainerConfig(max_epochs=epochs, progress_bar=False, early_stopping_patience=0, log_every_n_steps=1)
     trainer, _ = build_trainer(cfg, out)
-    trainer.fit(_Line(), train_dataloaders=data, val_dataloaders=data, ckpt_path=resume_path(cfg, out),
+    trainer.fit(module(), train_dataloaders=data, val_dataloaders=data, ckpt_path=resume_path(cfg, out),
                 weights_only=True)
 
 
@@ -57,22 +57,13 @@ class _Worsening(_Line):
         self.log("val/loss", float(self.current_epoch))
 
 
-def _fit_worsening(out, epochs: int) -> None:
-    x = torch.linspace(0, 1, 8)[:, None]
-    data = DataLoader(TensorDataset(x, 2 * x), batch_size=4)
-    cfg = TrainerConfig(max_epochs=epochs, progress_bar=False, early_stopping_patience=0, log_every_n_steps=1)
-    trainer, _ = build_trainer(cfg, out)
-    trainer.fit(_Worsening(), train_dataloaders=data, val_dataloaders=data, ckpt_path=resume_path(cfg, out),
-                weights_only=True)
-
-
 def test_last_checkpoint_follows_every_epoch_not_only_the_best(tmp_path):
-    _fit_worsening(tmp_path, 3)
+    _fit(tmp_path, 3, _Worsening, rows=8)
     ck = tmp_path / "checkpoints"
     assert torch.load(ck / "best.ckpt", weights_only=True)["epoch"] == 0
     last = torch.load(ck / "last.ckpt", weights_only=True)
     assert last["epoch"] == 2 and last["global_step"] == 6  # 2 steps per epoch
-    _fit_worsening(tmp_path, 4)  # resumes after epoch 2, not after the best (0): epoch 3 only
+    _fit(tmp_path, 4, _Worsening, rows=8)  # resumes after epoch 2, not after the best (0): epoch 3 only
     rows = [r for r in csv.DictReader(open(tmp_path / "logs" / "metrics.csv")) if r.get("val/loss")]
     assert [int(r["epoch"]) for r in rows] == [0, 1, 2, 3]
     assert torch.load(ck / "best.ckpt", weights_only=True)["epoch"] == 0  # the restored best score still holds
