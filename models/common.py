@@ -183,7 +183,7 @@ def build_trainer(cfg: TrainerConfig, out_dir: str | Path, *, extra_callbacks: l
     out_dir = Path(out_dir)
     ckpt = ModelCheckpoint(dirpath=out_dir / "checkpoints", filename="best", monitor=cfg.monitor,
                            mode=cfg.monitor_mode, save_top_k=1, enable_version_counter=False)
-    # last.ckpt after every validation, improved or not (Lightning >= 2.5's save_last=True writes it only when best.ckpt
+    # last.ckpt after every validation, improved or not (Lightning 2.6's save_last=True writes it only when best.ckpt
     # is written, so a resume went back to the best epoch and trained the epochs after it again); after ``ckpt`` in
     # the list, so the file holds the best score of this epoch
     last = ModelCheckpoint(dirpath=out_dir / "checkpoints", filename="last", monitor=None, save_top_k=1,

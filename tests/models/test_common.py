@@ -70,6 +70,20 @@ def test_last_checkpoint_follows_every_epoch_not_only_the_best(tmp_path):
     assert torch.load(ck / "last.ckpt", weights_only=True)["epoch"] == 3
 
 
+class _Improving(_Line):
+    """Validation loss = minus the epoch number: every epoch is a new best."""
+
+    def validation_step(self, batch, batch_idx):
+        self.log("val/loss", -float(self.current_epoch))
+
+
+def test_last_checkpoint_carries_the_best_score_of_its_own_epoch(tmp_path):
+    _fit(tmp_path, 3, _Improving, rows=8)
+    states = torch.load(tmp_path / "checkpoints" / "last.ckpt", weights_only=True)["callbacks"]
+    best = [v for k, v in states.items() if "'monitor': 'val/loss'" in k]
+    assert len(best) == 1 and float(best[0]["best_model_score"]) == -2.0  # written after the best callback
+
+
 def test_resume_refuses_a_checkpoint_that_would_run_code(tmp_path):
     from models.checkpoint import CheckpointError
     from tests.models.planning.test_planner import write_malicious_checkpoint
